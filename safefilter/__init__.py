@@ -1,0 +1,35 @@
+"""safefilter: an exact, real-time QP safety filter for robots.
+
+Data path, one tick: measurement -> state -> nominal law (PMP, closed form)
+-> constraint rows (HOCBF on ``c = delta - xi*(p_f - p)``) -> projection
+(``safefilter.core``, exact active-set, numba) -> command.
+
+Public names (SPEC section 5)::
+
+    from safefilter import CruiseParams, CruiseFilter, simulate, PAPER
+"""
+
+from importlib import import_module
+
+from safefilter.params import PAPER, CruiseParams, FrontCar, Scenario
+
+__version__ = "0.1.0"
+
+# Heavier modules (numba kernels, OSQP) load on first use, so that
+# `import safefilter` stays cheap for the CLI and the ROS node's start-up.
+_LAZY = {
+    "CruiseFilter": "safefilter.cruise",
+    "StepResult": "safefilter.cruise",
+    "simulate": "safefilter.simulate",
+    "Trajectory": "safefilter.simulate",
+}
+
+__all__ = ["PAPER", "CruiseParams", "FrontCar", "Scenario", *_LAZY]
+
+
+def __getattr__(name):
+    if name in _LAZY:
+        value = getattr(import_module(_LAZY[name]), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module 'safefilter' has no attribute {name!r}")
