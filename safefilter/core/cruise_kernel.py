@@ -1,0 +1,259 @@
+"""The compiled cruise-control tick: nominal PMP law, HOCBF rows, projection, in one call.
+
+State and configuration live in one float64 array ``mem`` (layout below,
+built by :func:`make_mem`) and the rows in a ``(3, m)`` work array
+``work = [g; h; slack]``, so a tick allocates nothing and the Python wrapper
+passes two arrays and the six measurements.
+
+Per tick (SPEC section 3), with the measured ``p, v`` and front ``p_f, v_f, a_f``:
+
+    c     = delta - xi*(p_f - p)                 (safe iff c <= 0)
+    c'    = xi*(v - v_f)
+    u_nom = clamp(PMP unconstrained arc, U)      (or an external command, clamped)
+    row j:  (xi*k_j/tau_j) * u <= xi*(v/tau_j + a_f) - k1*xi*(v - v_f) - k0*c
+
+i.e. ``c'' + k1*c' + k0*c <= 0`` with ``c'' = xi*((k_j*u - v)/tau_j - a_f)``.
+``hocbf`` has one row (the model ``tau, k``), ``robust`` one per vertex of the
+box ``[tau_lo, tau_hi] x [k_lo, k_hi]``: ``c''`` is bilinear in
+``(k, 1/tau)``, so its largest value over the box is at a vertex and four rows
+make the input safe for every plant in the box. The answer is the projection
+of ``u_nom`` onto ``{u in U : rows}`` (:func:`safefilter.core.kernels.project_interval`).
+
+``paper`` reproduces the paper's switching law: the unconstrained arc until
+the first tick with ``c >= 0`` (latched until the next arming), then the
+constrained arc ``(v_f + tau*a_f)/k``, both clamped to ``U``. After the
+latch its single row is the tangency condition the arc solves,
+``(xi*k/tau)*u <= xi*(v_f/tau + a_f)`` (``c'' <= 0`` on the constraint
+surface ``v = v_f``); when ``U`` forces ``u`` above the arc the row is
+violated, the status is ``RELAXED`` and the slack is that violation.
+
+Returned per tick: ``(u, u_nom, status, c, c_dot, slack)``, slack the
+largest row violation ``max_j (g_j*u - h_j)_+`` [units of ``c''``].
+Non-finite measurements: ``INVALID_INPUT``, ``u = u_nom =`` the point of
+``U`` nearest zero (a stop when ``U`` admits it, else the slowest admissible
+command ``u_min``: ``c''`` increases with ``u``, so it is the command that
+closes the gap least), ``c = c_dot = slack = 0``, and the state untouched.
+"""
+
+import math
+
+import numpy as np
+from numba import njit, types
+
+from safefilter.core.kernels import INVALID_INPUT, OPTIMAL, RELAXED, project_interval
+from safefilter.pmp import pmp_a0, pmp_wa
+
+MODE_PAPER = 0
+MODE_HOCBF = 1
+MODE_ROBUST = 2
+MODES = {"paper": MODE_PAPER, "hocbf": MODE_HOCBF, "robust": MODE_ROBUST}
+
+NOMINAL_OPEN_LOOP = 0
+NOMINAL_RECEDING = 1
+
+# mem layout: configuration (set once), then the state (changed by reset/step).
+TAU = 0
+K = 1
+V_REF = 2
+OMEGA = 3
+R = 4
+H = 5
+T = 6
+DELTA = 7
+XI = 8
+U_MIN = 9
+U_MAX = 10
+K1 = 11
+K0 = 12
+NOMINAL = 13
+MODE = 14
+FALLBACK = 15
+VERTEX_TAU = 16  # 4 slots: tau of each robust vertex
+VERTEX_K = 20  # 4 slots: k of each robust vertex
+ARMED = 24  # 1.0 once armed
+W0 = 25  # v(0) - v_ref of the open-loop plan
+LATCHED = 26  # paper mode: 1.0 after the first tick with c >= 0
+MEM_SIZE = 27
+
+
+def rows_of(mode):
+    """Number of constraint rows of a mode (the width of ``work``)."""
+    return 4 if mode == MODE_ROBUST else 1
+
+
+def make_mem(params, mode):
+    """The ``mem`` array for :class:`~safefilter.params.CruiseParams` ``params``, unarmed."""
+    mem = np.zeros(MEM_SIZE)
+    mem[TAU] = params.tau
+    mem[K] = params.k
+    mem[V_REF] = params.v_ref
+    mem[OMEGA] = math.sqrt(params.q / params.r)
+    mem[R] = params.r
+    mem[H] = params.h
+    mem[T] = params.T
+    mem[DELTA] = params.delta
+    mem[XI] = params.xi
+    mem[U_MIN] = params.u_min
+    mem[U_MAX] = params.u_max
+    mem[K1] = params.k1
+    mem[K0] = params.k0
+    mem[NOMINAL] = NOMINAL_RECEDING if params.nominal == "receding" else NOMINAL_OPEN_LOOP
+    mem[MODE] = mode
+    mem[FALLBACK] = min(max(0.0, params.u_min), params.u_max)
+    taus = (params.tau_lo, params.tau_lo, params.tau_hi, params.tau_hi)
+    ks = (params.k_lo, params.k_hi, params.k_lo, params.k_hi)
+    for j in range(4):
+        mem[VERTEX_TAU + j] = taus[j]
+        mem[VERTEX_K + j] = ks[j]
+    return mem
+
+
+@njit(cache=True, nogil=True)
+def arm(mem, v0):
+    """Arm at ``s = 0``: plan the open-loop law from ``v0``, clear the paper latch."""
+    mem[ARMED] = 1.0
+    mem[W0] = v0 - mem[V_REF]
+    mem[LATCHED] = 0.0
+
+
+@njit(cache=True, nogil=True)
+def _clamp(x, lo, hi):
+    if x < lo:
+        return lo
+    if x > hi:
+        return hi
+    return x
+
+
+@njit(cache=True, nogil=True)
+def prepare(mem, work, s, p, v, p_f, v_f, a_f, use_ext, u_ext):
+    """Everything before the projection. Returns ``(valid, u_nom, c, c_dot)``
+    and writes the rows ``work[0] = g``, ``work[1] = h``.
+
+    ``valid`` is False for non-finite measurements (nothing else is touched).
+    Arms implicitly with the measured ``v`` when not armed.
+    """
+    if not (math.isfinite(s) and math.isfinite(p) and math.isfinite(v) and math.isfinite(p_f)
+            and math.isfinite(v_f) and math.isfinite(a_f)):
+        return False, 0.0, 0.0, 0.0
+    if use_ext and not math.isfinite(u_ext):
+        return False, 0.0, 0.0, 0.0
+    if mem[ARMED] == 0.0:
+        arm(mem, v)
+    tau = mem[TAU]
+    k = mem[K]
+    T_ = mem[T]
+    if use_ext:
+        u_star = u_ext
+    elif mem[NOMINAL] == NOMINAL_RECEDING:
+        sc = _clamp(s, 0.0, T_)
+        a0 = pmp_a0(v - mem[V_REF], T_ - sc, mem[OMEGA], mem[R], mem[H])
+        u_star = (v + tau * a0) / k
+    else:
+        w, a = pmp_wa(mem[W0], s, T_, mem[OMEGA], mem[R], mem[H])
+        u_star = (mem[V_REF] + w + tau * a) / k
+    u_nom = _clamp(u_star, mem[U_MIN], mem[U_MAX])
+    xi = mem[XI]
+    c = mem[DELTA] - xi * (p_f - p)
+    c_dot = xi * (v - v_f)
+    g = work[0]
+    h = work[1]
+    if mem[MODE] == MODE_ROBUST:
+        base = xi * a_f - mem[K1] * c_dot - mem[K0] * c
+        for j in range(4):
+            tj = mem[VERTEX_TAU + j]
+            g[j] = xi * mem[VERTEX_K + j] / tj
+            h[j] = xi * v / tj + base
+    elif mem[MODE] == MODE_HOCBF:
+        g[0] = xi * k / tau
+        h[0] = xi * (v / tau + a_f) - mem[K1] * c_dot - mem[K0] * c
+    else:
+        # paper: the tangency row the constrained arc solves (c'' = 0 at v = v_f)
+        g[0] = xi * k / tau
+        h[0] = xi * (v_f / tau + a_f)
+    return True, u_nom, c, c_dot
+
+
+@njit(cache=True, nogil=True)
+def _finish(mem, work, u, status, u_nom, c, c_dot):
+    """Result tuple; a non-finite ``u`` (overflowing inputs) becomes the fallback."""
+    if status == INVALID_INPUT or not math.isfinite(u):
+        fb = mem[FALLBACK]
+        return fb, fb, INVALID_INPUT, 0.0, 0.0, 0.0
+    slack = work[2]
+    worst = 0.0
+    for j in range(slack.shape[0]):
+        if slack[j] > worst:
+            worst = slack[j]
+    return u, u_nom, status, c, c_dot, worst
+
+
+@njit(cache=True, nogil=True)
+def _paper(mem, work, u_nom, c, v_f, a_f):
+    if c >= 0.0:
+        mem[LATCHED] = 1.0
+    slack = work[2]
+    slack[0] = 0.0
+    if mem[LATCHED] == 0.0:
+        return u_nom, OPTIMAL
+    arc = (v_f + mem[TAU] * a_f) / mem[K]
+    u = _clamp(arc, mem[U_MIN], mem[U_MAX])
+    status = OPTIMAL
+    if u > arc:
+        excess = work[0, 0] * u - work[1, 0]
+        slack[0] = excess if excess > 0.0 else 0.0
+        status = RELAXED
+    return u, status
+
+
+@njit(cache=True, nogil=True)
+def tick_core(mem, work, s, p, v, p_f, v_f, a_f, use_ext, u_ext):
+    """One tick; see the module docstring. Returns ``(u, u_nom, status, c, c_dot, slack)``."""
+    valid, u_nom, c, c_dot = prepare(mem, work, s, p, v, p_f, v_f, a_f, use_ext, u_ext)
+    if not valid:
+        fb = mem[FALLBACK]
+        return fb, fb, INVALID_INPUT, 0.0, 0.0, 0.0
+    if mem[MODE] == MODE_PAPER:
+        u, status = _paper(mem, work, u_nom, c, v_f, a_f)
+    else:
+        u, status = project_interval(u_nom, mem[U_MIN], mem[U_MAX], work[0], work[1], work[2])
+    return _finish(mem, work, u, status, u_nom, c, c_dot)
+
+
+# Explicit signatures: the Python wrapper may pass ints or numpy scalars without
+# triggering a compilation per argument-type combination in the control loop.
+_RESULT = types.Tuple((types.float64, types.float64, types.int64, types.float64, types.float64, types.float64))
+_TICK_SIG = _RESULT(types.float64[::1], types.float64[:, ::1], *([types.float64] * 6))
+
+
+@njit(_TICK_SIG, cache=True, nogil=True)
+def tick(mem, work, s, p, v, p_f, v_f, a_f):
+    """One tick with the PMP nominal: ``(u, u_nom, status, c, c_dot, slack)``."""
+    return tick_core(mem, work, s, p, v, p_f, v_f, a_f, False, 0.0)
+
+
+@njit(_TICK_SIG, cache=True, nogil=True)
+def tick_command(mem, work, u_cmd, p, v, p_f, v_f, a_f):
+    """One tick filtering an external command ``u_cmd`` (clamped to ``U`` as ``u_nom``).
+
+    In ``paper`` mode ``u_cmd`` replaces the unconstrained arc before the latch.
+    """
+    return tick_core(mem, work, 0.0, p, v, p_f, v_f, a_f, True, u_cmd)
+
+
+@njit(cache=True, nogil=True)
+def run_ticks(mem, work, s, p, v, p_f, v_f, a_f, out_u, out_status):
+    """Run ``len(s)`` ticks over measurement arrays inside compiled code.
+
+    Writes ``out_u[i]`` and ``out_status[i]`` (int64); returns the largest slack.
+    The state in ``mem`` evolves exactly as under repeated :func:`tick` calls.
+    """
+    worst = 0.0
+    for i in range(s.shape[0]):
+        u, _u_nom, status, _c, _c_dot, slack = tick_core(mem, work, s[i], p[i], v[i], p_f[i], v_f[i], a_f[i],
+                                                         False, 0.0)
+        out_u[i] = u
+        out_status[i] = status
+        if slack > worst:
+            worst = slack
+    return worst

@@ -1,0 +1,165 @@
+"""The cruise-control safety filter (SPEC sections 3 and 5).
+
+::
+
+    from safefilter import CruiseFilter, PAPER
+    f = CruiseFilter(PAPER.params, mode="hocbf", backend="numba")
+    f.reset(v0=0.5)                        # arm: s = 0 from here
+    r = f.step(s, p, v, p_f, v_f, a_f)     # StepResult(u, u_nom, status, c, c_dot, slack)
+
+Per tick the filter computes the nominal command ``u_nom`` (the PMP
+unconstrained arc of :mod:`safefilter.pmp`, clamped to ``U = [u_min, u_max]``)
+and returns the closest admissible command that keeps the HOCBF condition
+
+    c'' + k1*c' + k0*c <= 0,   c = delta - xi*(p_f - p),   k1 = alpha1 + alpha2,  k0 = alpha1*alpha2
+
+under the model ``v' = (k*u - v)/tau``; one row per vertex of the plant box
+in ``robust`` mode; the paper's switching law in ``paper`` mode (see
+:mod:`safefilter.core.cruise_kernel` for the exact rows).
+
+Status codes (``safefilter.core``): ``OPTIMAL`` (0) the exact projection;
+``RELAXED`` (1) no admissible command satisfies the rows (e.g. the paper's
+numbers: ``k_hat*u_min = 0.14 > v_f = 0.1``), the least-violating one is
+returned and ``slack`` is the largest violation; ``INVALID_INPUT`` (2) a
+non-finite measurement: ``u`` is the point of ``U`` nearest zero (a stop
+when admissible, else ``u_min``, the command that closes the gap least),
+``c = c_dot = slack = 0``, and the filter's state (arming time plan, paper
+latch) is kept, so the next valid tick continues normally. ``step`` never
+raises and never returns NaN.
+
+``s`` is the time [s] since arming; it is clipped to ``[0, T]`` (past ``T``
+the nominal law holds its value at ``T``). ``step`` before ``reset`` arms the
+filter implicitly with the measured ``v`` as ``v(0)`` (the safety rows do not
+depend on the plan, so the filter is safe from its first tick).
+
+Backends: ``numba`` runs the whole tick in one compiled call (about 1 us from
+Python); ``osqp`` computes the same rows and solves the projection with the
+persistent OSQP workspace of :class:`safefilter.qp.OsqpProjector` (a
+cross-check, ~20-40 us per tick). ``paper`` mode has no QP and runs the
+compiled tick under both backends.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numpy as np
+
+from safefilter.core import cruise_kernel as _ck
+from safefilter.core.kernels import INVALID_INPUT, OPTIMAL, RELAXED
+from safefilter.params import CruiseParams
+
+MODES = ("paper", "hocbf", "robust")
+BACKENDS = ("numba", "osqp")
+
+__all__ = ["BACKENDS", "MODES", "CruiseFilter", "StepResult", "OPTIMAL", "RELAXED", "INVALID_INPUT"]
+
+
+class StepResult(NamedTuple):
+    """One tick of the filter.
+
+    ``u`` [m/s]: the safe command. ``u_nom``: the nominal command (clamped to ``U``).
+    ``status``: ``OPTIMAL``, ``RELAXED`` or ``INVALID_INPUT``.
+    ``c`` [m]: ``delta - xi*(p_f - p)`` (safe iff ``<= 0``); ``c_dot = xi*(v - v_f)``.
+    ``slack``: the largest row violation ``max_j (g_j*u - h_j)_+`` (0 when all rows hold).
+    """
+
+    u: float
+    u_nom: float
+    status: int
+    c: float
+    c_dot: float
+    slack: float
+
+
+_make = StepResult._make
+
+
+class CruiseFilter:
+    """Safety filter for the ego robot following a front robot.
+
+    ``params``: a :class:`~safefilter.params.CruiseParams` (the controller's
+    model, cost, constraint, ``U``, HOCBF gains, nominal variant and robust box).
+    ``mode``: ``"hocbf"`` (default), ``"robust"`` or ``"paper"``.
+    ``backend``: ``"numba"`` (default) or ``"osqp"``.
+    """
+
+    def __init__(self, params: CruiseParams, mode: str = "hocbf", backend: str = "numba"):
+        if not isinstance(params, CruiseParams):
+            raise ValueError(f"params must be a CruiseParams, got {type(params).__name__}")
+        if mode not in MODES:
+            raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
+        if backend not in BACKENDS:
+            raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
+        self.params = params
+        self.mode = mode
+        self.backend = backend
+        code = _ck.MODES[mode]
+        m = _ck.rows_of(code)
+        self._mem = _ck.make_mem(params, code)
+        self._work = np.zeros((3, m))
+        self._tick = _ck.tick
+        self._tick_command = _ck.tick_command
+        self._qp = None
+        if backend == "osqp" and mode != "paper":
+            from safefilter.qp import OsqpProjector
+
+            self._qp = OsqpProjector(1, m)
+            self._u_nom = np.zeros(1)
+            self._lb = np.full(1, params.u_min)
+            self._ub = np.full(1, params.u_max)
+            self._G = self._work[0].reshape(m, 1)  # a view: prepare() writes the rows in place
+            self._h = self._work[1]
+
+    @property
+    def armed(self) -> bool:
+        """True once ``reset`` (or a first ``step``) has armed the filter."""
+        return self._mem[_ck.ARMED] != 0.0
+
+    @property
+    def latched(self) -> bool:
+        """``paper`` mode: True once ``c >= 0`` has been seen since arming."""
+        return self._mem[_ck.LATCHED] != 0.0
+
+    @property
+    def v0(self) -> float:
+        """``v(0)`` of the open-loop plan (NaN before arming)."""
+        return float(self._mem[_ck.W0] + self.params.v_ref) if self.armed else math.nan
+
+    def reset(self, v0: float) -> None:
+        """Arm at ``s = 0``: plan the open-loop law from ``v0`` [m/s]; clear the paper latch."""
+        v0 = float(v0)
+        if not math.isfinite(v0):
+            raise ValueError(f"v0 must be finite, got {v0!r}")
+        _ck.arm(self._mem, v0)
+
+    def step(self, s, p, v, p_f, v_f, a_f) -> StepResult:
+        """One tick: time ``s`` [s] since arming, ego ``p`` [m], ``v`` [m/s],
+        front ``p_f`` [m], ``v_f`` [m/s], ``a_f`` [m/s^2]. Never raises on values."""
+        if self._qp is None:
+            return _make(self._tick(self._mem, self._work, s, p, v, p_f, v_f, a_f))
+        return self._step_osqp(s, p, v, p_f, v_f, a_f, False, 0.0)
+
+    def filter_command(self, u_cmd, p, v, p_f, v_f, a_f) -> StepResult:
+        """Filter an external nominal command ``u_cmd`` (clamped to ``U``) instead of the PMP law."""
+        if self._qp is None:
+            return _make(self._tick_command(self._mem, self._work, u_cmd, p, v, p_f, v_f, a_f))
+        return self._step_osqp(0.0, p, v, p_f, v_f, a_f, True, u_cmd)
+
+    def _step_osqp(self, s, p, v, p_f, v_f, a_f, use_ext, u_ext):
+        try:
+            args = tuple(float(x) for x in (s, p, v, p_f, v_f, a_f, u_ext))
+        except (TypeError, ValueError):
+            args = (math.nan,) * 7
+        valid, u_nom, c, c_dot = _ck.prepare(self._mem, self._work, *args[:6], use_ext, args[6])
+        fb = float(self._mem[_ck.FALLBACK])
+        if not valid:
+            return StepResult(fb, fb, INVALID_INPUT, 0.0, 0.0, 0.0)
+        self._u_nom[0] = u_nom
+        u, status, slack = self._qp.solve(self._u_nom, self._lb, self._ub, self._G, self._h)
+        u = float(np.asarray(u).reshape(-1)[0])
+        if status == INVALID_INPUT or not math.isfinite(u):
+            return StepResult(fb, fb, INVALID_INPUT, 0.0, 0.0, 0.0)
+        worst = float(np.max(slack)) if np.size(slack) else 0.0
+        return StepResult(u, u_nom, int(status), c, c_dot, max(worst, 0.0))
