@@ -158,15 +158,16 @@ def prepare(mem, work, s, p, v, p_f, v_f, a_f, use_ext, u_ext):
     c_dot = xi * (v - v_f)
     g = work[0]
     h = work[1]
+    # one expression for both modes, so a degenerate box reproduces hocbf bit for bit
+    base = xi * a_f - mem[K1] * c_dot - mem[K0] * c
     if mem[MODE] == MODE_ROBUST:
-        base = xi * a_f - mem[K1] * c_dot - mem[K0] * c
         for j in range(4):
             tj = mem[VERTEX_TAU + j]
             g[j] = xi * mem[VERTEX_K + j] / tj
             h[j] = xi * v / tj + base
     elif mem[MODE] == MODE_HOCBF:
         g[0] = xi * k / tau
-        h[0] = xi * (v / tau + a_f) - mem[K1] * c_dot - mem[K0] * c
+        h[0] = xi * v / tau + base
     else:
         # paper: the tangency row the constrained arc solves (c'' = 0 at v = v_f)
         g[0] = xi * k / tau
