@@ -1,0 +1,211 @@
+"""Command line: ``safefilter {paper, compare, node, limo-sim, plot}``.
+
+``paper``    the paper's two runs (Sec. V): the switching law with the plant's
+             parameters ("opt", controller (0.1, 1.4)) and with the model's
+             ("mb", controller (0.3, 1.2)), on the plant (0.1, 1.4). Writes
+             ``paper.csv``, ``control_inputs.png`` and ``positions.png``.
+``compare``  the paper law vs ``hocbf`` vs ``robust`` on the paper scenario and
+             on feasible variants, against the true optimum ``J*``
+             (:mod:`safefilter.optimum`). Writes ``compare.csv`` and ``compare.md``.
+``node``, ``limo-sim``, ``plot``  the ROS 2 tools; their own flags pass through.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import math
+import os
+import sys
+
+import numpy as np
+
+from safefilter.params import PAPER, CruiseParams, FrontCar, Scenario
+
+__all__ = ["main", "paper_runs", "compare_rows", "COMPARE_PARAMS", "compare_scenarios"]
+
+#: The paper's two controllers: (tau, k) of the "optimal" run (the plant's) and of the model-based run.
+CONTROLLER_OPT = (0.1, 1.4)
+CONTROLLER_MB = (0.3, 1.2)
+
+#: Filter parameters of ``compare`` for ``hocbf``/``robust``: HOCBF gains 0.5 1/s and the
+#: robust box [0.1, 0.3] x [1.2, 1.4], the smallest box holding both the model (0.3, 1.2) and
+#: the plant (0.1, 1.4). The gains are continuous-time; at dt = 0.1 s larger gains
+#: (alpha >= 1) let the sampled c overshoot by ~1e-4 m between re-evaluations.
+COMPARE_PARAMS = dict(alpha1=0.5, alpha2=0.5, tau_lo=0.1, tau_hi=0.3, k_lo=1.2, k_hi=1.4)
+
+_CSV_COLUMNS = ("t", "u_opt", "u_mb", "p_opt", "p_mb", "p_front", "c_opt", "c_mb")
+
+
+def paper_runs(scenario: Scenario = PAPER):
+    """The paper's two closed-loop runs: ``(traj_opt, traj_mb)`` in ``paper`` mode."""
+    from safefilter.simulate import simulate
+
+    return (
+        simulate(scenario, mode="paper", controller=CONTROLLER_OPT),
+        simulate(scenario, mode="paper", controller=CONTROLLER_MB),
+    )
+
+
+def _write_paper_csv(path, opt, mb):
+    n = len(opt.u)
+    # u is held over [t_i, t_i + dt); no command is issued at the final sample t_N = T.
+    u_opt = np.append(opt.u, np.nan)
+    u_mb = np.append(mb.u, np.nan)
+    cols = (opt.t, u_opt, u_mb, opt.p, mb.p, opt.p_f, opt.c, mb.c)
+    with open(path, "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(_CSV_COLUMNS)
+        for i in range(n + 1):
+            w.writerow([repr(float(col[i])) for col in cols])
+
+
+def _cmd_paper(args) -> int:
+    from safefilter import figures
+    from safefilter.core import RELAXED
+    from safefilter.optimum import true_optimum
+
+    os.makedirs(args.out, exist_ok=True)
+    opt, mb = paper_runs(PAPER)
+    cp = PAPER.params
+    _write_paper_csv(os.path.join(args.out, "paper.csv"), opt, mb)
+    figures.control_inputs(opt.t, opt.u, mb.u, cp.u_min, cp.u_max, os.path.join(args.out, "control_inputs.png"))
+    figures.positions(opt.t, opt.p, mb.p, opt.p_f, cp.delta, cp.xi, os.path.join(args.out, "positions.png"))
+    star = true_optimum(PAPER)
+
+    same = float(np.mean(opt.u == mb.u))
+    print(f"paper experiment: plant (tau_hat, k_hat) = ({PAPER.tau_hat}, {PAPER.k_hat}), "
+          f"{len(opt.u)} ticks of dt = {cp.dt} s, U = [{cp.u_min}, {cp.u_max}]")
+    for name, tr in (("opt", opt), ("mb", mb)):
+        t_sw = tr.first_tick(tr.c >= 0.0)
+        sw = "never" if t_sw is None else f"{t_sw:.2f} s"
+        print(f"  {name:3s} controller (tau, k) = {tr.controller}: switch at {sw}, "
+              f"largest c = {tr.max_c:+.4f} m, final gap p_f - p = {tr.final_gap:.4f} m "
+              f"(safe gap delta/xi = {cp.delta / cp.xi:g} m), "
+              f"RELAXED ticks = {int(np.count_nonzero(tr.status == RELAXED))}, J_act = {tr.J_act:.4f}")
+    print(f"  u_opt == u_mb on {100.0 * same:.1f}% of the ticks")
+    worst = max(opt.max_c, mb.max_c)
+    if worst > 0.0:
+        print(f"  the paper law violates its own constraint c <= 0: by up to {worst:.3f} m "
+              f"(k_hat*u_min = {PAPER.k_hat * cp.u_min:g} m/s > v_f = {PAPER.front.v0:g} m/s after the switch)")
+    verdict = "feasible" if star.feasible else "INFEASIBLE (least-violation optimum)"
+    print(f"  true optimum over the horizon (OSQP {star.status}): {verdict}, J* = {star.J:.4f}, "
+          f"largest c = {star.max_violation:+.2e} m")
+    print(f"wrote {os.path.join(args.out, 'paper.csv')}, control_inputs.png, positions.png")
+    return 0
+
+
+def compare_scenarios() -> list[tuple[str, Scenario]]:
+    """The ``compare`` scenarios: the paper's, then variants with ``u_min = 0`` (the filter can stop)."""
+    feas = PAPER.params.replace(u_min=0.0)
+    return [
+        ("paper", PAPER),
+        ("u_min=0", PAPER.replace(params=feas, name="u_min=0")),
+        ("braking", PAPER.replace(params=feas, front=FrontCar(profile="braking", t_brake=5.0, decel=0.1),
+                                  name="braking")),
+        ("stop_and_go", PAPER.replace(params=feas, front=FrontCar(profile="stop_and_go", t_brake=5.0, decel=0.1,
+                                                                   stop_duration=2.0), name="stop_and_go")),
+    ]
+
+
+def compare_rows(scenarios=None, backend: str = "numba") -> list[dict]:
+    """One row per (scenario, law): largest c, samples with c > 0, RELAXED ticks, J_act, J*, J_act/J*."""
+    from safefilter.core import RELAXED
+    from safefilter.optimum import true_optimum
+    from safefilter.simulate import simulate
+
+    rows = []
+    for name, sc in scenarios or compare_scenarios():
+        star = true_optimum(sc)
+        laws = [
+            ("paper-opt", dict(mode="paper", controller=CONTROLLER_OPT)),
+            ("paper-mb", dict(mode="paper", controller=CONTROLLER_MB)),
+            ("hocbf", dict(mode="hocbf", controller=CONTROLLER_MB, params=sc.params.replace(**COMPARE_PARAMS))),
+            ("robust", dict(mode="robust", controller=CONTROLLER_MB, params=sc.params.replace(**COMPARE_PARAMS))),
+        ]
+        for law, kw in laws:
+            tr = simulate(sc, backend=backend, **kw)
+            rows.append(dict(
+                scenario=name,
+                law=law,
+                max_c=tr.max_c,
+                n_c_pos=tr.n_violations,
+                n_relaxed=int(np.count_nonzero(tr.status == RELAXED)),
+                J_act=tr.J_act,
+                J_star=star.J,
+                J_ratio=tr.J_act / star.J if star.J > 0 else math.nan,
+                optimum_feasible=star.feasible,
+            ))
+    return rows
+
+
+def _fmt(row):
+    return [row["scenario"], row["law"], f"{row['max_c']:+.4f}", str(row["n_c_pos"]), str(row["n_relaxed"]),
+            f"{row['J_act']:.4f}", f"{row['J_star']:.4f}", f"{row['J_ratio']:.3f}",
+            "yes" if row["optimum_feasible"] else "no"]
+
+
+_HEADER = ["scenario", "law", "max c [m]", "samples c>0", "RELAXED ticks", "J_act", "J*", "J_act/J*",
+           "J* feasible"]
+
+
+def _cmd_compare(args) -> int:
+    os.makedirs(args.out, exist_ok=True)
+    rows = compare_rows(backend=args.backend)
+    with open(os.path.join(args.out, "compare.csv"), "w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=list(rows[0]))
+        w.writeheader()
+        w.writerows(rows)
+    lines = ["| " + " | ".join(_HEADER) + " |", "|" + "---|" * len(_HEADER)]
+    lines += ["| " + " | ".join(_fmt(r)) + " |" for r in rows]
+    md = "\n".join(lines) + "\n"
+    with open(os.path.join(args.out, "compare.md"), "w") as fh:
+        fh.write(md)
+    print(f"hocbf/robust: model (tau, k) = {CONTROLLER_MB}, alpha1 = alpha2 = {COMPARE_PARAMS['alpha1']}, "
+          f"robust box tau in [{COMPARE_PARAMS['tau_lo']}, {COMPARE_PARAMS['tau_hi']}], "
+          f"k in [{COMPARE_PARAMS['k_lo']}, {COMPARE_PARAMS['k_hi']}]; plant ({PAPER.tau_hat}, {PAPER.k_hat})")
+    print(md, end="")
+    print(f"wrote {os.path.join(args.out, 'compare.csv')}, compare.md")
+    return 0
+
+
+def _delegate(module: str, func: str):
+    def run(args) -> int:
+        from importlib import import_module
+
+        try:
+            target = getattr(import_module(module), func)
+        except ImportError as exc:
+            print(f"safefilter: {module} is not available ({exc}); install the 'ros' extra", file=sys.stderr)
+            return 2
+        rc = target(list(args.rest))
+        return 0 if rc is None else int(rc)
+
+    return run
+
+
+def _parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="safefilter", description=__doc__.split("\n\n")[0])
+    sub = ap.add_subparsers(dest="command", required=True)
+    p = sub.add_parser("paper", help="the paper's two runs: CSV and the two figures")
+    p.add_argument("--out", required=True, help="output directory (created)")
+    p.set_defaults(func=_cmd_paper)
+    p = sub.add_parser("compare", help="paper law vs hocbf vs robust vs the true optimum")
+    p.add_argument("--out", required=True, help="output directory (created)")
+    p.add_argument("--backend", choices=("numba", "osqp"), default="numba")
+    p.set_defaults(func=_cmd_compare)
+    for name, module, func, help_ in (
+        ("node", "safefilter.ros_node", "main", "the ROS 2 safety_filter node"),
+        ("limo-sim", "safefilter.limo_sim", "main", "the ROS 2 LIMO plant and front-car emulator"),
+        ("plot", "safefilter.bag", "plot_main", "the paper's figures from a rosbag"),
+    ):
+        p = sub.add_parser(name, help=help_, add_help=False)
+        p.add_argument("rest", nargs=argparse.REMAINDER)
+        p.set_defaults(func=_delegate(module, func))
+    return ap
+
+
+def main(argv=None) -> int:
+    """Entry point of the ``safefilter`` console script; returns the exit status."""
+    args = _parser().parse_args(sys.argv[1:] if argv is None else list(argv))
+    return args.func(args)
