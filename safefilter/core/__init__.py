@@ -1,0 +1,160 @@
+"""The projection core: an exact, allocation-free QP projection, numba-compiled.
+
+Solves, for ``n <= 16`` inputs and ``m <= 64`` rows (SPEC section 4)::
+
+    u = argmin_u 1/2 * ||u - u_nom||^2   s.t.   lb <= u <= ub,   G @ u <= h
+
+``project(u_nom, lb, ub, G, h) -> (u, status, slack)``:
+
+- ``OPTIMAL`` (0): the exact projection. Active rows hold to rounding, no row
+  or bound is violated by more than a few ulps of its own terms (well inside
+  the contract of 1e-12 relative to ``max(1, |h_i|, ||G_i|| ||u||)``).
+- ``RELAXED`` (1): rows and box have no common point. ``u`` is the
+  least-violating admissible point: it minimises ``||(G u - h)_+||^2`` over
+  the box, then the distance to ``u_nom``; ``slack = (G u - h)_+``.
+- ``INVALID_INPUT`` (2): NaN or infinity in ``u_nom``, ``G`` or ``h``
+  (``h_i = +inf`` is allowed: row i is off), NaN bounds, ``lb = +inf``,
+  ``ub = -inf`` or ``lb > ub``. ``u`` is finite: per component the point of
+  ``[lb_i, ub_i]`` nearest zero (non-finite bounds ignored; where
+  ``lb_i > ub_i``, the bound nearest zero) -- zero being "stop" for a
+  velocity command. ``slack`` is zero.
+
+Wrong shapes or sizes are programming errors and raise ``ValueError`` naming
+the argument; values never raise.
+
+:class:`Projector` is the same with preallocated outputs and work arrays, for
+a loop (no allocation per call); the kernels themselves are in
+:mod:`safefilter.core.kernels` and can be called from other compiled code.
+"""
+
+from __future__ import annotations
+
+import threading
+from pathlib import Path
+
+import numpy as np
+
+from safefilter.core import _numba_cache
+
+_numba_cache.ensure_writable_cache(Path(__file__).parent)
+
+from safefilter.core.kernels import (  # noqa: E402 (after the cache set-up)
+    INVALID_INPUT,
+    M_MAX,
+    N_MAX,
+    OPTIMAL,
+    RELAXED,
+    project_interval,
+    project_into,
+    workspace,
+)
+
+STATUS_NAMES = {OPTIMAL: "OPTIMAL", RELAXED: "RELAXED", INVALID_INPUT: "INVALID_INPUT"}
+
+__all__ = [
+    "OPTIMAL",
+    "RELAXED",
+    "INVALID_INPUT",
+    "STATUS_NAMES",
+    "N_MAX",
+    "M_MAX",
+    "project",
+    "project_interval",
+    "Projector",
+]
+
+
+def _as_vector(name: str, value, n: int | None = None) -> np.ndarray:
+    array = np.ascontiguousarray(value, dtype=np.float64)
+    if array.ndim == 0 and n is not None:
+        array = np.full(n, float(array))
+    if array.ndim != 1:
+        raise ValueError(f"{name} must be 1-D, got shape {array.shape}")
+    if n is not None and array.shape[0] != n:
+        raise ValueError(f"{name} must have length {n}, got {array.shape[0]}")
+    return array
+
+
+def _check_problem(u_nom, lb, ub, G, h):
+    """Shapes and dtypes at the boundary; values are the kernel's business."""
+    u_nom = _as_vector("u_nom", u_nom)
+    n = u_nom.shape[0]
+    if not 1 <= n <= N_MAX:
+        raise ValueError(f"u_nom must have 1 to {N_MAX} entries, got {n}")
+    lb = _as_vector("lb", lb, n)
+    ub = _as_vector("ub", ub, n)
+    G = np.ascontiguousarray(G, dtype=np.float64)
+    if G.size == 0:
+        G = G.reshape(0, n) if G.ndim != 2 or G.shape[1] != n else G
+    if G.ndim != 2 or G.shape[1] != n:
+        raise ValueError(f"G must have shape (m, {n}), got {G.shape}")
+    m = G.shape[0]
+    if m > M_MAX:
+        raise ValueError(f"G must have at most {M_MAX} rows, got {m}")
+    h = _as_vector("h", h)
+    if h.shape[0] != m:
+        raise ValueError(f"h must have length {m} (the rows of G), got {h.shape[0]}")
+    return u_nom, lb, ub, G, h
+
+
+_thread_work = threading.local()
+
+
+def _work():
+    work = getattr(_thread_work, "arrays", None)
+    if work is None:
+        work = _thread_work.arrays = workspace()
+    return work
+
+
+def project(u_nom, lb, ub, G, h):
+    """Project ``u_nom`` onto ``{lb <= u <= ub, G u <= h}``.
+
+    Returns ``(u, status, slack)``: new arrays ``u`` (n,) and ``slack`` (m,),
+    and the status code (see the module docstring).
+    """
+    u_nom, lb, ub, G, h = _check_problem(u_nom, lb, ub, G, h)
+    n, m = u_nom.shape[0], G.shape[0]
+    u = np.empty(n)
+    slack = np.empty(m)
+    dual = np.empty(m + n)
+    fwork, iwork = _work()
+    status = project_into(u_nom, lb, ub, G, h, u, slack, dual, fwork, iwork)
+    return u, int(status), slack
+
+
+class Projector:
+    """A projection of fixed size ``(n, m)`` with its own preallocated arrays.
+
+    ``solve(u_nom, lb, ub, G, h)`` returns ``(u, status, slack)`` where ``u``
+    and ``slack`` are views of arrays owned by the projector, overwritten by
+    the next call (copy them to keep them); ``dual`` holds the multipliers
+    of the last ``OPTIMAL`` solve: ``u - u_nom + G.T @ dual[:m] + dual[m:] = 0``
+    with ``dual[:m] >= 0`` and ``dual[m + j]`` positive at an active upper
+    bound, negative at an active lower bound.
+
+    Inputs must already be C-contiguous float64 arrays of the right shapes
+    (this is the hot path: it checks them once, with ``check=True``).
+    """
+
+    def __init__(self, n: int, m: int):
+        n, m = int(n), int(m)
+        if not 1 <= n <= N_MAX:
+            raise ValueError(f"n must be in 1..{N_MAX}, got {n}")
+        if not 0 <= m <= M_MAX:
+            raise ValueError(f"m must be in 0..{M_MAX}, got {m}")
+        self.n, self.m = n, m
+        self.u = np.zeros(n)
+        self.slack = np.zeros(m)
+        self.dual = np.zeros(m + n)
+        self._fwork, self._iwork = workspace()
+
+    def solve(self, u_nom, lb, ub, G, h, check: bool = False):
+        if check:
+            u_nom, lb, ub, G, h = _check_problem(u_nom, lb, ub, G, h)
+            if u_nom.shape[0] != self.n or G.shape[0] != self.m:
+                raise ValueError(
+                    f"problem has n={u_nom.shape[0]}, m={G.shape[0]}; this Projector is n={self.n}, m={self.m}"
+                )
+        status = project_into(u_nom, lb, ub, G, h, self.u, self.slack, self.dual, self._fwork, self._iwork)
+        return self.u, status, self.slack

@@ -1,0 +1,654 @@
+"""Compiled kernels of the projection core.
+
+The problem (SPEC section 4), for ``n <= N_MAX`` inputs and ``m <= M_MAX`` rows::
+
+    minimize    1/2 * ||u - u_nom||^2
+    subject to  lb <= u <= ub,   G @ u <= h
+
+It is the Euclidean projection of ``u_nom`` onto a polytope, solved exactly
+(to rounding) by a dual active-set method (Goldfarb & Idnani, 1983) with the
+identity Hessian: start at the unconstrained minimiser ``u_nom``, add the most
+violated row, move along the projection of its normal onto the complement of
+the active normals while keeping the active rows tight and the multipliers
+nonnegative, drop a row whose multiplier reaches zero. The active normals are
+kept as ``N = J[:, :q] @ R`` with ``J`` orthogonal and ``R`` upper triangular,
+updated by Givens rotations. Each row added strictly increases the dual
+objective, so the method ends in finitely many steps; at the end the point is
+recomputed from the active set (``u = u_nom - N @ lambda`` with
+``N.T @ u = b_active``), so active rows hold to rounding and no row is left
+violated beyond a few ulps of its own terms.
+
+Infeasible problems (the rows and the box have no common point) are answered
+with the least-violating admissible point, lexicographically:
+
+1. ``s* = argmin_{u in box} ||(G u - h)_+||^2`` (the violation vector is unique),
+   solved as the strictly convex lifted projection over ``(sqrt(eps)*u, s)``
+   of ``1/2 ||s||^2 + eps/2 ||u - u_nom||^2`` s.t. ``G u - s <= h``, box;
+2. the projection of ``u_nom`` onto ``{u in box : G u <= h + s*}``.
+
+One input (``n == 1``) takes a fast path: interval intersection, and for the
+infeasible case the exact minimiser of the convex piecewise quadratic
+``sum_i (g_i u - h_i)_+^2`` on ``[lb, ub]``.
+
+Nothing here allocates per call: the callers pass preallocated work arrays
+(:func:`workspace` makes them). Nothing raises: bad input returns
+``INVALID_INPUT`` with the documented fallback (:func:`fallback_point`).
+"""
+
+import numpy as np
+from numba import njit
+
+OPTIMAL = 0
+RELAXED = 1
+INVALID_INPUT = 2
+
+N_MAX = 16
+M_MAX = 64
+
+# The relaxed (lifted) problem has n + m variables and m + 2n rows.
+_DIM_MAX = N_MAX + M_MAX
+_ROWS_MAX = M_MAX + 2 * N_MAX
+
+# Weight of the distance to u_nom in stage 1 of the relaxed problem: small
+# enough not to trade violation for distance beyond ~1e-10, large enough to
+# keep the lifted Hessian well conditioned (its condition number is 1/eps).
+_RELAX_EPS = 1e-10
+
+_EPS = 2.220446049250313e-16
+# A row counts as violated when it exceeds this many ulps of its own terms
+# (|b_i| + sum_j |A_ij y_j|): below that the sign of the residual is noise.
+_VIOLATION_ULPS = 8.0
+# A new normal whose component orthogonal to the active normals is below this
+# fraction of its norm is treated as linearly dependent on them.
+_DEPENDENCE_TOL = 1e-12
+# A multiplier direction r_j counts as positive only above this (relative) size.
+_RATIO_TOL = 1e-13
+
+_GI_OK = 0
+_GI_INFEASIBLE = 1
+_GI_ITERATION_LIMIT = 2
+
+# Work array layout (float64): A, J, R are row-major blocks of a flat array.
+_OFF_A = 0
+_OFF_J = _OFF_A + _ROWS_MAX * _DIM_MAX
+_OFF_R = _OFF_J + _DIM_MAX * _DIM_MAX
+_OFF_B = _OFF_R + _DIM_MAX * _DIM_MAX
+_OFF_NORM = _OFF_B + _ROWS_MAX
+_OFF_LAM = _OFF_NORM + _ROWS_MAX
+_OFF_Y0 = _OFF_LAM + _ROWS_MAX
+_OFF_Y = _OFF_Y0 + _DIM_MAX
+_OFF_D = _OFF_Y + _DIM_MAX
+_OFF_Z = _OFF_D + _DIM_MAX
+_OFF_RV = _OFF_Z + _DIM_MAX
+_OFF_H2 = _OFF_RV + _DIM_MAX
+_OFF_U1 = _OFF_H2 + M_MAX
+FWORK_SIZE = _OFF_U1 + N_MAX
+
+# Integer work: active set (indices into the rows), row -> is active flag,
+# row -> index of the G row it came from (or -1 for bounds).
+_IOFF_ACT = 0
+_IOFF_FLAG = _IOFF_ACT + _DIM_MAX
+_IOFF_ROWMAP = _IOFF_FLAG + _ROWS_MAX
+IWORK_SIZE = _IOFF_ROWMAP + _ROWS_MAX
+
+
+def workspace():
+    """Fresh work arrays ``(fwork, iwork)`` for :func:`project_into`.
+
+    One pair per thread: the kernels release the GIL and write into them.
+    """
+    return np.zeros(FWORK_SIZE), np.zeros(IWORK_SIZE, dtype=np.int64)
+
+
+@njit(cache=True, nogil=True)
+def _nearest_to_zero(lo, hi):
+    """The point of ``[lo, hi]`` nearest zero, ignoring non-finite ends;
+    when ``lo > hi`` (no point inside) the end nearest zero."""
+    lo_ok = np.isfinite(lo)
+    hi_ok = np.isfinite(hi)
+    if lo_ok and hi_ok and lo > hi:
+        return lo if abs(lo) <= abs(hi) else hi
+    x = 0.0
+    if lo_ok and x < lo:
+        x = lo
+    if hi_ok and x > hi:
+        x = hi
+    return x
+
+
+@njit(cache=True, nogil=True)
+def fallback_point(lb, ub, u):
+    """The ``INVALID_INPUT`` answer: componentwise, the point of ``[lb_i, ub_i]``
+    nearest zero (non-finite or NaN bounds ignored; where ``lb_i > ub_i``, the
+    bound nearest zero). Zero is the neutral command of a velocity interface
+    (stop), and it is finite and admissible wherever the bounds allow it."""
+    for i in range(u.shape[0]):
+        u[i] = _nearest_to_zero(lb[i], ub[i])
+
+
+@njit(cache=True, nogil=True)
+def _bounds_invalid(lb, ub):
+    for i in range(lb.shape[0]):
+        lo = lb[i]
+        hi = ub[i]
+        if np.isnan(lo) or np.isnan(hi) or lo == np.inf or hi == -np.inf or lo > hi:
+            return True
+    return False
+
+
+# ---------------------------------------------------------------- 1-D path
+
+
+@njit(cache=True, nogil=True)
+def _violation_slope(u, g, h, m):
+    """Half the derivative of ``sum_i (g_i u - h_i)_+^2``."""
+    total = 0.0
+    for i in range(m):
+        excess = g[i] * u - h[i]
+        if excess > 0.0 and g[i] != 0.0 and h[i] != np.inf:
+            total += g[i] * excess
+    return total
+
+
+@njit(cache=True, nogil=True)
+def project_interval(u_nom, lb, ub, g, h, slack):
+    """Projection for one input: ``argmin (u - u_nom)^2`` s.t. ``lb <= u <= ub``,
+    ``g[i] * u <= h[i]`` for all rows.
+
+    Rows with ``g_i > 0`` are upper bounds ``h_i/g_i``, rows with ``g_i < 0``
+    lower bounds; the feasible set is an interval and the answer is ``u_nom``
+    clamped to it. A row with ``g_i == 0`` and ``h_i < 0`` can never hold: it
+    is reported in ``slack`` (status ``RELAXED``) and the rest is solved as usual.
+    An empty interval: the unique minimiser on ``[lb, ub]`` of the convex
+    piecewise quadratic ``f(u) = sum_i (g_i u - h_i)_+^2`` (found where its
+    piecewise linear, nondecreasing slope changes sign), status ``RELAXED``.
+    ``h_i = +inf`` disables a row. Returns ``(u, status)``; writes
+    ``slack[i] = max(0, g_i u - h_i)``.
+    """
+    m = g.shape[0]
+    for i in range(m):
+        slack[i] = 0.0
+    if not (np.isfinite(u_nom) and not np.isnan(lb) and not np.isnan(ub)) or lb == np.inf or ub == -np.inf or lb > ub:
+        return _nearest_to_zero(lb, ub), INVALID_INPUT
+    for i in range(m):
+        if not np.isfinite(g[i]) or np.isnan(h[i]) or h[i] == -np.inf:
+            return _nearest_to_zero(lb, ub), INVALID_INPUT
+
+    lo = lb
+    hi = ub
+    status = OPTIMAL
+    for i in range(m):
+        gi = g[i]
+        hi_row = h[i]
+        if hi_row == np.inf:
+            continue
+        if gi > 0.0:
+            bound = hi_row / gi
+            if bound < hi:
+                hi = bound
+        elif gi < 0.0:
+            bound = hi_row / gi
+            if bound > lo:
+                lo = bound
+        elif hi_row < 0.0:
+            status = RELAXED
+
+    if lo <= hi:
+        u = u_nom
+        if u < lo:
+            u = lo
+        if u > hi:
+            u = hi
+    else:
+        status = RELAXED
+        # f is strictly convex where any row is violated, so its minimiser on
+        # [lb, ub] is unique: bracket the sign change of the slope between the
+        # candidate points {lb, ub, breakpoints h_i/g_i inside}, then solve the
+        # linear slope on that piece.
+        if _violation_slope(lb, g, h, m) >= 0.0:
+            u = lb
+        elif _violation_slope(ub, g, h, m) <= 0.0:
+            u = ub
+        else:
+            left = lb
+            right = ub
+            for i in range(m):
+                if g[i] == 0.0 or h[i] == np.inf:
+                    continue
+                point = h[i] / g[i]
+                if point > left and point < right:
+                    if _violation_slope(point, g, h, m) <= 0.0:
+                        left = point
+                    else:
+                        right = point
+            middle = 0.5 * (left + right)
+            if not np.isfinite(middle):
+                middle = left if np.isfinite(left) else right
+            numerator = 0.0
+            denominator = 0.0
+            for i in range(m):
+                if g[i] == 0.0 or h[i] == np.inf:
+                    continue
+                if g[i] * middle - h[i] > 0.0:
+                    numerator += g[i] * h[i]
+                    denominator += g[i] * g[i]
+            u = numerator / denominator if denominator > 0.0 else middle
+            if u < left:
+                u = left
+            if u > right:
+                u = right
+
+    for i in range(m):
+        if h[i] != np.inf:
+            excess = g[i] * u - h[i]
+            slack[i] = excess if excess > 0.0 else 0.0
+    return u, status
+
+
+# ---------------------------------------------------------------- n-D path
+
+
+@njit(cache=True, nogil=True)
+def _givens(a, b):
+    """``(c, s)`` with ``[c s; -s c] @ [a; b] = [r; 0]``."""
+    if b == 0.0:
+        return 1.0, 0.0
+    r = np.hypot(a, b)
+    return a / r, b / r
+
+
+@njit(cache=True, nogil=True)
+def _row_violation(A, b, i, y, dim):
+    """``(residual, noise)``: ``A_i y - b_i`` and the rounding size of its terms."""
+    s = -b[i]
+    noise = abs(b[i])
+    for j in range(dim):
+        t = A[i, j] * y[j]
+        s += t
+        noise += abs(t)
+    return s, noise
+
+
+@njit(cache=True, nogil=True)
+def _refine(A, b, dim, y0, y, J, R, q, act, lam, d):
+    """Recompute ``y`` and the multipliers from the active set alone:
+    ``y = y0 - N lam`` with ``N.T y = b_A``; with ``N = J1 R``:
+    ``w = R^-T (N.T y0 - b_A)``, ``y = y0 - J1 w``, ``lam = R^-1 w``."""
+    for k in range(q):
+        i = act[k]
+        s = -b[i]
+        for j in range(dim):
+            s += A[i, j] * y0[j]
+        d[k] = s
+    # forward substitution with R^T (lower triangular)
+    for k in range(q):
+        s = d[k]
+        for l in range(k):
+            s -= R[l, k] * d[l]
+        d[k] = s / R[k, k]
+    for j in range(dim):
+        s = y0[j]
+        for k in range(q):
+            s -= J[j, k] * d[k]
+        y[j] = s
+    # back substitution R lam = w
+    for k in range(q - 1, -1, -1):
+        s = d[k]
+        for l in range(k + 1, q):
+            s -= R[k, l] * lam[l]
+        lam[k] = s / R[k, k]
+
+
+@njit(cache=True, nogil=True)
+def _gi_solve(A, b, norm, nrows, dim, y0, y, J, R, lam, d, z, rv, act, flag, max_iter):
+    """Dual active-set projection: ``argmin 1/2||y - y0||^2`` s.t. ``A[:nrows] y <= b``.
+
+    Returns ``(code, q)``: ``_GI_OK`` with the active rows ``act[:q]`` and their
+    multipliers ``lam[:q]``, ``_GI_INFEASIBLE`` when a violated row cannot be
+    made to hold (its normal lies in the cone of the active normals), or
+    ``_GI_ITERATION_LIMIT`` (only reachable through rounding; never seen).
+    """
+    for j in range(dim):
+        y[j] = y0[j]
+        for l in range(dim):
+            J[j, l] = 0.0
+        J[j, j] = 1.0
+    for i in range(nrows):
+        flag[i] = 0
+    q = 0
+    refined = False
+    for _ in range(max_iter):
+        # most violated row, by distance (residual / norm)
+        p = -1
+        worst = 0.0
+        for i in range(nrows):
+            if flag[i] != 0:
+                continue
+            s, noise = _row_violation(A, b, i, y, dim)
+            if s > _VIOLATION_ULPS * _EPS * noise:
+                distance = s / norm[i]
+                if distance > worst:
+                    worst = distance
+                    p = i
+        if p < 0:
+            if refined or q == 0:
+                return _GI_OK, q
+            # polish once: recompute from the active set, then check again
+            _refine(A, b, dim, y0, y, J, R, q, act, lam, d)
+            for k in range(q):
+                if lam[k] < 0.0:
+                    lam[k] = 0.0
+            refined = True
+            continue
+        refined = False
+        lam_p = 0.0
+        # steps for row p: partial (dual) steps drop rows until p can be added
+        for _inner in range(max_iter):
+            # d = J^T a_p
+            for l in range(dim):
+                s = 0.0
+                for j in range(dim):
+                    s += J[j, l] * A[p, j]
+                d[l] = s
+            # z = J2 d2 (primal direction), rv = R^-1 d1 (dual direction)
+            z_norm_sq = 0.0
+            for l in range(q, dim):
+                z_norm_sq += d[l] * d[l]
+            for j in range(dim):
+                s = 0.0
+                for l in range(q, dim):
+                    s += J[j, l] * d[l]
+                z[j] = s
+            for k in range(q - 1, -1, -1):
+                s = d[k]
+                for l in range(k + 1, q):
+                    s -= R[k, l] * rv[l]
+                rv[k] = s / R[k, k]
+            dependent = np.sqrt(z_norm_sq) <= _DEPENDENCE_TOL * norm[p]
+            t_dual = np.inf
+            k_drop = -1
+            for k in range(q):
+                if rv[k] * norm[act[k]] > _RATIO_TOL * norm[p]:
+                    ratio = lam[k] / rv[k]
+                    if ratio < t_dual:
+                        t_dual = ratio
+                        k_drop = k
+            if dependent:
+                t_primal = np.inf
+            else:
+                s, _noise = _row_violation(A, b, p, y, dim)
+                t_primal = s / z_norm_sq
+                if t_primal < 0.0:
+                    t_primal = 0.0
+            if k_drop < 0 and dependent:
+                return _GI_INFEASIBLE, q
+            step = t_primal if t_primal <= t_dual else t_dual
+            if not dependent:
+                for j in range(dim):
+                    y[j] -= step * z[j]
+            for k in range(q):
+                lam[k] -= step * rv[k]
+            lam_p += step
+            if not dependent and t_primal <= t_dual:
+                # add p: rotate d[q:] into d[q], carrying J's columns along
+                for l in range(dim - 1, q, -1):
+                    c, sn = _givens(d[l - 1], d[l])
+                    if sn == 0.0:
+                        continue
+                    d[l - 1] = c * d[l - 1] + sn * d[l]
+                    d[l] = 0.0
+                    for j in range(dim):
+                        a1 = J[j, l - 1]
+                        a2 = J[j, l]
+                        J[j, l - 1] = c * a1 + sn * a2
+                        J[j, l] = -sn * a1 + c * a2
+                for k in range(q + 1):
+                    R[k, q] = d[k]
+                act[q] = p
+                lam[q] = lam_p
+                flag[p] = 1
+                q += 1
+                break
+            # drop k_drop: delete its column of R, re-triangularise
+            lam[k_drop] = 0.0
+            flag[act[k_drop]] = 0
+            for k in range(k_drop, q - 1):
+                act[k] = act[k + 1]
+                lam[k] = lam[k + 1]
+                for l in range(q):
+                    R[l, k] = R[l, k + 1]
+            q -= 1
+            for k in range(k_drop, q):
+                c, sn = _givens(R[k, k], R[k + 1, k])
+                if sn == 0.0:
+                    continue
+                for l in range(k, q):
+                    a1 = R[k, l]
+                    a2 = R[k + 1, l]
+                    R[k, l] = c * a1 + sn * a2
+                    R[k + 1, l] = -sn * a1 + c * a2
+                R[k + 1, k] = 0.0
+                for j in range(dim):
+                    a1 = J[j, k]
+                    a2 = J[j, k + 1]
+                    J[j, k] = c * a1 + sn * a2
+                    J[j, k + 1] = -sn * a1 + c * a2
+    return _GI_ITERATION_LIMIT, q
+
+
+@njit(cache=True, nogil=True)
+def _views(fwork, iwork):
+    A = fwork[_OFF_A:_OFF_J].reshape((_ROWS_MAX, _DIM_MAX))
+    J = fwork[_OFF_J:_OFF_R].reshape((_DIM_MAX, _DIM_MAX))
+    R = fwork[_OFF_R:_OFF_B].reshape((_DIM_MAX, _DIM_MAX))
+    return (
+        A,
+        J,
+        R,
+        fwork[_OFF_B:_OFF_NORM],
+        fwork[_OFF_NORM:_OFF_LAM],
+        fwork[_OFF_LAM:_OFF_Y0],
+        fwork[_OFF_Y0:_OFF_Y],
+        fwork[_OFF_Y:_OFF_D],
+        fwork[_OFF_D:_OFF_Z],
+        fwork[_OFF_Z:_OFF_RV],
+        fwork[_OFF_RV:_OFF_H2],
+        fwork[_OFF_H2:_OFF_U1],
+        fwork[_OFF_U1:FWORK_SIZE],
+        iwork[_IOFF_ACT:_IOFF_FLAG],
+        iwork[_IOFF_FLAG:_IOFF_ROWMAP],
+        iwork[_IOFF_ROWMAP:IWORK_SIZE],
+    )
+
+
+@njit(cache=True, nogil=True)
+def _build_rows(G, h, h_shift, lb, ub, n, A, b, norm, rowmap, lift):
+    """Stack the live rows (``G`` rows with finite ``h`` and a nonzero normal,
+    then finite upper and lower bounds) into ``A y <= b``. With ``lift`` the
+    variables are ``y = (sqrt(eps) u, s)`` and each ``G`` row gets its own
+    slack column. Returns ``(nrows, dim)``."""
+    m = G.shape[0]
+    scale = np.sqrt(_RELAX_EPS) if lift else 1.0
+    # columns: u first, then one slack per live G row when lifted
+    live = 0
+    for i in range(m):
+        if h[i] == np.inf:
+            continue
+        nonzero = False
+        for j in range(n):
+            if G[i, j] != 0.0:
+                nonzero = True
+        if nonzero:
+            live += 1
+    dim = n + live if lift else n
+    nrows = 0
+    slack_col = n
+    for i in range(m):
+        if h[i] == np.inf:
+            continue
+        row_norm_sq = 0.0
+        for j in range(n):
+            row_norm_sq += G[i, j] * G[i, j]
+        if row_norm_sq == 0.0:
+            continue
+        for j in range(dim):
+            A[nrows, j] = 0.0
+        for j in range(n):
+            A[nrows, j] = G[i, j] / scale
+        total_sq = row_norm_sq / (scale * scale)
+        if lift:
+            A[nrows, slack_col] = -1.0
+            total_sq += 1.0
+            slack_col += 1
+        b[nrows] = h[i] + h_shift[i]
+        norm[nrows] = np.sqrt(total_sq)
+        rowmap[nrows] = i
+        nrows += 1
+    for sign in (1.0, -1.0):
+        for j in range(n):
+            bound = ub[j] if sign > 0.0 else lb[j]
+            if not np.isfinite(bound):
+                continue
+            for l in range(dim):
+                A[nrows, l] = 0.0
+            A[nrows, j] = sign
+            b[nrows] = sign * bound * scale
+            norm[nrows] = 1.0
+            rowmap[nrows] = -1 - j if sign > 0.0 else -1 - n - j
+            nrows += 1
+    return nrows, dim
+
+
+@njit(cache=True, nogil=True)
+def _write_slack(G, h, u, slack):
+    m = G.shape[0]
+    for i in range(m):
+        if h[i] == np.inf:
+            slack[i] = 0.0
+            continue
+        s = -h[i]
+        for j in range(G.shape[1]):
+            s += G[i, j] * u[j]
+        slack[i] = s if s > 0.0 else 0.0
+
+
+@njit(cache=True, nogil=True)
+def _write_duals(nrows_g, q, act, lam, rowmap, n, m, dual, scale):
+    """Multipliers by row of the user's problem: ``dual[:m]`` for ``G``,
+    ``dual[m:]`` the bound multipliers signed (upper minus lower), so that
+    ``u - u_nom + G.T @ dual[:m] + dual[m:] = 0``."""
+    for i in range(m + n):
+        dual[i] = 0.0
+    for k in range(q):
+        r = rowmap[act[k]]
+        if r >= 0:
+            dual[r] = lam[k] / scale
+        elif r >= -n:
+            dual[m + (-1 - r)] += lam[k]
+        else:
+            dual[m + (-1 - n - r)] -= lam[k]
+
+
+@njit(cache=True, nogil=True)
+def project_into(u_nom, lb, ub, G, h, u, slack, dual, fwork, iwork):
+    """Solve the projection; write ``u`` (n,), ``slack`` (m,), ``dual`` (m + n,).
+
+    Returns the status: ``OPTIMAL``, ``RELAXED`` (infeasible: least-violation
+    answer, see the module docstring) or ``INVALID_INPUT`` (NaN/inf in
+    ``u_nom``, ``G``, ``h`` (``h_i = +inf`` is allowed and disables row i),
+    NaN bounds, ``lb = +inf``, ``ub = -inf`` or ``lb > ub``: ``u`` is
+    :func:`fallback_point`). ``dual`` holds the multipliers at ``OPTIMAL``
+    (zero otherwise). Requires ``n <= N_MAX``, ``m <= M_MAX`` (checked by the
+    Python wrappers).
+    """
+    n = u_nom.shape[0]
+    m = G.shape[0]
+    for i in range(m):
+        slack[i] = 0.0
+    for i in range(m + n):
+        dual[i] = 0.0
+    invalid = _bounds_invalid(lb, ub)
+    for j in range(n):
+        if not np.isfinite(u_nom[j]):
+            invalid = True
+    for i in range(m):
+        if np.isnan(h[i]) or h[i] == -np.inf:
+            invalid = True
+        for j in range(n):
+            if not np.isfinite(G[i, j]):
+                invalid = True
+    if invalid:
+        fallback_point(lb, ub, u)
+        return INVALID_INPUT
+
+    A, J, R, b, norm, lam, y0, y, d, z, rv, h2, u1, act, flag, rowmap = _views(fwork, iwork)
+    u1 = u1[:n]
+
+    # rows that no input can satisfy (zero normal, h < 0) stay violated whatever
+    # we do; the rest of the problem is solved as if they were not there.
+    status = OPTIMAL
+    for i in range(m):
+        zero = True
+        for j in range(n):
+            if G[i, j] != 0.0:
+                zero = False
+        if zero and h[i] < 0.0:
+            status = RELAXED
+        h2[i] = 0.0
+
+    if n == 1:
+        # interval fast path on column 0 of G
+        # contiguous copies of the column (the D and Z blocks are free here)
+        g = fwork[_OFF_D:_OFF_D + m]
+        hh = fwork[_OFF_Z:_OFF_Z + m]
+        for i in range(m):
+            g[i] = G[i, 0]
+            hh[i] = h[i]
+        u0, status1 = project_interval(u_nom[0], lb[0], ub[0], g, hh, slack)
+        u[0] = u0
+        return status1 if status1 != OPTIMAL else status
+
+    max_iter = 8 * (n + m) + 32
+    nrows, dim = _build_rows(G, h, h2, lb, ub, n, A, b, norm, rowmap, False)
+    for j in range(n):
+        y0[j] = u_nom[j]
+    code, q = _gi_solve(A, b, norm, nrows, dim, y0, y, J, R, lam, d, z, rv, act, flag, max_iter)
+    if code == _GI_OK:
+        for j in range(n):
+            u[j] = y[j]
+        _write_slack(G, h, u, slack)
+        if status == OPTIMAL:
+            _write_duals(nrows, q, act, lam, rowmap, n, m, dual, 1.0)
+        return status
+
+    # Infeasible: stage 1, the lifted least-violation problem.
+    status = RELAXED
+    nrows, dim = _build_rows(G, h, h2, lb, ub, n, A, b, norm, rowmap, True)
+    scale = np.sqrt(_RELAX_EPS)
+    for j in range(dim):
+        y0[j] = scale * u_nom[j] if j < n else 0.0
+    max_iter_lift = 8 * (dim + nrows) + 32
+    code, q = _gi_solve(A, b, norm, nrows, dim, y0, y, J, R, lam, d, z, rv, act, flag, max_iter_lift)
+    for j in range(n):
+        u1[j] = y[j] / scale
+        # the lifted solve holds the box to rounding; make it exact
+        if u1[j] < lb[j]:
+            u1[j] = lb[j]
+        if u1[j] > ub[j]:
+            u1[j] = ub[j]
+    # Stage 2: closest point to u_nom among those with no more violation.
+    _write_slack(G, h, u1, slack)
+    for i in range(m):
+        h2[i] = slack[i]
+    nrows, dim = _build_rows(G, h, h2, lb, ub, n, A, b, norm, rowmap, False)
+    for j in range(n):
+        y0[j] = u_nom[j]
+    code, q = _gi_solve(A, b, norm, nrows, dim, y0, y, J, R, lam, d, z, rv, act, flag, max_iter)
+    if code == _GI_OK:
+        for j in range(n):
+            u[j] = y[j]
+    else:
+        for j in range(n):
+            u[j] = u1[j]
+    _write_slack(G, h, u, slack)
+    return status
