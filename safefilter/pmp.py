@@ -62,33 +62,50 @@ def omega_of(q, r):
 
 
 @njit(cache=True, nogil=True)
+def pmp_plan(T, omega, r, h):
+    """The constants of the open-loop law that depend on neither ``w0`` nor ``s``.
+
+    Returns ``(1 + rho, 1 - rho, E, coef)`` with ``E = exp(-omega*T)`` and
+    ``coef = 1/(1 + rho*E^2)`` (so ``A = coef*w0``); for ``omega = 0``
+    ``(0, 0, 0, -h/(r + h*T))`` (so ``b = coef*w0``).
+    """
+    if omega < _OMEGA_LINEAR:
+        return 0.0, 0.0, 0.0, -h / (r + h * T)
+    ro = r * omega
+    one_p = 2.0 * ro / (ro + h)  # 1 + rho
+    one_m = 2.0 * h / (ro + h)  # 1 - rho
+    E = math.exp(-omega * T)
+    e2 = -math.expm1(-2.0 * omega * T)  # 1 - E^2
+    return one_p, one_m, E, 1.0 / (e2 + one_p * E * E)
+
+
+@njit(cache=True, nogil=True)
+def pmp_wa_planned(w0, s, T, omega, one_p, one_m, E, coef):
+    """:func:`pmp_wa` with the constants of :func:`pmp_plan` (two transcendental calls)."""
+    if s > T:
+        s = T
+    if s < 0.0:
+        s = 0.0
+    if omega < _OMEGA_LINEAR:
+        b = coef * w0
+        return w0 + b * s, b
+    e_s = math.exp(-omega * s)
+    em = math.expm1(-omega * (T - s))  # exp(-omega*(T-s)) - 1, in (-1, 0]
+    far = E * (1.0 + em)  # exp(-omega*(2T - s)) <= 1
+    gap = -em * (2.0 + em)  # 1 - exp(-2*omega*(T - s)) >= 0, no cancellation
+    A = w0 * coef
+    return A * (e_s * gap + one_p * far), -omega * A * (e_s * gap + one_m * far)
+
+
+@njit(cache=True, nogil=True)
 def pmp_wa(w0, s, T, omega, r, h):
     """Open-loop arc at time ``s`` from arming: ``(w*(s), a*(s))``.
 
     ``w* = v* - v_ref`` [m/s], ``a* = dv*/ds`` [m/s^2]; ``w0 = v(0) - v_ref``.
     ``s`` is clipped to ``[0, T]`` (the law holds its value at ``T``).
     """
-    if s > T:
-        s = T
-    if s < 0.0:
-        s = 0.0
-    if omega < _OMEGA_LINEAR:
-        b = -h * w0 / (r + h * T)
-        return w0 + b * s, b
-    ro = r * omega
-    one_p = 2.0 * ro / (ro + h)  # 1 + rho
-    one_m = 2.0 * h / (ro + h)  # 1 - rho
-    e_s = math.exp(-omega * s)
-    em = math.expm1(-omega * (T - s))  # exp(-omega*(T-s)) - 1, in (-1, 0]
-    x = 1.0 + em  # exp(-omega*(T - s))
-    E = math.exp(-omega * T)
-    far = E * x  # exp(-omega*(2T - s)) <= 1
-    gap = -em * (2.0 + em)  # 1 - exp(-2*omega*(T - s)) >= 0
-    e2 = -math.expm1(-2.0 * omega * T)  # 1 - E^2
-    A = w0 / (e2 + one_p * E * E)  # w0 / (1 + rho*E^2)
-    w = A * (e_s * gap + one_p * far)
-    a = -omega * A * (e_s * gap + one_m * far)
-    return w, a
+    one_p, one_m, E, coef = pmp_plan(T, omega, r, h)
+    return pmp_wa_planned(w0, s, T, omega, one_p, one_m, E, coef)
 
 
 @njit(cache=True, nogil=True)

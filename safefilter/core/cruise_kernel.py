@@ -41,7 +41,7 @@ import numpy as np
 from numba import njit, types
 
 from safefilter.core.kernels import INVALID_INPUT, OPTIMAL, RELAXED, project_interval
-from safefilter.pmp import pmp_a0, pmp_wa
+from safefilter.pmp import pmp_a0, pmp_plan, pmp_wa_planned
 
 MODE_PAPER = 0
 MODE_HOCBF = 1
@@ -70,10 +70,11 @@ MODE = 14
 FALLBACK = 15
 VERTEX_TAU = 16  # 4 slots: tau of each robust vertex
 VERTEX_K = 20  # 4 slots: k of each robust vertex
-ARMED = 24  # 1.0 once armed
-W0 = 25  # v(0) - v_ref of the open-loop plan
-LATCHED = 26  # paper mode: 1.0 after the first tick with c >= 0
-MEM_SIZE = 27
+PLAN = 24  # 4 slots: pmp_plan(T, omega, r, h), so a tick evaluates two exponentials
+ARMED = 28  # 1.0 once armed
+W0 = 29  # v(0) - v_ref of the open-loop plan
+LATCHED = 30  # paper mode: 1.0 after the first tick with c >= 0
+MEM_SIZE = 31
 
 
 def rows_of(mode):
@@ -105,6 +106,7 @@ def make_mem(params, mode):
     for j in range(4):
         mem[VERTEX_TAU + j] = taus[j]
         mem[VERTEX_K + j] = ks[j]
+    mem[PLAN:PLAN + 4] = pmp_plan(params.T, mem[OMEGA], params.r, params.h)
     return mem
 
 
@@ -130,7 +132,8 @@ def prepare(mem, work, s, p, v, p_f, v_f, a_f, use_ext, u_ext):
     """Everything before the projection. Returns ``(valid, u_nom, c, c_dot)``
     and writes the rows ``work[0] = g``, ``work[1] = h``.
 
-    ``valid`` is False for non-finite measurements (nothing else is touched).
+    ``valid`` is False for non-finite measurements, or ones so large that
+    ``c``, ``c'`` or a row overflows; then the state is not touched.
     Arms implicitly with the measured ``v`` when not armed.
     """
     if not (math.isfinite(s) and math.isfinite(p) and math.isfinite(v) and math.isfinite(p_f)
@@ -138,21 +141,8 @@ def prepare(mem, work, s, p, v, p_f, v_f, a_f, use_ext, u_ext):
         return False, 0.0, 0.0, 0.0
     if use_ext and not math.isfinite(u_ext):
         return False, 0.0, 0.0, 0.0
-    if mem[ARMED] == 0.0:
-        arm(mem, v)
     tau = mem[TAU]
     k = mem[K]
-    T_ = mem[T]
-    if use_ext:
-        u_star = u_ext
-    elif mem[NOMINAL] == NOMINAL_RECEDING:
-        sc = _clamp(s, 0.0, T_)
-        a0 = pmp_a0(v - mem[V_REF], T_ - sc, mem[OMEGA], mem[R], mem[H])
-        u_star = (v + tau * a0) / k
-    else:
-        w, a = pmp_wa(mem[W0], s, T_, mem[OMEGA], mem[R], mem[H])
-        u_star = (mem[V_REF] + w + tau * a) / k
-    u_nom = _clamp(u_star, mem[U_MIN], mem[U_MAX])
     xi = mem[XI]
     c = mem[DELTA] - xi * (p_f - p)
     c_dot = xi * (v - v_f)
@@ -172,6 +162,31 @@ def prepare(mem, work, s, p, v, p_f, v_f, a_f, use_ext, u_ext):
         # paper: the tangency row the constrained arc solves (c'' = 0 at v = v_f)
         g[0] = xi * k / tau
         h[0] = xi * (v_f / tau + a_f)
+    # Finite but absurd measurements (|v| ~ 1e307) overflow here; an infinite
+    # h would read as "row off" to the projection, so they count as invalid,
+    # and are rejected before they can arm the filter.
+    if not (math.isfinite(base) and math.isfinite(xi * v / tau)):
+        return False, 0.0, 0.0, 0.0
+    for j in range(h.shape[0]):
+        if not math.isfinite(h[j]):
+            return False, 0.0, 0.0, 0.0
+    if mem[ARMED] == 0.0:
+        arm(mem, v)
+    T_ = mem[T]
+    if use_ext:
+        u_star = u_ext
+    elif mem[NOMINAL] == NOMINAL_RECEDING:
+        sc = _clamp(s, 0.0, T_)
+        a0 = pmp_a0(v - mem[V_REF], T_ - sc, mem[OMEGA], mem[R], mem[H])
+        u_star = (v + tau * a0) / k
+    else:
+        w, a = pmp_wa_planned(mem[W0], s, T_, mem[OMEGA], mem[PLAN], mem[PLAN + 1], mem[PLAN + 2],
+                              mem[PLAN + 3])
+        u_star = (mem[V_REF] + w + tau * a) / k
+    # NaN would pass the clamp; +-inf clamps to an end of U
+    if math.isnan(u_star):
+        u_star = mem[FALLBACK]
+    u_nom = _clamp(u_star, mem[U_MIN], mem[U_MAX])
     return True, u_nom, c, c_dot
 
 
@@ -186,6 +201,9 @@ def _finish(mem, work, u, status, u_nom, c, c_dot):
     for j in range(slack.shape[0]):
         if slack[j] > worst:
             worst = slack[j]
+    if not math.isfinite(worst):  # g*u - h overflowed: h was within an ulp of -DBL_MAX
+        fb = mem[FALLBACK]
+        return fb, fb, INVALID_INPUT, 0.0, 0.0, 0.0
     return u, u_nom, status, c, c_dot, worst
 
 
