@@ -1,0 +1,36 @@
+# ROS 2 parameters of the safety_filter node: the paper experiment (Sec. V) on the LIMOs.
+# ros2 run safefilter safety_filter --ros-args --params-file config/limo.yaml
+safety_filter:
+  ros__parameters:
+    tau: 0.3
+    k: 1.2
+    v_ref: 0.6
+    q: 1.0
+    r: 0.5
+    h: 1.0
+    T: 15.0
+    dt: 0.1
+    delta: 1.0
+    xi: 1.0
+    u_min: 0.1
+    u_max: 0.4
+    alpha1: 0.0
+    alpha2: 0.0
+    nominal: "open_loop"
+    tau_lo: -1.0
+    tau_hi: -1.0
+    k_lo: -1.0
+    k_hi: -1.0
+    mode: "hocbf"
+    backend: "numba"
+    ego_odom_topic: "/limo_1/odometry/filtered"
+    front_odom_topic: "/limo_2/odometry/filtered"
+    cmd_vel_topic: "/limo_1/cmd_vel"
+    arm_topic: "/limo_1/safety_filter/arm"
+    diagnostics_topic: "/diagnostics"
+    arm_gap: -1.0
+    input_timeout: 0.5
+    fallback_command: 0.0
+    front_accel: "zero"
+    front_accel_tau: 0.3
+    record_path: ""

@@ -1,0 +1,291 @@
+"""``limo-sim``: a ROS 2 emulator of the two LIMOs for closed-loop runs of ``safety_filter`` without hardware.
+
+It owns the simulated time: it publishes ``/clock`` (so the node runs with
+``use_sim_time:=true``), the ego odometry of a first-order-lag plant
+``(tau_hat, k_hat)`` integrated exactly under zero-order hold
+(:func:`safefilter.plant.zoh_step`) and the front car's odometry
+(:func:`safefilter.plant.front_state`), on the node's default topics, and
+subscribes the ego's ``cmd_vel``.
+
+Time line. Global tick ``i`` is at clock ``t_i = i*dt`` (integer ns). The
+first ``start_time`` seconds are a pre-roll (the world is frozen at the
+initial state; the node's timer gets phase-locked to the ticks and warms up).
+The scenario starts at tick ``i0 = round(start_time/dt)``; its time is
+``t = (i - i0)*dt`` exactly as in :func:`safefilter.simulate.simulate`. With
+``arm:=true`` the emulator sends the arm message (``std_msgs/Bool``,
+transient local) with the first scenario tick, so the node's ``s = 0`` is
+the scenario's ``t = 0``.
+
+Per tick ``i`` the order is what makes the two-process loop reproduce
+``simulate`` tick by tick:
+
+1. publish both odometries of the state at ``t_i`` (stamped ``t_i``) and,
+   at ``i0``, the arm message (then sleep ``settle`` wall seconds, default 0);
+2. publish ``/clock = t_i``. The samples reach the node's participant in
+   the order they were sent (one receive resource per participant on
+   loopback/shared memory), and the node's executor runs every ready
+   subscription before a timer that only becomes ready with the new time, so
+   the tick at ``t_i`` sees the state at ``t_i``. The node reports the stamps
+   it used (``ego_stamp``, ``front_stamp`` in its diagnostics) and the
+   closed-loop test checks them against the tick time. (Waiting for the
+   reliable acknowledgements instead, ``wait_for_all_acked``, was measured
+   here to take up to the heartbeat period, ~0.5 s per tick.)
+3. ``lockstep:=true``: wait for the command the node publishes on that tick
+   (re-sending the clock every 50 ms, at most ``lockstep_timeout`` wall
+   seconds; a miss is counted and the previous command is held);
+   ``lockstep:=false``: let ``dt / real_time_factor`` wall seconds pass and
+   use the latest command (``real_time_factor <= 0``: no waiting);
+4. hold that command for ``dt`` on the plant (exact ZOH) and go on.
+
+Fault injection for tests and demos: front odometry is not published for
+scenario times in ``[front_drop_start, front_drop_end)``, published with a
+NaN speed in ``[front_nan_start, front_nan_end)`` (negative = off).
+``duration > 0``: stop after that many scenario seconds and exit;
+``log_path``: write the run (``t, p, v, p_f, v_f, u, missed``) as ``.npz``.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import time
+
+import numpy as np
+import rclpy
+from geometry_msgs.msg import Twist
+from nav_msgs.msg import Odometry
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from rosgraph_msgs.msg import Clock
+from std_msgs.msg import Bool
+
+from safefilter.params import PAPER, FrontCar
+from safefilter.plant import front_state, zoh_step
+
+__all__ = ["LimoSim", "main"]
+
+ARM_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+DEFAULTS = {
+    "dt": PAPER.params.dt,
+    "tau_hat": PAPER.tau_hat,
+    "k_hat": PAPER.k_hat,
+    "p0": PAPER.p0,
+    "v0": PAPER.v0,
+    "front_profile": PAPER.front.profile,
+    "front_p0": PAPER.front.p0,
+    "front_v0": PAPER.front.v0,
+    "front_t_brake": PAPER.front.t_brake,
+    "front_decel": PAPER.front.decel,
+    "front_stop_duration": PAPER.front.stop_duration,
+    "start_time": 1.0,
+    "duration": 0.0,
+    "lockstep": False,
+    "lockstep_timeout": 0.5,
+    "settle": 0.0,
+    "real_time_factor": 1.0,
+    "arm": True,
+    "wait_for_node": True,
+    "wait_timeout": 60.0,
+    "ego_odom_topic": "/limo_1/odometry/filtered",
+    "front_odom_topic": "/limo_2/odometry/filtered",
+    "cmd_vel_topic": "/limo_1/cmd_vel",
+    "arm_topic": "/limo_1/safety_filter/arm",
+    "front_drop_start": -1.0,
+    "front_drop_end": -1.0,
+    "front_nan_start": -1.0,
+    "front_nan_end": -1.0,
+    "log_path": "",
+}
+
+
+def _in(t, start, end) -> bool:
+    return start >= 0.0 and start <= t < end
+
+
+class LimoSim(Node):
+    def __init__(self, **kwargs):
+        super().__init__("limo_sim", **kwargs)
+        dynamic = ParameterDescriptor(dynamic_typing=True)  # `-p duration:=5` (an int) is fine
+        for name, value in DEFAULTS.items():
+            self.declare_parameter(name, value, dynamic)
+        g = {}
+        for name, default in DEFAULTS.items():
+            value = self.get_parameter(name).value
+            try:
+                g[name] = type(default)(value) if not isinstance(default, bool) else bool(value)
+            except (TypeError, ValueError):
+                raise ValueError(f"{name} must be a {type(default).__name__}, got {value!r}") from None
+        self.cfg = g
+        for name in ("dt", "tau_hat", "k_hat"):
+            if not (isinstance(g[name], float) and math.isfinite(g[name]) and g[name] > 0.0):
+                raise ValueError(f"{name} must be a positive number, got {g[name]!r}")
+        self.front = FrontCar(
+            profile=g["front_profile"],
+            p0=g["front_p0"],
+            v0=g["front_v0"],
+            t_brake=g["front_t_brake"],
+            decel=g["front_decel"],
+            stop_duration=g["front_stop_duration"],
+        )
+        self.dt = g["dt"]
+        self.dt_ns = int(round(self.dt * 1e9))
+        self.i0 = int(round(g["start_time"] / self.dt))
+        self.n = int(round(g["duration"] / self.dt)) if g["duration"] > 0.0 else None
+        self.p, self.v = float(g["p0"]), float(g["v0"])
+
+        self.clock_pub = self.create_publisher(Clock, "/clock", 10)
+        self.ego_pub = self.create_publisher(Odometry, g["ego_odom_topic"], 10)
+        self.front_pub = self.create_publisher(Odometry, g["front_odom_topic"], 10)
+        self.arm_pub = self.create_publisher(Bool, g["arm_topic"], ARM_QOS)
+        self.create_subscription(Twist, g["cmd_vel_topic"], self._on_cmd, 10)
+        self.u = 0.0
+        self.n_cmd = 0
+        self.bad_cmds = 0
+        self.log = {k: [] for k in ("t", "p", "v", "p_f", "v_f", "u", "missed")}
+
+    def _on_cmd(self, msg: Twist):
+        u = float(msg.linear.x)
+        if not math.isfinite(u):
+            self.bad_cmds += 1
+            u = 0.0
+        self.u = u
+        self.n_cmd += 1
+
+    # ------------------------------------------------------------------
+    def _odom(self, stamp_ns, frame, p, v) -> Odometry:
+        m = Odometry()
+        m.header.stamp.sec, m.header.stamp.nanosec = divmod(stamp_ns, 1_000_000_000)
+        m.header.frame_id = "odom"
+        m.child_frame_id = frame
+        m.pose.pose.position.x = float(p)
+        m.pose.pose.orientation.w = 1.0
+        m.twist.twist.linear.x = float(v)
+        return m
+
+    def _send_clock(self, stamp_ns):
+        c = Clock()
+        c.clock.sec, c.clock.nanosec = divmod(stamp_ns, 1_000_000_000)
+        self.clock_pub.publish(c)
+
+    def _wait_for_node(self, executor):
+        g = self.cfg
+        deadline = time.monotonic() + g["wait_timeout"]
+        while time.monotonic() < deadline:
+            if (
+                self.count_publishers(g["cmd_vel_topic"]) > 0
+                and self.ego_pub.get_subscription_count() > 0
+                and self.front_pub.get_subscription_count() > 0
+                and self.clock_pub.get_subscription_count() > 0
+            ):
+                break
+            self._send_clock(0)
+            executor.spin_once(timeout_sec=0.05)
+        else:
+            self.get_logger().warning("no safety_filter node found; running anyway")
+        end = time.monotonic() + 0.3  # let the node finish starting (timer creation after discovery)
+        while time.monotonic() < end:
+            executor.spin_once(timeout_sec=0.02)
+
+    def run(self, executor) -> int:
+        g = self.cfg
+        if g["wait_for_node"]:
+            self._wait_for_node(executor)
+        rtf = g["real_time_factor"]
+        wall_next = time.monotonic()
+        i = 0
+        missed_total = 0
+        while rclpy.ok():
+            j = i - self.i0  # scenario tick
+            if self.n is not None and j > self.n:
+                break
+            t_ns = i * self.dt_ns
+            t = j * self.dt if j >= 0 else 0.0
+            p_f, v_f, _ = front_state(self.front, t)
+            self.ego_pub.publish(self._odom(t_ns, "limo_1/base_link", self.p, self.v))
+            if not _in(t, g["front_drop_start"], g["front_drop_end"]) or j < 0:
+                v_pub = math.nan if (j >= 0 and _in(t, g["front_nan_start"], g["front_nan_end"])) else v_f
+                self.front_pub.publish(self._odom(t_ns, "limo_2/base_link", p_f, v_pub))
+            if j == 0 and g["arm"]:
+                self.arm_pub.publish(Bool(data=True))
+            if g["settle"] > 0.0:
+                time.sleep(g["settle"])
+            if self.n is not None and j == self.n:
+                self._send_clock(t_ns)  # final state published; no command is applied after it
+                self._log(t, p_f, v_f, math.nan, False)
+                break
+            n_before = self.n_cmd
+            self._send_clock(t_ns)
+            missed = False
+            if g["lockstep"]:
+                start = time.monotonic()
+                resend = start + 0.05
+                while self.n_cmd == n_before and rclpy.ok():
+                    now = time.monotonic()
+                    if now - start > g["lockstep_timeout"]:
+                        missed = True
+                        break
+                    if now > resend:
+                        self._send_clock(t_ns)
+                        resend = now + 0.05
+                    executor.spin_once(timeout_sec=0.01)
+                if rtf > 0.0:
+                    wall_next += self.dt / rtf
+                    while time.monotonic() < wall_next:
+                        executor.spin_once(timeout_sec=max(0.0, wall_next - time.monotonic()))
+            else:
+                if rtf > 0.0:
+                    wall_next += self.dt / rtf
+                    while time.monotonic() < wall_next:
+                        executor.spin_once(timeout_sec=max(0.0, wall_next - time.monotonic()))
+                else:
+                    executor.spin_once(timeout_sec=0.0)
+                missed = self.n_cmd == n_before
+            if j >= 0:
+                missed_total += missed
+                self._log(t, p_f, v_f, self.u, missed)
+                self.p, self.v = zoh_step(self.p, self.v, self.u, self.dt, g["tau_hat"], g["k_hat"])
+            i += 1
+        if missed_total:
+            self.get_logger().warning(f"{missed_total} scenario tick(s) without a fresh command")
+        return 0
+
+    def _log(self, t, p_f, v_f, u, missed):
+        for key, val in (("t", t), ("p", self.p), ("v", self.v), ("p_f", p_f), ("v_f", v_f), ("u", u), ("missed", missed)):
+            self.log[key].append(val)
+
+    def write_log(self):
+        path = self.cfg["log_path"]
+        if path:
+            np.savez(path, **{k: np.asarray(v) for k, v in self.log.items()})
+
+
+def main(argv=None) -> int:
+    """Entry point (``safefilter limo-sim --ros-args -p lockstep:=true ...``)."""
+    args = list(sys.argv[1:] if argv is None else argv)
+    rclpy.init(args=["limo_sim", *args])
+    node = None
+    rc = 0
+    try:
+        node = LimoSim()
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        rc = node.run(executor)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except ValueError as exc:
+        print(f"limo-sim: bad parameter: {exc}", file=sys.stderr)
+        rc = 2
+    finally:
+        if node is not None:
+            node.write_log()
+            node.destroy_node()
+        if rclpy.ok():
+            rclpy.shutdown()
+    return rc
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,425 @@
+"""The ``safety_filter`` node's logic, free of ROS (tested without rclpy).
+
+The ROS 2 node (:mod:`safefilter.ros_node`) is thin glue: it turns parameters
+into a :class:`NodeConfig`, hands every received odometry to
+:meth:`SafetyLogic.on_ego` / :meth:`SafetyLogic.on_front`, an arm message to
+:meth:`SafetyLogic.request_arm`, and on each timer tick publishes what
+:meth:`SafetyLogic.tick` returns. All times are integer nanoseconds of the
+node's clock (ROS time, i.e. sim time under ``use_sim_time``).
+
+Per tick (:meth:`SafetyLogic.tick`):
+
+1. Inputs. Each odometry slot keeps the latest message and the node-clock
+   time it was *received*. An input is ``missing`` before its first message,
+   ``stale`` when ``now - received > input_timeout`` and ``invalid`` when the
+   latest message holds NaN/inf. Receipt time (not the header stamp) is used
+   because the front robot's odometry is stamped by another computer whose
+   clock need not be synchronised with ours; the receipt time is measured on
+   one clock and works unchanged under sim time. (A message delayed in
+   transit but still arriving is therefore not detected as old; the
+   ``*_age`` diagnostics report both.)
+2. Arming. ``s = 0`` at the first tick after an arm request (``request_arm``)
+   or, when ``arm_gap > 0``, at the first tick whose measured gap
+   ``p_f - p <= arm_gap``. At arming the filter is reset with the measured
+   ego speed (``reset(v0)``); afterwards ``s = (now - t_arm)``.
+3. The command. Not armed: ``fallback_command`` ("waiting for arm").
+   Bad input or a filter failure: ``fallback_command``, level ERROR.
+   Otherwise ``CruiseFilter.step(s, p, v, p_f, v_f, a_f).u``; the level is
+   OK (message ``ok`` or ``constraint active``) or WARN for ``RELAXED``
+   (infeasible, least-violation input). The output is always finite.
+
+``a_f`` is 0 (``front_accel = "zero"``) or a first-order low-pass filtered
+finite difference of the front odometry speed over header stamps
+(``front_accel = "estimate"``, :class:`AccelEstimator`).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, fields
+
+from safefilter.params import CruiseParams
+
+__all__ = [
+    "OK",
+    "WARN",
+    "ERROR",
+    "MODES",
+    "BACKENDS",
+    "FRONT_ACCEL",
+    "NodeConfig",
+    "InputSlot",
+    "AccelEstimator",
+    "TickOutput",
+    "SafetyLogic",
+]
+
+# diagnostic_msgs/DiagnosticStatus levels
+OK, WARN, ERROR = 0, 1, 2
+
+MODES = ("hocbf", "paper", "robust")
+BACKENDS = ("numba", "osqp")
+FRONT_ACCEL = ("zero", "estimate")
+
+# status codes of safefilter.core (kept here so this module does not import numba)
+_OPTIMAL, _RELAXED, _INVALID_INPUT = 0, 1, 2
+
+#: Node parameters that are not CruiseParams fields, with their defaults.
+NODE_DEFAULTS = {
+    "mode": "hocbf",
+    "backend": "numba",
+    "ego_odom_topic": "/limo_1/odometry/filtered",
+    "front_odom_topic": "/limo_2/odometry/filtered",
+    "cmd_vel_topic": "/limo_1/cmd_vel",
+    "arm_topic": "/limo_1/safety_filter/arm",
+    "diagnostics_topic": "/diagnostics",
+    "arm_gap": -1.0,
+    "input_timeout": 0.5,
+    "fallback_command": 0.0,
+    "front_accel": "zero",
+    "front_accel_tau": 0.3,
+    "record_path": "",
+}
+
+#: Parameters that can only be set at start-up (topics, the recorder).
+STARTUP_ONLY = ("ego_odom_topic", "front_odom_topic", "cmd_vel_topic", "arm_topic", "diagnostics_topic", "record_path")
+
+
+def _finite(name, value):
+    if isinstance(value, bool):
+        raise ValueError(f"{name} must be a real number, got {value!r}")
+    try:
+        value = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a real number, got {value!r}") from None
+    if not math.isfinite(value):
+        raise ValueError(f"{name} must be finite, got {value!r}")
+    return value
+
+
+@dataclass(frozen=True)
+class NodeConfig:
+    """Everything the node is configured with; validated on construction (``ValueError`` naming the field).
+
+    ``arm_gap`` [m]: arm automatically once ``p_f - p <= arm_gap``; ``<= 0`` disables it.
+    ``input_timeout`` [s] > 0: an input older than this (node clock, since receipt) is stale.
+    ``fallback_command``: the command published when not armed or on bad input (0.0 = stop).
+    ``front_accel``: ``"zero"`` or ``"estimate"``; ``front_accel_tau`` [s] > 0 the estimate's low-pass.
+    """
+
+    params: CruiseParams = field(default_factory=CruiseParams)
+    mode: str = NODE_DEFAULTS["mode"]
+    backend: str = NODE_DEFAULTS["backend"]
+    ego_odom_topic: str = NODE_DEFAULTS["ego_odom_topic"]
+    front_odom_topic: str = NODE_DEFAULTS["front_odom_topic"]
+    cmd_vel_topic: str = NODE_DEFAULTS["cmd_vel_topic"]
+    arm_topic: str = NODE_DEFAULTS["arm_topic"]
+    diagnostics_topic: str = NODE_DEFAULTS["diagnostics_topic"]
+    arm_gap: float = NODE_DEFAULTS["arm_gap"]
+    input_timeout: float = NODE_DEFAULTS["input_timeout"]
+    fallback_command: float = NODE_DEFAULTS["fallback_command"]
+    front_accel: str = NODE_DEFAULTS["front_accel"]
+    front_accel_tau: float = NODE_DEFAULTS["front_accel_tau"]
+    record_path: str = NODE_DEFAULTS["record_path"]
+
+    def __post_init__(self):
+        if not isinstance(self.params, CruiseParams):
+            raise ValueError(f"params must be a CruiseParams, got {type(self.params).__name__}")
+        for name, allowed in (("mode", MODES), ("backend", BACKENDS), ("front_accel", FRONT_ACCEL)):
+            if getattr(self, name) not in allowed:
+                raise ValueError(f"{name} must be one of {allowed}, got {getattr(self, name)!r}")
+        for name in STARTUP_ONLY:
+            if not isinstance(getattr(self, name), str):
+                raise ValueError(f"{name} must be a string, got {getattr(self, name)!r}")
+        for name in STARTUP_ONLY[:-1]:
+            if not getattr(self, name):
+                raise ValueError(f"{name} must be a non-empty topic name")
+        object.__setattr__(self, "arm_gap", _finite("arm_gap", self.arm_gap))
+        object.__setattr__(self, "fallback_command", _finite("fallback_command", self.fallback_command))
+        for name in ("input_timeout", "front_accel_tau"):
+            value = _finite(name, getattr(self, name))
+            if value <= 0.0:
+                raise ValueError(f"{name} must be > 0, got {value!r}")
+            object.__setattr__(self, name, value)
+
+    @classmethod
+    def parameter_defaults(cls) -> dict:
+        """Every node parameter (``CruiseParams`` fields first) with its default value.
+
+        ``CruiseParams`` fields whose default is ``None`` (the robust box) get
+        ``-1.0``, meaning "the model value"."""
+        out = {}
+        base = CruiseParams()
+        for name in CruiseParams.field_names():
+            value = getattr(base, name)
+            if name in ("tau_lo", "tau_hi", "k_lo", "k_hi"):
+                value = -1.0
+            out[name] = value
+        out.update(NODE_DEFAULTS)
+        return out
+
+    @classmethod
+    def from_values(cls, values: dict) -> "NodeConfig":
+        """Build from a flat ``{parameter: value}`` dict (missing names take their defaults)."""
+        unknown = set(values) - set(cls.parameter_defaults())
+        if unknown:
+            raise ValueError(f"unknown parameter(s): {sorted(unknown)}")
+        merged = {**cls.parameter_defaults(), **values}
+        cp = {}
+        for name in CruiseParams.field_names():
+            value = merged.pop(name)
+            if name in ("tau_lo", "tau_hi", "k_lo", "k_hi"):
+                value = _finite(name, value)
+                value = None if value < 0.0 else value
+            elif name == "nominal":
+                pass
+            else:
+                value = _finite(name, value)
+            cp[name] = value
+        return cls(params=CruiseParams(**cp), **merged)
+
+    def values(self) -> dict:
+        """The flat parameter dict (inverse of :meth:`from_values`)."""
+        out = {}
+        for name in CruiseParams.field_names():
+            value = getattr(self.params, name)
+            out[name] = value
+        for f in fields(self):
+            if f.name != "params":
+                out[f.name] = getattr(self, f.name)
+        return out
+
+    def with_changes(self, changes: dict) -> "NodeConfig":
+        """A validated copy with some parameters changed; start-up-only ones are refused."""
+        for name in changes:
+            if name in STARTUP_ONLY and changes[name] != getattr(self, name):
+                raise ValueError(f"{name} can only be set at start-up (restart the node to change it)")
+        values = self.values()
+        for name in ("tau_lo", "tau_hi", "k_lo", "k_hi"):
+            values.pop(name)  # keep "None = the model value" unless set explicitly
+        values.update(changes)
+        return NodeConfig.from_values(values)
+
+
+@dataclass
+class InputSlot:
+    """The latest odometry of one robot: ``p, v``, header stamp and node-clock receipt time [ns]."""
+
+    p: float = math.nan
+    v: float = math.nan
+    stamp_ns: int = 0
+    received_ns: int | None = None
+
+    def update(self, p, v, stamp_ns: int, received_ns: int) -> bool:
+        """Store a message; returns whether it is finite."""
+        self.p, self.v = float(p), float(v)
+        self.stamp_ns, self.received_ns = int(stamp_ns), int(received_ns)
+        return self.finite
+
+    @property
+    def finite(self) -> bool:
+        return math.isfinite(self.p) and math.isfinite(self.v)
+
+    def age(self, now_ns: int) -> float:
+        """Seconds since receipt (``inf`` before the first message)."""
+        if self.received_ns is None:
+            return math.inf
+        return (now_ns - self.received_ns) * 1e-9
+
+    def problem(self, now_ns: int, timeout: float) -> str | None:
+        """``None`` if usable, else ``"missing"``, ``"stale"`` or ``"non-finite"``."""
+        if self.received_ns is None:
+            return "missing"
+        if self.age(now_ns) > timeout:
+            return "stale"
+        if not self.finite:
+            return "non-finite"
+        return None
+
+
+class AccelEstimator:
+    """``a_f`` from successive front speeds: finite difference over header stamps, low-pass ``tau``.
+
+    ``a <- a + (1 - exp(-dt/tau)) * ((v - v_prev)/dt - a)``. Non-finite samples
+    are ignored; a gap longer than ``max_gap`` [s], a stamp that does not
+    advance, or a non-finite sample restarts it (estimate 0 until the next
+    pair of samples).
+    """
+
+    def __init__(self, tau: float, max_gap: float):
+        self.tau = float(tau)
+        self.max_gap = float(max_gap)
+        self.reset()
+
+    def reset(self):
+        self.value = 0.0
+        self._v = None
+        self._stamp = None
+        self._primed = False
+
+    def update(self, v: float, stamp_ns: int) -> float:
+        v = float(v)
+        if not math.isfinite(v):
+            self.reset()
+            return self.value
+        if self._stamp is not None:
+            dt = (int(stamp_ns) - self._stamp) * 1e-9
+            if dt <= 0.0:
+                return self.value  # duplicate / out-of-order stamp: keep the estimate
+            if dt > self.max_gap:
+                self.reset()
+            else:
+                raw = (v - self._v) / dt
+                if not self._primed:
+                    self.value, self._primed = raw, True
+                else:
+                    self.value += -math.expm1(-dt / self.tau) * (raw - self.value)
+        self._v, self._stamp = v, int(stamp_ns)
+        return self.value
+
+
+@dataclass
+class TickOutput:
+    """What one tick publishes: the command ``u`` and the diagnostics (``level``, ``message``, ``values``)."""
+
+    u: float
+    level: int
+    message: str
+    armed: bool
+    s: float
+    status: int | None = None
+    values: dict = field(default_factory=dict)
+
+
+def _default_filter_factory(config: NodeConfig):
+    from safefilter.cruise import CruiseFilter
+
+    return CruiseFilter(config.params, mode=config.mode, backend=config.backend)
+
+
+class SafetyLogic:
+    """The node's state machine (module docstring). ``filter_factory(config)`` builds the filter."""
+
+    def __init__(self, config: NodeConfig, filter_factory=_default_filter_factory):
+        self._factory = filter_factory
+        self.ego = InputSlot()
+        self.front = InputSlot()
+        self.armed = False
+        self.arm_ns: int | None = None
+        self.arm_v0: float | None = None
+        self._arm_request = False
+        self.ticks = 0
+        self.configure(config)
+
+    # ------------------------------------------------------------------ config
+    def configure(self, config: NodeConfig):
+        """(Re)build the filter for a new configuration. An armed run keeps ``s`` and its ``v0``."""
+        filt = self._factory(config)
+        self.config = config
+        self.filter = filt
+        self.accel = AccelEstimator(config.front_accel_tau, max_gap=config.input_timeout)
+        if self.armed and self.arm_v0 is not None:
+            self.filter.reset(v0=self.arm_v0)
+
+    def warm_up(self):
+        """Run the filter once (compiles the numba kernels) and leave it unarmed."""
+        f = self._factory(self.config)
+        f.reset(v0=0.5)
+        f.step(0.0, 0.0, 0.5, 4.0, 0.1, 0.0)
+
+    # ------------------------------------------------------------------ inputs
+    def on_ego(self, p, v, stamp_ns: int, now_ns: int):
+        self.ego.update(p, v, stamp_ns, now_ns)
+
+    def on_front(self, p, v, stamp_ns: int, now_ns: int):
+        self.front.update(p, v, stamp_ns, now_ns)
+        if self.config.front_accel == "estimate":
+            self.accel.update(v, stamp_ns)
+
+    def request_arm(self, arm: bool):
+        """``True``: arm at the next tick (``s = 0`` there); ``False``: disarm now."""
+        if arm:
+            if not self.armed:
+                self._arm_request = True
+        else:
+            self._arm_request = False
+            self.armed = False
+            self.arm_ns = None
+            self.arm_v0 = None
+
+    # ------------------------------------------------------------------ tick
+    def tick(self, now_ns: int) -> TickOutput:
+        """One control tick at node time ``now_ns``; never raises, never returns a non-finite ``u``."""
+        try:
+            return self._tick(int(now_ns))
+        except Exception as exc:  # noqa: BLE001 - the control loop must not die
+            return TickOutput(
+                u=self.config.fallback_command,
+                level=ERROR,
+                message=f"internal error: {type(exc).__name__}: {exc}",
+                armed=self.armed,
+                s=math.nan,
+            )
+
+    def _tick(self, now_ns: int) -> TickOutput:
+        cfg = self.config
+        self.ticks += 1
+        a_f = self.accel.value if cfg.front_accel == "estimate" else 0.0
+        values = {
+            "p": self.ego.p,
+            "v": self.ego.v,
+            "p_f": self.front.p,
+            "v_f": self.front.v,
+            "a_f": a_f,
+            "gap": self.front.p - self.ego.p,
+            "ego_stamp": self.ego.stamp_ns * 1e-9,
+            "front_stamp": self.front.stamp_ns * 1e-9,
+            "ego_age": self.ego.age(now_ns),
+            "front_age": self.front.age(now_ns),
+            "mode": cfg.mode,
+            "tick": self.ticks,
+        }
+        problems = []
+        for name, slot in (("ego", self.ego), ("front", self.front)):
+            why = slot.problem(now_ns, cfg.input_timeout)
+            if why:
+                problems.append(f"{name} odometry {why}")
+        if not math.isfinite(a_f):
+            problems.append("front acceleration estimate non-finite")
+
+        def out(u, level, message, status=None, s=math.nan):
+            values.update(u=u, armed=self.armed, s=s)
+            return TickOutput(u=u, level=level, message=message, armed=self.armed, s=s, status=status, values=values)
+
+        fallback = cfg.fallback_command
+        if problems:
+            return out(fallback, ERROR, "; ".join(problems) + ": fallback command")
+
+        if not self.armed:
+            gap_arm = cfg.arm_gap > 0.0 and (self.front.p - self.ego.p) <= cfg.arm_gap
+            if self._arm_request or gap_arm:
+                self.armed, self._arm_request = True, False
+                self.arm_ns, self.arm_v0 = now_ns, self.ego.v
+                self.filter.reset(v0=self.ego.v)
+            else:
+                return out(fallback, OK, "waiting for arm")
+
+        s = (now_ns - self.arm_ns) * 1e-9
+        res = self.filter.step(s, self.ego.p, self.ego.v, self.front.p, self.front.v, a_f)
+        u, status = float(res.u), int(res.status)
+        slack = _max_slack(res.slack)
+        values.update(u_nom=float(res.u_nom), c=float(res.c), c_dot=float(res.c_dot), slack=slack, status=status)
+        if status == _INVALID_INPUT or not math.isfinite(u):
+            return out(fallback, ERROR, "filter rejected the input: fallback command", status, s)
+        if status == _RELAXED:
+            return out(u, WARN, f"RELAXED: infeasible, least violation {slack:.3g}", status, s)
+        active = abs(u - float(res.u_nom)) > 1e-12
+        return out(u, OK, "constraint active" if active else "ok", status, s)
+
+
+def _max_slack(slack) -> float:
+    try:
+        vals = [float(x) for x in (slack if hasattr(slack, "__len__") else [slack])]
+    except (TypeError, ValueError):
+        return math.nan
+    return max(vals) if vals else 0.0

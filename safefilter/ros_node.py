@@ -1,0 +1,191 @@
+"""``safety_filter``: the ROS 2 (Jazzy) node, thin glue around :class:`safefilter.node_logic.SafetyLogic`.
+
+Subscribes (reliable, depth 10) ``ego_odom_topic`` and ``front_odom_topic``
+(``nav_msgs/Odometry``: ``pose.pose.position.x``, ``twist.twist.linear.x``)
+and ``arm_topic`` (``std_msgs/Bool``, reliable + transient local, so an arm
+message sent before the node started still arms it; ``False`` disarms).
+A timer at ``1/dt`` on the node clock (sim time under ``use_sim_time``)
+publishes ``geometry_msgs/Twist`` (``linear.x = u``) on ``cmd_vel_topic`` and
+a ``diagnostic_msgs/DiagnosticArray`` on ``/diagnostics`` (status name
+``safety_filter``; level OK / WARN (RELAXED) / ERROR (stale, missing or
+non-finite input; fallback command); key/values ``u, u_nom, c, c_dot, slack,
+s, armed, gap, ...``).
+
+Parameters: the :class:`~safefilter.params.CruiseParams` fields (robust box
+``tau_lo.. k_hi``: ``-1`` = the model value) and those of
+:data:`safefilter.node_logic.NODE_DEFAULTS`. A change at run time is
+validated as a whole; a bad value is refused with a reason (the old value
+stays), a good one rebuilds the filter (and the timer, if ``dt`` changed).
+Topics and ``record_path`` are start-up only.
+
+``record_path`` (non-empty): every received odometry, every published
+command and diagnostics message go to a rosbag2 MCAP bag (see
+:mod:`safefilter.bag`), stamped with the node clock.
+
+Run: ``safefilter node --ros-args -p use_sim_time:=true ...``,
+``python -m safefilter.ros_node``, ``safety_filter`` or, installed in a ROS
+workspace, ``ros2 run safefilter safety_filter --ros-args --params-file config/limo.yaml``.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from geometry_msgs.msg import Twist
+from nav_msgs.msg import Odometry
+from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from std_msgs.msg import Bool
+
+from safefilter.node_logic import NodeConfig, SafetyLogic
+
+__all__ = ["SafetyFilterNode", "main", "ARM_QOS"]
+
+ARM_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+
+def _stamp_ns(stamp) -> int:
+    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
+
+
+def _fmt(value) -> str:
+    if isinstance(value, float):
+        return repr(value)
+    return str(value)
+
+
+class SafetyFilterNode(Node):
+    def __init__(self, **kwargs):
+        super().__init__("safety_filter", **kwargs)
+        defaults = NodeConfig.parameter_defaults()
+        # dynamic typing: `-p u_min:=0` (an int) is fine; every value is validated by NodeConfig
+        dynamic = ParameterDescriptor(dynamic_typing=True)
+        for name, value in defaults.items():
+            self.declare_parameter(name, value, dynamic)
+        values = {name: self.get_parameter(name).value for name in defaults}
+        self.config = NodeConfig.from_values(values)  # bad start-up values: ValueError naming the field
+        self.logic = SafetyLogic(self.config)
+        self.logic.warm_up()  # compile the kernels before the first tick
+
+        self.recorder = None
+        if self.config.record_path:
+            from safefilter.bag import BagRecorder
+
+            self.recorder = BagRecorder(
+                self.config.record_path,
+                ego_topic=self.config.ego_odom_topic,
+                front_topic=self.config.front_odom_topic,
+                cmd_topic=self.config.cmd_vel_topic,
+                diagnostics_topic=self.config.diagnostics_topic,
+            )
+
+        cfg = self.config
+        self.cmd_pub = self.create_publisher(Twist, cfg.cmd_vel_topic, 10)
+        self.diag_pub = self.create_publisher(DiagnosticArray, cfg.diagnostics_topic, 10)
+        self.create_subscription(Odometry, cfg.ego_odom_topic, self._on_ego, 10)
+        self.create_subscription(Odometry, cfg.front_odom_topic, self._on_front, 10)
+        self.create_subscription(Bool, cfg.arm_topic, self._on_arm, ARM_QOS)
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self.timer = self.create_timer(cfg.params.dt, self._on_tick)
+        self.get_logger().info(
+            f"safety_filter up: mode={cfg.mode} backend={cfg.backend} dt={cfg.params.dt} "
+            f"ego={cfg.ego_odom_topic} front={cfg.front_odom_topic} cmd={cfg.cmd_vel_topic} arm={cfg.arm_topic}"
+        )
+
+    # ----------------------------------------------------------------- callbacks
+    def _now_ns(self) -> int:
+        return self.get_clock().now().nanoseconds
+
+    def _on_ego(self, msg: Odometry):
+        now = self._now_ns()
+        self.logic.on_ego(msg.pose.pose.position.x, msg.twist.twist.linear.x, _stamp_ns(msg.header.stamp), now)
+        if self.recorder:
+            self.recorder.write(self.config.ego_odom_topic, msg, now)
+
+    def _on_front(self, msg: Odometry):
+        now = self._now_ns()
+        self.logic.on_front(msg.pose.pose.position.x, msg.twist.twist.linear.x, _stamp_ns(msg.header.stamp), now)
+        if self.recorder:
+            self.recorder.write(self.config.front_odom_topic, msg, now)
+
+    def _on_arm(self, msg: Bool):
+        self.logic.request_arm(bool(msg.data))
+        self.get_logger().info("arm requested" if msg.data else "disarmed")
+
+    def _on_tick(self):
+        now = self._now_ns()
+        out = self.logic.tick(now)
+        u = out.u if math.isfinite(out.u) else 0.0  # SafetyLogic guarantees finiteness; belt and braces
+        cmd = Twist()
+        cmd.linear.x = float(u)
+        self.cmd_pub.publish(cmd)
+
+        arr = DiagnosticArray()
+        arr.header.stamp = self.get_clock().now().to_msg()
+        st = DiagnosticStatus()
+        st.level = bytes([out.level])
+        st.name = "safety_filter"
+        st.message = out.message
+        st.hardware_id = self.get_name()
+        st.values = [KeyValue(key=k, value=_fmt(v)) for k, v in out.values.items()]
+        arr.status = [st]
+        self.diag_pub.publish(arr)
+        if self.recorder:
+            self.recorder.write(self.config.cmd_vel_topic, cmd, now)
+            self.recorder.write(self.config.diagnostics_topic, arr, now)
+
+    def _on_set_parameters(self, params) -> SetParametersResult:
+        changes = {p.name: p.value for p in params if p.name in NodeConfig.parameter_defaults()}
+        if not changes:
+            return SetParametersResult(successful=True)
+        try:
+            new = self.config.with_changes(changes)
+            self.logic.configure(new)
+        except ValueError as exc:
+            return SetParametersResult(successful=False, reason=str(exc))
+        except Exception as exc:  # noqa: BLE001 - e.g. a backend that fails to build: keep the old filter
+            return SetParametersResult(successful=False, reason=f"{type(exc).__name__}: {exc}")
+        old_dt = self.config.params.dt
+        self.config = new
+        if new.params.dt != old_dt:
+            self.timer.cancel()
+            self.destroy_timer(self.timer)
+            self.timer = self.create_timer(new.params.dt, self._on_tick)
+        self.get_logger().info(f"parameters changed: {changes}")
+        return SetParametersResult(successful=True)
+
+    def close(self):
+        if self.recorder:
+            self.recorder.close()
+            self.recorder = None
+
+
+def main(argv=None) -> int:
+    """Entry point: ``argv`` (default ``sys.argv[1:]``) may hold ``--ros-args ...``."""
+    args = list(sys.argv[1:] if argv is None else argv)
+    rclpy.init(args=["safety_filter", *args])
+    node = None
+    try:
+        node = SafetyFilterNode()
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except ValueError as exc:
+        print(f"safety_filter: bad parameter: {exc}", file=sys.stderr)
+        return 2
+    finally:
+        if node is not None:
+            node.close()
+            node.destroy_node()
+        if rclpy.ok():
+            rclpy.shutdown()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,75 @@
+"""Process helpers for the ROS 2 tests: every process runs on loopback in its own domain and is stopped by its handle."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+
+PY = sys.executable
+
+
+def ros_env(domain_id: int) -> dict:
+    env = dict(os.environ)
+    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    env["ROS_DOMAIN_ID"] = str(domain_id)
+    env.setdefault("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp")
+    env["PYTHONUNBUFFERED"] = "1"
+    return env
+
+
+def ros_args(params: dict) -> list[str]:
+    out = ["--ros-args"]
+    for name, value in params.items():
+        if isinstance(value, bool):
+            value = "true" if value else "false"
+        elif isinstance(value, str) and value == "":
+            value = "''"
+        out += ["-p", f"{name}:={value}"]
+    return out
+
+
+def start(module: str, params: dict, domain_id: int, log_path) -> subprocess.Popen:
+    """Start ``python -m module --ros-args -p ...`` with stdout/stderr to ``log_path``."""
+    log = open(log_path, "w")
+    proc = subprocess.Popen(
+        [PY, "-m", module, *ros_args(params)],
+        env=ros_env(domain_id),
+        stdout=log,
+        stderr=subprocess.STDOUT,
+    )
+    proc._log_file = log  # closed in stop()
+    return proc
+
+
+def stop(proc: subprocess.Popen, timeout: float = 10.0) -> int:
+    """SIGINT (clean shutdown: bags get closed), wait, then SIGKILL if needed. Returns the exit code."""
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGINT)
+        try:
+            proc.wait(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait(timeout=5)
+    log = getattr(proc, "_log_file", None)
+    if log:
+        log.close()
+    return proc.returncode
+
+
+def wait_exit(proc: subprocess.Popen, timeout: float) -> int | None:
+    try:
+        return proc.wait(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        return None
+
+
+def wait_for(predicate, timeout: float, interval: float = 0.05) -> bool:
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if predicate():
+            return True
+        time.sleep(interval)
+    return predicate()
