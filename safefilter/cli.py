@@ -169,19 +169,25 @@ def _cmd_compare(args) -> int:
     return 0
 
 
-def _delegate(module: str, func: str):
-    def run(args) -> int:
-        from importlib import import_module
+_DELEGATED = {
+    "node": ("safefilter.ros_node", "main", "the ROS 2 safety_filter node"),
+    "limo-sim": ("safefilter.limo_sim", "main", "the ROS 2 LIMO plant and front-car emulator"),
+    "plot": ("safefilter.bag", "plot_main", "the paper's figures from a rosbag"),
+}
 
-        try:
-            target = getattr(import_module(module), func)
-        except ImportError as exc:
-            print(f"safefilter: {module} is not available ({exc}); install the 'ros' extra", file=sys.stderr)
-            return 2
-        rc = target(list(args.rest))
-        return 0 if rc is None else int(rc)
 
-    return run
+def _delegate(command: str, rest: list[str]) -> int:
+    """Import the ROS tool only now (rclpy is an optional extra) and hand it its own argv."""
+    from importlib import import_module
+
+    module, func, _ = _DELEGATED[command]
+    try:
+        target = getattr(import_module(module), func)
+    except ImportError as exc:
+        print(f"safefilter: {module} is not available ({exc}); install the 'ros' extra", file=sys.stderr)
+        return 2
+    rc = target(list(rest))
+    return 0 if rc is None else int(rc)
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -194,18 +200,17 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, help="output directory (created)")
     p.add_argument("--backend", choices=("numba", "osqp"), default="numba")
     p.set_defaults(func=_cmd_compare)
-    for name, module, func, help_ in (
-        ("node", "safefilter.ros_node", "main", "the ROS 2 safety_filter node"),
-        ("limo-sim", "safefilter.limo_sim", "main", "the ROS 2 LIMO plant and front-car emulator"),
-        ("plot", "safefilter.bag", "plot_main", "the paper's figures from a rosbag"),
-    ):
-        p = sub.add_parser(name, help=help_, add_help=False)
-        p.add_argument("rest", nargs=argparse.REMAINDER)
-        p.set_defaults(func=_delegate(module, func))
+    for name, (_, _, help_) in _DELEGATED.items():
+        # listed for --help only: main() hands these their argv untouched (argparse
+        # REMAINDER would still parse flags such as --ros-args placed first)
+        sub.add_parser(name, help=help_ + " (flags pass through)", add_help=False)
     return ap
 
 
 def main(argv=None) -> int:
     """Entry point of the ``safefilter`` console script; returns the exit status."""
-    args = _parser().parse_args(sys.argv[1:] if argv is None else list(argv))
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if argv and argv[0] in _DELEGATED:
+        return _delegate(argv[0], argv[1:])
+    args = _parser().parse_args(argv)
     return args.func(args)

@@ -82,7 +82,7 @@ def _solve(P, q, A, lo, hi, eps=None):
     settings = dict(_SETTINGS) if eps is None else dict(_SETTINGS, eps_abs=eps, eps_rel=eps)
     prob = osqp.OSQP()
     prob.setup(sp.triu(P, format="csc"), q, sp.csc_matrix(A), lo, hi, **settings)
-    res = prob.solve()
+    res = prob.solve(raise_error=False)  # statuses are checked by the caller
     return res, res.info.status_val
 
 
