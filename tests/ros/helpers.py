@@ -73,3 +73,39 @@ def wait_for(predicate, timeout: float, interval: float = 0.05) -> bool:
             return True
         time.sleep(interval)
     return predicate()
+
+
+def closed_loop(tmp_path, domain_id: int, node_params: dict, sim_params: dict, timeout: float = 90.0):
+    """Run ``safety_filter`` (recording a bag) against ``limo-sim`` in lock step until the sim exits.
+
+    Returns ``(bag, log)``: :func:`safefilter.bag.read_bag` of the node's bag and the sim's ``.npz`` log.
+    """
+    import numpy as np
+
+    from safefilter.bag import read_bag
+
+    bag_path = tmp_path / "run_bag"
+    log_path = tmp_path / "sim_log.npz"
+    node = start(
+        "safefilter.ros_node",
+        {"use_sim_time": True, "record_path": str(bag_path), **node_params},
+        domain_id,
+        tmp_path / "node.log",
+    )
+    sim = None
+    try:
+        sim = start(
+            "safefilter.limo_sim",
+            {"lockstep": True, "real_time_factor": 0.0, "log_path": str(log_path), **sim_params},
+            domain_id,
+            tmp_path / "sim.log",
+        )
+        rc = wait_exit(sim, timeout)
+        assert rc == 0, f"limo-sim exit code {rc}: {(tmp_path / 'sim.log').read_text()}"
+    finally:
+        if sim is not None:
+            stop(sim)
+        node_rc = stop(node)
+    assert node_rc == 0, f"safety_filter exit code {node_rc}: {(tmp_path / 'node.log').read_text()}"
+    log = dict(np.load(log_path))
+    return read_bag(bag_path), log
