@@ -71,10 +71,13 @@ FALLBACK = 15
 VERTEX_TAU = 16  # 4 slots: tau of each robust vertex
 VERTEX_K = 20  # 4 slots: k of each robust vertex
 PLAN = 24  # 4 slots: pmp_plan(T, omega, r, h), so a tick evaluates two exponentials
-ARMED = 28  # 1.0 once armed
-W0 = 29  # v(0) - v_ref of the open-loop plan
-LATCHED = 30  # paper mode: 1.0 after the first tick with c >= 0
-MEM_SIZE = 31
+ROW_G = 28  # 4 slots: xi*k_j/tau_j, the (constant) row normals
+ROW_V = 32  # 4 slots: xi/tau_j, the coefficient of v in h_j
+INV_K = 36  # 1/k
+ARMED = 37  # 1.0 once armed
+W0 = 38  # v(0) - v_ref of the open-loop plan
+LATCHED = 39  # paper mode: 1.0 after the first tick with c >= 0
+MEM_SIZE = 40
 
 
 def rows_of(mode):
@@ -107,6 +110,14 @@ def make_mem(params, mode):
         mem[VERTEX_TAU + j] = taus[j]
         mem[VERTEX_K + j] = ks[j]
     mem[PLAN:PLAN + 4] = pmp_plan(params.T, mem[OMEGA], params.r, params.h)
+    # the divisions are done once here, not per tick; row 0 is the model's row
+    # in hocbf and paper mode
+    if mode != MODE_ROBUST:
+        taus, ks = (params.tau,) * 4, (params.k,) * 4
+    for j in range(4):
+        mem[ROW_G + j] = params.xi * ks[j] / taus[j]
+        mem[ROW_V + j] = params.xi / taus[j]
+    mem[INV_K] = 1.0 / params.k
     return mem
 
 
@@ -118,7 +129,7 @@ def arm(mem, v0):
     mem[LATCHED] = 0.0
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, inline="always")
 def _clamp(x, lo, hi):
     if x < lo:
         return lo
@@ -127,7 +138,7 @@ def _clamp(x, lo, hi):
     return x
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, inline="always")
 def prepare(mem, work, s, p, v, p_f, v_f, a_f, use_ext, u_ext):
     """Everything before the projection. Returns ``(valid, u_nom, c, c_dot)``
     and writes the rows ``work[0] = g``, ``work[1] = h``.
@@ -142,33 +153,27 @@ def prepare(mem, work, s, p, v, p_f, v_f, a_f, use_ext, u_ext):
     if use_ext and not math.isfinite(u_ext):
         return False, 0.0, 0.0, 0.0
     tau = mem[TAU]
-    k = mem[K]
     xi = mem[XI]
     c = mem[DELTA] - xi * (p_f - p)
     c_dot = xi * (v - v_f)
-    g = work[0]
-    h = work[1]
-    # one expression for both modes, so a degenerate box reproduces hocbf bit for bit
+    m = work.shape[1]
+    # one expression for all modes, so a degenerate box reproduces hocbf bit for bit
     base = xi * a_f - mem[K1] * c_dot - mem[K0] * c
-    if mem[MODE] == MODE_ROBUST:
-        for j in range(4):
-            tj = mem[VERTEX_TAU + j]
-            g[j] = xi * mem[VERTEX_K + j] / tj
-            h[j] = xi * v / tj + base
-    elif mem[MODE] == MODE_HOCBF:
-        g[0] = xi * k / tau
-        h[0] = xi * v / tau + base
+    if mem[MODE] == MODE_PAPER:
+        # the tangency row the constrained arc solves (c'' = 0 at v = v_f)
+        work[0, 0] = mem[ROW_G]
+        work[1, 0] = mem[ROW_V] * v_f + xi * a_f
     else:
-        # paper: the tangency row the constrained arc solves (c'' = 0 at v = v_f)
-        g[0] = xi * k / tau
-        h[0] = xi * (v_f / tau + a_f)
+        for j in range(m):
+            work[0, j] = mem[ROW_G + j]
+            work[1, j] = mem[ROW_V + j] * v + base
     # Finite but absurd measurements (|v| ~ 1e307) overflow here; an infinite
     # h would read as "row off" to the projection, so they count as invalid,
     # and are rejected before they can arm the filter.
-    if not (math.isfinite(base) and math.isfinite(xi * v / tau)):
+    if not (math.isfinite(base) and math.isfinite(mem[ROW_V] * v)):
         return False, 0.0, 0.0, 0.0
-    for j in range(h.shape[0]):
-        if not math.isfinite(h[j]):
+    for j in range(m):
+        if not math.isfinite(work[1, j]):
             return False, 0.0, 0.0, 0.0
     if mem[ARMED] == 0.0:
         arm(mem, v)
@@ -178,11 +183,11 @@ def prepare(mem, work, s, p, v, p_f, v_f, a_f, use_ext, u_ext):
     elif mem[NOMINAL] == NOMINAL_RECEDING:
         sc = _clamp(s, 0.0, T_)
         a0 = pmp_a0(v - mem[V_REF], T_ - sc, mem[OMEGA], mem[R], mem[H])
-        u_star = (v + tau * a0) / k
+        u_star = (v + tau * a0) * mem[INV_K]
     else:
         w, a = pmp_wa_planned(mem[W0], s, T_, mem[OMEGA], mem[PLAN], mem[PLAN + 1], mem[PLAN + 2],
                               mem[PLAN + 3])
-        u_star = (mem[V_REF] + w + tau * a) / k
+        u_star = (mem[V_REF] + w + tau * a) * mem[INV_K]
     # NaN would pass the clamp; +-inf clamps to an end of U
     if math.isnan(u_star):
         u_star = mem[FALLBACK]
@@ -190,24 +195,23 @@ def prepare(mem, work, s, p, v, p_f, v_f, a_f, use_ext, u_ext):
     return True, u_nom, c, c_dot
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, inline="always")
 def _finish(mem, work, u, status, u_nom, c, c_dot):
     """Result tuple; a non-finite ``u`` (overflowing inputs) becomes the fallback."""
     if status == INVALID_INPUT or not math.isfinite(u):
         fb = mem[FALLBACK]
         return fb, fb, INVALID_INPUT, 0.0, 0.0, 0.0
-    slack = work[2]
     worst = 0.0
-    for j in range(slack.shape[0]):
-        if slack[j] > worst:
-            worst = slack[j]
+    for j in range(work.shape[1]):
+        if work[2, j] > worst:
+            worst = work[2, j]
     if not math.isfinite(worst):  # g*u - h overflowed: h was within an ulp of -DBL_MAX
         fb = mem[FALLBACK]
         return fb, fb, INVALID_INPUT, 0.0, 0.0, 0.0
     return u, u_nom, status, c, c_dot, worst
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, inline="always")
 def _paper(mem, work, u_nom, c, v_f, a_f):
     if c >= 0.0:
         mem[LATCHED] = 1.0
@@ -215,7 +219,7 @@ def _paper(mem, work, u_nom, c, v_f, a_f):
     slack[0] = 0.0
     if mem[LATCHED] == 0.0:
         return u_nom, OPTIMAL
-    arc = (v_f + mem[TAU] * a_f) / mem[K]
+    arc = (v_f + mem[TAU] * a_f) * mem[INV_K]
     u = _clamp(arc, mem[U_MIN], mem[U_MAX])
     status = OPTIMAL
     if u > arc:
@@ -225,7 +229,7 @@ def _paper(mem, work, u_nom, c, v_f, a_f):
     return u, status
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, inline="always")
 def tick_core(mem, work, s, p, v, p_f, v_f, a_f, use_ext, u_ext):
     """One tick; see the module docstring. Returns ``(u, u_nom, status, c, c_dot, slack)``."""
     valid, u_nom, c, c_dot = prepare(mem, work, s, p, v, p_f, v_f, a_f, use_ext, u_ext)
