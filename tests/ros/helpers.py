@@ -75,9 +75,10 @@ def wait_for(predicate, timeout: float, interval: float = 0.05) -> bool:
     return predicate()
 
 
-def closed_loop(tmp_path, domain_id: int, node_params: dict, sim_params: dict, timeout: float = 90.0):
+def closed_loop(tmp_path, domain_id: int, node_params: dict, sim_params: dict, timeout: float = 90.0, before_sim=None):
     """Run ``safety_filter`` (recording a bag) against ``limo-sim`` in lock step until the sim exits.
 
+    ``before_sim()``: called after the node was started, before the emulator is.
     Returns ``(bag, log)``: :func:`safefilter.bag.read_bag` of the node's bag and the sim's ``.npz`` log.
     """
     import numpy as np
@@ -94,6 +95,8 @@ def closed_loop(tmp_path, domain_id: int, node_params: dict, sim_params: dict, t
     )
     sim = None
     try:
+        if before_sim is not None:
+            before_sim()
         sim = start(
             "safefilter.limo_sim",
             {"lockstep": True, "real_time_factor": 0.0, "log_path": str(log_path), **sim_params},

@@ -1,0 +1,95 @@
+"""Parameter validation over the ROS parameter services, and arming with a message sent before the node starts.
+
+The test process is itself a ROS 2 participant (parameter client, arm publisher) in a private domain on loopback.
+"""
+
+
+import pytest
+from helpers import closed_loop, start, stop, wait_for
+
+import rclpy
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.parameter import Parameter
+from rclpy.parameter_client import AsyncParameterClient
+from std_msgs.msg import Bool
+
+from safefilter.ros_node import ARM_QOS
+
+DOMAIN = 62
+
+
+@pytest.fixture(scope="module")
+def ros():
+    mp = pytest.MonkeyPatch()
+    mp.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    mp.setenv("ROS_DOMAIN_ID", str(DOMAIN))
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, domain_id=DOMAIN)
+    node = rclpy.create_node("test_client", context=ctx)
+    ex = SingleThreadedExecutor(context=ctx)
+    ex.add_node(node)
+    yield node, ex
+    ex.shutdown()
+    node.destroy_node()
+    rclpy.shutdown(context=ctx)
+    mp.undo()
+
+
+def _wait(ex, future, timeout=10.0):
+    ex.spin_until_future_complete(future, timeout_sec=timeout)
+    assert future.done(), "no answer from safety_filter"
+    return future.result()
+
+
+def test_bad_parameter_refused_with_reason_good_one_applied(ros, tmp_path):
+    node, ex = ros
+    proc = start("safefilter.ros_node", {}, DOMAIN, tmp_path / "node.log")
+    try:
+        client = AsyncParameterClient(node, "safety_filter")
+        assert client.wait_for_services(timeout_sec=30.0), (tmp_path / "node.log").read_text()
+
+        def get(name):
+            return _wait(ex, client.get_parameters([name])).values[0].double_value
+
+        def set_(name, value):
+            return _wait(ex, client.set_parameters([Parameter(name, value=value)])).results[0]
+
+        assert get("dt") == 0.1
+        for name, value, field in (("dt", -1.0, "dt"), ("u_min", 0.5, "u_min"), ("input_timeout", 0.0, "input_timeout")):
+            res = set_(name, value)
+            assert not res.successful, f"{name}={value} was accepted"
+            assert field in res.reason, res.reason
+        assert get("dt") == 0.1 and get("u_min") == 0.1 and get("input_timeout") == 0.5
+        res = set_("mode", "bogus")
+        assert not res.successful and "mode" in res.reason
+        res = set_("cmd_vel_topic", "/elsewhere")
+        assert not res.successful and "start-up" in res.reason
+        # a good change is applied (the filter is rebuilt)
+        res = set_("alpha1", 2.0)
+        assert res.successful, res.reason
+        assert get("alpha1") == 2.0
+        res = set_("dt", 0.05)
+        assert res.successful, res.reason
+        assert get("dt") == 0.05
+        assert proc.poll() is None, "node died"
+    finally:
+        rc = stop(proc)
+    assert rc == 0, (tmp_path / "node.log").read_text()
+
+
+def test_arm_message_sent_before_the_node_starts_arms_it(ros, tmp_path):
+    node, ex = ros
+    pub = node.create_publisher(Bool, "/limo_1/safety_filter/arm", ARM_QOS)
+    pub.publish(Bool(data=True))
+    ex.spin_once(timeout_sec=0.1)
+    # the node starts afterwards; the emulator does not arm it
+    def node_matched():  # discovery of the new node; DDS then delivers the stored sample
+        assert wait_for(lambda: (ex.spin_once(timeout_sec=0.05), pub.get_subscription_count() > 0)[1], 30.0)
+
+    bag, _ = closed_loop(tmp_path, DOMAIN, {}, {"duration": 1.0, "arm": False}, before_sim=node_matched)
+    node.destroy_publisher(pub)
+    assert bag["armed"].any(), "the transient-local arm message did not arm the node"
+    assert "waiting for arm" not in bag["message"]
+    k = int(bag["armed"].argmax())
+    assert bag["s"][k] == 0.0
+    assert bag["armed"][k:].all()
