@@ -35,8 +35,10 @@ depend on the plan, so the filter is safe from its first tick).
 Backends: ``numba`` runs the whole tick in one compiled call (about 1 us from
 Python); ``osqp`` computes the same rows and solves the projection with the
 persistent OSQP workspace of :class:`safefilter.qp.OsqpProjector` (a
-cross-check, ~20-40 us per tick). ``paper`` mode has no QP and runs the
-compiled tick under both backends.
+cross-check, ~100 us per tick measured here); it may also report
+``safefilter.qp.INACCURATE`` (3) when OSQP's point misses a row by more than
+1e-9 relative (``u`` is then OSQP's point clipped to ``U``: do not trust the
+rows). ``paper`` mode has no QP and runs the compiled tick under both backends.
 """
 
 from __future__ import annotations

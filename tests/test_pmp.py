@@ -153,3 +153,12 @@ def test_bad_input():
         v_star(0.0, math.nan, p)
     with pytest.raises(ValueError, match="s"):
         a_star([0.0, math.nan], 0.5, p)
+
+
+@pytest.mark.parametrize("q", [1.0, 0.0])
+def test_zero_horizon_is_the_terminal_condition(q):
+    """T = 0: only r*a(0) + h*w(0) = 0 is left, so a(0) = -h*w0/r."""
+    p = PAPER.params.replace(T=0.0, q=q)
+    assert v_star(0.0, 0.5, p) == pytest.approx(0.5, rel=1e-15)
+    assert a_star(0.0, 0.5, p) == pytest.approx(-p.h * (0.5 - p.v_ref) / p.r, rel=1e-14)
+    assert a_star(3.0, 0.5, p) == a_star(0.0, 0.5, p)  # past T: hold
