@@ -140,18 +140,30 @@ class CruiseFilter:
         """One tick: time ``s`` [s] since arming, ego ``p`` [m], ``v`` [m/s],
         front ``p_f`` [m], ``v_f`` [m/s], ``a_f`` [m/s^2]. Never raises on values."""
         if self._qp is None:
-            return _make(self._tick(self._mem, self._work, s, p, v, p_f, v_f, a_f))
+            try:
+                return _make(self._tick(self._mem, self._work, s, p, v, p_f, v_f, a_f))
+            except TypeError:  # not a number (None, a string): same answer as NaN
+                return self._invalid()
         return self._step_osqp(s, p, v, p_f, v_f, a_f, False, 0.0)
 
     def filter_command(self, u_cmd, p, v, p_f, v_f, a_f) -> StepResult:
         """Filter an external nominal command ``u_cmd`` (clamped to ``U``) instead of the PMP law."""
         if self._qp is None:
-            return _make(self._tick_command(self._mem, self._work, u_cmd, p, v, p_f, v_f, a_f))
+            try:
+                return _make(self._tick_command(self._mem, self._work, u_cmd, p, v, p_f, v_f, a_f))
+            except TypeError:
+                return self._invalid()
         return self._step_osqp(0.0, p, v, p_f, v_f, a_f, True, u_cmd)
 
+    def _invalid(self) -> StepResult:
+        fb = float(self._mem[_ck.FALLBACK])
+        return StepResult(fb, fb, INVALID_INPUT, 0.0, 0.0, 0.0)
+
     def _step_osqp(self, s, p, v, p_f, v_f, a_f, use_ext, u_ext):
+        raw = (s, p, v, p_f, v_f, a_f, u_ext)
         try:
-            args = tuple(float(x) for x in (s, p, v, p_f, v_f, a_f, u_ext))
+            # strings are not measurements (the numba backend rejects them too)
+            args = tuple(math.nan if isinstance(x, (str, bytes)) else float(x) for x in raw)
         except (TypeError, ValueError):
             args = (math.nan,) * 7
         valid, u_nom, c, c_dot = _ck.prepare(self._mem, self._work, *args[:6], use_ext, args[6])

@@ -197,6 +197,18 @@ def test_invalid_measurements_keep_the_state(mode):
     assert f.latched == ref.latched == (mode == "paper")
 
 
+@pytest.mark.parametrize("backend", ["numba", "osqp"])
+def test_non_numbers_are_invalid_input(backend):
+    pytest.importorskip("safefilter.qp")
+    f = CruiseFilter(GAINS, backend=backend)
+    f.reset(0.5)
+    for bad in (None, "1.0", [1.0]):
+        r = f.step(1.0, bad, 0.5, 4.0, 0.1, 0.0)
+        assert r.status == INVALID_INPUT and r.u == GAINS.u_min
+        assert f.filter_command(bad, 0.0, 0.5, 4.0, 0.1, 0.0).status == INVALID_INPUT
+    assert f.step(1.0, 0.0, 0.5, 4.0, 0.1, 0.0).status == OPTIMAL
+
+
 def test_fallback_is_a_stop_when_admissible():
     f = CruiseFilter(GAINS.replace(u_min=-0.2, u_max=0.4))
     r = f.step(0.0, math.nan, 0.0, 0.0, 0.0, 0.0)
