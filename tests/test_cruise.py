@@ -154,7 +154,7 @@ def test_paper_mode_latch():
     r = f.step(3.0, 3.0, 0.4, 4.0, 0.1, 0.0)
     assert r.c == pytest.approx(0.0) and f.latched
     arc = (0.1 + p.tau * 0.0) / p.k
-    assert r.u == p.u_min and r.status == RELAXED
+    assert arc < p.u_min and r.u == p.u_min and r.status == RELAXED
     assert r.slack == pytest.approx(p.xi * (p.k * p.u_min - 0.1) / p.tau, rel=1e-12)
     # latched: stays on the constrained arc although c < 0 again
     r = f.step(4.0, 1.0, 0.4, 4.0, 0.5, 0.2)
