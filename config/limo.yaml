@@ -1,5 +1,9 @@
 # ROS 2 parameters of the safety_filter node: the paper experiment (Sec. V) on the LIMOs.
 # ros2 run safefilter safety_filter --ros-args --params-file config/limo.yaml
+# mode "paper" is the paper's switching law (the reference experiment). Note: with
+# alpha1 = alpha2 = 0, "hocbf" only enforces c'' <= 0 (the paper's tangency row),
+# which does not stop an ego that is already closing in; on a robot use "hocbf"
+# (or "robust") with alpha1, alpha2 > 0, e.g. 1.0 each.
 safety_filter:
   ros__parameters:
     tau: 0.3
@@ -21,7 +25,7 @@ safety_filter:
     tau_hi: -1.0
     k_lo: -1.0
     k_hi: -1.0
-    mode: "hocbf"
+    mode: "paper"
     backend: "numba"
     ego_odom_topic: "/limo_1/odometry/filtered"
     front_odom_topic: "/limo_2/odometry/filtered"

@@ -31,11 +31,11 @@ def ros_args(params: dict) -> list[str]:
     return out
 
 
-def start(module: str, params: dict, domain_id: int, log_path) -> subprocess.Popen:
-    """Start ``python -m module --ros-args -p ...`` with stdout/stderr to ``log_path``."""
+def start(module: str, params: dict, domain_id: int, log_path, extra_args=()) -> subprocess.Popen:
+    """Start ``python -m module --ros-args -p ... [extra_args]`` with stdout/stderr to ``log_path``."""
     log = open(log_path, "w")
     proc = subprocess.Popen(
-        [PY, "-m", module, *ros_args(params)],
+        [PY, "-m", module, *ros_args(params), *extra_args],
         env=ros_env(domain_id),
         stdout=log,
         stderr=subprocess.STDOUT,

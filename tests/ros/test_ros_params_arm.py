@@ -93,3 +93,25 @@ def test_arm_message_sent_before_the_node_starts_arms_it(ros, tmp_path):
     k = int(bag["armed"].argmax())
     assert bag["s"][k] == 0.0
     assert bag["armed"][k:].all()
+
+
+def test_params_file_config_limo_yaml_is_loaded(ros, tmp_path):
+    node, ex = ros
+    from pathlib import Path
+
+    src = Path(__file__).resolve().parents[2] / "config" / "limo.yaml"
+    text = src.read_text().replace("alpha1: 0.0", "alpha1: 1.5")
+    assert text != src.read_text()
+    cfg = tmp_path / "limo.yaml"
+    cfg.write_text(text)
+    proc = start("safefilter.ros_node", {}, DOMAIN, tmp_path / "node.log", extra_args=["--params-file", str(cfg)])
+    try:
+        client = AsyncParameterClient(node, "safety_filter")
+        assert client.wait_for_services(timeout_sec=30.0), (tmp_path / "node.log").read_text()
+        vals = _wait(ex, client.get_parameters(["mode", "alpha1", "ego_odom_topic"])).values
+        assert vals[0].string_value == "paper"
+        assert vals[1].double_value == 1.5
+        assert vals[2].string_value == "/limo_1/odometry/filtered"
+    finally:
+        rc = stop(proc)
+    assert rc == 0, (tmp_path / "node.log").read_text()
