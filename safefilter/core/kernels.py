@@ -22,8 +22,9 @@ Infeasible problems (the rows and the box have no common point) are answered
 with the least-violating admissible point, lexicographically:
 
 1. ``s* = argmin_{u in box} ||(G u - h)_+||^2`` (the violation vector is unique),
-   solved as the strictly convex lifted projection over ``(sqrt(eps)*u, s)``
-   of ``1/2 ||s||^2 + eps/2 ||u - u_nom||^2`` s.t. ``G u - s <= h``, box;
+   solved as the strictly convex lifted projection over ``(w*u, s)`` of
+   ``1/2 ||s||^2 + w^2/2 ||u - u_nom||^2`` s.t. ``G u - s <= h``, box, with
+   ``w = sqrt(1e-10) * max |G_ij|`` (in the units of the violations);
 2. the projection of ``u_nom`` onto ``{u in box : G u <= h + s*}``.
 
 One input (``n == 1``) takes a fast path: interval intersection, and for the
@@ -55,14 +56,18 @@ _ROWS_MAX = M_MAX + 2 * N_MAX
 _RELAX_EPS = 1e-10
 
 _EPS = 2.220446049250313e-16
-# A row counts as violated when it exceeds this many ulps of its own terms
-# (|b_i| + sum_j |A_ij y_j|): below that the sign of the residual is noise.
+# A row counts as violated when its residual exceeds this many ulps of the
+# numbers y was computed from (see _gi_solve): below that its sign is noise.
 _VIOLATION_ULPS = 8.0
-# A new normal whose component orthogonal to the active normals is below this
-# fraction of its norm is treated as linearly dependent on them.
+# A new (unit) normal whose component orthogonal to the active normals is
+# below this is treated as linearly dependent on them.
 _DEPENDENCE_TOL = 1e-12
-# A multiplier direction r_j counts as positive only above this (relative) size.
+# A multiplier direction r_j counts as positive only above this size (unit rows).
 _RATIO_TOL = 1e-13
+
+# Rows whose coefficients are all this small count as zero rows: dividing by
+# their norm would overflow, and no finite input moves them.
+_TINY_ROW = 1e-290
 
 _GI_OK = 0
 _GI_INFEASIBLE = 1
@@ -184,10 +189,19 @@ def project_interval(u_nom, lb, ub, g, h, slack):
             continue
         if gi > 0.0:
             bound = hi_row / gi
+            # the quotient is rounded: step inwards until the row holds in floating point
+            for _ in range(4):
+                if gi * bound <= hi_row:
+                    break
+                bound = np.nextafter(bound, -np.inf)
             if bound < hi:
                 hi = bound
         elif gi < 0.0:
             bound = hi_row / gi
+            for _ in range(4):
+                if gi * bound <= hi_row:
+                    break
+                bound = np.nextafter(bound, np.inf)
             if bound > lo:
                 lo = bound
         elif hi_row < 0.0:
@@ -238,10 +252,11 @@ def project_interval(u_nom, lb, ub, g, h, slack):
             if u > right:
                 u = right
 
-    for i in range(m):
-        if h[i] != np.inf:
-            excess = g[i] * u - h[i]
-            slack[i] = excess if excess > 0.0 else 0.0
+    if status == RELAXED:
+        for i in range(m):
+            if h[i] != np.inf:
+                excess = g[i] * u - h[i]
+                slack[i] = excess if excess > 0.0 else 0.0
     return u, status
 
 
@@ -258,50 +273,72 @@ def _givens(a, b):
 
 
 @njit(cache=True, nogil=True)
-def _row_violation(A, b, i, y, dim):
-    """``(residual, noise)``: ``A_i y - b_i`` and the rounding size of its terms."""
+def _row_residual(A, b, i, y, dim):
+    """``A_i y - b_i``."""
     s = -b[i]
-    noise = abs(b[i])
     for j in range(dim):
-        t = A[i, j] * y[j]
-        s += t
-        noise += abs(t)
-    return s, noise
+        s += A[i, j] * y[j]
+    return s
 
 
 @njit(cache=True, nogil=True)
 def _refine(A, b, dim, y0, y, J, R, q, act, lam, d):
-    """Recompute ``y`` and the multipliers from the active set alone:
-    ``y = y0 - N lam`` with ``N.T y = b_A``; with ``N = J1 R``:
-    ``w = R^-T (N.T y0 - b_A)``, ``y = y0 - J1 w``, ``lam = R^-1 w``."""
+    """Recompute ``y`` and the multipliers from the active set alone.
+
+    With ``N = J1 R`` (active normals) the projection is
+    ``y = J2 J2' y0 + J1 R^-T b_A`` and ``lam = R^-1 (J1' y0 - R^-T b_A)``:
+    the part of ``y`` in the span of the active normals comes from ``b_A``
+    alone, so a far-away ``y0`` does not leave its rounding on the active rows
+    (at a vertex, ``y`` does not depend on ``y0`` at all). One step of
+    refinement on the active residuals follows.
+    """
+    # d[:q] = R^-T b_A (forward substitution with the lower triangular R')
+    for k in range(q):
+        s = b[act[k]]
+        for l in range(k):
+            s -= R[l, k] * d[l]
+        d[k] = s / R[k, k]
+    # d[q:] = J2' y0, and lam[:q] = J1' y0 - d[:q] for now
+    for l in range(dim):
+        s = 0.0
+        for j in range(dim):
+            s += J[j, l] * y0[j]
+        if l < q:
+            lam[l] = s - d[l]
+        else:
+            d[l] = s
+    for j in range(dim):
+        s = 0.0
+        for l in range(dim):
+            s += J[j, l] * d[l]
+        y[j] = s
+    # lam = R^-1 (J1' y0 - R^-T b_A)
+    for k in range(q - 1, -1, -1):
+        s = lam[k]
+        for l in range(k + 1, q):
+            s -= R[k, l] * lam[l]
+        lam[k] = s / R[k, k]
+    # refinement: y -= J1 R^-T (N' y - b_A)
     for k in range(q):
         i = act[k]
         s = -b[i]
         for j in range(dim):
-            s += A[i, j] * y0[j]
-        d[k] = s
-    # forward substitution with R^T (lower triangular)
-    for k in range(q):
-        s = d[k]
+            s += A[i, j] * y[j]
         for l in range(k):
             s -= R[l, k] * d[l]
         d[k] = s / R[k, k]
     for j in range(dim):
-        s = y0[j]
+        s = 0.0
         for k in range(q):
-            s -= J[j, k] * d[k]
-        y[j] = s
-    # back substitution R lam = w
-    for k in range(q - 1, -1, -1):
-        s = d[k]
-        for l in range(k + 1, q):
-            s -= R[k, l] * lam[l]
-        lam[k] = s / R[k, k]
+            s += J[j, k] * d[k]
+        y[j] -= s
 
 
 @njit(cache=True, nogil=True)
-def _gi_solve(A, b, norm, nrows, dim, y0, y, J, R, lam, d, z, rv, act, flag, max_iter):
-    """Dual active-set projection: ``argmin 1/2||y - y0||^2`` s.t. ``A[:nrows] y <= b``.
+def _gi_solve(A, b, nrows, dim, y0, y, J, R, lam, d, z, rv, act, flag, max_iter):
+    """Dual active-set projection: ``argmin 1/2||y - y0||^2`` s.t. ``A[:nrows] y <= b``,
+    the rows of ``A`` of unit norm (so residuals are distances and one set of
+    tolerances serves every scale).
 
     Returns ``(code, q)``: ``_GI_OK`` with the active rows ``act[:q]`` and their
     multipliers ``lam[:q]``, ``_GI_INFEASIBLE`` when a violated row cannot be
@@ -317,18 +354,27 @@ def _gi_solve(A, b, norm, nrows, dim, y0, y, J, R, lam, d, z, rv, act, flag, max
         flag[i] = 0
     q = 0
     refined = False
+    # 1-norms: no overflow for any finite data, and >= the 2-norms
+    y0_norm = 0.0
+    for j in range(dim):
+        y0_norm += abs(y0[j])
     for _ in range(max_iter):
+        # The rounding in y is relative to the numbers it was computed from
+        # (y0 and the steps), so a residual within a few ulps of
+        # |b_i| + ||A_i|| (||y|| + ||y0||) has no meaningful sign.
+        y_scale = y0_norm
+        for j in range(dim):
+            y_scale += abs(y[j])
         # most violated row, by distance (residual / norm)
         p = -1
         worst = 0.0
         for i in range(nrows):
             if flag[i] != 0:
                 continue
-            s, noise = _row_violation(A, b, i, y, dim)
-            if s > _VIOLATION_ULPS * _EPS * noise:
-                distance = s / norm[i]
-                if distance > worst:
-                    worst = distance
+            s = _row_residual(A, b, i, y, dim)
+            if s > _VIOLATION_ULPS * _EPS * (abs(b[i]) + y_scale):
+                if s > worst:
+                    worst = s
                     p = i
         if p < 0:
             if refined or q == 0:
@@ -364,11 +410,11 @@ def _gi_solve(A, b, norm, nrows, dim, y0, y, J, R, lam, d, z, rv, act, flag, max
                 for l in range(k + 1, q):
                     s -= R[k, l] * rv[l]
                 rv[k] = s / R[k, k]
-            dependent = np.sqrt(z_norm_sq) <= _DEPENDENCE_TOL * norm[p]
+            dependent = np.sqrt(z_norm_sq) <= _DEPENDENCE_TOL
             t_dual = np.inf
             k_drop = -1
             for k in range(q):
-                if rv[k] * norm[act[k]] > _RATIO_TOL * norm[p]:
+                if rv[k] > _RATIO_TOL:
                     ratio = lam[k] / rv[k]
                     if ratio < t_dual:
                         t_dual = ratio
@@ -376,8 +422,7 @@ def _gi_solve(A, b, norm, nrows, dim, y0, y, J, R, lam, d, z, rv, act, flag, max
             if dependent:
                 t_primal = np.inf
             else:
-                s, _noise = _row_violation(A, b, p, y, dim)
-                t_primal = s / z_norm_sq
+                t_primal = _row_residual(A, b, p, y, dim) / z_norm_sq
                 if t_primal < 0.0:
                     t_primal = 0.0
             if k_drop < 0 and dependent:
@@ -462,13 +507,15 @@ def _views(fwork, iwork):
 
 
 @njit(cache=True, nogil=True)
-def _build_rows(G, h, h_shift, lb, ub, n, A, b, norm, rowmap, lift):
+def _build_rows(G, h, h_shift, lb, ub, n, A, b, norm, rowmap, lift_scale):
     """Stack the live rows (``G`` rows with finite ``h`` and a nonzero normal,
-    then finite upper and lower bounds) into ``A y <= b``. With ``lift`` the
-    variables are ``y = (sqrt(eps) u, s)`` and each ``G`` row gets its own
+    then finite upper and lower bounds) into ``A y <= b``, each row scaled to
+    unit norm (``norm`` keeps the factor). With ``lift_scale > 0`` the
+    variables are ``y = (lift_scale * u, s)`` and each ``G`` row gets its own
     slack column. Returns ``(nrows, dim)``."""
     m = G.shape[0]
-    scale = np.sqrt(_RELAX_EPS) if lift else 1.0
+    lift = lift_scale > 0.0
+    scale = lift_scale if lift else 1.0
     # columns: u first, then one slack per live G row when lifted
     live = 0
     for i in range(m):
@@ -486,22 +533,31 @@ def _build_rows(G, h, h_shift, lb, ub, n, A, b, norm, rowmap, lift):
     for i in range(m):
         if h[i] == np.inf:
             continue
+        largest = 0.0
+        for j in range(n):
+            largest = max(largest, abs(G[i, j]))
+        if largest <= _TINY_ROW:
+            continue
+        # the norm, computed without under- or overflow
         row_norm_sq = 0.0
         for j in range(n):
-            row_norm_sq += G[i, j] * G[i, j]
-        if row_norm_sq == 0.0:
-            continue
+            row_norm_sq += (G[i, j] / largest) ** 2
+        row_norm = largest * np.sqrt(row_norm_sq) / scale
+        if lift:
+            row_norm = np.hypot(row_norm, 1.0)
         for j in range(dim):
             A[nrows, j] = 0.0
         for j in range(n):
-            A[nrows, j] = G[i, j] / scale
-        total_sq = row_norm_sq / (scale * scale)
+            A[nrows, j] = G[i, j] / scale / row_norm
         if lift:
-            A[nrows, slack_col] = -1.0
-            total_sq += 1.0
+            A[nrows, slack_col] = -1.0 / row_norm
             slack_col += 1
-        b[nrows] = h[i] + h_shift[i]
-        norm[nrows] = np.sqrt(total_sq)
+        b[nrows] = (h[i] + h_shift[i]) / row_norm
+        if b[nrows] == np.inf:
+            continue  # a row this loose holds for every finite input
+        if b[nrows] == -np.inf:
+            b[nrows] = -np.finfo(np.float64).max  # hopeless; GI reports it infeasible
+        norm[nrows] = row_norm
         rowmap[nrows] = i
         nrows += 1
     for sign in (1.0, -1.0):
@@ -520,6 +576,20 @@ def _build_rows(G, h, h_shift, lb, ub, n, A, b, norm, rowmap, lift):
 
 
 @njit(cache=True, nogil=True)
+def _clip_into(y, lb, ub, u):
+    """``u = clip(y[:n], lb, ub)``: an active bound holds to rounding after the
+    active-set solve; clipping makes it hold exactly (bounds are cheap to be
+    exact about, and actuators saturate on them)."""
+    for j in range(u.shape[0]):
+        x = y[j]
+        if x < lb[j]:
+            x = lb[j]
+        if x > ub[j]:
+            x = ub[j]
+        u[j] = x
+
+
+@njit(cache=True, nogil=True)
 def _write_slack(G, h, u, slack):
     m = G.shape[0]
     for i in range(m):
@@ -533,20 +603,50 @@ def _write_slack(G, h, u, slack):
 
 
 @njit(cache=True, nogil=True)
-def _write_duals(nrows_g, q, act, lam, rowmap, n, m, dual, scale):
+def _write_duals(q, act, lam, rowmap, norm, n, m, dual):
     """Multipliers by row of the user's problem: ``dual[:m]`` for ``G``,
     ``dual[m:]`` the bound multipliers signed (upper minus lower), so that
-    ``u - u_nom + G.T @ dual[:m] + dual[m:] = 0``."""
+    ``u - u_nom + G.T @ dual[:m] + dual[m:] = 0``. The solver's rows were
+    normalised, so a row's multiplier is divided by its norm."""
     for i in range(m + n):
         dual[i] = 0.0
     for k in range(q):
         r = rowmap[act[k]]
         if r >= 0:
-            dual[r] = lam[k] / scale
+            dual[r] = lam[k] / norm[act[k]]
         elif r >= -n:
             dual[m + (-1 - r)] += lam[k]
         else:
             dual[m + (-1 - n - r)] -= lam[k]
+
+
+@njit(cache=True, nogil=True)
+def _interval_duals(u_nom, u, lb, ub, g, h, m, dual):
+    """Multipliers of the one-input projection: the clamping constraint (a
+    bound, else the tightest row on that side) carries ``|u_nom - u|``."""
+    push = u_nom - u  # = sum_i lam_i g_i + mu at the optimum
+    if push == 0.0:
+        return
+    if push > 0.0:
+        if u == ub:
+            dual[m] = push
+            return
+        best = -1
+        for i in range(m):
+            if g[i] > 0.0 and h[i] != np.inf and (best < 0 or h[i] / g[i] < h[best] / g[best]):
+                best = i
+        if best >= 0:
+            dual[best] = push / g[best]
+    else:
+        if u == lb:
+            dual[m] = push
+            return
+        best = -1
+        for i in range(m):
+            if g[i] < 0.0 and h[i] != np.inf and (best < 0 or h[i] / g[i] > h[best] / g[best]):
+                best = i
+        if best >= 0:
+            dual[best] = push / g[best]
 
 
 @njit(cache=True, nogil=True)
@@ -590,7 +690,7 @@ def project_into(u_nom, lb, ub, G, h, u, slack, dual, fwork, iwork):
     for i in range(m):
         zero = True
         for j in range(n):
-            if G[i, j] != 0.0:
+            if abs(G[i, j]) > _TINY_ROW:
                 zero = False
         if zero and h[i] < 0.0:
             status = RELAXED
@@ -606,29 +706,38 @@ def project_into(u_nom, lb, ub, G, h, u, slack, dual, fwork, iwork):
             hh[i] = h[i]
         u0, status1 = project_interval(u_nom[0], lb[0], ub[0], g, hh, slack)
         u[0] = u0
+        if status1 == OPTIMAL and status == OPTIMAL:
+            _interval_duals(u_nom[0], u0, lb[0], ub[0], g, hh, m, dual)
         return status1 if status1 != OPTIMAL else status
 
     max_iter = 8 * (n + m) + 32
-    nrows, dim = _build_rows(G, h, h2, lb, ub, n, A, b, norm, rowmap, False)
+    nrows, dim = _build_rows(G, h, h2, lb, ub, n, A, b, norm, rowmap, 0.0)
     for j in range(n):
         y0[j] = u_nom[j]
-    code, q = _gi_solve(A, b, norm, nrows, dim, y0, y, J, R, lam, d, z, rv, act, flag, max_iter)
+    code, q = _gi_solve(A, b, nrows, dim, y0, y, J, R, lam, d, z, rv, act, flag, max_iter)
     if code == _GI_OK:
-        for j in range(n):
-            u[j] = y[j]
-        _write_slack(G, h, u, slack)
+        _clip_into(y, lb, ub, u)
         if status == OPTIMAL:
-            _write_duals(nrows, q, act, lam, rowmap, n, m, dual, 1.0)
+            # rows hold to rounding (a few ulps of their terms): no slack to report
+            _write_duals(q, act, lam, rowmap, norm, n, m, dual)
+        else:
+            _write_slack(G, h, u, slack)
         return status
 
     # Infeasible: stage 1, the lifted least-violation problem.
     status = RELAXED
-    nrows, dim = _build_rows(G, h, h2, lb, ub, n, A, b, norm, rowmap, True)
-    scale = np.sqrt(_RELAX_EPS)
+    # Weigh the distance by eps * (largest coefficient)^2: in the units of the
+    # violations, so the trade-off does not depend on how G, h or u are scaled.
+    largest = 0.0
+    for i in range(m):
+        for j in range(n):
+            largest = max(largest, abs(G[i, j]))
+    scale = np.sqrt(_RELAX_EPS) * largest
+    nrows, dim = _build_rows(G, h, h2, lb, ub, n, A, b, norm, rowmap, scale)
     for j in range(dim):
         y0[j] = scale * u_nom[j] if j < n else 0.0
     max_iter_lift = 8 * (dim + nrows) + 32
-    code, q = _gi_solve(A, b, norm, nrows, dim, y0, y, J, R, lam, d, z, rv, act, flag, max_iter_lift)
+    code, q = _gi_solve(A, b, nrows, dim, y0, y, J, R, lam, d, z, rv, act, flag, max_iter_lift)
     for j in range(n):
         u1[j] = y[j] / scale
         # the lifted solve holds the box to rounding; make it exact
@@ -640,13 +749,12 @@ def project_into(u_nom, lb, ub, G, h, u, slack, dual, fwork, iwork):
     _write_slack(G, h, u1, slack)
     for i in range(m):
         h2[i] = slack[i]
-    nrows, dim = _build_rows(G, h, h2, lb, ub, n, A, b, norm, rowmap, False)
+    nrows, dim = _build_rows(G, h, h2, lb, ub, n, A, b, norm, rowmap, 0.0)
     for j in range(n):
         y0[j] = u_nom[j]
-    code, q = _gi_solve(A, b, norm, nrows, dim, y0, y, J, R, lam, d, z, rv, act, flag, max_iter)
+    code, q = _gi_solve(A, b, nrows, dim, y0, y, J, R, lam, d, z, rv, act, flag, max_iter)
     if code == _GI_OK:
-        for j in range(n):
-            u[j] = y[j]
+        _clip_into(y, lb, ub, u)
     else:
         for j in range(n):
             u[j] = u1[j]

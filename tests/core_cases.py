@@ -1,0 +1,124 @@
+"""Problem generators and independent checks shared by the projection tests."""
+
+from __future__ import annotations
+
+import numpy as np
+import quadprog
+
+SIZES_N = (1, 2, 3, 6, 16)
+SIZES_M = (0, 1, 4, 8, 64)
+
+
+def random_problem(rng: np.random.Generator, n: int, m: int):
+    """A random projection problem; about a quarter of them are infeasible,
+    a share have infinite bounds on one or both sides."""
+    u_nom = rng.normal(size=n) * rng.choice([0.5, 2.0, 5.0])
+    G = rng.normal(size=(m, n))
+    # offsets around the origin: positive ones keep 0 feasible, negative ones may not
+    h = rng.normal(size=m) + rng.choice([0.2, 1.0, 2.0])
+    width = rng.uniform(0.3, 3.0, size=n)
+    lb, ub = -width, width.copy()
+    kind = rng.integers(4)
+    if kind == 1:
+        lb[rng.random(n) < 0.5] = -np.inf
+    elif kind == 2:
+        ub[rng.random(n) < 0.5] = np.inf
+    elif kind == 3:
+        lb[:] = -np.inf
+        ub[:] = np.inf
+    return u_nom, lb, ub, G, h
+
+
+def quadprog_projection(u_nom, lb, ub, G, h):
+    """The exact projection by quadprog (Goldfarb-Idnani in Fortran), an
+    independent implementation; raises ValueError when infeasible."""
+    n = u_nom.shape[0]
+    rows = [-G]
+    rhs = [-h]
+    for j in range(n):
+        if np.isfinite(ub[j]):
+            e = np.zeros((1, n))
+            e[0, j] = -1.0
+            rows.append(e)
+            rhs.append([-ub[j]])
+        if np.isfinite(lb[j]):
+            e = np.zeros((1, n))
+            e[0, j] = 1.0
+            rows.append(e)
+            rhs.append([lb[j]])
+    C = np.vstack(rows)
+    b = np.concatenate([np.atleast_1d(np.asarray(r, dtype=float)) for r in rhs])
+    if C.shape[0] == 0:
+        return u_nom.copy()
+    return quadprog.solve_qp(np.eye(n), u_nom, C.T, b)[0]
+
+
+def row_scale(G, h, u):
+    """The scale of SPEC section 4: ``max(1, |h_i|, ||G_i|| ||u||)``."""
+    return np.maximum(np.maximum(1.0, np.abs(h)), np.linalg.norm(G, axis=1) * np.linalg.norm(u))
+
+
+def check_kkt(u_nom, lb, ub, G, h, u, dual, tol_kkt=1e-10, tol_feas=1e-12):
+    """Assert the KKT conditions of the projection at ``(u, dual)``.
+
+    ``dual[:m]`` are the row multipliers, ``dual[m:]`` the bound multipliers
+    (positive at an active upper bound, negative at an active lower bound).
+    """
+    n, m = u.shape[0], G.shape[0]
+    lam, mu = dual[:m], dual[m:]
+    scale_u = max(1.0, np.linalg.norm(u_nom), np.linalg.norm(u))
+    # primal feasibility
+    if m:
+        finite = np.isfinite(h)
+        excess = (G[finite] @ u - h[finite]) / row_scale(G[finite], h[finite], u)
+        assert np.all(excess <= tol_feas), f"row violated by {excess.max():.3e} relative"
+    assert np.all(u >= lb) and np.all(u <= ub), "bound violated"
+    # dual feasibility
+    assert np.all(lam >= -tol_kkt), f"negative row multiplier {lam.min():.3e}"
+    # stationarity
+    residual = u - u_nom + G.T @ lam + mu
+    assert np.linalg.norm(residual) <= tol_kkt * scale_u * max(1.0, np.abs(dual).max(initial=0.0)), (
+        f"stationarity residual {np.linalg.norm(residual):.3e}"
+    )
+    # complementarity
+    if m:
+        finite = np.isfinite(h)
+        gap = np.abs(lam[finite] * (G[finite] @ u - h[finite]))
+        assert np.all(gap <= tol_kkt * row_scale(G[finite], h[finite], u) * max(1.0, lam.max())), (
+            f"complementarity gap {gap.max():.3e}"
+        )
+        assert np.all(lam[~finite] == 0.0)
+    for j in range(n):
+        if mu[j] > 0:
+            assert abs(u[j] - ub[j]) <= tol_kkt * max(1.0, abs(ub[j])) * max(1.0, mu[j]), "upper multiplier off its bound"
+        if mu[j] < 0:
+            assert abs(u[j] - lb[j]) <= tol_kkt * max(1.0, abs(lb[j])) * max(1.0, -mu[j]), "lower multiplier off its bound"
+
+
+def violation_objective(G, h, u):
+    """``sum_i (G_i u - h_i)_+^2``: what RELAXED minimises first."""
+    finite = np.isfinite(h)
+    return float(np.sum(np.maximum(G[finite] @ u - h[finite], 0.0) ** 2))
+
+
+def least_violation_reference(u_nom, lb, ub, G, h, rng, starts=6):
+    """An independent least-violation value: L-BFGS-B on the convex C^1
+    function ``||(G u - h)_+||^2`` over the box, from several starts."""
+    from scipy.optimize import minimize
+
+    finite = np.isfinite(h)
+    Gf, hf = G[finite], h[finite]
+
+    def fun(u):
+        r = np.maximum(Gf @ u - hf, 0.0)
+        return float(r @ r), 2.0 * Gf.T @ r
+
+    lo = np.where(np.isfinite(lb), lb, -1e6)
+    hi = np.where(np.isfinite(ub), ub, 1e6)
+    best = np.inf
+    for k in range(starts):
+        x0 = np.clip(u_nom if k == 0 else rng.uniform(np.maximum(lo, -5), np.minimum(hi, 5)), lo, hi)
+        res = minimize(fun, x0, jac=True, method="L-BFGS-B", bounds=list(zip(lo, hi)),
+                       options=dict(ftol=1e-15, gtol=1e-12, maxiter=5000))
+        best = min(best, res.fun)
+    return best
