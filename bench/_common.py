@@ -1,0 +1,46 @@
+"""Problem instances and the benchmark helper shared by the bench files."""
+
+from __future__ import annotations
+
+import numpy as np
+
+#: calls per timed round for sub-10-us functions: the round mean hides the
+#: ~60 ns perf_counter overhead, and a stall of one call still shows in p99
+#: (diluted by this factor; see bench/README.md).
+FAST_ITER = 10
+
+
+def run(benchmark, fn, *, group, name_extra=None, rounds=3000, iterations=FAST_ITER, warmup=200, **info):
+    """``benchmark.pedantic`` with fixed rounds/iterations (so raw data = per-call means of each round)."""
+    benchmark.group = group
+    benchmark.extra_info.update(info)
+    benchmark.extra_info["iterations"] = iterations
+    for _ in range(warmup):
+        fn()
+    return benchmark.pedantic(fn, rounds=rounds, iterations=iterations, warmup_rounds=1)
+
+
+def instance(n: int, m: int, seed: int = 1):
+    """A feasible projection problem with active rows: box [-1, 1], rows through a point of the box,
+    ``u_nom`` far outside. Returns ``(u_nom, lb, ub, G, h)`` as C-contiguous float64."""
+    rng = np.random.default_rng(seed)
+    G = rng.standard_normal((m, n))
+    u0 = rng.uniform(-0.5, 0.5, n)
+    h = G @ u0 + rng.uniform(0.0, 0.3, m)
+    u_nom = 2.0 * rng.standard_normal(n)
+    # make sure the nominal violates at least a few rows
+    for _ in range(100):
+        if np.sum(G @ u_nom > h) >= min(2, m) and np.any(np.abs(u_nom) > 1):
+            break
+        u_nom = 2.0 * rng.standard_normal(n)
+    lb, ub = -np.ones(n), np.ones(n)
+    return tuple(np.ascontiguousarray(a, dtype=np.float64) for a in (u_nom, lb, ub, G, h))
+
+
+def instance_1d():
+    """The cruise tick's shape: one input, one row, the row active (u_nom above the row's limit)."""
+    u_nom = np.array([0.35])
+    lb, ub = np.array([0.1]), np.array([0.4])
+    G = np.array([[4.0]])  # xi*k/tau
+    h = np.array([1.0])  # row limit u <= 0.25
+    return u_nom, lb, ub, G, h
