@@ -20,8 +20,8 @@ __version__ = "0.1.0"
 _LAZY = {
     "CruiseFilter": "safefilter.cruise",
     "StepResult": "safefilter.cruise",
-    "simulate": "safefilter.simulate",
-    "Trajectory": "safefilter.simulate",
+    "simulate": "safefilter.simulation",
+    "Trajectory": "safefilter.simulation",
 }
 
 __all__ = ["PAPER", "CruiseParams", "FrontCar", "Scenario", *_LAZY]

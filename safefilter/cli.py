@@ -39,7 +39,7 @@ _CSV_COLUMNS = ("t", "u_opt", "u_mb", "p_opt", "p_mb", "p_front", "c_opt", "c_mb
 
 def paper_runs(scenario: Scenario = PAPER):
     """The paper's two closed-loop runs: ``(traj_opt, traj_mb)`` in ``paper`` mode."""
-    from safefilter.simulate import simulate
+    from safefilter.simulation import simulate
 
     return (
         simulate(scenario, mode="paper", controller=CONTROLLER_OPT),
@@ -112,7 +112,7 @@ def compare_rows(scenarios=None, backend: str = "numba") -> list[dict]:
     """One row per (scenario, law): largest c, samples with c > 0, RELAXED ticks, J_act, J*, J_act/J*."""
     from safefilter.core import RELAXED
     from safefilter.optimum import true_optimum
-    from safefilter.simulate import simulate
+    from safefilter.simulation import simulate
 
     rows = []
     for name, sc in scenarios or compare_scenarios():

@@ -11,7 +11,7 @@ Time line. Global tick ``i`` is at clock ``t_i = i*dt`` (integer ns). The
 first ``start_time`` seconds are a pre-roll (the world is frozen at the
 initial state; the node's timer gets phase-locked to the ticks and warms up).
 The scenario starts at tick ``i0 = round(start_time/dt)``; its time is
-``t = (i - i0)*dt`` exactly as in :func:`safefilter.simulate.simulate`. With
+``t = (i - i0)*dt`` exactly as in :func:`safefilter.simulation.simulate`. With
 ``arm:=true`` the emulator sends the arm message (``std_msgs/Bool``,
 transient local) with the first scenario tick, so the node's ``s = 0`` is
 the scenario's ``t = 0``.

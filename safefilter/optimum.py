@@ -15,7 +15,7 @@ and ``M`` the exact stage cost over one hold
 (:func:`safefilter.plant.step_cost_matrix`), so the objective *is* ``J_act``.
 It is one sparse QP (states and inputs as variables), solved by OSQP at
 ``eps = 1e-9`` with polishing. The constraint is imposed at the samples,
-as :func:`safefilter.simulate.simulate` measures it.
+as :func:`safefilter.simulation.simulate` measures it.
 
 If OSQP certifies the problem primal infeasible (e.g. a front car slower than
 ``k_hat*u_min`` over a long enough horizon), the least-violation optimum is
@@ -36,7 +36,7 @@ import scipy.sparse as sp
 
 from safefilter.params import CruiseParams, Scenario
 from safefilter.plant import front_trajectory, step_cost_matrix, zoh_matrices
-from safefilter.simulate import controller_params, rollout
+from safefilter.simulation import controller_params, rollout
 
 __all__ = ["Optimum", "true_optimum"]
 
@@ -57,12 +57,12 @@ _PHASE2_MARGIN = 1e-9
 
 @dataclass
 class Optimum:
-    """The horizon optimum. Arrays as in :class:`~safefilter.simulate.Trajectory`:
+    """The horizon optimum. Arrays as in :class:`~safefilter.simulation.Trajectory`:
     ``t, p, v, p_f, c`` of length ``N + 1``, ``u`` of length ``N``.
 
     ``feasible``: OSQP solved the hard problem (``c(x_i) <= 0`` for all ``i``);
     otherwise the fields hold the least-violation optimum. ``J``: the exact
-    plant cost of ``u`` (re-integrated by :func:`~safefilter.simulate.rollout`).
+    plant cost of ``u`` (re-integrated by :func:`~safefilter.simulation.rollout`).
     ``status``: OSQP's status of the hard problem; ``max_violation = max(c)``.
     """
 

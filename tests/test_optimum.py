@@ -8,7 +8,7 @@ from safefilter import PAPER, FrontCar, simulate
 from safefilter.cli import CONTROLLER_MB, CONTROLLER_OPT, COMPARE_PARAMS, compare_scenarios
 from safefilter.optimum import true_optimum
 from safefilter.plant import front_trajectory
-from safefilter.simulate import rollout
+from safefilter.simulation import rollout
 
 
 def _sample_c(sc, p):

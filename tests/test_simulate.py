@@ -11,7 +11,7 @@ from scipy.linalg import expm
 from safefilter import PAPER, CruiseParams, FrontCar, simulate
 from safefilter.core import OPTIMAL, RELAXED
 from safefilter.plant import front_state, step_cost, step_cost_matrix, zoh_matrices, zoh_step
-from safefilter.simulate import rollout
+from safefilter.simulation import rollout
 
 CASES = [  # (p, v, u, dt, tau, k)
     (0.0, 0.5, 0.4, 0.1, 0.1, 1.4),

@@ -11,7 +11,7 @@ from helpers import closed_loop
 
 from safefilter import PAPER
 from safefilter.node_logic import ERROR
-from safefilter.simulate import simulate
+from safefilter.simulation import simulate
 
 DOMAIN = 61
 DT = PAPER.params.dt
