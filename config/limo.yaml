@@ -1,9 +1,10 @@
 # ROS 2 parameters of the safety_filter node: the paper experiment (Sec. V) on the LIMOs.
 # ros2 run safefilter safety_filter --ros-args --params-file config/limo.yaml
-# mode "paper" is the paper's switching law (the reference experiment). Note: with
-# alpha1 = alpha2 = 0, "hocbf" only enforces c'' <= 0 (the paper's tangency row),
-# which does not stop an ego that is already closing in; on a robot use "hocbf"
-# (or "robust") with alpha1, alpha2 > 0, e.g. 1.0 each.
+# mode "paper" is the paper's switching law (the reference experiment); it ignores
+# alpha1, alpha2. It breaks its own constraint on these numbers (the gap closes
+# to ~0.6 m): on a robot use mode "hocbf" or "robust" (with the plant box
+# tau_lo..k_hi), whose gains alpha1, alpha2 > 0 hold the gap. With both gains 0
+# "hocbf" only enforces c'' <= 0, which does not stop an ego already closing in.
 safety_filter:
   ros__parameters:
     tau: 0.3
@@ -18,8 +19,8 @@ safety_filter:
     xi: 1.0
     u_min: 0.1
     u_max: 0.4
-    alpha1: 0.0
-    alpha2: 0.0
+    alpha1: 0.5
+    alpha2: 0.5
     nominal: "open_loop"
     tau_lo: -1.0
     tau_hi: -1.0

@@ -51,7 +51,7 @@ def test_topics_are_startup_only_and_good_changes_apply():
     with pytest.raises(ValueError, match="cmd_vel_topic"):
         cfg.with_changes({"cmd_vel_topic": "/x"})
     new = cfg.with_changes({"alpha1": 1.0, "u_max": 0.5})
-    assert new.params.alpha1 == 1.0 and new.params.u_max == 0.5 and cfg.params.alpha1 == 0.0
+    assert new.params.alpha1 == 1.0 and new.params.u_max == 0.5 and cfg.params.alpha1 == CruiseParams().alpha1
     box = NodeConfig.from_values({"tau_lo": 0.1, "tau_hi": -1.0})
     assert box.params.tau_lo == 0.1 and box.params.tau_hi == box.params.tau
 
