@@ -1,0 +1,201 @@
+"""End to end through ROS 2: odometry in, ``cmd_vel`` out, two processes (rclpy, Fast DDS, loopback only).
+
+What "latency" is here. The filter node publishes on a ``1/dt`` timer, so
+from the wall clock the delay from an odometry message to "a" command is
+anything in ``[transport, dt + transport]`` and says nothing about the node.
+The node has no publish-on-receipt mode, so the benchmark drives it under
+sim time, as ``limo-sim``'s lock step does: per round the driver (this
+process) publishes the front odometry (setup, untimed), then, timed, the ego
+odometry and ``/clock`` advanced by ``dt``, and spins until the ``cmd_vel``
+computed on that tick arrives (the closed-loop test checks that the tick at
+``t_i`` uses the odometry stamped ``t_i``). The timed interval is therefore
+ego odometry send -> command computed from it received, one process hop
+each way, with the node's executor, timer and tick in between.
+
+Compared in the same run, each in its own process and ``ROS_DOMAIN_ID``:
+
+- ``relay-odom``: forwards the ego speed as ``cmd_vel`` on receipt (pure transport: the floor);
+- ``relay-timer``: the same structure as the filter (sim-time timer at ``1/dt``
+  publishes the latest value) but no filtering: the baseline of the filter;
+- ``filter``: ``safefilter.ros_node.SafetyFilterNode`` (hocbf, numba), armed.
+
+each spun by ``SingleThreadedExecutor`` and by ``rclpy.experimental.EventsExecutor``.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+rclpy = pytest.importorskip("rclpy")
+
+from geometry_msgs.msg import Twist  # noqa: E402
+from nav_msgs.msg import Odometry  # noqa: E402
+from rclpy.executors import SingleThreadedExecutor  # noqa: E402
+from rosgraph_msgs.msg import Clock  # noqa: E402
+from std_msgs.msg import Bool  # noqa: E402
+
+from safefilter.ros_node import ARM_QOS  # noqa: E402
+
+HERE = Path(__file__).parent
+EGO, FRONT, CMD, ARM = "/limo_1/odometry/filtered", "/limo_2/odometry/filtered", "/limo_1/cmd_vel", "/limo_1/safety_filter/arm"
+DT_NS = 100_000_000
+ROUNDS = int(os.environ.get("BENCH_E2E_ROUNDS", "1000"))
+WARMUP = 200
+
+CONFIGS = {  # name: (node kind, extra params, domain id offset)
+    "relay-odom": ("relay", {"publish_on": "odom", "use_sim_time": True}),
+    "relay-timer": ("relay", {"publish_on": "timer", "use_sim_time": True, "dt": 0.1}),
+    "filter": ("filter", {"use_sim_time": True, "mode": "hocbf", "backend": "numba", "dt": 0.1}),
+}
+DOMAIN_BASE = 171
+
+
+def _env(domain):
+    env = dict(os.environ)
+    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    env["ROS_DOMAIN_ID"] = str(domain)
+    env.setdefault("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp")
+    env["PYTHONUNBUFFERED"] = "1"
+    return env
+
+
+def _start(kind, executor, params, domain, log_path):
+    args = ["--ros-args"]
+    for k, v in params.items():
+        args += ["-p", f"{k}:={'true' if v is True else 'false' if v is False else v}"]
+    log = open(log_path, "w")
+    proc = subprocess.Popen([sys.executable, str(HERE / "e2e_nodes.py"), kind, executor, *args],
+                            env=_env(domain), stdout=log, stderr=subprocess.STDOUT)
+    proc._log = log
+    return proc
+
+
+def _stop(proc):
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGINT)
+        try:
+            proc.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait(timeout=5)
+    proc._log.close()
+    return proc.returncode
+
+
+class Driver:
+    """The measuring side: publishes odometry and /clock, receives cmd_vel (own context, own domain)."""
+
+    def __init__(self, domain):
+        os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+        self.ctx = rclpy.Context()
+        rclpy.init(context=self.ctx, domain_id=domain)
+        self.node = rclpy.create_node("e2e_driver", context=self.ctx)
+        self.ex = SingleThreadedExecutor(context=self.ctx)
+        self.ex.add_node(self.node)
+        self.ego_pub = self.node.create_publisher(Odometry, EGO, 10)
+        self.front_pub = self.node.create_publisher(Odometry, FRONT, 10)
+        self.clock_pub = self.node.create_publisher(Clock, "/clock", 10)
+        self.arm_pub = self.node.create_publisher(Bool, ARM, ARM_QOS)
+        self.node.create_subscription(Twist, CMD, self._on_cmd, 10)
+        self.got = 0
+        self.last_u = math.nan
+        self.t_ns = 1_000_000_000
+        self.i = 0
+        self.ego, self.front, self.clock = Odometry(), Odometry(), Clock()
+        self.misses = 0
+
+    def _on_cmd(self, msg):
+        self.got += 1
+        self.last_u = msg.linear.x
+
+    def _stamp(self, msg):
+        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(self.t_ns, 1_000_000_000)
+
+    def setup_round(self):
+        """Untimed: advance the tick, publish the front odometry of it."""
+        self.i += 1
+        self.t_ns += DT_NS
+        t = self.t_ns * 1e-9
+        self.front.pose.pose.position.x = 4.0 + 0.1 * t
+        self.front.twist.twist.linear.x = 0.1
+        self._stamp(self.front)
+        self.front_pub.publish(self.front)
+
+    def round_trip(self, timeout=1.0):
+        """Timed: ego odometry + /clock out, wait for the cmd_vel of this tick."""
+        want = self.got + 1
+        t = self.t_ns * 1e-9
+        self.ego.pose.pose.position.x = 1.0 + 0.1 * t
+        self.ego.twist.twist.linear.x = 0.2 + 0.01 * (self.i % 10)
+        self._stamp(self.ego)
+        self.ego_pub.publish(self.ego)
+        self.clock.clock.sec, self.clock.clock.nanosec = divmod(self.t_ns, 1_000_000_000)
+        self.clock_pub.publish(self.clock)
+        end = time.monotonic() + timeout
+        while self.got < want:
+            self.ex.spin_once(timeout_sec=0.05)
+            if time.monotonic() > end:
+                self.misses += 1
+                return
+        # nothing else may arrive for this tick
+        self.got = want
+
+    def wait_connected(self, timeout=30.0):
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            self.ex.spin_once(timeout_sec=0.05)
+            if self.node.count_subscribers(EGO) > 0 and self.node.count_publishers(CMD) > 0:
+                return True
+        return False
+
+    def close(self):
+        self.node.destroy_node()
+        self.ex.shutdown()
+        rclpy.shutdown(context=self.ctx)
+
+
+@pytest.mark.parametrize("executor", ["single", "events"])
+@pytest.mark.parametrize("config", list(CONFIGS))
+def test_e2e(benchmark, tmp_path, config, executor):
+    kind, params = CONFIGS[config]
+    domain = DOMAIN_BASE + 2 * list(CONFIGS).index(config) + (executor == "events")
+    proc = _start(kind, executor, params, domain, tmp_path / "node.log")
+    drv = None
+    try:
+        drv = Driver(domain)
+        assert drv.wait_connected(), (tmp_path / "node.log").read_text()
+        # a first clock so the node's sim time is defined, then arm (transient local)
+        drv.setup_round()
+        drv.arm_pub.publish(Bool(data=True))
+        for i in range(WARMUP):
+            drv.setup_round()
+            drv.round_trip(timeout=1.0 if i < 20 else 0.2)
+            if drv.misses >= 10 and drv.misses == i + 1:
+                pytest.skip(f"{config}/{executor}: no cmd_vel in the first {i + 1} rounds "
+                            f"(node log: {(tmp_path / 'node.log').read_text()[-300:]!r})")
+        assert drv.misses < WARMUP // 10, f"{drv.misses} warm-up misses: {(tmp_path / 'node.log').read_text()}"
+        drv.misses = 0
+        if kind == "filter":
+            # armed and filtering: the command differs from the fallback 0.0
+            assert drv.last_u > 0.0, drv.last_u
+        benchmark.group = "e2e"
+        benchmark.extra_info.update(
+            what=f"{config} ({'SingleThreadedExecutor' if executor == 'single' else 'EventsExecutor'})",
+            iterations=1, executor=executor, config=config,
+            baseline=(config == "relay-timer" and executor == "single"))
+        benchmark.pedantic(drv.round_trip, setup=drv.setup_round, rounds=ROUNDS, iterations=1)
+        benchmark.extra_info["misses"] = drv.misses
+        assert drv.misses <= ROUNDS // 100, f"{drv.misses} rounds without a command"
+    finally:
+        if drv is not None:
+            drv.close()
+        rc = _stop(proc)
+    assert rc in (0, -signal.SIGINT), (tmp_path / "node.log").read_text()

@@ -1,0 +1,90 @@
+"""The two node processes of the end-to-end benchmark, each spun by a chosen executor.
+
+    python bench/e2e_nodes.py filter single|events --ros-args -p use_sim_time:=true ...
+    python bench/e2e_nodes.py relay  single|events --ros-args -p publish_on:=timer|odom ...
+
+``filter``: :class:`safefilter.ros_node.SafetyFilterNode`, unchanged (it publishes
+``cmd_vel`` on its ``1/dt`` timer). ``relay``: a node with the same topics that
+forwards the ego odometry's ``twist.twist.linear.x`` as ``cmd_vel`` without
+filtering, either on receipt (``publish_on:=odom``) or, like the filter, on a
+``1/dt`` timer of the node clock (``publish_on:=timer``, the latest value).
+"""
+
+from __future__ import annotations
+
+import sys
+
+import rclpy
+from geometry_msgs.msg import Twist
+from nav_msgs.msg import Odometry
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+
+
+class RelayNode(Node):
+    def __init__(self):
+        super().__init__("relay")
+        self.declare_parameter("publish_on", "odom")
+        self.declare_parameter("dt", 0.1)
+        self.declare_parameter("ego_odom_topic", "/limo_1/odometry/filtered")
+        self.declare_parameter("cmd_vel_topic", "/limo_1/cmd_vel")
+        on = self.get_parameter("publish_on").value
+        self.pub = self.create_publisher(Twist, self.get_parameter("cmd_vel_topic").value, 10)
+        self.v = 0.0
+        cb = self._forward if on == "odom" else self._store
+        self.create_subscription(Odometry, self.get_parameter("ego_odom_topic").value, cb, 10)
+        if on == "timer":
+            self.create_timer(float(self.get_parameter("dt").value), self._on_tick)
+
+    def _store(self, msg):
+        self.v = msg.twist.twist.linear.x
+
+    def _forward(self, msg):
+        cmd = Twist()
+        cmd.linear.x = msg.twist.twist.linear.x
+        self.pub.publish(cmd)
+
+    def _on_tick(self):
+        cmd = Twist()
+        cmd.linear.x = self.v
+        self.pub.publish(cmd)
+
+
+def make_executor(kind: str):
+    if kind == "events":
+        from rclpy.experimental import EventsExecutor
+
+        return EventsExecutor()
+    return SingleThreadedExecutor()
+
+
+def main(argv=None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    which, kind, ros = argv[0], argv[1], argv[2:]
+    rclpy.init(args=["e2e_nodes", *ros])
+    node = None
+    try:
+        if which == "filter":
+            from safefilter.ros_node import SafetyFilterNode
+
+            node = SafetyFilterNode()
+        else:
+            node = RelayNode()
+        ex = make_executor(kind)
+        ex.add_node(node)
+        print(f"ready {which} {kind}", flush=True)
+        ex.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            if hasattr(node, "close"):
+                node.close()
+            node.destroy_node()
+        if rclpy.ok():
+            rclpy.shutdown()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
