@@ -122,3 +122,21 @@ def least_violation_reference(u_nom, lb, ub, G, h, rng, starts=6):
                        options=dict(ftol=1e-15, gtol=1e-12, maxiter=5000))
         best = min(best, res.fun)
     return best
+
+
+def daqp_projection(u_nom, lb, ub, G, h):
+    """The projection by daqp (a dual active-set solver in C), a second
+    independent reference; returns ``(x, exitflag)`` (1 = optimal, -1 = infeasible).
+
+    Used for hypothesis' extreme draws, on some of which quadprog loops forever; its
+    default tolerances (absolute 1e-6 on rows, coefficients below 1e-11 read as 0) are tightened."""
+    import daqp
+
+    n, m = u_nom.shape[0], G.shape[0]
+    big = 1e30
+    upper = np.concatenate([np.where(np.isfinite(ub), ub, big), np.where(np.isfinite(h), h, big)])
+    lower = np.concatenate([np.where(np.isfinite(lb), lb, -big), np.full(m, -big)])
+    A = np.ascontiguousarray(G if m else np.zeros((0, n)))
+    x, _fval, exitflag, _info = daqp.solve(np.eye(n), -u_nom, A, upper, lower, np.zeros(n + m, dtype=np.int32),
+                                          primal_tol=1e-12, zero_tol=1e-20, presolve=0)
+    return np.asarray(x), exitflag

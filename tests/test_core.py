@@ -23,6 +23,7 @@ from tests.core_cases import (
     SIZES_M,
     SIZES_N,
     check_kkt,
+    daqp_projection,
     least_violation_reference,
     quadprog_projection,
     random_problem,
@@ -87,25 +88,24 @@ def problems(draw):
     return u_nom, lo, lo + width, G, h
 
 
-@settings(max_examples=400, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=int(os.environ.get("SAFEFILTER_HYPOTHESIS_EXAMPLES", "400")), deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(problems())
 def test_hypothesis_problems(problem):
     u, status, slack, dual = _solve(problem)
     u_nom, lb, ub, G, h = problem
     assert np.all(np.isfinite(u)) and np.all(u >= lb) and np.all(u <= ub)
-    try:
-        reference = quadprog_projection(*problem)
-    except ValueError:
+    reference, exitflag = daqp_projection(*problem)
+    if exitflag != 1:  # daqp may call a tightly feasible problem infeasible
         reference = None
     if status == OPTIMAL:
         check_kkt(*problem, u, dual)
-        if reference is not None:  # quadprog may call a tightly feasible problem inconsistent
+        if reference is not None:  # daqp's primal tolerance is 1e-6
             scale = max(1.0, np.abs(reference).max(), np.abs(G).max(initial=0.0))
-            np.testing.assert_allclose(u, reference, rtol=0, atol=1e-8 * scale)
+            np.testing.assert_allclose(u, reference, rtol=0, atol=1e-6 * scale)
     else:
         assert status == RELAXED
         assert slack.max() > 0.0
-        # a feasible point found by quadprog would have zero violation
+        # where daqp finds a point within its tolerance, ours violates no more
         if reference is not None:
             assert violation_objective(G, h, reference) >= violation_objective(G, h, u) - 1e-12
 

@@ -59,6 +59,8 @@ _EPS = 2.220446049250313e-16
 # A row counts as violated when its residual exceeds this many ulps of the
 # numbers y was computed from (see _gi_solve): below that its sign is noise.
 _VIOLATION_ULPS = 8.0
+# The final check of every row (active ones included) at the answer.
+_VERIFY_ULPS = 64.0
 # A new (unit) normal whose component orthogonal to the active normals is
 # below this is treated as linearly dependent on them.
 _DEPENDENCE_TOL = 1e-12
@@ -175,9 +177,21 @@ def project_interval(u_nom, lb, ub, g, h, slack):
         slack[i] = 0.0
     if not (np.isfinite(u_nom) and not np.isnan(lb) and not np.isnan(ub)) or lb == np.inf or ub == -np.inf or lb > ub:
         return _nearest_to_zero(lb, ub), INVALID_INPUT
+    # The common tick: u_nom clamped to the box already satisfies every row,
+    # and then it is the projection (no division needed).
+    u = u_nom
+    if u < lb:
+        u = lb
+    if u > ub:
+        u = ub
+    feasible = True
     for i in range(m):
         if not np.isfinite(g[i]) or np.isnan(h[i]) or h[i] == -np.inf:
             return _nearest_to_zero(lb, ub), INVALID_INPUT
+        if g[i] * u > h[i]:
+            feasible = False
+    if feasible:
+        return u, OPTIMAL
 
     lo = lb
     hi = ub
@@ -335,7 +349,24 @@ def _refine(A, b, dim, y0, y, J, R, q, act, lam, d):
 
 
 @njit(cache=True, nogil=True)
-def _gi_solve(A, b, nrows, dim, y0, y, J, R, lam, d, z, rv, act, flag, max_iter):
+def _verified(A, b, norm, nrows, dim, y):
+    """``_GI_OK`` if no row (active or not) is violated beyond rounding at
+    ``y``, else ``_GI_INFEASIBLE``: an ill-conditioned active set (nearly
+    dependent rows, multipliers of 1e30) can end on a point that is not
+    feasible, and the caller then falls back to the least-violation solve
+    rather than call it optimal."""
+    y_scale = 0.0
+    for j in range(dim):
+        y_scale += abs(y[j])
+    for i in range(nrows):
+        # 1/norm: the floor of the contract's scale max(1, |h_i|, ||G_i|| ||u||)
+        if _row_residual(A, b, i, y, dim) > _VERIFY_ULPS * _EPS * (abs(b[i]) + y_scale + 1.0 / norm[i]):
+            return _GI_INFEASIBLE
+    return _GI_OK
+
+
+@njit(cache=True, nogil=True)
+def _gi_solve(A, b, norm, nrows, dim, y0, y, J, R, lam, d, z, rv, act, flag, max_iter):
     """Dual active-set projection: ``argmin 1/2||y - y0||^2`` s.t. ``A[:nrows] y <= b``,
     the rows of ``A`` of unit norm (so residuals are distances and one set of
     tolerances serves every scale).
@@ -354,18 +385,24 @@ def _gi_solve(A, b, nrows, dim, y0, y, J, R, lam, d, z, rv, act, flag, max_iter)
         flag[i] = 0
     q = 0
     refined = False
+    strict = False
     # 1-norms: no overflow for any finite data, and >= the 2-norms
     y0_norm = 0.0
     for j in range(dim):
         y0_norm += abs(y0[j])
     for _ in range(max_iter):
-        # The rounding in y is relative to the numbers it was computed from
-        # (y0 and the steps), so a residual within a few ulps of
-        # |b_i| + ||A_i|| (||y|| + ||y0||) has no meaningful sign.
-        y_scale = y0_norm
+        # y is computed from y0 by steps, so while iterating its rounding is a
+        # few ulps of ||y0|| + ||y||: a residual below that has no meaningful
+        # sign. Once no row is violated beyond it, the point is refined from
+        # the active set alone (no y0 rounding left on the active rows) and a
+        # strict pass follows that adds rows violated beyond a few ulps of
+        # |b_i| + ||y|| only, the scale the answer is judged on.
+        y_scale = 0.0
         for j in range(dim):
             y_scale += abs(y[j])
-        # most violated row, by distance (residual / norm)
+        if not strict:
+            y_scale += y0_norm
+        # most violated row (rows have unit norm: residuals are distances)
         p = -1
         worst = 0.0
         for i in range(nrows):
@@ -377,15 +414,17 @@ def _gi_solve(A, b, nrows, dim, y0, y, J, R, lam, d, z, rv, act, flag, max_iter)
                     worst = s
                     p = i
         if p < 0:
-            if refined or q == 0:
-                return _GI_OK, q
-            # polish once: recompute from the active set, then check again
-            _refine(A, b, dim, y0, y, J, R, q, act, lam, d)
-            for k in range(q):
-                if lam[k] < 0.0:
-                    lam[k] = 0.0
-            refined = True
-            continue
+            if q > 0 and not refined:
+                _refine(A, b, dim, y0, y, J, R, q, act, lam, d)
+                for k in range(q):
+                    if lam[k] < 0.0:
+                        lam[k] = 0.0
+                refined = True
+                continue
+            if not strict:
+                strict = True
+                continue
+            return _verified(A, b, norm, nrows, dim, y), q
         refined = False
         lam_p = 0.0
         # steps for row p: partial (dual) steps drop rows until p can be added
@@ -426,7 +465,24 @@ def _gi_solve(A, b, nrows, dim, y0, y, J, R, lam, d, z, rv, act, flag, max_iter)
                 if t_primal < 0.0:
                     t_primal = 0.0
             if k_drop < 0 and dependent:
-                return _GI_INFEASIBLE, q
+                # p cannot be made to hold with the active rows kept. At a
+                # degenerate vertex that may be rounding in y: recompute y
+                # from the active set; if p then holds, go on without it.
+                # In the strict pass the violation is rounding-sized by
+                # construction: keep the point (it is verified below).
+                if strict:
+                    return _verified(A, b, norm, nrows, dim, y), q
+                _refine(A, b, dim, y0, y, J, R, q, act, lam, d)
+                for k in range(q):
+                    if lam[k] < 0.0:
+                        lam[k] = 0.0
+                y_scale = y0_norm
+                for j in range(dim):
+                    y_scale += abs(y[j])
+                if _row_residual(A, b, p, y, dim) > _VIOLATION_ULPS * _EPS * (abs(b[p]) + y_scale):
+                    return _GI_INFEASIBLE, q
+                refined = True
+                break
             step = t_primal if t_primal <= t_dual else t_dual
             if not dependent:
                 for j in range(dim):
@@ -714,7 +770,7 @@ def project_into(u_nom, lb, ub, G, h, u, slack, dual, fwork, iwork):
     nrows, dim = _build_rows(G, h, h2, lb, ub, n, A, b, norm, rowmap, 0.0)
     for j in range(n):
         y0[j] = u_nom[j]
-    code, q = _gi_solve(A, b, nrows, dim, y0, y, J, R, lam, d, z, rv, act, flag, max_iter)
+    code, q = _gi_solve(A, b, norm, nrows, dim, y0, y, J, R, lam, d, z, rv, act, flag, max_iter)
     if code == _GI_OK:
         _clip_into(y, lb, ub, u)
         if status == OPTIMAL:
@@ -725,6 +781,7 @@ def project_into(u_nom, lb, ub, G, h, u, slack, dual, fwork, iwork):
         return status
 
     # Infeasible: stage 1, the lifted least-violation problem.
+    zero_row_violated = status == RELAXED
     status = RELAXED
     # Weigh the distance by eps * (largest coefficient)^2: in the units of the
     # violations, so the trade-off does not depend on how G, h or u are scaled.
@@ -737,7 +794,7 @@ def project_into(u_nom, lb, ub, G, h, u, slack, dual, fwork, iwork):
     for j in range(dim):
         y0[j] = scale * u_nom[j] if j < n else 0.0
     max_iter_lift = 8 * (dim + nrows) + 32
-    code, q = _gi_solve(A, b, nrows, dim, y0, y, J, R, lam, d, z, rv, act, flag, max_iter_lift)
+    code, q = _gi_solve(A, b, norm, nrows, dim, y0, y, J, R, lam, d, z, rv, act, flag, max_iter_lift)
     for j in range(n):
         u1[j] = y[j] / scale
         # the lifted solve holds the box to rounding; make it exact
@@ -752,11 +809,22 @@ def project_into(u_nom, lb, ub, G, h, u, slack, dual, fwork, iwork):
     nrows, dim = _build_rows(G, h, h2, lb, ub, n, A, b, norm, rowmap, 0.0)
     for j in range(n):
         y0[j] = u_nom[j]
-    code, q = _gi_solve(A, b, nrows, dim, y0, y, J, R, lam, d, z, rv, act, flag, max_iter)
+    code, q = _gi_solve(A, b, norm, nrows, dim, y0, y, J, R, lam, d, z, rv, act, flag, max_iter)
     if code == _GI_OK:
         _clip_into(y, lb, ub, u)
     else:
         for j in range(n):
             u[j] = u1[j]
     _write_slack(G, h, u, slack)
+    if code == _GI_OK and status == RELAXED:
+        # Stage 1 found no violation: the first solve's verdict was rounding
+        # at an ill-conditioned or degenerate active set, and stage 2 was the
+        # original problem, solved.
+        no_violation = True
+        for i in range(m):
+            if slack[i] > 0.0:
+                no_violation = False
+        if no_violation and not zero_row_violated:
+            _write_duals(q, act, lam, rowmap, norm, n, m, dual)
+            return OPTIMAL
     return status
