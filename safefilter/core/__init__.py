@@ -43,9 +43,14 @@ from safefilter.core.kernels import (  # noqa: E402 (after the cache set-up)
     M_MAX,
     N_MAX,
     OPTIMAL,
+    PACKED_DUAL,
+    PACKED_SLACK,
+    PACKED_U,
     RELAXED,
+    packed_workspace,
     project_interval,
     project_into,
+    project_packed,
     workspace,
 )
 
@@ -144,10 +149,11 @@ class Projector:
         if not 0 <= m <= M_MAX:
             raise ValueError(f"m must be in 0..{M_MAX}, got {m}")
         self.n, self.m = n, m
-        self.u = np.zeros(n)
-        self.slack = np.zeros(m)
-        self.dual = np.zeros(m + n)
-        self._fwork, self._iwork = workspace()
+        self._work = packed_workspace()
+        # views of the packed work array, which the kernel writes
+        self.u = self._work[PACKED_U:PACKED_U + n]
+        self.slack = self._work[PACKED_SLACK:PACKED_SLACK + m]
+        self.dual = self._work[PACKED_DUAL:PACKED_DUAL + m + n]
 
     def solve(self, u_nom, lb, ub, G, h, check: bool = False):
         if check:
@@ -156,5 +162,5 @@ class Projector:
                 raise ValueError(
                     f"problem has n={u_nom.shape[0]}, m={G.shape[0]}; this Projector is n={self.n}, m={self.m}"
                 )
-        status = project_into(u_nom, lb, ub, G, h, self.u, self.slack, self.dual, self._fwork, self._iwork)
+        status = project_packed(u_nom, lb, ub, G, h, self._work)
         return self.u, status, self.slack

@@ -705,6 +705,43 @@ def _interval_duals(u_nom, u, lb, ub, g, h, m, dual):
             dual[best] = push / g[best]
 
 
+# Packed work array of project_packed: the outputs, then the float and the
+# integer work (the latter viewed as int64), all at fixed offsets.
+PACKED_U = 0
+PACKED_SLACK = PACKED_U + N_MAX
+PACKED_DUAL = PACKED_SLACK + M_MAX
+PACKED_FWORK = PACKED_DUAL + M_MAX + N_MAX
+PACKED_IWORK = PACKED_FWORK + FWORK_SIZE
+PACKED_SIZE = PACKED_IWORK + IWORK_SIZE
+
+
+def packed_workspace():
+    """A fresh work array for :func:`project_packed` (one per thread)."""
+    return np.zeros(PACKED_SIZE)
+
+
+@njit(cache=True, nogil=True)
+def project_packed(u_nom, lb, ub, G, h, work):
+    """:func:`project_into` with its outputs and work arrays packed into one
+    array (six arguments instead of ten: each array passed from Python costs
+    ~50 ns of unboxing). The answer is at ``work[PACKED_U:][:n]``, the slack
+    at ``work[PACKED_SLACK:][:m]``, the multipliers at ``work[PACKED_DUAL:][:m + n]``."""
+    n = u_nom.shape[0]
+    m = G.shape[0]
+    return project_into(
+        u_nom,
+        lb,
+        ub,
+        G,
+        h,
+        work[PACKED_U:PACKED_U + n],
+        work[PACKED_SLACK:PACKED_SLACK + m],
+        work[PACKED_DUAL:PACKED_DUAL + m + n],
+        work[PACKED_FWORK:PACKED_IWORK],
+        work[PACKED_IWORK:PACKED_SIZE].view(np.int64),
+    )
+
+
 @njit(cache=True, nogil=True)
 def project_into(u_nom, lb, ub, G, h, u, slack, dual, fwork, iwork):
     """Solve the projection; write ``u`` (n,), ``slack`` (m,), ``dual`` (m + n,).
@@ -737,6 +774,20 @@ def project_into(u_nom, lb, ub, G, h, u, slack, dual, fwork, iwork):
         fallback_point(lb, ub, u)
         return INVALID_INPUT
 
+    if n == 1:
+        # interval fast path on the (contiguous copy of the) column of G;
+        # project_interval handles rows that no input can satisfy itself
+        g = fwork[_OFF_D:_OFF_D + m]
+        hh = fwork[_OFF_Z:_OFF_Z + m]
+        for i in range(m):
+            g[i] = G[i, 0]
+            hh[i] = h[i]
+        u0, status1 = project_interval(u_nom[0], lb[0], ub[0], g, hh, slack)
+        u[0] = u0
+        if status1 == OPTIMAL:
+            _interval_duals(u_nom[0], u0, lb[0], ub[0], g, hh, m, dual)
+        return status1
+
     A, J, R, b, norm, lam, y0, y, d, z, rv, h2, u1, act, flag, rowmap = _views(fwork, iwork)
     u1 = u1[:n]
 
@@ -751,20 +802,6 @@ def project_into(u_nom, lb, ub, G, h, u, slack, dual, fwork, iwork):
         if zero and h[i] < 0.0:
             status = RELAXED
         h2[i] = 0.0
-
-    if n == 1:
-        # interval fast path on column 0 of G
-        # contiguous copies of the column (the D and Z blocks are free here)
-        g = fwork[_OFF_D:_OFF_D + m]
-        hh = fwork[_OFF_Z:_OFF_Z + m]
-        for i in range(m):
-            g[i] = G[i, 0]
-            hh[i] = h[i]
-        u0, status1 = project_interval(u_nom[0], lb[0], ub[0], g, hh, slack)
-        u[0] = u0
-        if status1 == OPTIMAL and status == OPTIMAL:
-            _interval_duals(u_nom[0], u0, lb[0], ub[0], g, hh, m, dual)
-        return status1 if status1 != OPTIMAL else status
 
     max_iter = 8 * (n + m) + 32
     nrows, dim = _build_rows(G, h, h2, lb, ub, n, A, b, norm, rowmap, 0.0)
