@@ -33,8 +33,7 @@ import numpy as np
 import osqp
 import scipy.sparse as sp
 
-from safefilter.core import INVALID_INPUT, M_MAX, N_MAX, OPTIMAL, RELAXED
-from safefilter.core import _check_problem
+from safefilter.core import INVALID_INPUT, OPTIMAL, RELAXED, _check_problem, check_sizes
 from safefilter.core.kernels import fallback_point
 
 #: OSQP stopped without meeting the tolerance, or its point violates a row by
@@ -116,12 +115,7 @@ class OsqpProjector:
     _infeasible = {osqp.SolverStatus.OSQP_PRIMAL_INFEASIBLE, osqp.SolverStatus.OSQP_PRIMAL_INFEASIBLE_INACCURATE}
 
     def __init__(self, n: int, m: int, **settings):
-        n, m = int(n), int(m)
-        if not 1 <= n <= N_MAX:
-            raise ValueError(f"n must be in 1..{N_MAX}, got {n}")
-        if not 0 <= m <= M_MAX:
-            raise ValueError(f"m must be in 0..{M_MAX}, got {m}")
-        self.n, self.m = n, m
+        self.n, self.m = n, m = check_sizes(n, m)
         self.settings = {**OSQP_SETTINGS, **settings}
         self._solver = self._setup(n, m, np.eye(n))
         self._relaxed_solver = None  # built on the first infeasible problem

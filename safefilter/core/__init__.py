@@ -102,6 +102,16 @@ def _check_problem(u_nom, lb, ub, G, h):
     return u_nom, lb, ub, G, h
 
 
+def check_sizes(n, m) -> tuple[int, int]:
+    """``(n, m)`` as ints, or ``ValueError`` naming the one out of range."""
+    n, m = int(n), int(m)
+    if not 1 <= n <= N_MAX:
+        raise ValueError(f"n must be in 1..{N_MAX}, got {n}")
+    if not 0 <= m <= M_MAX:
+        raise ValueError(f"m must be in 0..{M_MAX}, got {m}")
+    return n, m
+
+
 _thread_work = threading.local()
 
 
@@ -143,12 +153,7 @@ class Projector:
     """
 
     def __init__(self, n: int, m: int):
-        n, m = int(n), int(m)
-        if not 1 <= n <= N_MAX:
-            raise ValueError(f"n must be in 1..{N_MAX}, got {n}")
-        if not 0 <= m <= M_MAX:
-            raise ValueError(f"m must be in 0..{M_MAX}, got {m}")
-        self.n, self.m = n, m
+        self.n, self.m = n, m = check_sizes(n, m)
         self._work = packed_workspace()
         # views of the packed work array, which the kernel writes
         self.u = self._work[PACKED_U:PACKED_U + n]

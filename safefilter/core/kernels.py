@@ -295,6 +295,26 @@ def _row_residual(A, b, i, y, dim):
     return s
 
 
+@njit(cache=True, nogil=True, inline="always")
+def _solve_upper(R, q, rhs, x):
+    """``x[:q] = R[:q, :q]^-1 rhs[:q]`` (back substitution; ``x`` may be ``rhs``)."""
+    for k in range(q - 1, -1, -1):
+        s = rhs[k]
+        for l in range(k + 1, q):
+            s -= R[k, l] * x[l]
+        x[k] = s / R[k, k]
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _solve_transposed_in_place(R, q, x):
+    """``x[:q] = R[:q, :q]^-T x[:q]`` (forward substitution with the lower triangular ``R'``)."""
+    for k in range(q):
+        s = x[k]
+        for l in range(k):
+            s -= R[l, k] * x[l]
+        x[k] = s / R[k, k]
+
+
 @njit(cache=True, nogil=True)
 def _refine(A, b, dim, y0, y, J, R, q, act, lam, d):
     """Recompute ``y`` and the multipliers from the active set alone.
@@ -306,12 +326,10 @@ def _refine(A, b, dim, y0, y, J, R, q, act, lam, d):
     (at a vertex, ``y`` does not depend on ``y0`` at all). One step of
     refinement on the active residuals follows.
     """
-    # d[:q] = R^-T b_A (forward substitution with the lower triangular R')
+    # d[:q] = R^-T b_A
     for k in range(q):
-        s = b[act[k]]
-        for l in range(k):
-            s -= R[l, k] * d[l]
-        d[k] = s / R[k, k]
+        d[k] = b[act[k]]
+    _solve_transposed_in_place(R, q, d)
     # d[q:] = J2' y0, and lam[:q] = J1' y0 - d[:q] for now
     for l in range(dim):
         s = 0.0
@@ -327,20 +345,11 @@ def _refine(A, b, dim, y0, y, J, R, q, act, lam, d):
             s += J[j, l] * d[l]
         y[j] = s
     # lam = R^-1 (J1' y0 - R^-T b_A)
-    for k in range(q - 1, -1, -1):
-        s = lam[k]
-        for l in range(k + 1, q):
-            s -= R[k, l] * lam[l]
-        lam[k] = s / R[k, k]
+    _solve_upper(R, q, lam, lam)
     # refinement: y -= J1 R^-T (N' y - b_A)
     for k in range(q):
-        i = act[k]
-        s = -b[i]
-        for j in range(dim):
-            s += A[i, j] * y[j]
-        for l in range(k):
-            s -= R[l, k] * d[l]
-        d[k] = s / R[k, k]
+        d[k] = _row_residual(A, b, act[k], y, dim)
+    _solve_transposed_in_place(R, q, d)
     for j in range(dim):
         s = 0.0
         for k in range(q):
@@ -444,11 +453,7 @@ def _gi_solve(A, b, norm, nrows, dim, y0, y, J, R, lam, d, z, rv, act, flag, max
                 for l in range(q, dim):
                     s += J[j, l] * d[l]
                 z[j] = s
-            for k in range(q - 1, -1, -1):
-                s = d[k]
-                for l in range(k + 1, q):
-                    s -= R[k, l] * rv[l]
-                rv[k] = s / R[k, k]
+            _solve_upper(R, q, d, rv)
             dependent = np.sqrt(z_norm_sq) <= _DEPENDENCE_TOL
             t_dual = np.inf
             k_drop = -1
