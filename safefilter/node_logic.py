@@ -52,6 +52,9 @@ __all__ = [
     "AccelEstimator",
     "TickOutput",
     "SafetyLogic",
+    "DiagnosticsThrottle",
+    "PUBLISH_ON",
+    "EXECUTORS",
 ]
 
 # diagnostic_msgs/DiagnosticStatus levels
@@ -79,10 +82,17 @@ NODE_DEFAULTS = {
     "front_accel": "zero",
     "front_accel_tau": 0.3,
     "record_path": "",
+    "publish_on": "timer",
+    "diagnostics_period": 1.0,
+    "executor": "single_threaded",
 }
 
+PUBLISH_ON = ("timer", "ego")
+EXECUTORS = ("single_threaded", "events")
+
 #: Parameters that can only be set at start-up (topics, the recorder).
-STARTUP_ONLY = ("ego_odom_topic", "front_odom_topic", "cmd_vel_topic", "arm_topic", "diagnostics_topic", "record_path")
+TOPICS = ("ego_odom_topic", "front_odom_topic", "cmd_vel_topic", "arm_topic", "diagnostics_topic")
+STARTUP_ONLY = (*TOPICS, "record_path", "publish_on", "executor")
 
 
 def _finite(name, value):
@@ -105,6 +115,12 @@ class NodeConfig:
     ``input_timeout`` [s] > 0: an input older than this (node clock, since receipt) is stale.
     ``fallback_command``: the command published when not armed or on bad input (0.0 = stop).
     ``front_accel``: ``"zero"`` or ``"estimate"``; ``front_accel_tau`` [s] > 0 the estimate's low-pass.
+    ``publish_on`` (start-up only): ``"timer"`` (tick on the ``1/dt`` timer) or ``"ego"`` (tick on
+    receipt of each ego odometry; the timer then only publishes the fallback while the ego
+    odometry is missing or stale, :meth:`SafetyLogic.ego_timed_out`).
+    ``diagnostics_period`` [s] >= 0: ``/diagnostics`` is published at once when the level or the
+    message changes, otherwise at most every this many seconds (node clock); ``0`` = every tick
+    (:class:`DiagnosticsThrottle`). ``executor`` (start-up only): ``"single_threaded"`` or ``"events"``.
     """
 
     params: CruiseParams = field(default_factory=CruiseParams)
@@ -121,17 +137,26 @@ class NodeConfig:
     front_accel: str = NODE_DEFAULTS["front_accel"]
     front_accel_tau: float = NODE_DEFAULTS["front_accel_tau"]
     record_path: str = NODE_DEFAULTS["record_path"]
+    publish_on: str = NODE_DEFAULTS["publish_on"]
+    diagnostics_period: float = NODE_DEFAULTS["diagnostics_period"]
+    executor: str = NODE_DEFAULTS["executor"]
 
     def __post_init__(self):
         if not isinstance(self.params, CruiseParams):
             raise ValueError(f"params must be a CruiseParams, got {type(self.params).__name__}")
-        for name, allowed in (("mode", MODES), ("backend", BACKENDS), ("front_accel", FRONT_ACCEL)):
+        for name, allowed in (
+            ("mode", MODES),
+            ("backend", BACKENDS),
+            ("front_accel", FRONT_ACCEL),
+            ("publish_on", PUBLISH_ON),
+            ("executor", EXECUTORS),
+        ):
             if getattr(self, name) not in allowed:
                 raise ValueError(f"{name} must be one of {allowed}, got {getattr(self, name)!r}")
         for name in STARTUP_ONLY:
             if not isinstance(getattr(self, name), str):
                 raise ValueError(f"{name} must be a string, got {getattr(self, name)!r}")
-        for name in STARTUP_ONLY[:-1]:
+        for name in TOPICS:
             if not getattr(self, name):
                 raise ValueError(f"{name} must be a non-empty topic name")
         object.__setattr__(self, "arm_gap", _finite("arm_gap", self.arm_gap))
@@ -141,6 +166,10 @@ class NodeConfig:
             if value <= 0.0:
                 raise ValueError(f"{name} must be > 0, got {value!r}")
             object.__setattr__(self, name, value)
+        value = _finite("diagnostics_period", self.diagnostics_period)
+        if value < 0.0:
+            raise ValueError(f"diagnostics_period must be >= 0 (0 = every tick), got {value!r}")
+        object.__setattr__(self, "diagnostics_period", value)
 
     @classmethod
     def parameter_defaults(cls) -> dict:
@@ -278,6 +307,33 @@ class AccelEstimator:
         return self.value
 
 
+class DiagnosticsThrottle:
+    """When to publish ``/diagnostics``: at once on a change of level or message, else every ``period`` [s].
+
+    ``period = 0``: every tick. Times are node-clock ns; a clock that goes backwards
+    (a sim restart) publishes and restarts the period.
+    """
+
+    def __init__(self, period: float):
+        self.period_ns = int(round(float(period) * 1e9))
+        self._last_ns: int | None = None
+        self._key = None
+
+    def due(self, now_ns: int, level: int, message: str) -> bool:
+        key = (level, message)
+        last = self._last_ns
+        if (
+            self.period_ns <= 0
+            or last is None
+            or key != self._key
+            or now_ns - last >= self.period_ns
+            or now_ns < last
+        ):
+            self._last_ns, self._key = now_ns, key
+            return True
+        return False
+
+
 @dataclass
 class TickOutput:
     """What one tick publishes: the command ``u`` and the diagnostics (``level``, ``message``, ``values``)."""
@@ -346,6 +402,11 @@ class SafetyLogic:
             self.armed = False
             self.arm_ns = None
             self.arm_v0 = None
+
+    def ego_timed_out(self, now_ns: int) -> bool:
+        """Ego odometry missing or older than ``input_timeout`` (the ``publish_on = "ego"`` watchdog)."""
+        ego = self.ego
+        return ego.received_ns is None or (now_ns - ego.received_ns) * 1e-9 > self.config.input_timeout
 
     # ------------------------------------------------------------------ tick
     def tick(self, now_ns: int) -> TickOutput:

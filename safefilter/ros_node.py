@@ -4,12 +4,24 @@ Subscribes (reliable, depth 10) ``ego_odom_topic`` and ``front_odom_topic``
 (``nav_msgs/Odometry``: ``pose.pose.position.x``, ``twist.twist.linear.x``)
 and ``arm_topic`` (``std_msgs/Bool``, reliable + transient local, so an arm
 message sent before the node started still arms it; ``False`` disarms).
-A timer at ``1/dt`` on the node clock (sim time under ``use_sim_time``)
-publishes ``geometry_msgs/Twist`` (``linear.x = u``) on ``cmd_vel_topic`` and
-a ``diagnostic_msgs/DiagnosticArray`` on ``/diagnostics`` (status name
-``safety_filter``; level OK / WARN (RELAXED) / ERROR (stale, missing or
-non-finite input; fallback command); key/values ``u, u_nom, c, c_dot, slack,
-s, armed, gap, ...``).
+``publish_on = "timer"`` (default): a timer at ``1/dt`` on the node clock
+(sim time under ``use_sim_time``) runs a control tick and publishes
+``geometry_msgs/Twist`` (``linear.x = u``) on ``cmd_vel_topic``.
+``publish_on = "ego"``: the tick runs on receipt of each ego odometry (the
+lowest latency when the odometry arrives at the control rate); the ``1/dt``
+timer then only ticks while the ego odometry is missing or older than
+``input_timeout``, so the fallback still goes out when the inputs stop.
+The command is published first; then, at once when the level or the message
+changed and otherwise at most every ``diagnostics_period`` seconds (node
+clock; ``0`` = every tick), a ``diagnostic_msgs/DiagnosticArray`` on
+``/diagnostics`` (status name ``safety_filter``; level OK / WARN (RELAXED) /
+ERROR (stale, missing or non-finite input; fallback command); key/values
+``u, u_nom, c, c_dot, slack, s, armed, gap, ...`` of that tick). The message
+objects are built once and refilled.
+
+``executor``: ``single_threaded`` (default) or ``events``
+(``rclpy.experimental.EventsExecutor``, driven by ``spin_once``: its
+``spin()`` delivers nothing with the Jazzy PyPI wheels, see :func:`spin`).
 
 Parameters: the :class:`~safefilter.params.CruiseParams` fields (robust box
 ``tau_lo.. k_hi``: ``-1`` = the model value) and those of
@@ -19,7 +31,7 @@ stays), a good one rebuilds the filter (and the timer, if ``dt`` changed).
 Topics and ``record_path`` are start-up only.
 
 ``record_path`` (non-empty): every received odometry, every published
-command and diagnostics message go to a rosbag2 MCAP bag (see
+command (one per tick) and every published diagnostics message go to a rosbag2 MCAP bag (see
 :mod:`safefilter.bag`), stamped with the node clock.
 
 Run: ``safefilter node --ros-args -p use_sim_time:=true ...``,
@@ -29,7 +41,6 @@ workspace, ``ros2 run safefilter safety_filter --ros-args --params-file config/l
 
 from __future__ import annotations
 
-import math
 import sys
 
 import rclpy
@@ -37,26 +48,46 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Twist
 from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
-from rclpy.executors import ExternalShutdownException
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Bool
 
-from safefilter.node_logic import NodeConfig, SafetyLogic
+from safefilter.node_logic import DiagnosticsThrottle, NodeConfig, SafetyLogic
 
-__all__ = ["SafetyFilterNode", "main", "ARM_QOS"]
+__all__ = ["SafetyFilterNode", "main", "ARM_QOS", "make_executor", "spin"]
 
 ARM_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 
-def _stamp_ns(stamp) -> int:
-    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
+_LEVEL_BYTES = {level: bytes([level]) for level in (0, 1, 2, 3)}
 
 
 def _fmt(value) -> str:
     if isinstance(value, float):
         return repr(value)
     return str(value)
+
+
+def make_executor(kind: str):
+    """``"single_threaded"``: ``SingleThreadedExecutor``; ``"events"``: ``rclpy.experimental.EventsExecutor``."""
+    if kind == "events":
+        from rclpy.experimental import EventsExecutor
+
+        return EventsExecutor()
+    return SingleThreadedExecutor()
+
+
+def spin(executor, kind: str):
+    """Spin until shutdown. ``EventsExecutor.spin()`` delivers no callback with the Jazzy PyPI wheels
+    used here (rclpy 7.1.x: it busy-loops at 100% CPU holding the GIL, see bench/README.md) while its
+    ``spin_once`` works, so the events executor is driven by ``spin_once``."""
+    if kind == "events":
+        ctx = executor.context
+        while ctx.ok():
+            executor.spin_once(timeout_sec=0.1)
+    else:
+        executor.spin()
 
 
 class SafetyFilterNode(Node):
@@ -85,6 +116,14 @@ class SafetyFilterNode(Node):
             )
 
         cfg = self.config
+        self._clock_handle = self.get_clock().handle
+        self._on_ego_tick = cfg.publish_on == "ego"
+        self._cmd = Twist()  # reused: publish() serialises synchronously
+        self._diag_throttle = DiagnosticsThrottle(cfg.diagnostics_period)
+        self._diag_arr = DiagnosticArray()
+        self._diag_status = DiagnosticStatus(name="safety_filter", hardware_id=self.get_name())
+        self._diag_arr.status = [self._diag_status]
+        self._diag_kvs: dict = {}
         self.cmd_pub = self.create_publisher(Twist, cfg.cmd_vel_topic, 10)
         self.diag_pub = self.create_publisher(DiagnosticArray, cfg.diagnostics_topic, 10)
         self.create_subscription(Odometry, cfg.ego_odom_topic, self._on_ego, 10)
@@ -94,22 +133,32 @@ class SafetyFilterNode(Node):
         self.timer = self.create_timer(cfg.params.dt, self._on_tick)
         self.get_logger().info(
             f"safety_filter up: mode={cfg.mode} backend={cfg.backend} dt={cfg.params.dt} "
+            f"publish_on={cfg.publish_on} diagnostics_period={cfg.diagnostics_period} executor={cfg.executor} "
             f"ego={cfg.ego_odom_topic} front={cfg.front_odom_topic} cmd={cfg.cmd_vel_topic} arm={cfg.arm_topic}"
         )
 
     # ----------------------------------------------------------------- callbacks
     def _now_ns(self) -> int:
-        return self.get_clock().now().nanoseconds
+        h = self._clock_handle  # Clock.now() without building a Time object
+        with h:
+            return h.get_now().nanoseconds
 
     def _on_ego(self, msg: Odometry):
         now = self._now_ns()
-        self.logic.on_ego(msg.pose.pose.position.x, msg.twist.twist.linear.x, _stamp_ns(msg.header.stamp), now)
+        stamp = msg.header.stamp
+        twist, pos = msg.twist.twist.linear, msg.pose.pose.position
+        self.logic.on_ego(pos.x, twist.x, stamp.sec * 1_000_000_000 + stamp.nanosec, now)
+        if self._on_ego_tick:
+            self._tick(now)  # publish_on = "ego": the command first, the record after
         if self.recorder:
             self.recorder.write(self.config.ego_odom_topic, msg, now)
 
     def _on_front(self, msg: Odometry):
         now = self._now_ns()
-        self.logic.on_front(msg.pose.pose.position.x, msg.twist.twist.linear.x, _stamp_ns(msg.header.stamp), now)
+        stamp = msg.header.stamp
+        self.logic.on_front(
+            msg.pose.pose.position.x, msg.twist.twist.linear.x, stamp.sec * 1_000_000_000 + stamp.nanosec, now
+        )
         if self.recorder:
             self.recorder.write(self.config.front_odom_topic, msg, now)
 
@@ -118,26 +167,40 @@ class SafetyFilterNode(Node):
         self.get_logger().info("arm requested" if msg.data else "disarmed")
 
     def _on_tick(self):
+        """The ``1/dt`` timer: a control tick (``publish_on = "timer"``) or the ego watchdog (``"ego"``)."""
         now = self._now_ns()
-        out = self.logic.tick(now)
-        u = out.u if math.isfinite(out.u) else 0.0  # SafetyLogic guarantees finiteness; belt and braces
-        cmd = Twist()
-        cmd.linear.x = float(u)
-        self.cmd_pub.publish(cmd)
+        if self._on_ego_tick and not self.logic.ego_timed_out(now):
+            return  # ego odometry flows: its callbacks publish
+        self._tick(now)
 
-        arr = DiagnosticArray()
-        arr.header.stamp = self.get_clock().now().to_msg()
-        st = DiagnosticStatus()
-        st.level = bytes([out.level])
-        st.name = "safety_filter"
-        st.message = out.message
-        st.hardware_id = self.get_name()
-        st.values = [KeyValue(key=k, value=_fmt(v)) for k, v in out.values.items()]
-        arr.status = [st]
-        self.diag_pub.publish(arr)
+    def _tick(self, now: int):
+        out = self.logic.tick(now)
+        cmd = self._cmd
+        cmd.linear.x = out.u  # finite float (SafetyLogic.tick)
+        self.cmd_pub.publish(cmd)  # the command first: the diagnostics do not delay it
         if self.recorder:
             self.recorder.write(self.config.cmd_vel_topic, cmd, now)
-            self.recorder.write(self.config.diagnostics_topic, arr, now)
+        if self._diag_throttle.due(now, out.level, out.message):
+            arr = self._diagnostics(out, now)
+            self.diag_pub.publish(arr)
+            if self.recorder:
+                self.recorder.write(self.config.diagnostics_topic, arr, now)
+
+    def _diagnostics(self, out, now: int) -> DiagnosticArray:
+        """Fill the reused DiagnosticArray (and its reused KeyValues) from a tick's output."""
+        arr, st, kvs = self._diag_arr, self._diag_status, self._diag_kvs
+        arr.header.stamp.sec, arr.header.stamp.nanosec = divmod(now, 1_000_000_000)
+        st.level = _LEVEL_BYTES.get(out.level) or bytes([out.level])
+        st.message = out.message
+        values = []
+        for key, value in out.values.items():
+            kv = kvs.get(key)
+            if kv is None:
+                kv = kvs[key] = KeyValue(key=key)
+            kv.value = repr(value) if value.__class__ is float else str(value)
+            values.append(kv)
+        st.values = values
+        return arr
 
     def _on_set_parameters(self, params) -> SetParametersResult:
         changes = {p.name: p.value for p in params if p.name in NodeConfig.parameter_defaults()}
@@ -152,6 +215,8 @@ class SafetyFilterNode(Node):
             return SetParametersResult(successful=False, reason=f"{type(exc).__name__}: {exc}")
         old_dt = self.config.params.dt
         self.config = new
+        if new.diagnostics_period != self._diag_throttle.period_ns * 1e-9:
+            self._diag_throttle = DiagnosticsThrottle(new.diagnostics_period)
         if new.params.dt != old_dt:
             self.timer.cancel()
             self.destroy_timer(self.timer)
@@ -172,7 +237,9 @@ def main(argv=None) -> int:
     node = None
     try:
         node = SafetyFilterNode()
-        rclpy.spin(node)
+        executor = make_executor(node.config.executor)
+        executor.add_node(node)
+        spin(executor, node.config.executor)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except ValueError as exc:

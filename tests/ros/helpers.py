@@ -80,6 +80,8 @@ def closed_loop(tmp_path, domain_id: int, node_params: dict, sim_params: dict, t
 
     ``before_sim()``: called after the node was started, before the emulator is.
     Returns ``(bag, log)``: :func:`safefilter.bag.read_bag` of the node's bag and the sim's ``.npz`` log.
+    The node publishes its diagnostics every tick (``diagnostics_period: 0.0``) unless ``node_params``
+    says otherwise, so the bag holds every tick's values.
     """
     import numpy as np
 
@@ -89,7 +91,7 @@ def closed_loop(tmp_path, domain_id: int, node_params: dict, sim_params: dict, t
     log_path = tmp_path / "sim_log.npz"
     node = start(
         "safefilter.ros_node",
-        {"use_sim_time": True, "record_path": str(bag_path), **node_params},
+        {"use_sim_time": True, "record_path": str(bag_path), "diagnostics_period": 0.0, **node_params},
         domain_id,
         tmp_path / "node.log",
     )

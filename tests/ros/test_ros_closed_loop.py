@@ -135,3 +135,43 @@ def test_watchdog_dropout_and_nan_fallback_then_recovery(tmp_path):
     after = sel & (k >= 35)
     assert after.sum() >= 10 and not err[after].any()
     assert np.all(bag["u"][after] >= PAPER.params.u_min)
+
+
+def test_publish_on_ego_one_command_per_odometry_stale_front_fallback_throttled_diagnostics(tmp_path):
+    """publish_on: ego, default diagnostics_period (1 s): a command computed in each ego odometry's
+    callback; the front dropout still gives ERROR + fallback within input_timeout + one tick, and
+    recovery; /diagnostics only on changes and once per period."""
+    timeout, fallback = 0.35, 0.0
+    bag, log = closed_loop(
+        tmp_path,
+        DOMAIN,
+        {"publish_on": "ego", "input_timeout": timeout, "fallback_command": fallback, "diagnostics_period": 1.0},
+        {"duration": 4.0, "front_drop_start": 1.0, "front_drop_end": 2.0},
+    )
+    assert not log["missed"].any(), "a tick went by without a command"
+    ego_t, cmd_t, cmd_u = bag["ego_t"], bag["cmd_t"], bag["cmd_u"]
+    assert len(ego_t) >= 40
+    # one command per ego odometry, recorded at the node-clock time of the odometry (in its callback;
+    # two odometries may share a clock value when /clock is processed after the next odometry)
+    t_cmd, n_cmd = np.unique(cmd_t, return_counts=True)
+    t_ego, n_ego = np.unique(ego_t, return_counts=True)
+    np.testing.assert_array_equal(t_cmd, t_ego)
+    np.testing.assert_array_equal(n_cmd, n_ego)
+    # diagnostics are throttled (the level/message changes a few times only)
+    assert 3 <= len(bag["diag_t"]) < len(cmd_t) // 3
+    # the front dropout: the gap in the front odometry's receipt times
+    gaps = np.flatnonzero(np.diff(bag["front_t"]) > 0.5)
+    assert len(gaps) == 1
+    last, back = bag["front_t"][gaps[0]], bag["front_t"][gaps[0] + 1]
+    err = (bag["level"] == ERROR) & np.array(["front odometry stale" in m for m in bag["message"]])
+    first_err = bag["diag_t"][err].min()
+    assert last + timeout < first_err <= last + timeout + DT + 1e-6
+    during = (cmd_t >= first_err) & (cmd_t < back)
+    assert during.sum() >= 5 and np.all(cmd_u[during] == fallback)
+    before = (cmd_t > bag["diag_t"][bag["armed"]].min()) & (cmd_t < last)
+    assert before.sum() >= 5 and np.all(cmd_u[before] >= PAPER.params.u_min)
+    # recovery reported at once (a level change), and the filter commands again
+    ok_after = bag["diag_t"][(bag["level"] != ERROR) & (bag["diag_t"] > first_err)]
+    assert len(ok_after) and ok_after.min() <= back + DT + 1e-6
+    after = cmd_t > back + DT + 1e-6
+    assert after.sum() >= 10 and np.all(cmd_u[after] >= PAPER.params.u_min)
