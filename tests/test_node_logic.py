@@ -212,3 +212,44 @@ def test_logic_uses_the_estimate_only_when_asked():
         _feed(lg, i * DT_NS, v_f=1.0 - 0.02 * i)
         out = lg.tick(i * DT_NS)
     assert out.values["a_f"] == 0.0
+
+
+# --------------------------------------------------------------------------- publish_on, diagnostics rate, executor
+def test_publish_on_diagnostics_period_executor_validated_and_startup_only():
+    from safefilter.node_logic import DiagnosticsThrottle  # noqa: F401
+
+    cfg = NodeConfig.from_values({"publish_on": "ego", "diagnostics_period": 0.0, "executor": "events"})
+    assert (cfg.publish_on, cfg.diagnostics_period, cfg.executor) == ("ego", 0.0, "events")
+    for bad, field in (({"publish_on": "front"}, "publish_on"), ({"executor": "multi"}, "executor"),
+                       ({"diagnostics_period": -0.1}, "diagnostics_period"),
+                       ({"diagnostics_period": math.inf}, "diagnostics_period")):
+        with pytest.raises(ValueError, match=field):
+            NodeConfig.from_values(bad)
+    with pytest.raises(ValueError, match="start-up"):
+        NodeConfig().with_changes({"publish_on": "ego"})
+    assert NodeConfig().with_changes({"diagnostics_period": 0.5}).diagnostics_period == 0.5
+
+
+def test_diagnostics_throttle_publishes_on_change_and_once_per_period():
+    from safefilter.node_logic import DiagnosticsThrottle
+
+    th = DiagnosticsThrottle(1.0)
+    due = [th.due(i * DT_NS, OK, "ok") for i in range(25)]  # 2.4 s of ticks
+    assert [i for i, d in enumerate(due) if d] == [0, 10, 20]
+    assert th.due(25 * DT_NS, ERROR, "front odometry stale: fallback command")  # a change: at once
+    assert not th.due(26 * DT_NS, ERROR, "front odometry stale: fallback command")
+    assert th.due(27 * DT_NS, ERROR, "ego odometry stale: fallback command")  # message change
+    assert th.due(28 * DT_NS, OK, "ok")  # recovery: at once
+    assert th.due(5 * DT_NS, OK, "ok")  # clock went backwards (sim restart)
+    every = DiagnosticsThrottle(0.0)
+    assert all(every.due(i * DT_NS, OK, "ok") for i in range(5))
+
+
+def test_ego_timed_out_is_the_ego_watchdog():
+    logic = _logic(input_timeout=0.3)
+    assert logic.ego_timed_out(0)  # missing
+    logic.on_ego(0.0, 0.5, 0, 0)
+    assert not logic.ego_timed_out(2 * DT_NS)
+    assert logic.ego_timed_out(4 * DT_NS)  # 0.4 s > 0.3 s
+    logic.on_ego(math.nan, 0.5, 0, 4 * DT_NS)
+    assert not logic.ego_timed_out(4 * DT_NS)  # non-finite but arriving: the ego callback reports it

@@ -115,3 +115,66 @@ def test_params_file_config_limo_yaml_is_loaded(ros, tmp_path):
     finally:
         rc = stop(proc)
     assert rc == 0, (tmp_path / "node.log").read_text()
+
+
+def test_publish_on_ego_command_per_odometry_then_watchdog_fallback_when_ego_stops(ros, tmp_path):
+    """publish_on: ego on the wall clock, the test process publishing the odometry: one filter command
+    per ego odometry; when the ego odometry stops, the timer publishes the fallback with ERROR."""
+    from diagnostic_msgs.msg import DiagnosticArray
+    from geometry_msgs.msg import Twist
+    from nav_msgs.msg import Odometry
+
+    node, ex = ros
+    proc = start(
+        "safefilter.ros_node",
+        {"publish_on": "ego", "arm_gap": 100.0, "input_timeout": 0.3, "fallback_command": 0.0},
+        DOMAIN,
+        tmp_path / "node.log",
+    )
+    ego_pub = node.create_publisher(Odometry, "/limo_1/odometry/filtered", 10)
+    front_pub = node.create_publisher(Odometry, "/limo_2/odometry/filtered", 10)
+    cmds, diags = [], []
+    cmd_sub = node.create_subscription(Twist, "/limo_1/cmd_vel", lambda m: cmds.append(m.linear.x), 50)
+    diag_sub = node.create_subscription(
+        DiagnosticArray, "/diagnostics", lambda m: diags.extend((s.level[0], s.message) for s in m.status), 50
+    )
+
+    def spin_until(pred, timeout):
+        return wait_for(lambda: (ex.spin_once(timeout_sec=0.02), pred())[1], timeout, interval=0.0)
+
+    def odom(p, v):
+        m = Odometry()
+        m.header.stamp = node.get_clock().now().to_msg()
+        m.pose.pose.position.x, m.twist.twist.linear.x = p, v
+        return m
+
+    try:
+        matched = lambda: ego_pub.get_subscription_count() > 0 and front_pub.get_subscription_count() > 0  # noqa: E731
+        assert spin_until(lambda: matched() and cmd_sub.get_publisher_count() > 0, 30.0), (tmp_path / "node.log").read_text()
+        # no ego odometry yet: the watchdog timer publishes the fallback
+        assert spin_until(lambda: len(cmds) >= 2, 10.0)
+        assert set(cmds) == {0.0}
+        assert any(level == 2 and "ego odometry missing" in msg for level, msg in diags)
+        del cmds[:]
+        n = 20
+        for i in range(n):  # 20 ms apart: the ego odometry never gets stale, the timer stays quiet
+            front_pub.publish(odom(4.0 + 0.01 * i, 0.1))
+            ego_pub.publish(odom(1.0 + 0.01 * i, 0.3))
+            spin_until(lambda: False, 0.02)
+        assert spin_until(lambda: sum(u > 0.0 for u in cmds) >= n, 10.0), cmds
+        filt = [u for u in cmds if u > 0.0]
+        assert len(filt) == n, "not exactly one command per ego odometry"
+        assert all(0.1 <= u <= 0.4 for u in filt)
+        # the ego odometry stops: fallback + ERROR from the timer
+        k = len(cmds)
+        assert spin_until(lambda: len(cmds) >= k + 3, 10.0)
+        assert set(cmds[k:]) == {0.0}
+        assert diags[-1][0] == 2 and "ego odometry stale" in diags[-1][1], diags[-3:]
+        assert proc.poll() is None, "node died"
+    finally:
+        node.destroy_subscription(cmd_sub)
+        node.destroy_subscription(diag_sub)
+        node.destroy_publisher(ego_pub)
+        node.destroy_publisher(front_pub)
+        rc = stop(proc)
+    assert rc == 0, (tmp_path / "node.log").read_text()
