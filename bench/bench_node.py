@@ -3,7 +3,7 @@
 What "latency" is here. The filter node publishes on a ``1/dt`` timer, so
 from the wall clock the delay from an odometry message to "a" command is
 anything in ``[transport, dt + transport]`` and says nothing about the node.
-The node has no publish-on-receipt mode, so the benchmark drives it under
+With ``publish_on: timer`` the benchmark therefore drives it under
 sim time, as ``limo-sim``'s lock step does: per round the driver (this
 process) publishes the front odometry (setup, untimed), then, timed, the ego
 odometry and ``/clock`` advanced by ``dt``, and spins until the ``cmd_vel``
@@ -12,14 +12,19 @@ computed on that tick arrives (the closed-loop test checks that the tick at
 ego odometry send -> command computed from it received, one process hop
 each way, with the node's executor, timer and tick in between.
 
-Compared in the same run, each in its own process and ``ROS_DOMAIN_ID``:
+Compared in the same run, each in its own process and ``ROS_DOMAIN_ID``, in two groups:
 
-- ``relay-odom``: forwards the ego speed as ``cmd_vel`` on receipt (pure transport: the floor);
-- ``relay-timer``: the same structure as the filter (sim-time timer at ``1/dt``
-  publishes the latest value) but no filtering: the baseline of the filter;
-- ``filter``: ``safefilter.ros_node.SafetyFilterNode`` (hocbf, numba), armed.
+- ``e2e`` (publish on a timer): ``relay-timer``, the same structure as the
+  filter (sim-time timer at ``1/dt`` publishes the latest value) but no
+  filtering, the baseline; ``filter-timer``: ``SafetyFilterNode`` (hocbf,
+  numba, ``publish_on: timer``), armed;
+- ``e2e-ego`` (publish on receipt of the ego odometry): ``relay-odom``, which
+  forwards the ego speed as ``cmd_vel`` on receipt (pure transport: the floor),
+  the baseline; ``filter-ego``: ``SafetyFilterNode`` with ``publish_on: ego``.
 
-each spun by ``SingleThreadedExecutor`` and by ``rclpy.experimental.EventsExecutor``.
+each spun by ``SingleThreadedExecutor`` and by ``rclpy.experimental.EventsExecutor``
+(driven by ``spin_once``, :func:`safefilter.ros_node.spin`). The filter runs at
+its default ``diagnostics_period`` (1 s: ``/diagnostics`` on changes and once a second).
 """
 
 from __future__ import annotations
@@ -50,10 +55,13 @@ DT_NS = 100_000_000
 ROUNDS = int(os.environ.get("BENCH_E2E_ROUNDS", "1000"))
 WARMUP = 200
 
-CONFIGS = {  # name: (node kind, extra params, domain id offset)
-    "relay-odom": ("relay", {"publish_on": "odom", "use_sim_time": True}),
-    "relay-timer": ("relay", {"publish_on": "timer", "use_sim_time": True, "dt": 0.1}),
-    "filter": ("filter", {"use_sim_time": True, "mode": "hocbf", "backend": "numba", "dt": 0.1}),
+CONFIGS = {  # name: (node kind, params, benchmark group, group baseline)
+    "relay-timer": ("relay", {"publish_on": "timer", "use_sim_time": True, "dt": 0.1}, "e2e", True),
+    "filter-timer": ("filter", {"use_sim_time": True, "mode": "hocbf", "backend": "numba", "dt": 0.1,
+                                "publish_on": "timer"}, "e2e", False),
+    "relay-odom": ("relay", {"publish_on": "odom", "use_sim_time": True}, "e2e-ego", True),
+    "filter-ego": ("filter", {"use_sim_time": True, "mode": "hocbf", "backend": "numba", "dt": 0.1,
+                              "publish_on": "ego"}, "e2e-ego", False),
 }
 DOMAIN_BASE = 171
 
@@ -165,7 +173,7 @@ class Driver:
 @pytest.mark.parametrize("executor", ["single", "events"])
 @pytest.mark.parametrize("config", list(CONFIGS))
 def test_e2e(benchmark, tmp_path, config, executor):
-    kind, params = CONFIGS[config]
+    kind, params, group, is_base = CONFIGS[config]
     domain = DOMAIN_BASE + 2 * list(CONFIGS).index(config) + (executor == "events")
     proc = _start(kind, executor, params, domain, tmp_path / "node.log")
     drv = None
@@ -186,11 +194,11 @@ def test_e2e(benchmark, tmp_path, config, executor):
         if kind == "filter":
             # armed and filtering: the command differs from the fallback 0.0
             assert drv.last_u > 0.0, drv.last_u
-        benchmark.group = "e2e"
+        benchmark.group = group
         benchmark.extra_info.update(
             what=f"{config} ({'SingleThreadedExecutor' if executor == 'single' else 'EventsExecutor'})",
             iterations=1, executor=executor, config=config,
-            baseline=(config == "relay-timer" and executor == "single"))
+            baseline=(is_base and executor == "single"))
         benchmark.pedantic(drv.round_trip, setup=drv.setup_round, rounds=ROUNDS, iterations=1)
         benchmark.extra_info["misses"] = drv.misses
         assert drv.misses <= ROUNDS // 100, f"{drv.misses} rounds without a command"

@@ -1,8 +1,10 @@
 """Inside the node, no transport: one timer callback of the filter node vs the relay's (in this process).
 
 ``SafetyFilterNode._on_tick`` = ``SafetyLogic.tick`` (the filter step, input
-checks, the diagnostics values) + building and publishing the ``Twist`` and
-the ``DiagnosticArray`` (no subscriber: serialisation, no delivery).
+checks, the diagnostics values) + publishing the ``Twist`` and, at the default
+``diagnostics_period`` (1 s) on these unchanging ticks, no ``DiagnosticArray``;
+with ``diagnostics_period: 0`` the (reused) ``DiagnosticArray`` every tick
+(no subscriber: serialisation, no delivery).
 """
 
 from __future__ import annotations
@@ -25,10 +27,12 @@ def ctx():
     rclpy.shutdown(context=c)
 
 
-def _filter_node(ctx):
+def _filter_node(ctx, **params):
+    from rclpy.parameter import Parameter
+
     from safefilter.ros_node import SafetyFilterNode
 
-    node = SafetyFilterNode(context=ctx)
+    node = SafetyFilterNode(context=ctx, parameter_overrides=[Parameter(k, value=v) for k, v in params.items()])
     now = node._now_ns()
     node.logic.on_front(3.9, 0.1, now, now)
     node.logic.on_ego(1.2, 0.5, now, now)
@@ -38,8 +42,9 @@ def _filter_node(ctx):
     return node
 
 
-def test_filter_on_tick(benchmark, ctx):
-    node = _filter_node(ctx)
+@pytest.mark.parametrize("period", [1.0, 0.0])
+def test_filter_on_tick(benchmark, ctx, period):
+    node = _filter_node(ctx, diagnostics_period=period)
     node.timer.cancel()
     now = node._now_ns()
 
@@ -49,7 +54,8 @@ def test_filter_on_tick(benchmark, ctx):
 
     try:
         run(benchmark, cb, group="node-tick", rounds=2000, iterations=1, warmup=100,
-            what="filter node _on_tick (tick + Twist + DiagnosticArray)")
+            what="filter node _on_tick (tick + Twist; diagnostics 1/s)" if period else
+            "filter node _on_tick (tick + Twist + DiagnosticArray every tick)")
     finally:
         node.destroy_node()
 

@@ -3,11 +3,15 @@
     python bench/e2e_nodes.py filter single|events --ros-args -p use_sim_time:=true ...
     python bench/e2e_nodes.py relay  single|events --ros-args -p publish_on:=timer|odom ...
 
-``filter``: :class:`safefilter.ros_node.SafetyFilterNode`, unchanged (it publishes
-``cmd_vel`` on its ``1/dt`` timer). ``relay``: a node with the same topics that
+``filter``: :class:`safefilter.ros_node.SafetyFilterNode`, unchanged (its own
+parameters, e.g. ``publish_on:=timer|ego``). ``relay``: a node with the same topics that
 forwards the ego odometry's ``twist.twist.linear.x`` as ``cmd_vel`` without
 filtering, either on receipt (``publish_on:=odom``) or, like the filter, on a
 ``1/dt`` timer of the node clock (``publish_on:=timer``, the latest value).
+It subscribes the front odometry and the arm topic as the filter does
+(storing / ignoring them), so both receive the same traffic; it
+deserialises its odometry the idiomatic way (typed subscriptions), the
+filter reads the raw CDR bytes (:func:`safefilter.ros_node.odom_fields`).
 """
 
 from __future__ import annotations
@@ -17,8 +21,11 @@ import sys
 import rclpy
 from geometry_msgs.msg import Twist
 from nav_msgs.msg import Odometry
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
+from std_msgs.msg import Bool
+
+from safefilter.ros_node import ARM_QOS
 
 
 class RelayNode(Node):
@@ -33,8 +40,17 @@ class RelayNode(Node):
         self.v = 0.0
         cb = self._forward if on == "odom" else self._store
         self.create_subscription(Odometry, self.get_parameter("ego_odom_topic").value, cb, 10)
+        # the filter's other inputs too, so both nodes receive the same traffic (the front odometry
+        # arrives right before the timed ego odometry in every round) and wait on the same entities
+        self.declare_parameter("front_odom_topic", "/limo_2/odometry/filtered")
+        self.create_subscription(Odometry, self.get_parameter("front_odom_topic").value, self._front, 10)
+        self.create_subscription(Bool, "/limo_1/safety_filter/arm", lambda msg: None, ARM_QOS)
+        self.front_v = 0.0
         if on == "timer":
             self.create_timer(float(self.get_parameter("dt").value), self._on_tick)
+
+    def _front(self, msg):
+        self.front_v = msg.twist.twist.linear.x
 
     def _store(self, msg):
         self.v = msg.twist.twist.linear.x
@@ -51,11 +67,9 @@ class RelayNode(Node):
 
 
 def make_executor(kind: str):
-    if kind == "events":
-        from rclpy.experimental import EventsExecutor
+    from safefilter.ros_node import make_executor as make
 
-        return EventsExecutor()
-    return SingleThreadedExecutor()
+    return make("events" if kind == "events" else "single_threaded")
 
 
 def main(argv=None) -> int:
@@ -73,7 +87,9 @@ def main(argv=None) -> int:
         ex = make_executor(kind)
         ex.add_node(node)
         print(f"ready {which} {kind}", flush=True)
-        ex.spin()
+        from safefilter.ros_node import spin
+
+        spin(ex, "events" if kind == "events" else "single_threaded")  # events: a spin_once loop
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:

@@ -22,7 +22,8 @@ GROUP_TITLES = {
     "tick-py": "Whole cruise tick from Python",
     "tick-loop": "Whole cruise tick inside a compiled loop (per tick)",
     "node-tick": "Inside the node: one timer callback (in-process, no transport)",
-    "e2e": "End to end: ego odometry sent -> cmd_vel from it received (2 processes, rclpy, Fast DDS loopback)",
+    "e2e": "End to end, publish on a timer: ego odometry sent -> cmd_vel from it received (2 processes, rclpy, Fast DDS loopback)",
+    "e2e-ego": "End to end, publish on receipt of the ego odometry (2 processes, rclpy, Fast DDS loopback)",
 }
 ORDER = list(GROUP_TITLES)
 

@@ -64,6 +64,12 @@ class BagRecorder:
             return
         self._writer.write(self._conns[topic], int(stamp_ns), self._serialize(msg))
 
+    def write_raw(self, topic: str, data: bytes, stamp_ns: int):
+        """Append an already CDR-serialised message (a raw subscription's bytes)."""
+        if self._writer is None:
+            return
+        self._writer.write(self._conns[topic], int(stamp_ns), bytes(data))
+
     def close(self):
         if self._writer is not None:
             self._writer.close()

@@ -1,7 +1,8 @@
 """``safety_filter``: the ROS 2 (Jazzy) node, thin glue around :class:`safefilter.node_logic.SafetyLogic`.
 
 Subscribes (reliable, depth 10) ``ego_odom_topic`` and ``front_odom_topic``
-(``nav_msgs/Odometry``: ``pose.pose.position.x``, ``twist.twist.linear.x``)
+(``nav_msgs/Odometry``: ``pose.pose.position.x``, ``twist.twist.linear.x``,
+read from the raw CDR bytes by :func:`odom_fields`)
 and ``arm_topic`` (``std_msgs/Bool``, reliable + transient local, so an arm
 message sent before the node started still arms it; ``False`` disarms).
 ``publish_on = "timer"`` (default): a timer at ``1/dt`` on the node clock
@@ -41,6 +42,7 @@ workspace, ``ros2 run safefilter safety_filter --ros-args --params-file config/l
 
 from __future__ import annotations
 
+import struct
 import sys
 
 import rclpy
@@ -50,23 +52,62 @@ from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
+from rclpy.serialization import deserialize_message
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Bool
 
 from safefilter.node_logic import DiagnosticsThrottle, NodeConfig, SafetyLogic
 
-__all__ = ["SafetyFilterNode", "main", "ARM_QOS", "make_executor", "spin"]
+__all__ = ["SafetyFilterNode", "main", "ARM_QOS", "make_executor", "spin", "odom_fields"]
 
 ARM_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 
 _LEVEL_BYTES = {level: bytes([level]) for level in (0, 1, 2, 3)}
 
+_U32 = {0: struct.Struct(">I"), 1: struct.Struct("<I")}
+_STAMP = {0: struct.Struct(">iI"), 1: struct.Struct("<iI")}
+_D = {0: struct.Struct(">d"), 1: struct.Struct("<d")}
+
+
+def odom_fields(data: bytes):
+    """``(p, v, stamp_ns)`` = ``pose.pose.position.x``, ``twist.twist.linear.x`` and the header stamp
+    read straight from a CDR-serialised ``nav_msgs/Odometry`` (what a raw subscription delivers).
+
+    Deserialising the whole message in rclpy costs ~40 us (two 36-double covariances become Python
+    objects); this reads the three fields in ~1 us. Layout (plain CDR, XCDR1, as rmw_fastrtps
+    writes ROS 2 messages; alignment counted after the 4-byte encapsulation header): stamp
+    ``int32 sec, uint32 nanosec``; ``frame_id``, ``child_frame_id`` (``uint32`` length incl. the
+    NUL, then the bytes); 8-aligned ``pose.pose`` (position, orientation: 7 doubles), its
+    covariance (36 doubles), then ``twist.twist.linear.x``. Returns ``None`` for another
+    encapsulation (the caller then deserialises the message).
+    """
+    if len(data) < 4 or data[0] != 0 or data[1] > 1:
+        return None  # not CDR_BE (0x0000) / CDR_LE (0x0001)
+    le = data[1]
+    u32 = _U32[le]
+    sec, nsec = _STAMP[le].unpack_from(data, 4)
+    off = 8  # relative to the body (data[4:])
+    for _ in range(2):  # frame_id, child_frame_id
+        off = (off + 3) & ~3
+        off += 4 + u32.unpack_from(data, 4 + off)[0]
+    off = (off + 7) & ~7
+    d = _D[le]
+    p = d.unpack_from(data, 4 + off)[0]
+    v = d.unpack_from(data, 4 + off + 344)[0]  # 7 + 36 doubles further
+    return p, v, sec * 1_000_000_000 + nsec
+
 
 def _fmt(value) -> str:
     if isinstance(value, float):
         return repr(value)
     return str(value)
+
+
+def _odom_fields_slow(data: bytes):
+    msg = deserialize_message(data, Odometry)
+    stamp = msg.header.stamp
+    return msg.pose.pose.position.x, msg.twist.twist.linear.x, stamp.sec * 1_000_000_000 + stamp.nanosec
 
 
 def make_executor(kind: str):
@@ -126,8 +167,9 @@ class SafetyFilterNode(Node):
         self._diag_kvs: dict = {}
         self.cmd_pub = self.create_publisher(Twist, cfg.cmd_vel_topic, 10)
         self.diag_pub = self.create_publisher(DiagnosticArray, cfg.diagnostics_topic, 10)
-        self.create_subscription(Odometry, cfg.ego_odom_topic, self._on_ego, 10)
-        self.create_subscription(Odometry, cfg.front_odom_topic, self._on_front, 10)
+        # raw: the CDR bytes, of which odom_fields reads the three fields used (no full deserialisation)
+        self.create_subscription(Odometry, cfg.ego_odom_topic, self._on_ego, 10, raw=True)
+        self.create_subscription(Odometry, cfg.front_odom_topic, self._on_front, 10, raw=True)
         self.create_subscription(Bool, cfg.arm_topic, self._on_arm, ARM_QOS)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.timer = self.create_timer(cfg.params.dt, self._on_tick)
@@ -143,24 +185,21 @@ class SafetyFilterNode(Node):
         with h:
             return h.get_now().nanoseconds
 
-    def _on_ego(self, msg: Odometry):
+    def _on_ego(self, data: bytes):
         now = self._now_ns()
-        stamp = msg.header.stamp
-        twist, pos = msg.twist.twist.linear, msg.pose.pose.position
-        self.logic.on_ego(pos.x, twist.x, stamp.sec * 1_000_000_000 + stamp.nanosec, now)
+        f = odom_fields(data) or _odom_fields_slow(data)
+        self.logic.on_ego(f[0], f[1], f[2], now)
         if self._on_ego_tick:
             self._tick(now)  # publish_on = "ego": the command first, the record after
         if self.recorder:
-            self.recorder.write(self.config.ego_odom_topic, msg, now)
+            self.recorder.write_raw(self.config.ego_odom_topic, data, now)
 
-    def _on_front(self, msg: Odometry):
+    def _on_front(self, data: bytes):
         now = self._now_ns()
-        stamp = msg.header.stamp
-        self.logic.on_front(
-            msg.pose.pose.position.x, msg.twist.twist.linear.x, stamp.sec * 1_000_000_000 + stamp.nanosec, now
-        )
+        f = odom_fields(data) or _odom_fields_slow(data)
+        self.logic.on_front(f[0], f[1], f[2], now)
         if self.recorder:
-            self.recorder.write(self.config.front_odom_topic, msg, now)
+            self.recorder.write_raw(self.config.front_odom_topic, data, now)
 
     def _on_arm(self, msg: Bool):
         self.logic.request_arm(bool(msg.data))

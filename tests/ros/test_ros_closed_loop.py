@@ -137,15 +137,17 @@ def test_watchdog_dropout_and_nan_fallback_then_recovery(tmp_path):
     assert np.all(bag["u"][after] >= PAPER.params.u_min)
 
 
-def test_publish_on_ego_one_command_per_odometry_stale_front_fallback_throttled_diagnostics(tmp_path):
+@pytest.mark.parametrize("executor", ["single_threaded", "events"])
+def test_publish_on_ego_one_command_per_odometry_stale_front_fallback_throttled_diagnostics(tmp_path, executor):
     """publish_on: ego, default diagnostics_period (1 s): a command computed in each ego odometry's
     callback; the front dropout still gives ERROR + fallback within input_timeout + one tick, and
-    recovery; /diagnostics only on changes and once per period."""
+    recovery; /diagnostics only on changes and once per period. Under both executors."""
     timeout, fallback = 0.35, 0.0
     bag, log = closed_loop(
         tmp_path,
         DOMAIN,
-        {"publish_on": "ego", "input_timeout": timeout, "fallback_command": fallback, "diagnostics_period": 1.0},
+        {"publish_on": "ego", "input_timeout": timeout, "fallback_command": fallback, "diagnostics_period": 1.0,
+         "executor": executor},
         {"duration": 4.0, "front_drop_start": 1.0, "front_drop_end": 2.0},
     )
     assert not log["missed"].any(), "a tick went by without a command"
