@@ -39,3 +39,6 @@ safety_filter:
     front_accel: "zero"
     front_accel_tau: 0.3
     record_path: ""
+    publish_on: "timer"          # "ego": publish on receipt of each ego odometry (lowest latency)
+    diagnostics_period: 1.0      # s; /diagnostics at once on a level/message change, else this often (0 = every tick)
+    executor: "single_threaded"  # or "events" (rclpy.experimental.EventsExecutor, driven by spin_once)

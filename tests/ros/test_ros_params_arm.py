@@ -154,8 +154,11 @@ def test_publish_on_ego_command_per_odometry_then_watchdog_fallback_when_ego_sto
         # no ego odometry yet: the watchdog timer publishes the fallback
         assert spin_until(lambda: len(cmds) >= 2, 10.0)
         assert set(cmds) == {0.0}
-        assert any(level == 2 and "ego odometry missing" in msg for level, msg in diags)
-        del cmds[:]
+        # (the first ERROR may precede the match of our /diagnostics subscription; it is repeated every 1 s)
+        assert spin_until(lambda: any(lv == 2 and "ego odometry missing" in msg for lv, msg in diags), 5.0), diags
+        front_pub.publish(odom(4.0, 0.1))  # the front first: the first ego tick must not see it missing
+        spin_until(lambda: False, 0.2)
+        del cmds[:]  # (timer fallbacks still in flight are 0.0 and not counted below)
         n = 20
         for i in range(n):  # 20 ms apart: the ego odometry never gets stale, the timer stays quiet
             front_pub.publish(odom(4.0 + 0.01 * i, 0.1))
@@ -169,7 +172,7 @@ def test_publish_on_ego_command_per_odometry_then_watchdog_fallback_when_ego_sto
         k = len(cmds)
         assert spin_until(lambda: len(cmds) >= k + 3, 10.0)
         assert set(cmds[k:]) == {0.0}
-        assert diags[-1][0] == 2 and "ego odometry stale" in diags[-1][1], diags[-3:]
+        assert spin_until(lambda: diags[-1][0] == 2 and "ego odometry stale" in diags[-1][1], 5.0), diags[-3:]
         assert proc.poll() is None, "node died"
     finally:
         node.destroy_subscription(cmd_sub)
