@@ -19,7 +19,7 @@ import pytest
 import scipy.sparse as sp
 from qpsolvers import solve_qp
 
-from _common import FAST_ITER, instance, instance_1d, run
+from _common import instance, instance_1d, run
 from safefilter import PAPER, CruiseFilter
 from safefilter.core import Projector, project_interval
 from safefilter.core import cruise_kernel as ck

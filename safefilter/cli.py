@@ -20,7 +20,7 @@ import sys
 
 import numpy as np
 
-from safefilter.params import PAPER, CruiseParams, FrontCar, Scenario
+from safefilter.params import PAPER, FrontCar, Scenario
 
 __all__ = ["main", "paper_runs", "compare_rows", "COMPARE_PARAMS", "compare_scenarios"]
 

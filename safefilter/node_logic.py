@@ -38,7 +38,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field, fields
 
-from safefilter.params import CruiseParams
+from safefilter.params import CruiseParams, require_finite
 
 __all__ = [
     "OK",
@@ -95,18 +95,6 @@ TOPICS = ("ego_odom_topic", "front_odom_topic", "cmd_vel_topic", "arm_topic", "d
 STARTUP_ONLY = (*TOPICS, "record_path", "publish_on", "executor")
 
 
-def _finite(name, value):
-    if isinstance(value, bool):
-        raise ValueError(f"{name} must be a real number, got {value!r}")
-    try:
-        value = float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a real number, got {value!r}") from None
-    if not math.isfinite(value):
-        raise ValueError(f"{name} must be finite, got {value!r}")
-    return value
-
-
 @dataclass(frozen=True)
 class NodeConfig:
     """Everything the node is configured with; validated on construction (``ValueError`` naming the field).
@@ -159,14 +147,14 @@ class NodeConfig:
         for name in TOPICS:
             if not getattr(self, name):
                 raise ValueError(f"{name} must be a non-empty topic name")
-        object.__setattr__(self, "arm_gap", _finite("arm_gap", self.arm_gap))
-        object.__setattr__(self, "fallback_command", _finite("fallback_command", self.fallback_command))
+        object.__setattr__(self, "arm_gap", require_finite("arm_gap", self.arm_gap))
+        object.__setattr__(self, "fallback_command", require_finite("fallback_command", self.fallback_command))
         for name in ("input_timeout", "front_accel_tau"):
-            value = _finite(name, getattr(self, name))
+            value = require_finite(name, getattr(self, name))
             if value <= 0.0:
                 raise ValueError(f"{name} must be > 0, got {value!r}")
             object.__setattr__(self, name, value)
-        value = _finite("diagnostics_period", self.diagnostics_period)
+        value = require_finite("diagnostics_period", self.diagnostics_period)
         if value < 0.0:
             raise ValueError(f"diagnostics_period must be >= 0 (0 = every tick), got {value!r}")
         object.__setattr__(self, "diagnostics_period", value)
@@ -198,12 +186,12 @@ class NodeConfig:
         for name in CruiseParams.field_names():
             value = merged.pop(name)
             if name in ("tau_lo", "tau_hi", "k_lo", "k_hi"):
-                value = _finite(name, value)
+                value = require_finite(name, value)
                 value = None if value < 0.0 else value
             elif name == "nominal":
                 pass
             else:
-                value = _finite(name, value)
+                value = require_finite(name, value)
             cp[name] = value
         return cls(params=CruiseParams(**cp), **merged)
 

@@ -23,7 +23,13 @@ NOMINAL_VARIANTS = ("open_loop", "receding")
 FRONT_PROFILES = ("constant", "braking", "stop_and_go")
 
 
-def _require_finite(name: str, value) -> float:
+def require_finite(name: str, value) -> float:
+    """``value`` as a finite float, else ``ValueError`` naming ``name``.
+
+    Booleans are refused: ``True`` is a number to Python, never a gain or a
+    time to a user (a ROS parameter typo such as ``dt:=true``)."""
+    if isinstance(value, bool):
+        raise ValueError(f"{name} must be a real number, got {value!r}")
     try:
         value = float(value)
     except (TypeError, ValueError):
@@ -34,14 +40,14 @@ def _require_finite(name: str, value) -> float:
 
 
 def _require_positive(name: str, value) -> float:
-    value = _require_finite(name, value)
+    value = require_finite(name, value)
     if value <= 0.0:
         raise ValueError(f"{name} must be > 0, got {value!r}")
     return value
 
 
 def _require_nonnegative(name: str, value) -> float:
-    value = _require_finite(name, value)
+    value = require_finite(name, value)
     if value < 0.0:
         raise ValueError(f"{name} must be >= 0, got {value!r}")
     return value
@@ -96,7 +102,7 @@ class CruiseParams:
         for name in ("q", "h", "T", "delta", "alpha1", "alpha2"):
             set_(name, _require_nonnegative(name, getattr(self, name)))
         for name in ("v_ref", "u_min", "u_max"):
-            set_(name, _require_finite(name, getattr(self, name)))
+            set_(name, require_finite(name, getattr(self, name)))
         if self.u_min > self.u_max:
             raise ValueError(f"u_min must be <= u_max, got u_min={self.u_min!r} > u_max={self.u_max!r}")
         if self.nominal not in NOMINAL_VARIANTS:
@@ -148,7 +154,7 @@ class FrontCar:
     def __post_init__(self):
         if self.profile not in FRONT_PROFILES:
             raise ValueError(f"profile must be one of {FRONT_PROFILES}, got {self.profile!r}")
-        object.__setattr__(self, "p0", _require_finite("p0", self.p0))
+        object.__setattr__(self, "p0", require_finite("p0", self.p0))
         object.__setattr__(self, "v0", _require_nonnegative("v0", self.v0))
         object.__setattr__(self, "t_brake", _require_nonnegative("t_brake", self.t_brake))
         object.__setattr__(self, "decel", _require_positive("decel", self.decel))
@@ -178,8 +184,8 @@ class Scenario:
             raise ValueError(f"front must be a FrontCar, got {type(self.front).__name__}")
         object.__setattr__(self, "tau_hat", _require_positive("tau_hat", self.tau_hat))
         object.__setattr__(self, "k_hat", _require_positive("k_hat", self.k_hat))
-        object.__setattr__(self, "p0", _require_finite("p0", self.p0))
-        object.__setattr__(self, "v0", _require_finite("v0", self.v0))
+        object.__setattr__(self, "p0", require_finite("p0", self.p0))
+        object.__setattr__(self, "v0", require_finite("v0", self.v0))
 
     def replace(self, **changes) -> "Scenario":
         return replace(self, **changes)
