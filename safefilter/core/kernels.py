@@ -664,6 +664,18 @@ def _write_slack(G, h, u, slack):
 
 
 @njit(cache=True, nogil=True)
+def _project_shifted(u_nom, lb, ub, G, h, h_shift, A, J, R, b, norm, lam, y0, y, d, z, rv, act, flag, rowmap,
+                     max_iter):
+    """The projection of ``u_nom`` onto ``{lb <= u <= ub, G u <= h + h_shift}``
+    (the answer in ``y``); returns ``(code, q)`` of :func:`_gi_solve`."""
+    n = u_nom.shape[0]
+    nrows, dim = _build_rows(G, h, h_shift, lb, ub, n, A, b, norm, rowmap, 0.0)
+    for j in range(n):
+        y0[j] = u_nom[j]
+    return _gi_solve(A, b, norm, nrows, dim, y0, y, J, R, lam, d, z, rv, act, flag, max_iter)
+
+
+@njit(cache=True, nogil=True)
 def _write_duals(q, act, lam, rowmap, norm, n, m, dual):
     """Multipliers by row of the user's problem: ``dual[:m]`` for ``G``,
     ``dual[m:]`` the bound multipliers signed (upper minus lower), so that
@@ -809,10 +821,8 @@ def project_into(u_nom, lb, ub, G, h, u, slack, dual, fwork, iwork):
         h2[i] = 0.0
 
     max_iter = 8 * (n + m) + 32
-    nrows, dim = _build_rows(G, h, h2, lb, ub, n, A, b, norm, rowmap, 0.0)
-    for j in range(n):
-        y0[j] = u_nom[j]
-    code, q = _gi_solve(A, b, norm, nrows, dim, y0, y, J, R, lam, d, z, rv, act, flag, max_iter)
+    code, q = _project_shifted(u_nom, lb, ub, G, h, h2, A, J, R, b, norm, lam, y0, y, d, z, rv, act, flag, rowmap,
+                               max_iter)
     if code == _GI_OK:
         _clip_into(y, lb, ub, u)
         if status == OPTIMAL:
@@ -848,10 +858,8 @@ def project_into(u_nom, lb, ub, G, h, u, slack, dual, fwork, iwork):
     _write_slack(G, h, u1, slack)
     for i in range(m):
         h2[i] = slack[i]
-    nrows, dim = _build_rows(G, h, h2, lb, ub, n, A, b, norm, rowmap, 0.0)
-    for j in range(n):
-        y0[j] = u_nom[j]
-    code, q = _gi_solve(A, b, norm, nrows, dim, y0, y, J, R, lam, d, z, rv, act, flag, max_iter)
+    code, q = _project_shifted(u_nom, lb, ub, G, h, h2, A, J, R, b, norm, lam, y0, y, d, z, rv, act, flag, rowmap,
+                               max_iter)
     if code == _GI_OK:
         _clip_into(y, lb, ub, u)
     else:
