@@ -19,8 +19,8 @@ safety_filter:
     xi: 1.0
     u_min: 0.1
     u_max: 0.4
-    alpha1: 0.5
-    alpha2: 0.5
+    alpha1: 0.3
+    alpha2: 0.3
     nominal: "open_loop"
     tau_lo: -1.0
     tau_hi: -1.0

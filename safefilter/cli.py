@@ -28,11 +28,11 @@ __all__ = ["main", "paper_runs", "compare_rows", "COMPARE_PARAMS", "compare_scen
 CONTROLLER_OPT = (0.1, 1.4)
 CONTROLLER_MB = (0.3, 1.2)
 
-#: Filter parameters of ``compare`` for ``hocbf``/``robust``: HOCBF gains 0.5 1/s and the
+#: Filter parameters of ``compare`` for ``hocbf``/``robust``: HOCBF gains 0.3 1/s and the
 #: robust box [0.1, 0.3] x [1.2, 1.4], the smallest box holding both the model (0.3, 1.2) and
 #: the plant (0.1, 1.4). The gains are continuous-time; at dt = 0.1 s larger gains
 #: (alpha >= 1) let the sampled c overshoot by ~1e-4 m between re-evaluations.
-COMPARE_PARAMS = dict(alpha1=0.5, alpha2=0.5, tau_lo=0.1, tau_hi=0.3, k_lo=1.2, k_hi=1.4)
+COMPARE_PARAMS = dict(alpha1=0.3, alpha2=0.3, tau_lo=0.1, tau_hi=0.3, k_lo=1.2, k_hi=1.4)
 
 _CSV_COLUMNS = ("t", "u_opt", "u_mb", "p_opt", "p_mb", "p_front", "c_opt", "c_mb")
 

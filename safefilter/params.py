@@ -66,9 +66,12 @@ class CruiseParams:
     ``alpha1, alpha2 >= 0`` [1/s]: HOCBF gains, ``k1 = alpha1 + alpha2``, ``k0 = alpha1*alpha2``.
     With both 0 the row is the paper's tangency condition ``c'' <= 0``, which
     only forbids closing in faster: it does not stop an ego already closing
-    in, so the defaults are 0.5 (per tick ``alpha*dt = 0.05``; the row is a
-    continuous-time condition checked once per tick, and at ``alpha*dt >= 0.1``
-    the sampled ``c`` of ``robust`` was seen to overshoot by ~1e-4 m).
+    in. The defaults are 0.3: small gains approach the boundary slowly, so
+    the row (a continuous-time condition checked once per tick) stays valid
+    under the zero-order hold (at ``alpha*dt >= 0.1`` the sampled ``c`` of
+    ``robust`` was seen to overshoot by ~1e-4 m), and on the paper's
+    scenario ``robust`` with 0.3 holds the gap over the whole 15 s where 0.5
+    reaches the boundary and becomes infeasible (``safefilter compare``).
     ``nominal``: ``"open_loop"`` (the paper: planned once from ``v(0)``) or
     ``"receding"`` (re-planned each tick from the measured ``v`` over ``T - s``).
     ``tau_lo, tau_hi, k_lo, k_hi``: the plant box of the ``robust`` mode;
@@ -87,8 +90,8 @@ class CruiseParams:
     xi: float = 1.0
     u_min: float = 0.1
     u_max: float = 0.4
-    alpha1: float = 0.5
-    alpha2: float = 0.5
+    alpha1: float = 0.3
+    alpha2: float = 0.3
     nominal: str = "open_loop"
     tau_lo: float | None = None
     tau_hi: float | None = None

@@ -50,6 +50,22 @@ def test_hocbf_and_paper_violate_under_model_mismatch(profile, record_property):
         assert tr.max_c > 0.0, f"{mode} stayed safe on every plant of the box ({tr.max_c:.3e})"
 
 
+def test_robust_holds_the_gap_on_the_paper_numbers_over_the_horizon(record_property):
+    """The paper's own U = [0.1, 0.4], where the paper's law overshoots by ~0.4 m: ``robust``
+    (gains 0.3) keeps c <= 0 over the 15 s for every plant of its box. Not forever: k_hat*u_min
+    exceeds v_f, so the rows do become infeasible on some ticks (RELAXED) -- the state stays safe."""
+    cp = PAPER.params.replace(**COMPARE_PARAMS)
+    worst = -np.inf
+    for tau_hat in BOX_TAU:
+        for k_hat in BOX_K:
+            tr = simulate(PAPER.replace(params=cp, tau_hat=float(tau_hat), k_hat=float(k_hat)), mode="robust")
+            worst = max(worst, tr.max_c)
+            assert tr.max_c <= 1e-9, f"robust violated c <= 0 by {tr.max_c:.3e} m on plant {(tau_hat, k_hat)}"
+    record_property("robust_max_c_paper_numbers", worst)
+    paper_law = simulate(PAPER, mode="paper", controller=(0.3, 1.2))
+    assert paper_law.max_c > 0.3  # the paper's law on the same numbers, for contrast
+
+
 def test_robust_never_raises_on_the_infeasible_paper_numbers():
     """On the paper's U = [0.1, 0.4] the rows become infeasible (k_hat*u_min > v_f): RELAXED, finite, in U."""
     from safefilter.core import RELAXED

@@ -100,7 +100,7 @@ def test_params_file_config_limo_yaml_is_loaded(ros, tmp_path):
     from pathlib import Path
 
     src = Path(__file__).resolve().parents[2] / "config" / "limo.yaml"
-    text = src.read_text().replace("alpha1: 0.5", "alpha1: 1.5")
+    text = src.read_text().replace("alpha1: 0.3", "alpha1: 1.5")
     assert text != src.read_text()
     cfg = tmp_path / "limo.yaml"
     cfg.write_text(text)
