@@ -37,6 +37,12 @@ Per tick ``i`` the order is what makes the two-process loop reproduce
    use the latest command (``real_time_factor <= 0``: no waiting);
 4. hold that command for ``dt`` on the plant (exact ZOH) and go on.
 
+``clock_first:=true`` also publishes ``/clock = t_i`` before step 1, for a
+node that computes on receipt of the ego odometry (``publish_on: ego``): its
+receipt times are then ``t_i`` on its clock, not the previous tick's (with
+the clock after the odometry, the node's clock lags the odometry by up to
+one tick, and receipt-time watchdogs jitter by one tick).
+
 Fault injection for tests and demos: front odometry is not published for
 scenario times in ``[front_drop_start, front_drop_end)``, published with a
 NaN speed in ``[front_nan_start, front_nan_end)`` (negative = off).
@@ -85,6 +91,7 @@ DEFAULTS = {
     "lockstep": False,
     "lockstep_timeout": 0.5,
     "settle": 0.0,
+    "clock_first": False,
     "real_time_factor": 1.0,
     "arm": True,
     "wait_for_node": True,
@@ -204,6 +211,8 @@ class LimoSim(Node):
             t_ns = i * self.dt_ns
             t = j * self.dt if j >= 0 else 0.0
             p_f, v_f, _ = front_state(self.front, t)
+            if g["clock_first"]:
+                self._send_clock(t_ns)
             self.ego_pub.publish(self._odom(t_ns, "limo_1/base_link", self.p, self.v))
             if not _in(t, g["front_drop_start"], g["front_drop_end"]) or j < 0:
                 v_pub = math.nan if (j >= 0 and _in(t, g["front_nan_start"], g["front_nan_end"])) else v_f

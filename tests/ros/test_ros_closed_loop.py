@@ -148,7 +148,8 @@ def test_publish_on_ego_one_command_per_odometry_stale_front_fallback_throttled_
         DOMAIN,
         {"publish_on": "ego", "input_timeout": timeout, "fallback_command": fallback, "diagnostics_period": 1.0,
          "executor": executor},
-        {"duration": 4.0, "front_drop_start": 1.0, "front_drop_end": 2.0},
+        # the clock before the odometry: the node's receipt times are the odometry's tick
+        {"duration": 4.0, "front_drop_start": 1.0, "front_drop_end": 2.0, "clock_first": True},
     )
     assert not log["missed"].any(), "a tick went by without a command"
     ego_t, cmd_t, cmd_u = bag["ego_t"], bag["cmd_t"], bag["cmd_u"]
