@@ -29,8 +29,12 @@ def installed_prefix(tmp_path_factory):
     subprocess.run([sys.executable, "-m", "pip", "wheel", "-q", "--no-deps", "-w", str(wheels), str(ROOT)],
                    check=True, timeout=600)
     wheel = next(wheels.glob("safefilter-*.whl"))
-    subprocess.run([sys.executable, "-m", "pip", "install", "-q", "--no-deps", "--prefix", str(prefix), str(wheel)],
-                   check=True, timeout=600)
+    own_script = Path(sys.executable).parent / "safefilter"
+    had_script = own_script.exists()
+    # --ignore-installed: without it pip would first uninstall the safefilter of this environment
+    subprocess.run([sys.executable, "-m", "pip", "install", "-q", "--no-deps", "--ignore-installed",
+                    "--prefix", str(prefix), str(wheel)], check=True, timeout=600)
+    assert own_script.exists() == had_script, "installing into the prefix touched this environment"
     return prefix
 
 
