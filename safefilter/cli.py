@@ -91,6 +91,15 @@ def _cmd_paper(args) -> int:
     verdict = "feasible" if star.feasible else "INFEASIBLE (least-violation optimum)"
     print(f"  true optimum over the horizon (OSQP {star.status}): {verdict}, J* = {star.J:.4f}, "
           f"largest c = {star.max_violation:+.2e} m")
+    # the same numbers through our filter: the model (0.3, 1.2) and a box that holds the plant
+    from safefilter.simulation import simulate
+
+    ours = simulate(PAPER, mode="robust", controller=CONTROLLER_MB, params=cp.replace(**COMPARE_PARAMS))
+    print(f"  safefilter robust (model {CONTROLLER_MB}, box tau in [{COMPARE_PARAMS['tau_lo']}, "
+          f"{COMPARE_PARAMS['tau_hi']}], k in [{COMPARE_PARAMS['k_lo']}, {COMPARE_PARAMS['k_hi']}], "
+          f"alpha1 = alpha2 = {COMPARE_PARAMS['alpha1']}): largest c = {ours.max_c:+.4f} m, "
+          f"final gap {ours.final_gap:.4f} m, RELAXED ticks = {int(np.count_nonzero(ours.status == RELAXED))}, "
+          f"J_act/J* = {ours.J_act / star.J:.3f}")
     print(f"wrote {os.path.join(args.out, 'paper.csv')}, control_inputs.png, positions.png")
     return 0
 

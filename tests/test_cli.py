@@ -58,6 +58,15 @@ def test_paper_writes_csv_figures_and_reports_the_violation(tmp_path, capsys):
     ticks = ~np.isnan(col["u_opt"])
     assert share == pytest.approx(100.0 * np.mean(col["u_opt"][ticks] == col["u_mb"][ticks]), abs=0.05)
     assert "violates its own constraint" in out
+    # and ours, on the same numbers, keeps the gap (the line is checked against its own run)
+    line = next(s for s in out.splitlines() if "safefilter robust" in s)
+    ours_c = float(re.search(r"largest c = ([-+0-9.]+) m", line).group(1))
+    assert ours_c < 0.0
+    from safefilter import simulate
+    from safefilter.cli import COMPARE_PARAMS, CONTROLLER_MB
+
+    ours = simulate(PAPER, mode="robust", controller=CONTROLLER_MB, params=PAPER.params.replace(**COMPARE_PARAMS))
+    assert ours_c == pytest.approx(ours.max_c, abs=1e-4)
 
 
 def test_python_dash_m_safefilter_paper(tmp_path):
