@@ -29,29 +29,28 @@ SHAPES = {"proj-1d": instance_1d, "proj-2x4": lambda: instance(2, 4, seed=2), "p
 
 
 # ----------------------------------------------------------------------------- solvers as a user would call them
-def daqp_direct(u_nom, lb, ub, G, h):
-    """daqp.solve: set-up + solve per call (its simple-bounds convention: first n entries of b are the box)."""
-    n = u_nom.shape[0]
-    H = np.eye(n)
+def daqp_problem(u_nom, lb, ub, G, h):
+    """The projection in daqp's form ``(H, f, A, bupper, blower, sense)``: its simple-bounds
+    convention puts the box in the first n entries of the bounds."""
+    n, m = u_nom.shape[0], h.shape[0]
     bu = np.concatenate([ub, h])
-    bl = np.concatenate([lb, np.full(h.shape[0], -1e30)])
-    sense = np.zeros(n + h.shape[0], dtype=np.int32)
-    f = -u_nom
+    bl = np.concatenate([lb, np.full(m, -1e30)])
+    return np.eye(n), -u_nom, G, bu, bl, np.zeros(n + m, dtype=np.int32)
+
+
+def daqp_direct(u_nom, lb, ub, G, h):
+    """daqp.solve: set-up + solve per call."""
+    problem = daqp_problem(u_nom, lb, ub, G, h)
 
     def call():
-        return daqp.solve(H, f, G, bu, bl, sense)
+        return daqp.solve(*problem)
 
     return call
 
 
 def daqp_model(u_nom, lb, ub, G, h):
     """daqp.Model: workspace set up once, update(f, bupper) + solve per call (warm-started active set)."""
-    n = u_nom.shape[0]
-    H = np.eye(n)
-    bu = np.concatenate([ub, h])
-    bl = np.concatenate([lb, np.full(h.shape[0], -1e30)])
-    sense = np.zeros(n + h.shape[0], dtype=np.int32)
-    f = -u_nom
+    H, f, G, bu, bl, sense = daqp_problem(u_nom, lb, ub, G, h)
     model = daqp.Model()
     model.setup(H, f, G, bu, bl, sense)
 
