@@ -18,10 +18,8 @@ from __future__ import annotations
 
 import sys
 
-import rclpy
 from geometry_msgs.msg import Twist
 from nav_msgs.msg import Odometry
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from std_msgs.msg import Bool
 
@@ -66,40 +64,17 @@ class RelayNode(Node):
         self.pub.publish(cmd)
 
 
-def make_executor(kind: str):
-    from safefilter.ros_node import make_executor as make
-
-    return make("events" if kind == "events" else "single_threaded")
-
-
 def main(argv=None) -> int:
+    from safefilter.ros_node import SafetyFilterNode, run_node
+
     argv = list(sys.argv[1:] if argv is None else argv)
     which, kind, ros = argv[0], argv[1], argv[2:]
-    rclpy.init(args=["e2e_nodes", *ros])
-    node = None
-    try:
-        if which == "filter":
-            from safefilter.ros_node import SafetyFilterNode
-
-            node = SafetyFilterNode()
-        else:
-            node = RelayNode()
-        ex = make_executor(kind)
-        ex.add_node(node)
-        print(f"ready {which} {kind}", flush=True)
-        from safefilter.ros_node import spin
-
-        spin(ex, "events" if kind == "events" else "single_threaded")  # events: a spin_once loop
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            if hasattr(node, "close"):
-                node.close()
-            node.destroy_node()
-        if rclpy.ok():
-            rclpy.shutdown()
-    return 0
+    return run_node(
+        SafetyFilterNode if which == "filter" else RelayNode,
+        ros,
+        executor_kind="events" if kind == "events" else "single_threaded",  # events: a spin_once loop
+        on_ready=lambda: print(f"ready {which} {kind}", flush=True),
+    )
 
 
 if __name__ == "__main__":

@@ -269,16 +269,21 @@ class SafetyFilterNode(Node):
             self.recorder = None
 
 
-def main(argv=None) -> int:
-    """Entry point: ``argv`` (default ``sys.argv[1:]``) may hold ``--ros-args ...``."""
-    args = list(sys.argv[1:] if argv is None else argv)
+def run_node(make_node, args, executor_kind=None, on_ready=None) -> int:
+    """Init rclpy with ``args``, build ``make_node()``, spin it on ``executor_kind``
+    (default: the node's ``config.executor``) until Ctrl-C, and clean up
+    (``node.close()`` if it has one). A ``ValueError`` from the node's
+    parameters ends it with exit code 2 and the message."""
     rclpy.init(args=["safety_filter", *args])
     node = None
     try:
-        node = SafetyFilterNode()
-        executor = make_executor(node.config.executor)
+        node = make_node()
+        kind = executor_kind or node.config.executor
+        executor = make_executor(kind)
         executor.add_node(node)
-        spin(executor, node.config.executor)
+        if on_ready is not None:
+            on_ready()
+        spin(executor, kind)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except ValueError as exc:
@@ -286,11 +291,17 @@ def main(argv=None) -> int:
         return 2
     finally:
         if node is not None:
-            node.close()
+            if hasattr(node, "close"):
+                node.close()
             node.destroy_node()
         if rclpy.ok():
             rclpy.shutdown()
     return 0
+
+
+def main(argv=None) -> int:
+    """Entry point: ``argv`` (default ``sys.argv[1:]``) may hold ``--ros-args ...``."""
+    return run_node(SafetyFilterNode, list(sys.argv[1:] if argv is None else argv))
 
 
 if __name__ == "__main__":
