@@ -148,10 +148,7 @@ def plot_bag(path, out_dir) -> list[Path]:
     Time axis: ``s`` (time since arming) over the armed ticks; the commands
     and positions are the ones the node published and received.
     """
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from safefilter.figures import inputs_figure, positions_figure
 
     run = read_bag(path)
     out_dir = Path(out_dir)
@@ -160,34 +157,11 @@ def plot_bag(path, out_dir) -> list[Path]:
     if not armed.any():
         raise ValueError(f"bag {str(path)!r} holds no armed tick (nothing to plot)")
     s = run["s"][armed]
-    paths = []
-
-    fig, ax = plt.subplots(figsize=(6, 3.5))
-    ax.step(s, run["u"][armed], where="post", label="u (published)")
-    ax.step(s, run["u_nom"][armed], where="post", ls="--", label="u_nom")
-    ax.set_xlabel("t [s] (since arming)")
-    ax.set_ylabel("u [m/s]")
-    ax.set_title("Control inputs (recorded)")
-    ax.grid(True, alpha=0.3)
-    ax.legend()
-    fig.tight_layout()
-    paths.append(out_dir / "control_inputs.png")
-    fig.savefig(paths[-1], dpi=120)
-    plt.close(fig)
-
-    fig, ax = plt.subplots(figsize=(6, 3.5))
-    ax.plot(s, run["p"][armed], label="p (ego)")
-    ax.plot(s, run["p_f"][armed], label="p_f (front)")
-    ax.set_xlabel("t [s] (since arming)")
-    ax.set_ylabel("position [m]")
-    ax.set_title("Positions (recorded)")
-    ax.grid(True, alpha=0.3)
-    ax.legend()
-    fig.tight_layout()
-    paths.append(out_dir / "positions.png")
-    fig.savefig(paths[-1], dpi=120)
-    plt.close(fig)
-    return paths
+    inputs = inputs_figure(s, (("u (published)", run["u"][armed]), ("u_nom", run["u_nom"][armed])),
+                           out_dir / "control_inputs.png", title="Control inputs (recorded; t since arming)")
+    positions = positions_figure(s, (("p (ego)", run["p"][armed]),), out_dir / "positions.png",
+                                 p_front=run["p_f"][armed], title="Positions (recorded; t since arming)")
+    return [Path(inputs), Path(positions)]
 
 
 def plot_main(argv=None) -> int:

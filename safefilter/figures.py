@@ -17,7 +17,7 @@ matplotlib.use("Agg")  # headless: CI and robots have no display
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-__all__ = ["control_inputs", "positions"]
+__all__ = ["control_inputs", "positions", "inputs_figure", "positions_figure"]
 
 
 def _hold(t, u):
@@ -31,36 +31,56 @@ def _hold(t, u):
     return t, u
 
 
-def control_inputs(t, u_opt, u_mb, u_min: float, u_max: float, path, title: str | None = None):
-    """Plot ``u_opt`` and ``u_mb`` [m/s] against ``t`` [s] with ``U``; save to ``path`` (PNG)."""
-    t1, uo = _hold(t, u_opt)
-    _, um = _hold(t, u_mb)
+# the first curve solid and bold, the others thinner and dashed, as in the paper's figures
+_STYLES = (dict(lw=2.0), dict(lw=1.2, ls="--"), dict(lw=1.2, ls="-."))
+
+
+def inputs_figure(t, curves, path, u_min=None, u_max=None, title: str | None = None):
+    """Commands [m/s] against ``t`` [s] as zero-order-hold steps; ``curves`` is a
+    sequence of ``(label, u)``; ``U = [u_min, u_max]`` drawn when given. Saves a PNG."""
     fig, ax = plt.subplots(figsize=(6.4, 3.6), layout="constrained")
-    ax.step(t1, uo, where="post", label=r"$u_\mathrm{opt}$", lw=2.0)
-    ax.step(t1, um, where="post", label=r"$u_\mathrm{mb}$", lw=1.2, ls="--")
+    t1 = np.asarray(t, dtype=float)
+    for (label, u), style in zip(curves, _STYLES):
+        t1, held = _hold(t, u)
+        ax.step(t1, held, where="post", label=label, **style)
     for bound, name in ((u_min, r"$u_\mathrm{min}$"), (u_max, r"$u_\mathrm{max}$")):
-        ax.axhline(bound, color="0.5", lw=0.8, ls=":")
-        ax.annotate(name, (t1[-1], bound), xytext=(2, 0), textcoords="offset points", va="center", fontsize=8)
-    ax.set_xlabel("t [s]")
-    ax.set_ylabel("u [m/s]")
-    ax.set_title(title or "Control inputs")
-    ax.legend(loc="best")
-    ax.grid(alpha=0.3)
-    return _save(fig, path)
+        if bound is not None:
+            ax.axhline(bound, color="0.5", lw=0.8, ls=":")
+            ax.annotate(name, (t1[-1], bound), xytext=(2, 0), textcoords="offset points", va="center", fontsize=8)
+    return _finish(fig, ax, "u [m/s]", title or "Control inputs", path)
+
+
+def positions_figure(t, curves, path, p_front=None, delta=None, xi=None, title: str | None = None):
+    """Ego positions [m] against ``t`` [s] (``curves``: ``(label, p)``), the front car
+    and, with ``delta`` and ``xi``, the safety line ``p_front - delta/xi``. Saves a PNG."""
+    t = np.asarray(t, dtype=float)
+    fig, ax = plt.subplots(figsize=(6.4, 3.6), layout="constrained")
+    for (label, p), style in zip(curves, _STYLES):
+        ax.plot(t, p, label=label, **style)
+    if p_front is not None:
+        p_front = np.asarray(p_front, dtype=float)
+        ax.plot(t, p_front, label=r"$p_\mathrm{front}$", color="k", lw=1.2)
+        if delta is not None and xi is not None:
+            ax.plot(t, p_front - delta / xi, label=r"$p_\mathrm{front} - \delta/\xi$", color="r", lw=0.8, ls=":")
+    return _finish(fig, ax, "p [m]", title or "Positions", path)
+
+
+def control_inputs(t, u_opt, u_mb, u_min: float, u_max: float, path, title: str | None = None):
+    """The paper's control-input figure: ``u_opt`` and ``u_mb`` [m/s] with ``U``; save to ``path`` (PNG)."""
+    curves = ((r"$u_\mathrm{opt}$", u_opt), (r"$u_\mathrm{mb}$", u_mb))
+    return inputs_figure(t, curves, path, u_min, u_max, title)
 
 
 def positions(t, p_opt, p_mb, p_front, delta: float, xi: float, path, title: str | None = None):
-    """Plot ``p_opt``, ``p_mb``, ``p_front`` [m] and the safety line ``p_front - delta/xi``; save to ``path``."""
-    t = np.asarray(t, dtype=float)
-    p_front = np.asarray(p_front, dtype=float)
-    fig, ax = plt.subplots(figsize=(6.4, 3.6), layout="constrained")
-    ax.plot(t, p_opt, label=r"$p_\mathrm{opt}$", lw=2.0)
-    ax.plot(t, p_mb, label=r"$p_\mathrm{mb}$", lw=1.2, ls="--")
-    ax.plot(t, p_front, label=r"$p_\mathrm{front}$", color="k", lw=1.2)
-    ax.plot(t, p_front - delta / xi, label=r"$p_\mathrm{front} - \delta/\xi$", color="r", lw=0.8, ls=":")
+    """The paper's position figure: ``p_opt``, ``p_mb``, ``p_front`` [m] and the safety line; save to ``path``."""
+    curves = ((r"$p_\mathrm{opt}$", p_opt), (r"$p_\mathrm{mb}$", p_mb))
+    return positions_figure(t, curves, path, p_front, delta, xi, title)
+
+
+def _finish(fig, ax, ylabel, title, path):
     ax.set_xlabel("t [s]")
-    ax.set_ylabel("p [m]")
-    ax.set_title(title or "Positions")
+    ax.set_ylabel(ylabel)
+    ax.set_title(title)
     ax.legend(loc="best")
     ax.grid(alpha=0.3)
     return _save(fig, path)
