@@ -10,6 +10,15 @@ import time
 
 PY = sys.executable
 
+#: Added to every test's domain id, so that several checkouts can run their ROS
+#: tests at once on one machine without hearing each other (0 by default).
+DOMAIN_OFFSET = int(os.environ.get("SAFEFILTER_TEST_DOMAIN_OFFSET", "0"))
+
+
+def domain(base: int) -> int:
+    """The ROS domain id a test uses: its own ``base`` plus :data:`DOMAIN_OFFSET`."""
+    return base + DOMAIN_OFFSET
+
 
 def ros_env(domain_id: int) -> dict:
     env = dict(os.environ)

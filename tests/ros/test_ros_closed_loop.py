@@ -7,13 +7,13 @@ import math
 
 import numpy as np
 import pytest
-from helpers import closed_loop
+from helpers import closed_loop, domain
 
 from safefilter import PAPER
 from safefilter.node_logic import ERROR
 from safefilter.simulation import simulate
 
-DOMAIN = 61
+DOMAIN = domain(61)
 DT = PAPER.params.dt
 
 # Tolerance of the tick-by-tick comparison with simulate(): every number

@@ -5,7 +5,7 @@ The test process is itself a ROS 2 participant (parameter client, arm publisher)
 
 
 import pytest
-from helpers import closed_loop, start, stop, wait_for
+from helpers import closed_loop, domain, start, stop, wait_for
 
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
@@ -15,7 +15,7 @@ from std_msgs.msg import Bool
 
 from safefilter.ros_node import ARM_QOS
 
-DOMAIN = 62
+DOMAIN = domain(62)
 
 
 @pytest.fixture(scope="module")
