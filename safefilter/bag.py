@@ -104,11 +104,11 @@ def read_bag(path, *, ego_topic=None, front_topic=None, cmd_topic=None, diagnost
     """
     from rosbags.rosbag2 import Reader
 
-    from safefilter.node_logic import NODE_DEFAULTS
+    from safefilter.names import DEFAULT_TOPICS
 
-    ego_topic = ego_topic or NODE_DEFAULTS["ego_odom_topic"]
-    front_topic = front_topic or NODE_DEFAULTS["front_odom_topic"]
-    cmd_topic = cmd_topic or NODE_DEFAULTS["cmd_vel_topic"]
+    ego_topic = ego_topic or DEFAULT_TOPICS["ego_odom_topic"]
+    front_topic = front_topic or DEFAULT_TOPICS["front_odom_topic"]
+    cmd_topic = cmd_topic or DEFAULT_TOPICS["cmd_vel_topic"]
     store = _typestore()
     rows = {k: [] for k in ("ego", "front", "cmd", "diag")}
     with Reader(Path(path)) as reader:

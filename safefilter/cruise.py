@@ -1,4 +1,4 @@
-"""The cruise-control safety filter (SPEC sections 3 and 5).
+"""The cruise-control safety filter.
 
 ::
 
@@ -49,11 +49,8 @@ from typing import NamedTuple
 import numpy as np
 
 from safefilter.core import cruise_kernel as _ck
-from safefilter.core.kernels import INVALID_INPUT, OPTIMAL, RELAXED
+from safefilter.names import BACKENDS, INVALID_INPUT, MODES, OPTIMAL, RELAXED
 from safefilter.params import CruiseParams
-
-MODES = ("paper", "hocbf", "robust")
-BACKENDS = ("numba", "osqp")
 
 __all__ = ["BACKENDS", "MODES", "CruiseFilter", "StepResult", "OPTIMAL", "RELAXED", "INVALID_INPUT"]
 

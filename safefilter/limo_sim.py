@@ -63,16 +63,16 @@ from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Bool
 
+from safefilter.names import DEFAULT_TOPICS
 from safefilter.params import PAPER, FrontCar
+from safefilter.ros_node import ARM_QOS
 from safefilter.plant import front_state, zoh_step
 
 __all__ = ["LimoSim", "main"]
 
-ARM_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 DEFAULTS = {
     "dt": PAPER.params.dt,
@@ -96,10 +96,10 @@ DEFAULTS = {
     "arm": True,
     "wait_for_node": True,
     "wait_timeout": 60.0,
-    "ego_odom_topic": "/limo_1/odometry/filtered",
-    "front_odom_topic": "/limo_2/odometry/filtered",
-    "cmd_vel_topic": "/limo_1/cmd_vel",
-    "arm_topic": "/limo_1/safety_filter/arm",
+    "ego_odom_topic": DEFAULT_TOPICS["ego_odom_topic"],
+    "front_odom_topic": DEFAULT_TOPICS["front_odom_topic"],
+    "cmd_vel_topic": DEFAULT_TOPICS["cmd_vel_topic"],
+    "arm_topic": DEFAULT_TOPICS["arm_topic"],
     "front_drop_start": -1.0,
     "front_drop_end": -1.0,
     "front_nan_start": -1.0,

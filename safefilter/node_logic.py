@@ -38,184 +38,148 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field, fields
 
-from safefilter.params import CruiseParams, require_finite
+from safefilter.names import (
+    BACKENDS,
+    DEFAULT_TOPICS,
+    ERROR,
+    EXECUTORS,
+    FRONT_ACCEL,
+    INVALID_INPUT,
+    MODES,
+    OK,
+    PUBLISH_ON,
+    RELAXED,
+    WARN,
+)
+from safefilter.params import CruiseParams, parameter, parameter_specs, require_finite, validate_fields
 
 __all__ = [
     "OK",
     "WARN",
     "ERROR",
-    "MODES",
-    "BACKENDS",
-    "FRONT_ACCEL",
     "NodeConfig",
     "InputSlot",
     "AccelEstimator",
     "TickOutput",
     "SafetyLogic",
     "DiagnosticsThrottle",
-    "PUBLISH_ON",
-    "EXECUTORS",
+    "node_parameter_specs",
 ]
 
-# diagnostic_msgs/DiagnosticStatus levels
-OK, WARN, ERROR = 0, 1, 2
-
-MODES = ("hocbf", "paper", "robust")
-BACKENDS = ("numba", "osqp")
-FRONT_ACCEL = ("zero", "estimate")
-
-# status codes of safefilter.core (kept here so this module does not import numba)
-_OPTIMAL, _RELAXED, _INVALID_INPUT = 0, 1, 2
-
-#: Node parameters that are not CruiseParams fields, with their defaults.
-NODE_DEFAULTS = {
-    "mode": "hocbf",
-    "backend": "numba",
-    "ego_odom_topic": "/limo_1/odometry/filtered",
-    "front_odom_topic": "/limo_2/odometry/filtered",
-    "cmd_vel_topic": "/limo_1/cmd_vel",
-    "arm_topic": "/limo_1/safety_filter/arm",
-    "diagnostics_topic": "/diagnostics",
-    "arm_gap": -1.0,
-    "input_timeout": 0.5,
-    "fallback_command": 0.0,
-    "front_accel": "zero",
-    "front_accel_tau": 0.3,
-    "record_path": "",
-    "publish_on": "timer",
-    "diagnostics_period": 1.0,
-    "executor": "single_threaded",
-}
-
-PUBLISH_ON = ("timer", "ego")
-EXECUTORS = ("single_threaded", "events")
-
-#: Parameters that can only be set at start-up (topics, the recorder).
-TOPICS = ("ego_odom_topic", "front_odom_topic", "cmd_vel_topic", "arm_topic", "diagnostics_topic")
-STARTUP_ONLY = (*TOPICS, "record_path", "publish_on", "executor")
+#: The robust box: ``None`` in CruiseParams ("the model value") is ``-1`` (any value < 0) as a ROS parameter.
+BOX_FIELDS = ("tau_lo", "tau_hi", "k_lo", "k_hi")
 
 
 @dataclass(frozen=True)
 class NodeConfig:
     """Everything the node is configured with; validated on construction (``ValueError`` naming the field).
 
-    ``arm_gap`` [m]: arm automatically once ``p_f - p <= arm_gap``; ``<= 0`` disables it.
-    ``input_timeout`` [s] > 0: an input older than this (node clock, since receipt) is stale.
-    ``fallback_command``: the command published when not armed or on bad input (0.0 = stop).
-    ``front_accel``: ``"zero"`` or ``"estimate"``; ``front_accel_tau`` [s] > 0 the estimate's low-pass.
-    ``publish_on`` (start-up only): ``"timer"`` (tick on the ``1/dt`` timer) or ``"ego"`` (tick on
-    receipt of each ego odometry; the timer then only publishes the fallback while the ego
-    odometry is missing or stale, :meth:`SafetyLogic.ego_timed_out`).
-    ``diagnostics_period`` [s] >= 0: ``/diagnostics`` is published at once when the level or the
-    message changes, otherwise at most every this many seconds (node clock); ``0`` = every tick
-    (:class:`DiagnosticsThrottle`). ``executor`` (start-up only): ``"single_threaded"`` or ``"events"``.
+    ``params`` holds the :class:`CruiseParams` fields; the other fields are
+    the node's own, each declared once with unit, check and description
+    (:func:`node_parameter_specs` lists both kinds, as the node declares them).
+    ``publish_on = "ego"``: tick on receipt of each ego odometry; the ``1/dt``
+    timer then only publishes the fallback while the ego odometry is missing
+    or stale (:meth:`SafetyLogic.ego_timed_out`). ``/diagnostics`` goes out at
+    once when the level or the message changes, otherwise at most every
+    ``diagnostics_period`` (:class:`DiagnosticsThrottle`).
     """
 
     params: CruiseParams = field(default_factory=CruiseParams)
-    mode: str = NODE_DEFAULTS["mode"]
-    backend: str = NODE_DEFAULTS["backend"]
-    ego_odom_topic: str = NODE_DEFAULTS["ego_odom_topic"]
-    front_odom_topic: str = NODE_DEFAULTS["front_odom_topic"]
-    cmd_vel_topic: str = NODE_DEFAULTS["cmd_vel_topic"]
-    arm_topic: str = NODE_DEFAULTS["arm_topic"]
-    diagnostics_topic: str = NODE_DEFAULTS["diagnostics_topic"]
-    arm_gap: float = NODE_DEFAULTS["arm_gap"]
-    input_timeout: float = NODE_DEFAULTS["input_timeout"]
-    fallback_command: float = NODE_DEFAULTS["fallback_command"]
-    front_accel: str = NODE_DEFAULTS["front_accel"]
-    front_accel_tau: float = NODE_DEFAULTS["front_accel_tau"]
-    record_path: str = NODE_DEFAULTS["record_path"]
-    publish_on: str = NODE_DEFAULTS["publish_on"]
-    diagnostics_period: float = NODE_DEFAULTS["diagnostics_period"]
-    executor: str = NODE_DEFAULTS["executor"]
+    mode: str = parameter(MODES[0], check="choice", choices=MODES,
+                          description="filter mode: hocbf (the model), robust (the plant box tau_lo..k_hi), paper (the paper's switching law)")
+    backend: str = parameter(BACKENDS[0], check="choice", choices=BACKENDS,
+                             description="projection backend: numba (compiled, exact) or osqp (cross-check)")
+    ego_odom_topic: str = parameter(DEFAULT_TOPICS["ego_odom_topic"], check="topic", startup_only=True,
+                                    description="ego odometry (nav_msgs/Odometry)")
+    front_odom_topic: str = parameter(DEFAULT_TOPICS["front_odom_topic"], check="topic", startup_only=True,
+                                      description="front robot odometry (nav_msgs/Odometry)")
+    cmd_vel_topic: str = parameter(DEFAULT_TOPICS["cmd_vel_topic"], check="topic", startup_only=True,
+                                   description="the safe command (geometry_msgs/Twist, linear.x)")
+    arm_topic: str = parameter(DEFAULT_TOPICS["arm_topic"], check="topic", startup_only=True,
+                               description="std_msgs/Bool: true arms at the next tick (s = 0 there), false disarms")
+    diagnostics_topic: str = parameter(DEFAULT_TOPICS["diagnostics_topic"], check="topic", startup_only=True,
+                                       description="diagnostic_msgs/DiagnosticArray output")
+    arm_gap: float = parameter(-1.0, unit="m", check="finite",
+                               description="arm automatically once p_f - p <= arm_gap (<= 0: off)")
+    input_timeout: float = parameter(0.5, unit="s", check="positive",
+                                     description="an input older than this (node clock, since receipt) is stale: fallback + ERROR")
+    fallback_command: float = parameter(0.0, unit="m/s", check="finite",
+                                        description="command sent before arming and on bad input (0 = stop)")
+    front_accel: str = parameter(FRONT_ACCEL[0], check="choice", choices=FRONT_ACCEL,
+                                 description="front acceleration a_f: zero, or estimate (low-pass finite difference of the front speed)")
+    front_accel_tau: float = parameter(0.3, unit="s", check="positive", description="low-pass time constant of the a_f estimate")
+    record_path: str = parameter("", check="string", startup_only=True,
+                                 description="rosbag2 MCAP bag of inputs, commands and diagnostics (empty: off)")
+    publish_on: str = parameter(PUBLISH_ON[0], check="choice", choices=PUBLISH_ON, startup_only=True,
+                                description="tick on the 1/dt timer, or on receipt of each ego odometry")
+    diagnostics_period: float = parameter(1.0, unit="s", check="nonnegative",
+                                          description="diagnostics at once on a level/message change, else this often (0: every tick)")
+    executor: str = parameter(EXECUTORS[0], check="choice", choices=EXECUTORS, startup_only=True,
+                              description="rclpy executor (events: EventsExecutor driven by spin_once)")
+    #: The flat parameter values this config was built from (robust box as given, -1 = the
+    #: model value), so that a change keeps every parameter it does not touch.
+    source_values: dict | None = field(default=None, compare=False, repr=False)
 
     def __post_init__(self):
         if not isinstance(self.params, CruiseParams):
             raise ValueError(f"params must be a CruiseParams, got {type(self.params).__name__}")
-        for name, allowed in (
-            ("mode", MODES),
-            ("backend", BACKENDS),
-            ("front_accel", FRONT_ACCEL),
-            ("publish_on", PUBLISH_ON),
-            ("executor", EXECUTORS),
-        ):
-            if getattr(self, name) not in allowed:
-                raise ValueError(f"{name} must be one of {allowed}, got {getattr(self, name)!r}")
-        for name in STARTUP_ONLY:
-            if not isinstance(getattr(self, name), str):
-                raise ValueError(f"{name} must be a string, got {getattr(self, name)!r}")
-        for name in TOPICS:
-            if not getattr(self, name):
-                raise ValueError(f"{name} must be a non-empty topic name")
-        object.__setattr__(self, "arm_gap", require_finite("arm_gap", self.arm_gap))
-        object.__setattr__(self, "fallback_command", require_finite("fallback_command", self.fallback_command))
-        for name in ("input_timeout", "front_accel_tau"):
-            value = require_finite(name, getattr(self, name))
-            if value <= 0.0:
-                raise ValueError(f"{name} must be > 0, got {value!r}")
-            object.__setattr__(self, name, value)
-        value = require_finite("diagnostics_period", self.diagnostics_period)
-        if value < 0.0:
-            raise ValueError(f"diagnostics_period must be >= 0 (0 = every tick), got {value!r}")
-        object.__setattr__(self, "diagnostics_period", value)
+        validate_fields(self)
 
     @classmethod
     def parameter_defaults(cls) -> dict:
-        """Every node parameter (``CruiseParams`` fields first) with its default value.
-
-        ``CruiseParams`` fields whose default is ``None`` (the robust box) get
-        ``-1.0``, meaning "the model value"."""
-        out = {}
-        base = CruiseParams()
-        for name in CruiseParams.field_names():
-            value = getattr(base, name)
-            if name in ("tau_lo", "tau_hi", "k_lo", "k_hi"):
-                value = -1.0
-            out[name] = value
-        out.update(NODE_DEFAULTS)
-        return out
+        """Every node parameter (``CruiseParams`` fields first) with its default value
+        (the robust box: ``-1.0``, meaning "the model value")."""
+        return {name: spec["default"] for name, spec in node_parameter_specs().items()}
 
     @classmethod
     def from_values(cls, values: dict) -> "NodeConfig":
         """Build from a flat ``{parameter: value}`` dict (missing names take their defaults)."""
-        unknown = set(values) - set(cls.parameter_defaults())
+        defaults = cls.parameter_defaults()
+        unknown = set(values) - set(defaults)
         if unknown:
             raise ValueError(f"unknown parameter(s): {sorted(unknown)}")
-        merged = {**cls.parameter_defaults(), **values}
+        merged = {**defaults, **values}
+        source = dict(merged)
         cp = {}
         for name in CruiseParams.field_names():
             value = merged.pop(name)
-            if name in ("tau_lo", "tau_hi", "k_lo", "k_hi"):
+            if name in BOX_FIELDS:
                 value = require_finite(name, value)
                 value = None if value < 0.0 else value
-            elif name == "nominal":
-                pass
-            else:
-                value = require_finite(name, value)
             cp[name] = value
-        return cls(params=CruiseParams(**cp), **merged)
+        return cls(params=CruiseParams(**cp), source_values=source, **merged)
 
     def values(self) -> dict:
-        """The flat parameter dict (inverse of :meth:`from_values`)."""
-        out = {}
-        for name in CruiseParams.field_names():
-            value = getattr(self.params, name)
-            out[name] = value
+        """The flat parameter dict (inverse of :meth:`from_values`): the values it was built
+        from when it was, else derived from the fields (the box as numbers)."""
+        if self.source_values is not None:
+            return dict(self.source_values)
+        out = {name: getattr(self.params, name) for name in CruiseParams.field_names()}
         for f in fields(self):
-            if f.name != "params":
+            if f.name not in ("params", "source_values"):
                 out[f.name] = getattr(self, f.name)
         return out
 
     def with_changes(self, changes: dict) -> "NodeConfig":
-        """A validated copy with some parameters changed; start-up-only ones are refused."""
-        for name in changes:
-            if name in STARTUP_ONLY and changes[name] != getattr(self, name):
+        """A validated copy with some parameters changed and every other one kept;
+        start-up-only ones are refused."""
+        specs = node_parameter_specs()
+        current = self.values()
+        for name, value in changes.items():
+            if name in specs and specs[name]["startup_only"] and value != current.get(name):
                 raise ValueError(f"{name} can only be set at start-up (restart the node to change it)")
-        values = self.values()
-        for name in ("tau_lo", "tau_hi", "k_lo", "k_hi"):
-            values.pop(name)  # keep "None = the model value" unless set explicitly
-        values.update(changes)
-        return NodeConfig.from_values(values)
+        return NodeConfig.from_values({**current, **changes})
+
+
+def node_parameter_specs() -> dict:
+    """Every node parameter in declaration order (``CruiseParams`` fields first), as
+    ``{name: {"default", "unit", "description", "check", "choices", "startup_only"}}``.
+    The robust box's default is ``-1.0`` (a ROS parameter has no None)."""
+    specs = parameter_specs(CruiseParams)
+    for name in BOX_FIELDS:
+        specs[name] = {**specs[name], "default": -1.0}
+    specs.update(parameter_specs(NodeConfig))
+    return specs
 
 
 @dataclass
@@ -458,9 +422,9 @@ class SafetyLogic:
         u, status = float(res.u), int(res.status)
         slack = _max_slack(res.slack)
         values.update(u_nom=float(res.u_nom), c=float(res.c), c_dot=float(res.c_dot), slack=slack, status=status)
-        if status == _INVALID_INPUT or not math.isfinite(u):
+        if status == INVALID_INPUT or not math.isfinite(u):
             return out(fallback, ERROR, "filter rejected the input: fallback command", status, s)
-        if status == _RELAXED:
+        if status == RELAXED:
             return out(u, WARN, f"RELAXED: infeasible, least violation {slack:.3g}", status, s)
         active = abs(u - float(res.u_nom)) > 1e-12
         return out(u, OK, "constraint active" if active else "ok", status, s)

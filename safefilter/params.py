@@ -1,6 +1,6 @@
 """Configuration objects: the cruise-control problem and the scenarios it is run on.
 
-A :class:`CruiseParams` is everything the *controller* knows (SPEC sections 1-3):
+A :class:`CruiseParams` is everything the *controller* knows:
 its model ``(tau, k)``, the cost ``(q, r, h)`` and horizon ``T``, the sample
 time ``dt``, the safety constraint ``c = delta - xi*(p_f - p) <= 0``, the
 admissible set ``U = [u_min, u_max]``, the HOCBF gains ``alpha1, alpha2`` and
@@ -17,10 +17,45 @@ naming it, so a robot never runs on a half-checked configuration.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, fields, replace
+from dataclasses import MISSING, dataclass, field, fields, replace
 
-NOMINAL_VARIANTS = ("open_loop", "receding")
-FRONT_PROFILES = ("constant", "braking", "stop_and_go")
+from safefilter.names import FRONT_PROFILES, NOMINAL_VARIANTS
+
+__all__ = [
+    "PAPER",
+    "CruiseParams",
+    "FrontCar",
+    "Scenario",
+    "parameter",
+    "validate_fields",
+    "parameter_specs",
+    "markdown_table",
+    "require_finite",
+]
+
+#: The checks a declared parameter can ask for (``parameter(check=...)``).
+CHECKS = ("finite", "positive", "nonnegative", "optional_positive", "choice", "string", "topic", "bool")
+
+
+def parameter(default, *, unit: str = "", description: str, check: str, choices: tuple = (),
+              startup_only: bool = False):
+    """A dataclass field declared once with everything the project derives from it.
+
+    ``unit``: SI unit ("" for none); ``description``: one line for users;
+    ``check``: one of :data:`CHECKS` (``optional_positive``: ``None`` or
+    > 0; ``choice``: one of ``choices``; ``topic``: a non-empty string);
+    ``startup_only``: the node cannot change it at run time (a read-only ROS
+    parameter). :func:`validate_fields` applies the checks; the node's
+    parameter descriptors, the README's parameter table and the YAML tests
+    read the same metadata (:func:`parameter_specs`).
+    """
+    if check not in CHECKS:
+        raise ValueError(f"check must be one of {CHECKS}, got {check!r}")
+    if check == "choice" and default not in choices:
+        raise ValueError(f"default {default!r} is not one of {choices}")
+    metadata = {"unit": unit, "description": description, "check": check, "choices": tuple(choices),
+                "startup_only": startup_only}
+    return field(default=default, metadata=metadata)
 
 
 def require_finite(name: str, value) -> float:
@@ -39,31 +74,75 @@ def require_finite(name: str, value) -> float:
     return value
 
 
-def _require_positive(name: str, value) -> float:
+def _checked(name: str, check: str, choices: tuple, value):
+    """``value`` after ``check`` (converted to float where numeric), else ``ValueError`` naming ``name``."""
+    if check == "choice":
+        if value not in choices:
+            raise ValueError(f"{name} must be one of {choices}, got {value!r}")
+        return value
+    if check in ("string", "topic"):
+        if not isinstance(value, str):
+            raise ValueError(f"{name} must be a string, got {value!r}")
+        if check == "topic" and not value:
+            raise ValueError(f"{name} must be a non-empty topic name")
+        return value
+    if check == "bool":
+        if not isinstance(value, bool):
+            raise ValueError(f"{name} must be true or false, got {value!r}")
+        return value
+    if check == "optional_positive" and value is None:
+        return None
     value = require_finite(name, value)
-    if value <= 0.0:
+    if check in ("positive", "optional_positive") and value <= 0.0:
         raise ValueError(f"{name} must be > 0, got {value!r}")
-    return value
-
-
-def _require_nonnegative(name: str, value) -> float:
-    value = require_finite(name, value)
-    if value < 0.0:
+    if check == "nonnegative" and value < 0.0:
         raise ValueError(f"{name} must be >= 0, got {value!r}")
     return value
 
 
+def validate_fields(obj) -> None:
+    """Check (and normalise, e.g. ints to floats) every :func:`parameter` field of the frozen dataclass ``obj``."""
+    for f in fields(obj):
+        if "check" in f.metadata:
+            value = _checked(f.name, f.metadata["check"], f.metadata["choices"], getattr(obj, f.name))
+            object.__setattr__(obj, f.name, value)
+
+
+def parameter_specs(cls) -> dict:
+    """``{name: {"default", "unit", "description", "check", "choices", "startup_only"}}`` of
+    the :func:`parameter` fields of dataclass ``cls``, in declaration order."""
+    out = {}
+    for f in fields(cls):
+        if "check" in f.metadata:
+            default = f.default if f.default is not MISSING else f.default_factory()
+            out[f.name] = {"default": default, **f.metadata}
+    return out
+
+
+def markdown_table(specs: dict) -> str:
+    """A markdown table (name, default, unit, allowed values, description) of ``specs``
+    (:func:`parameter_specs`); start-up-only parameters are marked."""
+    lines = ["| parameter | default | unit | allowed | description |", "|---|---|---|---|---|"]
+    allowed = {"positive": "> 0", "nonnegative": ">= 0", "finite": "finite", "optional_positive": "> 0, or -1",
+               "string": "string", "topic": "topic name", "bool": "true / false"}
+    for name, spec in specs.items():
+        default = spec["default"]
+        default = f'"{default}"' if isinstance(default, str) else str(default).lower() if isinstance(default, bool) else default
+        what = " / ".join(spec["choices"]) if spec["choices"] else allowed[spec["check"]]
+        note = " (start-up only)" if spec["startup_only"] else ""
+        lines.append(f"| `{name}` | `{default}` | {spec['unit']} | {what} | {spec['description']}{note} |")
+    return "\n".join(lines) + "\n"
+
+
 @dataclass(frozen=True)
 class CruiseParams:
-    """What the controller knows. SI units throughout (m, s, m/s).
+    """What the controller knows. SI units throughout (m, s, m/s); each field
+    is declared with its unit, check and description (:func:`parameter_specs`).
 
-    ``tau`` [s], ``k`` [-]: the model ``v' = (k*u - v)/tau``.
-    ``v_ref`` [m/s]; ``q, r, h``: cost weights of
-    ``J = int q*(v - v_ref)^2 + r*a^2 dt + h*(v(T) - v_ref)^2``; ``T`` [s] horizon.
-    ``dt`` [s]: zero-order-hold sample time.
-    ``delta`` [m], ``xi`` [s or -]: constraint ``c = delta - xi*(p_f - p) <= 0``.
-    ``u_min <= u_max``: the admissible command set ``U``.
-    ``alpha1, alpha2 >= 0`` [1/s]: HOCBF gains, ``k1 = alpha1 + alpha2``, ``k0 = alpha1*alpha2``.
+    The model is ``v' = (k*u - v)/tau``; the cost
+    ``J = int q*(v - v_ref)^2 + r*a^2 dt + h*(v(T) - v_ref)^2`` over ``T``;
+    the constraint ``c = delta - xi*(p_f - p) <= 0``; ``U = [u_min, u_max]``.
+    The HOCBF gains give ``k1 = alpha1 + alpha2``, ``k0 = alpha1*alpha2``.
     With both 0 the row is the paper's tangency condition ``c'' <= 0``, which
     only forbids closing in faster: it does not stop an ego already closing
     in. The defaults are 0.3: small gains approach the boundary slowly, so
@@ -72,47 +151,38 @@ class CruiseParams:
     ``robust`` was seen to overshoot by ~1e-4 m), and on the paper's
     scenario ``robust`` with 0.3 holds the gap over the whole 15 s where 0.5
     reaches the boundary and becomes infeasible (``safefilter compare``).
-    ``nominal``: ``"open_loop"`` (the paper: planned once from ``v(0)``) or
-    ``"receding"`` (re-planned each tick from the measured ``v`` over ``T - s``).
     ``tau_lo, tau_hi, k_lo, k_hi``: the plant box of the ``robust`` mode;
     ``None`` means "the model value" (a degenerate box, i.e. ``robust == hocbf``).
     """
 
-    tau: float = 0.3
-    k: float = 1.2
-    v_ref: float = 0.6
-    q: float = 1.0
-    r: float = 0.5
-    h: float = 1.0
-    T: float = 15.0
-    dt: float = 0.1
-    delta: float = 1.0
-    xi: float = 1.0
-    u_min: float = 0.1
-    u_max: float = 0.4
-    alpha1: float = 0.3
-    alpha2: float = 0.3
-    nominal: str = "open_loop"
-    tau_lo: float | None = None
-    tau_hi: float | None = None
-    k_lo: float | None = None
-    k_hi: float | None = None
+    tau: float = parameter(0.3, unit="s", check="positive", description="model time constant of v' = (k*u - v)/tau")
+    k: float = parameter(1.2, check="positive", description="model gain of v' = (k*u - v)/tau")
+    v_ref: float = parameter(0.6, unit="m/s", check="finite", description="reference speed of the cost")
+    q: float = parameter(1.0, check="nonnegative", description="cost weight of (v - v_ref)^2")
+    r: float = parameter(0.5, check="positive", description="cost weight of the acceleration a^2")
+    h: float = parameter(1.0, check="nonnegative", description="terminal cost weight of (v(T) - v_ref)^2")
+    T: float = parameter(15.0, unit="s", check="nonnegative", description="horizon of the nominal law")
+    dt: float = parameter(0.1, unit="s", check="positive", description="sample time (zero-order hold, control rate 1/dt)")
+    delta: float = parameter(1.0, unit="m", check="nonnegative", description="safety margin of c = delta - xi*(p_f - p)")
+    xi: float = parameter(1.0, check="positive", description="gap weight of c = delta - xi*(p_f - p); safe gap delta/xi")
+    u_min: float = parameter(0.1, unit="m/s", check="finite", description="lower end of the admissible commands U")
+    u_max: float = parameter(0.4, unit="m/s", check="finite", description="upper end of the admissible commands U")
+    alpha1: float = parameter(0.3, unit="1/s", check="nonnegative", description="HOCBF gain (k1 = alpha1 + alpha2, k0 = alpha1*alpha2)")
+    alpha2: float = parameter(0.3, unit="1/s", check="nonnegative", description="HOCBF gain (k1 = alpha1 + alpha2, k0 = alpha1*alpha2)")
+    nominal: str = parameter("open_loop", check="choice", choices=NOMINAL_VARIANTS,
+                             description="nominal law: open_loop (the paper: planned once at arming) or receding (re-planned each tick)")
+    tau_lo: float | None = parameter(None, unit="s", check="optional_positive", description="robust box: smallest plant tau (None / -1: the model's)")
+    tau_hi: float | None = parameter(None, unit="s", check="optional_positive", description="robust box: largest plant tau (None / -1: the model's)")
+    k_lo: float | None = parameter(None, check="optional_positive", description="robust box: smallest plant k (None / -1: the model's)")
+    k_hi: float | None = parameter(None, check="optional_positive", description="robust box: largest plant k (None / -1: the model's)")
 
     def __post_init__(self):
-        set_ = lambda name, value: object.__setattr__(self, name, value)  # noqa: E731 (frozen)
-        for name in ("tau", "k", "r", "dt", "xi"):
-            set_(name, _require_positive(name, getattr(self, name)))
-        for name in ("q", "h", "T", "delta", "alpha1", "alpha2"):
-            set_(name, _require_nonnegative(name, getattr(self, name)))
-        for name in ("v_ref", "u_min", "u_max"):
-            set_(name, require_finite(name, getattr(self, name)))
+        validate_fields(self)
         if self.u_min > self.u_max:
             raise ValueError(f"u_min must be <= u_max, got u_min={self.u_min!r} > u_max={self.u_max!r}")
-        if self.nominal not in NOMINAL_VARIANTS:
-            raise ValueError(f"nominal must be one of {NOMINAL_VARIANTS}, got {self.nominal!r}")
         for name, model in (("tau_lo", self.tau), ("tau_hi", self.tau), ("k_lo", self.k), ("k_hi", self.k)):
-            value = getattr(self, name)
-            set_(name, model if value is None else _require_positive(name, value))
+            if getattr(self, name) is None:
+                object.__setattr__(self, name, model)
         if self.tau_lo > self.tau_hi:
             raise ValueError(f"tau_lo must be <= tau_hi, got {self.tau_lo!r} > {self.tau_hi!r}")
         if self.k_lo > self.k_hi:
@@ -147,21 +217,15 @@ class FrontCar:
     stands for ``stop_duration``, then accelerates at ``decel`` back to ``v0``.
     """
 
-    profile: str = "constant"
-    p0: float = 4.0
-    v0: float = 0.1
-    t_brake: float = 5.0
-    decel: float = 0.1
-    stop_duration: float = 2.0
+    profile: str = parameter("constant", check="choice", choices=FRONT_PROFILES, description="front car motion profile")
+    p0: float = parameter(4.0, unit="m", check="finite", description="front car initial position")
+    v0: float = parameter(0.1, unit="m/s", check="nonnegative", description="front car initial (cruise) speed")
+    t_brake: float = parameter(5.0, unit="s", check="nonnegative", description="time the front car starts braking")
+    decel: float = parameter(0.1, unit="m/s^2", check="positive", description="front car braking / re-acceleration")
+    stop_duration: float = parameter(2.0, unit="s", check="nonnegative", description="stop_and_go: time stood still")
 
     def __post_init__(self):
-        if self.profile not in FRONT_PROFILES:
-            raise ValueError(f"profile must be one of {FRONT_PROFILES}, got {self.profile!r}")
-        object.__setattr__(self, "p0", require_finite("p0", self.p0))
-        object.__setattr__(self, "v0", _require_nonnegative("v0", self.v0))
-        object.__setattr__(self, "t_brake", _require_nonnegative("t_brake", self.t_brake))
-        object.__setattr__(self, "decel", _require_positive("decel", self.decel))
-        object.__setattr__(self, "stop_duration", _require_nonnegative("stop_duration", self.stop_duration))
+        validate_fields(self)
 
 
 @dataclass(frozen=True)
@@ -173,10 +237,10 @@ class Scenario:
     """
 
     params: CruiseParams = field(default_factory=CruiseParams)
-    tau_hat: float = 0.1
-    k_hat: float = 1.4
-    p0: float = 0.0
-    v0: float = 0.5
+    tau_hat: float = parameter(0.1, unit="s", check="positive", description="plant time constant (unknown to the controller)")
+    k_hat: float = parameter(1.4, check="positive", description="plant gain (unknown to the controller)")
+    p0: float = parameter(0.0, unit="m", check="finite", description="ego initial position")
+    v0: float = parameter(0.5, unit="m/s", check="finite", description="ego initial speed")
     front: FrontCar = field(default_factory=FrontCar)
     name: str = "custom"
 
@@ -185,10 +249,7 @@ class Scenario:
             raise ValueError(f"params must be a CruiseParams, got {type(self.params).__name__}")
         if not isinstance(self.front, FrontCar):
             raise ValueError(f"front must be a FrontCar, got {type(self.front).__name__}")
-        object.__setattr__(self, "tau_hat", _require_positive("tau_hat", self.tau_hat))
-        object.__setattr__(self, "k_hat", _require_positive("k_hat", self.k_hat))
-        object.__setattr__(self, "p0", require_finite("p0", self.p0))
-        object.__setattr__(self, "v0", require_finite("v0", self.v0))
+        validate_fields(self)
 
     def replace(self, **changes) -> "Scenario":
         return replace(self, **changes)

@@ -26,7 +26,8 @@ objects are built once and refilled.
 
 Parameters: the :class:`~safefilter.params.CruiseParams` fields (robust box
 ``tau_lo.. k_hi``: ``-1`` = the model value) and those of
-:data:`safefilter.node_logic.NODE_DEFAULTS`. A change at run time is
+:class:`safefilter.node_logic.NodeConfig` (:func:`~safefilter.node_logic.node_parameter_specs`:
+each declared with its description, unit and, for start-up-only ones, ``read_only``). A change at run time is
 validated as a whole; a bad value is refused with a reason (the old value
 stays), a good one rebuilds the filter (and the timer, if ``dt`` changed).
 Topics and ``record_path`` are start-up only.
@@ -56,11 +57,24 @@ from rclpy.serialization import deserialize_message
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Bool
 
-from safefilter.node_logic import DiagnosticsThrottle, NodeConfig, SafetyLogic
+from safefilter.names import DIAGNOSTIC_NAME
+from safefilter.node_logic import DiagnosticsThrottle, NodeConfig, SafetyLogic, node_parameter_specs
 
-__all__ = ["SafetyFilterNode", "main", "ARM_QOS", "make_executor", "spin", "odom_fields"]
+__all__ = ["SafetyFilterNode", "main", "ARM_QOS", "make_executor", "spin", "odom_fields", "parameter_descriptor"]
 
 ARM_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+
+def parameter_descriptor(spec: dict) -> ParameterDescriptor:
+    """The ROS parameter descriptor of a declared parameter (:func:`safefilter.params.parameter`):
+    its description with unit and allowed values, ``read_only`` when start-up only. Typing is
+    dynamic (``-p u_min:=0``, an int, is fine); every value is validated by :class:`NodeConfig`."""
+    text = spec["description"]
+    if spec["unit"]:
+        text += f" [{spec['unit']}]"
+    if spec["choices"]:
+        text += f" (one of {', '.join(spec['choices'])})"
+    return ParameterDescriptor(description=text, read_only=spec["startup_only"], dynamic_typing=True)
 
 
 _LEVEL_BYTES = {level: bytes([level]) for level in (0, 1, 2, 3)}
@@ -134,12 +148,11 @@ def spin(executor, kind: str):
 class SafetyFilterNode(Node):
     def __init__(self, **kwargs):
         super().__init__("safety_filter", **kwargs)
-        defaults = NodeConfig.parameter_defaults()
-        # dynamic typing: `-p u_min:=0` (an int) is fine; every value is validated by NodeConfig
-        dynamic = ParameterDescriptor(dynamic_typing=True)
-        for name, value in defaults.items():
-            self.declare_parameter(name, value, dynamic)
-        values = {name: self.get_parameter(name).value for name in defaults}
+        specs = node_parameter_specs()
+        for name, spec in specs.items():
+            self.declare_parameter(name, spec["default"], parameter_descriptor(spec))
+        values = {name: self.get_parameter(name).value for name in specs}
+        self._parameter_names = frozenset(specs)
         self.config = NodeConfig.from_values(values)  # bad start-up values: ValueError naming the field
         self.logic = SafetyLogic(self.config)
         self.logic.warm_up()  # compile the kernels before the first tick
@@ -162,7 +175,7 @@ class SafetyFilterNode(Node):
         self._cmd = Twist()  # reused: publish() serialises synchronously
         self._diag_throttle = DiagnosticsThrottle(cfg.diagnostics_period)
         self._diag_arr = DiagnosticArray()
-        self._diag_status = DiagnosticStatus(name="safety_filter", hardware_id=self.get_name())
+        self._diag_status = DiagnosticStatus(name=DIAGNOSTIC_NAME, hardware_id=self.get_name())
         self._diag_arr.status = [self._diag_status]
         self._diag_kvs: dict = {}
         self.cmd_pub = self.create_publisher(Twist, cfg.cmd_vel_topic, 10)
@@ -242,7 +255,7 @@ class SafetyFilterNode(Node):
         return arr
 
     def _on_set_parameters(self, params) -> SetParametersResult:
-        changes = {p.name: p.value for p in params if p.name in NodeConfig.parameter_defaults()}
+        changes = {p.name: p.value for p in params if p.name in self._parameter_names}
         if not changes:
             return SetParametersResult(successful=True)
         try:

@@ -21,14 +21,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from safefilter.names import BACKENDS, MODES
 from safefilter.params import CruiseParams, Scenario
 from safefilter.plant import front_state, step_cost, zoh_step
 
-__all__ = ["MODES", "BACKENDS", "Trajectory", "simulate", "controller_params", "rollout"]
-
-MODES = ("hocbf", "paper", "robust")
-BACKENDS = ("numba", "osqp")
-
+__all__ = ["Trajectory", "simulate", "controller_params", "rollout"]
 
 @dataclass
 class Trajectory:

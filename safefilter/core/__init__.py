@@ -1,6 +1,6 @@
 """The projection core: an exact, allocation-free QP projection, numba-compiled.
 
-Solves, for ``n <= 16`` inputs and ``m <= 64`` rows (SPEC section 4)::
+Solves, for ``n <= 16`` inputs and ``m <= 64`` rows::
 
     u = argmin_u 1/2 * ||u - u_nom||^2   s.t.   lb <= u <= ub,   G @ u <= h
 
@@ -54,7 +54,7 @@ from safefilter.core.kernels import (  # noqa: E402 (after the cache set-up)
     workspace,
 )
 
-STATUS_NAMES = {OPTIMAL: "OPTIMAL", RELAXED: "RELAXED", INVALID_INPUT: "INVALID_INPUT"}
+from safefilter.names import STATUS_NAMES  # noqa: E402
 
 __all__ = [
     "OPTIMAL",

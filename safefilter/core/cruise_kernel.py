@@ -5,7 +5,7 @@ built by :func:`make_mem`) and the rows in a ``(3, m)`` work array
 ``work = [g; h; slack]``, so a tick allocates nothing and the Python wrapper
 passes two arrays and the six measurements.
 
-Per tick (SPEC section 3), with the measured ``p, v`` and front ``p_f, v_f, a_f``:
+Per tick, with the measured ``p, v`` and front ``p_f, v_f, a_f``:
 
     c     = delta - xi*(p_f - p)                 (safe iff c <= 0)
     c'    = xi*(v - v_f)
@@ -43,41 +43,66 @@ from numba import njit, types
 from safefilter.core.kernels import INVALID_INPUT, OPTIMAL, RELAXED, project_interval
 from safefilter.pmp import pmp_a0, pmp_plan, pmp_wa_planned
 
+from safefilter.names import MODES as _MODE_NAMES
+
 MODE_PAPER = 0
 MODE_HOCBF = 1
 MODE_ROBUST = 2
+#: The compiled code of each mode of :data:`safefilter.names.MODES`.
 MODES = {"paper": MODE_PAPER, "hocbf": MODE_HOCBF, "robust": MODE_ROBUST}
+assert set(MODES) == set(_MODE_NAMES), "every mode of safefilter.names.MODES needs a compiled code"
 
 NOMINAL_OPEN_LOOP = 0
 NOMINAL_RECEDING = 1
 
-# mem layout: configuration (set once), then the state (changed by reset/step).
-TAU = 0
-K = 1
-V_REF = 2
-OMEGA = 3
-R = 4
-H = 5
-T = 6
-DELTA = 7
-XI = 8
-U_MIN = 9
-U_MAX = 10
-K1 = 11
-K0 = 12
-NOMINAL = 13
-MODE = 14
-FALLBACK = 15
-VERTEX_TAU = 16  # 4 slots: tau of each robust vertex
-VERTEX_K = 20  # 4 slots: k of each robust vertex
-PLAN = 24  # 4 slots: pmp_plan(T, omega, r, h), so a tick evaluates two exponentials
-ROW_G = 28  # 4 slots: xi*k_j/tau_j, the (constant) row normals
-ROW_V = 32  # 4 slots: xi/tau_j, the coefficient of v in h_j
-INV_K = 36  # 1/k
-ARMED = 37  # 1.0 once armed
-W0 = 38  # v(0) - v_ref of the open-loop plan
-LATCHED = 39  # paper mode: 1.0 after the first tick with c >= 0
-MEM_SIZE = 40
+#: The ``mem`` layout, in order: ``(name, slots, meaning)``. Configuration is
+#: written once by :func:`make_mem`; state is changed by :func:`arm` and the
+#: ticks. The offsets below are generated from these tables (module globals,
+#: so that the compiled code reads them as constants); a slot is added here
+#: and nowhere else.
+CONFIG_LAYOUT = (
+    ("TAU", 1, "model tau"),
+    ("K", 1, "model k"),
+    ("V_REF", 1, "reference speed"),
+    ("OMEGA", 1, "sqrt(q/r), the PMP law's rate"),
+    ("R", 1, "cost weight r"),
+    ("H", 1, "terminal weight h"),
+    ("T", 1, "horizon"),
+    ("DELTA", 1, "delta of c"),
+    ("XI", 1, "xi of c"),
+    ("U_MIN", 1, "lower end of U"),
+    ("U_MAX", 1, "upper end of U"),
+    ("K1", 1, "alpha1 + alpha2"),
+    ("K0", 1, "alpha1 * alpha2"),
+    ("NOMINAL", 1, "NOMINAL_OPEN_LOOP or NOMINAL_RECEDING"),
+    ("MODE", 1, "MODE_PAPER, MODE_HOCBF or MODE_ROBUST"),
+    ("FALLBACK", 1, "the point of U nearest 0"),
+    ("VERTEX_TAU", 4, "tau of each robust vertex"),
+    ("VERTEX_K", 4, "k of each robust vertex"),
+    ("PLAN", 4, "pmp_plan(T, omega, r, h), so a tick evaluates two exponentials"),
+    ("ROW_G", 4, "xi*k_j/tau_j, the (constant) row normals"),
+    ("ROW_V", 4, "xi/tau_j, the coefficient of v in h_j"),
+    ("INV_K", 1, "1/k"),
+)
+STATE_LAYOUT = (
+    ("ARMED", 1, "1.0 once armed"),
+    ("W0", 1, "v(0) - v_ref of the open-loop plan"),
+    ("LATCHED", 1, "paper mode: 1.0 after the first tick with c >= 0"),
+)
+
+
+def _layout(*tables):
+    offsets, offset = {}, 0
+    for table in tables:
+        for name, slots, _meaning in table:
+            offsets[name] = offset
+            offset += slots
+    return offsets, offset
+
+
+OFFSETS, MEM_SIZE = _layout(CONFIG_LAYOUT, STATE_LAYOUT)
+CONFIG_SIZE = _layout(CONFIG_LAYOUT)[1]
+globals().update(OFFSETS)  # TAU, K, ..., ARMED, W0, LATCHED
 
 
 def rows_of(mode):

@@ -1,6 +1,6 @@
 """Compiled kernels of the projection core.
 
-The problem (SPEC section 4), for ``n <= N_MAX`` inputs and ``m <= M_MAX`` rows::
+The problem, for ``n <= N_MAX`` inputs and ``m <= M_MAX`` rows::
 
     minimize    1/2 * ||u - u_nom||^2
     subject to  lb <= u <= ub,   G @ u <= h
@@ -39,9 +39,7 @@ Nothing here allocates per call: the callers pass preallocated work arrays
 import numpy as np
 from numba import njit
 
-OPTIMAL = 0
-RELAXED = 1
-INVALID_INPUT = 2
+from safefilter.names import INVALID_INPUT, OPTIMAL, RELAXED
 
 N_MAX = 16
 M_MAX = 64

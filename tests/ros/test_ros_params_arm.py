@@ -62,8 +62,14 @@ def test_bad_parameter_refused_with_reason_good_one_applied(ros, tmp_path):
         assert get("dt") == 0.1 and get("u_min") == 0.1 and get("input_timeout") == 0.5
         res = set_("mode", "bogus")
         assert not res.successful and "mode" in res.reason
+        # start-up-only parameters are read-only ROS parameters; every descriptor carries the
+        # declaration's description and unit
         res = set_("cmd_vel_topic", "/elsewhere")
-        assert not res.successful and "start-up" in res.reason
+        assert not res.successful and "read-only" in res.reason and "cmd_vel_topic" in res.reason, res.reason
+        described = _wait(ex, client.describe_parameters(["cmd_vel_topic", "dt", "mode"])).descriptors
+        assert described[0].read_only and not described[1].read_only and not described[2].read_only
+        assert "sample time" in described[1].description and "[s]" in described[1].description
+        assert "robust" in described[2].description
         # a good change is applied (the filter is rebuilt)
         res = set_("alpha1", 2.0)
         assert res.successful, res.reason
