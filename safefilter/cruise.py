@@ -44,6 +44,7 @@ rows). ``paper`` mode has no QP and runs the compiled tick under both backends.
 from __future__ import annotations
 
 import math
+import numbers
 from typing import NamedTuple
 
 import numpy as np
@@ -73,6 +74,11 @@ class StepResult(NamedTuple):
 
 
 _make = StepResult._make
+
+
+def _all_real(*values) -> bool:
+    """Whether every value is a real number (Python or numpy), i.e. a valid argument type."""
+    return all(isinstance(x, numbers.Real) for x in values)
 
 
 class CruiseFilter:
@@ -139,7 +145,11 @@ class CruiseFilter:
         if self._qp is None:
             try:
                 return _make(self._tick(self._mem, self._work, s, p, v, p_f, v_f, a_f))
-            except TypeError:  # not a number (None, a string): same answer as NaN
+            except TypeError:
+                # the compiled signature refuses a non-number (None, a string): the same answer
+                # as NaN; with numbers only, the TypeError is a bug and must not be hidden
+                if _all_real(s, p, v, p_f, v_f, a_f):
+                    raise
                 return self._invalid()
         return self._step_osqp(s, p, v, p_f, v_f, a_f, False, 0.0)
 
@@ -149,6 +159,8 @@ class CruiseFilter:
             try:
                 return _make(self._tick_command(self._mem, self._work, u_cmd, p, v, p_f, v_f, a_f))
             except TypeError:
+                if _all_real(u_cmd, p, v, p_f, v_f, a_f):
+                    raise
                 return self._invalid()
         return self._step_osqp(0.0, p, v, p_f, v_f, a_f, True, u_cmd)
 

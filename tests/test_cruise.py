@@ -161,6 +161,12 @@ def test_paper_mode_latch():
     arc = (0.5 + p.tau * 0.2) / p.k
     assert r.c < 0 and r.u == pytest.approx(clamp(arc, p.u_min, p.u_max), rel=1e-15)
     assert r.status == OPTIMAL  # the arc is inside U: tangency holds
+    # latched with a front car accelerating and an arc below U: the slack is the tangency
+    # row's violation c'' = xi*((k*u - v_f)/tau - a_f) at u = u_min, a_f counted with its sign
+    for a_f in (0.05, -0.05):
+        r = f.step(5.0, 1.0, 0.4, 4.0, 0.05, a_f)
+        assert (0.05 + p.tau * a_f) / p.k < p.u_min and r.u == p.u_min and r.status == RELAXED
+        assert r.slack == pytest.approx(p.xi * ((p.k * p.u_min - 0.05) / p.tau - a_f), rel=1e-12)
     # reset clears the latch
     f.reset(0.5)
     assert not f.latched
@@ -207,6 +213,33 @@ def test_non_numbers_are_invalid_input(backend):
         assert r.status == INVALID_INPUT and r.u == GAINS.u_min
         assert f.filter_command(bad, 0.0, 0.5, 4.0, 0.1, 0.0).status == INVALID_INPUT
     assert f.step(1.0, 0.0, 0.5, 4.0, 0.1, 0.0).status == OPTIMAL
+
+
+def test_a_type_error_from_numbers_is_a_bug_and_raises(monkeypatch):
+    """Only non-numbers are bad input; a TypeError raised on numeric arguments (a bug in the
+    compiled code, e.g. a wrong signature) must surface, not pass as INVALID_INPUT."""
+    f = CruiseFilter(GAINS)
+    f.reset(0.5)
+
+    def broken(*args):
+        raise TypeError("No matching definition for argument type(s)")
+
+    monkeypatch.setattr(f, "_tick", broken)
+    monkeypatch.setattr(f, "_tick_command", broken)
+    with pytest.raises(TypeError):
+        f.step(1.0, 0.0, 0.5, 4.0, 0.1, 0.0)
+    with pytest.raises(TypeError):
+        f.filter_command(np.float64(0.2), 0, 0.5, 4.0, 0.1, 0.0)
+    # a non-number is still bad input, not an exception
+    assert f.step(1.0, None, 0.5, 4.0, 0.1, 0.0).status == INVALID_INPUT
+
+
+@pytest.mark.parametrize("mode", ["hocbf", "robust", "paper"])
+def test_fallback_is_the_point_of_u_nearest_zero_when_u_lies_below_zero(mode):
+    """U = [-0.4, -0.1] (reversing only): the fallback is u_max = -0.1, never 0, which is not in U."""
+    f = CruiseFilter(BOX.replace(u_min=-0.4, u_max=-0.1), mode=mode)
+    r = f.step(0.0, math.nan, 0.0, 0.0, 0.0, 0.0)
+    assert r.status == INVALID_INPUT and r.u == r.u_nom == -0.1
 
 
 def test_fallback_is_a_stop_when_admissible():

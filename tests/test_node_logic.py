@@ -139,6 +139,53 @@ def test_missing_stale_nonfinite_inputs_give_fallback_and_error_then_recover():
     assert out.level == OK and math.isfinite(out.u) and out.s == pytest.approx(1.0)
 
 
+def test_watchdog_measures_age_from_receipt_not_the_header_stamp_and_times_out_strictly_after():
+    """The front odometry is stamped by another robot's clock (here 1000 s behind ours): its age is
+    the time since *receipt*. An input exactly input_timeout old is still fresh; 1 ns more is stale."""
+    timeout_ns = int(0.5 * S)
+    lg = _logic(input_timeout=0.5)
+    lg.request_arm(True)
+    t0 = 2000 * S
+    lg.on_ego(0.0, 0.5, t0, t0)
+    lg.on_front(4.0, 0.1, t0 - 1000 * S, t0)  # header stamp on the other robot's clock
+    assert lg.tick(t0).level == OK
+    lg.on_ego(0.0, 0.5, t0 + timeout_ns, t0 + timeout_ns)
+    out = lg.tick(t0 + timeout_ns)  # front age == timeout: fresh
+    assert out.level == OK and out.values["front_age"] == pytest.approx(0.5)
+    lg.on_ego(0.0, 0.5, t0 + timeout_ns + 1, t0 + timeout_ns + 1)
+    out = lg.tick(t0 + timeout_ns + 1)
+    assert out.level == ERROR and "front odometry stale" in out.message
+    # the publish_on = ego watchdog uses the same rule on the ego slot
+    assert not lg.ego_timed_out(t0 + timeout_ns + 1 + timeout_ns)
+    assert lg.ego_timed_out(t0 + timeout_ns + 1 + timeout_ns + 1)
+
+
+def test_reconfiguring_while_armed_keeps_s_and_the_plan():
+    """A parameter change while armed rebuilds the filter but keeps the arming time and v(0):
+    the next command is the new filter's, armed at the same time from the same v(0)."""
+    lg = _logic(u_max=0.8)  # room for u_nom above the plan's values: none is clamped
+    lg.request_arm(True)
+    v_arm = 0.3
+    _feed(lg, 0, v=v_arm)
+    lg.tick(0)
+    for i in range(1, 4):
+        _feed(lg, i * DT_NS, p=0.05 * i, v=0.5)
+        lg.tick(i * DT_NS)
+    new = lg.config.with_changes({"alpha1": 0.8})
+    lg.configure(new)
+    _feed(lg, 4 * DT_NS, p=0.2, v=0.5)
+    out = lg.tick(4 * DT_NS)
+    ref = CruiseFilter(new.params, mode="hocbf")
+    ref.reset(v0=v_arm)
+    r = ref.step(0.4, 0.2, 0.5, 4.0, 0.1, 0.0)
+    assert out.armed and out.s == pytest.approx(0.4, abs=1e-12)
+    assert out.values["u_nom"] == r.u_nom and out.u == r.u
+    # not the plan of a fresh arming at the current speed
+    fresh = CruiseFilter(new.params, mode="hocbf")
+    fresh.reset(v0=0.5)
+    assert fresh.step(0.4, 0.2, 0.5, 4.0, 0.1, 0.0).u_nom != r.u_nom
+
+
 def test_filter_failure_never_raises_and_gives_the_fallback():
     class Broken:
         def reset(self, v0):

@@ -3,6 +3,7 @@
 The test process is itself a ROS 2 participant (parameter client, arm publisher) in a private domain on loopback.
 """
 
+import time
 
 import pytest
 from helpers import closed_loop, domain, start, stop, wait_for
@@ -74,9 +75,38 @@ def test_bad_parameter_refused_with_reason_good_one_applied(ros, tmp_path):
         res = set_("alpha1", 2.0)
         assert res.successful, res.reason
         assert get("alpha1") == 2.0
+        # ... and shows in behaviour: the unarmed node publishes the new fallback command, and a
+        # new dt changes the publishing period (the timer is rebuilt), on the wall clock here
+        from geometry_msgs.msg import Twist
+
+        received = []  # (receipt time [s], linear.x)
+        sub = node.create_subscription(
+            Twist, "/limo_1/cmd_vel", lambda m: received.append((time.monotonic(), m.linear.x)), 50)
+
+        def collect(seconds):
+            received.clear()
+            end = time.monotonic() + seconds
+            while time.monotonic() < end:
+                ex.spin_once(timeout_sec=0.01)
+            return list(received)
+
+        def period(msgs, seconds):  # from the count: receipt times come in bursts
+            return seconds / len(msgs)
+
+        assert wait_for(lambda: (ex.spin_once(timeout_sec=0.05), len(received) > 3)[1], 30.0)
+        collect(0.5)  # drain what queued up while waiting
+        before = collect(2.0)
+        assert before and all(u == 0.0 for _, u in before)
+        assert period(before, 2.0) == pytest.approx(0.1, rel=0.25)
+        assert set_("fallback_command", 0.05).successful
+        collect(0.3)  # commands already in flight
+        assert all(u == 0.05 for _, u in collect(1.0))
         res = set_("dt", 0.05)
         assert res.successful, res.reason
         assert get("dt") == 0.05
+        collect(0.3)
+        assert period(collect(2.0), 2.0) == pytest.approx(0.05, rel=0.25)
+        node.destroy_subscription(sub)
         assert proc.poll() is None, "node died"
     finally:
         rc = stop(proc)
