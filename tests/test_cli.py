@@ -35,6 +35,35 @@ def _check_outputs(out):
     return dict(zip(COLUMNS, data.T))
 
 
+def _replay_paper_law(t, controller):
+    """The paper's switching law on the plant, computed without safefilter's simulation: the
+    unconstrained PMP arc (planned at t = 0 on the controller's model) clamped to U until the first
+    sample with c >= 0, then the constrained arc v_f/k clamped to U; the plant integrated by scipy.
+    Returns the commands (one per hold) and c at every sample."""
+    from scipy.integrate import solve_ivp
+
+    from safefilter.pmp import u_unconstrained
+
+    sc, p = PAPER, PAPER.params
+    model = p.replace(tau=controller[0], k=controller[1])
+    x = np.array([sc.p0, sc.v0])
+    latched, us, cs = False, [], []
+    for i, ti in enumerate(t):
+        p_f = sc.front.p0 + sc.front.v0 * ti
+        c = p.delta - p.xi * (p_f - x[0])
+        cs.append(c)
+        if i == len(t) - 1:
+            break
+        latched = latched or c >= 0.0
+        arc = sc.front.v0 / model.k if latched else float(u_unconstrained(ti, sc.v0, model))
+        u = min(max(arc, p.u_min), p.u_max)
+        us.append(u)
+        sol = solve_ivp(lambda _t, y: [y[1], (sc.k_hat * u - y[1]) / sc.tau_hat], (0.0, p.dt), x,
+                        rtol=1e-12, atol=1e-14)
+        x = sol.y[:, -1]
+    return np.array(us), np.array(cs)
+
+
 def test_paper_writes_csv_figures_and_reports_the_violation(tmp_path, capsys):
     assert main(["paper", "--out", str(tmp_path)]) == 0
     out = capsys.readouterr().out
@@ -43,10 +72,14 @@ def test_paper_writes_csv_figures_and_reports_the_violation(tmp_path, capsys):
     # the CSV is self-consistent: c = delta - xi*(p_front - p)
     np.testing.assert_allclose(col["c_opt"], delta - xi * (col["p_front"] - col["p_opt"]), atol=1e-12)
     np.testing.assert_allclose(col["c_mb"], delta - xi * (col["p_front"] - col["p_mb"]), atol=1e-12)
-    # the paper law violates its own constraint by about 0.4 m at the end, in both runs
-    for run in ("opt", "mb"):
+    # the paper law violates its own constraint at the end, in both runs, by the amount an
+    # independent replay of the paper's law on the plant gives (_replay_paper_law)
+    for run, controller in (("opt", (0.1, 1.4)), ("mb", (0.3, 1.2))):
         c = col[f"c_{run}"]
-        assert 0.3 < c[-1] < 0.5 and c[-1] == pytest.approx(np.max(c), abs=0.02), (run, c[-1])
+        u_expect, c_expect = _replay_paper_law(col["t"], controller)
+        np.testing.assert_allclose(col[f"u_{run}"][:-1], u_expect, rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(c, c_expect, atol=1e-8)
+        assert c[-1] > 0.3 and c[-1] == pytest.approx(np.max(c), abs=0.02), (run, c[-1])
         line = next(s for s in out.splitlines() if s.strip().startswith(run + " "))
         printed_c = float(re.search(r"largest c = ([-+0-9.]+) m", line).group(1))
         printed_gap = float(re.search(r"final gap p_f - p = ([-+0-9.]+) m", line).group(1))

@@ -269,14 +269,16 @@ def test_accepts_ints_and_numpy_scalars():
     assert r1 == r2 and isinstance(r1.u, float)
 
 
-def test_run_ticks_matches_step():
+@pytest.mark.parametrize("mode", sorted(ck.MODES))
+def test_run_ticks_matches_step(mode):
     states = np.array(list(random_states(200, 5)))
-    f = CruiseFilter(BOX, mode="paper")
+    f = CruiseFilter(BOX, mode=mode)
     f.reset(0.5)
     expect = [f.step(*row) for row in states]
-    mem = ck.make_mem(BOX, ck.MODE_PAPER)
+    assert len({r.status for r in expect}) >= 2  # the sequence reaches more than one branch
+    mem = ck.make_mem(BOX, ck.MODES[mode])
     ck.arm(mem, 0.5)
-    work = np.zeros((3, ck.rows_of(ck.MODE_PAPER)))
+    work = np.zeros((3, ck.rows_of(ck.MODES[mode])))
     out_u = np.empty(len(states))
     out_status = np.empty(len(states), dtype=np.int64)
     cols = [np.ascontiguousarray(states[:, j]) for j in range(6)]

@@ -123,10 +123,15 @@ def test_agrees_with_naive_formula(q, r, h, T, frac, v0):
 
 
 def test_unconstrained_and_constrained_arcs():
-    p = PAPER.params
+    p = PAPER.params.replace(T=3.0)  # omega*T = 4.2: the paper's cosh/sinh formula is accurate here
     s = np.linspace(0, p.T, 7)
     u = u_unconstrained(s, 0.5, p)
-    np.testing.assert_allclose(u, (v_star(s, 0.5, p) + p.tau * a_star(s, 0.5, p)) / p.k, rtol=1e-15)
+    # independent: the input that makes the model v' = (k*u - v)/tau follow the paper's formula
+    expect = []
+    for si in s:
+        _B, v_naive, a_naive, _, _ = naive(si, 0.5, p)
+        expect.append((v_naive + p.tau * a_naive) / p.k)
+    np.testing.assert_allclose(u, expect, rtol=1e-12)
     assert u_constrained(0.1, 0.0, p) == pytest.approx(0.1 / 1.2, rel=1e-15)
     assert u_constrained(0.3, -0.2, p) == pytest.approx((0.3 - 0.3 * 0.2) / 1.2, rel=1e-15)
 
