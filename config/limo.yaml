@@ -26,6 +26,9 @@ safety_filter:
     tau_hi: -1.0
     k_lo: -1.0
     k_hi: -1.0
+    sampling: "continuous"
+    v_noise_bound: 0.0
+    p_noise_bound: 0.0
     mode: "paper"
     backend: "numba"
     ego_odom_topic: "/limo_1/odometry/filtered"

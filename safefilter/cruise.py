@@ -14,8 +14,24 @@ and returns the closest admissible command that keeps the HOCBF condition
     c'' + k1*c' + k0*c <= 0,   c = delta - xi*(p_f - p),   k1 = alpha1 + alpha2,  k0 = alpha1*alpha2
 
 under the model ``v' = (k*u - v)/tau``; one row per vertex of the plant box
-in ``robust`` mode; the paper's switching law in ``paper`` mode (see
-:mod:`safefilter.core.cruise_kernel` for the exact rows).
+in ``robust`` mode; one row per vertex of the box of the plants consistent
+with the measurements so far in ``adaptive`` mode; the paper's switching law
+in ``paper`` mode. ``CruiseParams.sampling="exact"`` replaces the
+continuous-time condition by rows on the exact zero-order-hold map that keep
+``c <= 0`` at and between samples for every plant of the box. The rows are in
+:mod:`safefilter.core.cruise_kernel`, the math and its proofs in
+docs/design.md.
+
+``adaptive`` mode (docs/design.md, section 6) learns: each tick it cuts the
+set of plants ``(tau, k)`` of the prior box ``tau_lo..k_hi`` with the last
+hold (the measured speeds and the command applied), so the rows tighten as
+the set shrinks and the nominal law uses the set's point estimate.
+``parameter_box()`` is the current box; ``model_falsified`` becomes True when
+no plant of the prior box explains the measurements (within
+``v_noise_bound``): every tick then returns the fallback with
+``INVALID_INPUT`` until ``reset_model()``. ``reset(v0)`` re-arms and keeps
+what was learned. The command applied is taken to be the returned ``u``; call
+``record_applied(u)`` after a tick when the robot applied something else.
 
 Status codes (``safefilter.core``): ``OPTIMAL`` (0) the exact projection;
 ``RELAXED`` (1) no admissible command satisfies the rows (e.g. the paper's
@@ -86,7 +102,7 @@ class CruiseFilter:
 
     ``params``: a :class:`~safefilter.params.CruiseParams` (the controller's
     model, cost, constraint, ``U``, HOCBF gains, nominal variant and robust box).
-    ``mode``: ``"hocbf"`` (default), ``"robust"`` or ``"paper"``.
+    ``mode``: ``"hocbf"`` (default), ``"robust"``, ``"adaptive"`` or ``"paper"``.
     ``backend``: ``"numba"`` (default) or ``"osqp"``.
     """
 
@@ -139,6 +155,34 @@ class CruiseFilter:
             raise ValueError(f"v0 must be finite, got {v0!r}")
         _ck.arm(self._mem, v0)
 
+    def parameter_box(self) -> tuple[float, float, float, float]:
+        """``(tau_lo, tau_hi, k_lo, k_hi)`` of the plants the rows are safe for: in
+        ``adaptive`` mode the box of the current set (NaN once falsified), in
+        ``robust`` mode the configured box, otherwise the model (a degenerate box)."""
+        return tuple(float(x) for x in _ck.model_box(self._mem))
+
+    def model_estimate(self) -> tuple[float, float]:
+        """``(tau, k)`` the nominal law uses: the point estimate in ``adaptive`` mode, else the model."""
+        return tuple(float(x) for x in _ck.model_estimate(self._mem))
+
+    @property
+    def model_falsified(self) -> bool:
+        """``adaptive`` mode: True once no plant of the prior box explains the measurements."""
+        return bool(_ck.falsified(self._mem))
+
+    def reset_model(self) -> None:
+        """``adaptive`` mode: forget what was learned, back to the prior box (clears a falsification)."""
+        _ck.reset_model(self._mem)
+
+    def record_applied(self, u: float) -> None:
+        """The command actually applied over the hold after the last tick, when it was not
+        the returned ``u`` (``adaptive`` mode learns from it). Non-finite: the sample is dropped."""
+        u = float(u)
+        if math.isfinite(u):
+            _ck.record(self._mem, u)
+        else:
+            self._mem[_ck.PREV_VALID] = 0.0
+
     def step(self, s, p, v, p_f, v_f, a_f) -> StepResult:
         """One tick: time ``s`` [s] since arming, ego ``p`` [m], ``v`` [m/s],
         front ``p_f`` [m], ``v_f`` [m/s], ``a_f`` [m/s^2]. Never raises on values."""
@@ -178,11 +222,14 @@ class CruiseFilter:
         valid, u_nom, c, c_dot = _ck.prepare(self._mem, self._work, *args[:6], use_ext, args[6])
         fb = float(self._mem[_ck.FALLBACK])
         if not valid:
+            self._mem[_ck.PREV_VALID] = 0.0
             return StepResult(fb, fb, INVALID_INPUT, 0.0, 0.0, 0.0)
         self._u_nom[0] = u_nom
         u, status, slack = self._qp.solve(self._u_nom, self._lb, self._ub, self._G, self._h)
         u = float(np.asarray(u).reshape(-1)[0])
         if status == INVALID_INPUT or not math.isfinite(u):
+            self._mem[_ck.PREV_VALID] = 0.0
             return StepResult(fb, fb, INVALID_INPUT, 0.0, 0.0, 0.0)
+        _ck.record(self._mem, u)
         worst = float(np.max(slack)) if np.size(slack) else 0.0
         return StepResult(u, u_nom, int(status), c, c_dot, max(worst, 0.0))

@@ -18,9 +18,12 @@ STATUS_NAMES = {OPTIMAL: "OPTIMAL", RELAXED: "RELAXED", INVALID_INPUT: "INVALID_
 OK, WARN, ERROR = 0, 1, 2
 
 #: Filter modes (``CruiseFilter(mode=...)``); the first is the default.
-MODES = ("hocbf", "paper", "robust")
+MODES = ("hocbf", "paper", "robust", "adaptive")
 #: Projection backends; the first is the default.
 BACKENDS = ("numba", "osqp")
+#: Constraint rows (``CruiseParams.sampling``): the continuous-time HOCBF
+#: condition at the tick, or rows on the exact zero-order-hold map.
+SAMPLINGS = ("continuous", "exact")
 #: Nominal laws (``CruiseParams.nominal``).
 NOMINAL_VARIANTS = ("open_loop", "receding")
 #: Front-car motion profiles (``FrontCar.profile``).

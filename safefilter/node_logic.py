@@ -86,7 +86,7 @@ class NodeConfig:
 
     params: CruiseParams = field(default_factory=CruiseParams)
     mode: str = parameter(MODES[0], check="choice", choices=MODES,
-                          description="filter mode: hocbf (the model), robust (the plant box tau_lo..k_hi), paper (the paper's switching law)")
+                          description="filter mode: hocbf (the model), robust (the plant box tau_lo..k_hi), paper (the paper's switching law), adaptive (learns the plant within the box tau_lo..k_hi)")
     backend: str = parameter(BACKENDS[0], check="choice", choices=BACKENDS,
                              description="projection backend: numba (compiled, exact) or osqp (cross-check)")
     ego_odom_topic: str = parameter(DEFAULT_TOPICS["ego_odom_topic"], check="topic", startup_only=True,

@@ -19,7 +19,7 @@ from __future__ import annotations
 import math
 from dataclasses import MISSING, dataclass, field, fields, replace
 
-from safefilter.names import FRONT_PROFILES, NOMINAL_VARIANTS
+from safefilter.names import FRONT_PROFILES, NOMINAL_VARIANTS, SAMPLINGS
 
 __all__ = [
     "PAPER",
@@ -151,8 +151,14 @@ class CruiseParams:
     ``robust`` was seen to overshoot by ~1e-4 m), and on the paper's
     scenario ``robust`` with 0.3 holds the gap over the whole 15 s where 0.5
     reaches the boundary and becomes infeasible (``safefilter compare``).
-    ``tau_lo, tau_hi, k_lo, k_hi``: the plant box of the ``robust`` mode;
-    ``None`` means "the model value" (a degenerate box, i.e. ``robust == hocbf``).
+    ``tau_lo, tau_hi, k_lo, k_hi``: the plant box of the ``robust`` mode and
+    the prior of the ``adaptive`` mode; ``None`` means "the model value" (a
+    degenerate box, i.e. ``robust == hocbf``).
+    ``sampling``: ``"continuous"`` (the rows above) or ``"exact"`` (rows on the
+    exact zero-order-hold map, safe at and between samples for every plant of
+    the box; gain ``gamma = 1 - exp(-alpha1*dt)``, docs/design.md section 4).
+    ``v_noise_bound, p_noise_bound``: bounds on the ego's measurement noise; the
+    rows hold for the worst measured state within them (docs/design.md section 5).
     """
 
     tau: float = parameter(0.3, unit="s", check="positive", description="model time constant of v' = (k*u - v)/tau")
@@ -175,6 +181,12 @@ class CruiseParams:
     tau_hi: float | None = parameter(None, unit="s", check="optional_positive", description="robust box: largest plant tau (None / -1: the model's)")
     k_lo: float | None = parameter(None, check="optional_positive", description="robust box: smallest plant k (None / -1: the model's)")
     k_hi: float | None = parameter(None, check="optional_positive", description="robust box: largest plant k (None / -1: the model's)")
+    sampling: str = parameter("continuous", check="choice", choices=SAMPLINGS,
+                              description="rows: continuous (the HOCBF condition at the tick) or exact (safe at and between samples under the zero-order hold, docs/design.md section 4)")
+    v_noise_bound: float = parameter(0.0, unit="m/s", check="nonnegative",
+                                     description="bound on the ego speed measurement noise (rows hold for the worst case; adaptive: the slab width)")
+    p_noise_bound: float = parameter(0.0, unit="m", check="nonnegative",
+                                     description="bound on the ego position measurement noise (rows hold for the worst case)")
 
     def __post_init__(self):
         validate_fields(self)
@@ -234,6 +246,10 @@ class Scenario:
 
     ``tau_hat, k_hat``: the plant (unknown to the controller).
     ``p0, v0``: the ego's initial position [m] and velocity [m/s].
+    ``v_noise, p_noise``: the measured ego speed and position are the true ones
+    plus independent uniform noise in ``[-v_noise, v_noise]``, ``[-p_noise,
+    p_noise]`` (drawn from ``numpy.random.default_rng(seed)``; the front car is
+    measured exactly).
     """
 
     params: CruiseParams = field(default_factory=CruiseParams)
@@ -243,8 +259,13 @@ class Scenario:
     v0: float = parameter(0.5, unit="m/s", check="finite", description="ego initial speed")
     front: FrontCar = field(default_factory=FrontCar)
     name: str = "custom"
+    v_noise: float = parameter(0.0, unit="m/s", check="nonnegative", description="ego speed measurement noise, uniform in [-v_noise, v_noise]")
+    p_noise: float = parameter(0.0, unit="m", check="nonnegative", description="ego position measurement noise, uniform in [-p_noise, p_noise]")
+    seed: int | None = None
 
     def __post_init__(self):
+        if self.seed is not None and (isinstance(self.seed, bool) or not isinstance(self.seed, int)):
+            raise ValueError(f"seed must be an int or None, got {self.seed!r}")
         if not isinstance(self.params, CruiseParams):
             raise ValueError(f"params must be a CruiseParams, got {type(self.params).__name__}")
         if not isinstance(self.front, FrontCar):

@@ -1,10 +1,13 @@
 """Closed-loop simulation of the cruise-control filter on the exact plant.
 
 Tick ``i`` happens at ``t_i = i*dt``, ``i = 0 .. N-1`` with ``N = round(T/dt)``:
-the state ``(p, v)`` and the front car ``(p_f, v_f, a_f)`` are measured exactly,
-the filter returns ``u_i = CruiseFilter.step(t_i, p, v, p_f, v_f, a_f).u`` and
-``u_i`` is held over ``[t_i, t_i + dt)`` on the true plant ``(tau_hat, k_hat)``,
-integrated in closed form (:func:`safefilter.plant.zoh_step`). The plant's
+the front car ``(p_f, v_f, a_f)`` is measured exactly, the ego state as
+``(p + n_p, v + n_v)`` with independent uniform noise ``|n_p| <= p_noise``,
+``|n_v| <= v_noise`` (``Scenario.p_noise, v_noise, seed``; exact when 0),
+the filter returns ``u_i = CruiseFilter.step(t_i, p_meas, v_meas, p_f, v_f, a_f).u``
+and ``u_i`` is held over ``[t_i, t_i + dt)`` on the true plant ``(tau_hat, k_hat)``,
+integrated in closed form (:func:`safefilter.plant.zoh_step`); the filter's
+``adaptive`` mode learns from that applied ``u_i``. The plant's
 cost
 
     J_act = sum_i int_{t_i}^{t_i+dt} q*(v - v_ref)^2 + r*a^2 dt + h*(v(N*dt) - v_ref)^2,
@@ -32,7 +35,11 @@ class Trajectory:
     """One closed-loop run. ``N`` ticks; sampled arrays include the final state at ``N*dt``.
 
     Length ``N + 1`` (samples at ``t_i = i*dt``, ``i = 0..N``): ``t, p, v, p_f, v_f, a_f, c, c_dot``
-    with ``c = delta - xi*(p_f - p)`` and ``c_dot = xi*(v - v_f)``.
+    (the true state) with ``c = delta - xi*(p_f - p)`` and ``c_dot = xi*(v - v_f)``;
+    ``p_meas, v_meas``: what the filter measured (with the scenario's noise).
+    ``box`` (``N x 4``): the filter's ``parameter_box()`` after each tick (the set
+    the rows of that tick used, in ``adaptive`` mode); ``falsified``: the
+    filter's ``model_falsified`` at the end.
     Length ``N`` (ticks, command held over ``[t_i, t_i + dt)``): ``u_nom, u, status``
     (``safefilter.core`` codes) and ``slack`` (the tick's largest row violation, 0 when feasible).
     ``J_act``: the plant's exact cost (module docstring).
@@ -52,6 +59,10 @@ class Trajectory:
     slack: np.ndarray
     J_act: float
     mode: str
+    p_meas: np.ndarray = field(repr=False)
+    v_meas: np.ndarray = field(repr=False)
+    box: np.ndarray = field(repr=False)
+    falsified: bool
     controller: tuple[float, float]
     plant: tuple[float, float]
     params: CruiseParams = field(repr=False)
@@ -141,13 +152,22 @@ def simulate(
     status = np.empty(n, dtype=np.int64)
     slack = np.zeros(n)
     p[0], v[0] = scenario.p0, scenario.v0
+    # the noise is drawn up front, so that a run is a function of (scenario, seed)
+    rng = np.random.default_rng(scenario.seed)
+    n_p = rng.uniform(-1.0, 1.0, n + 1) * scenario.p_noise
+    n_v = rng.uniform(-1.0, 1.0, n + 1) * scenario.v_noise
+    box = np.empty((n, 4))
+    p_meas = np.empty(n + 1)
+    v_meas = np.empty(n + 1)
     cost = 0.0
     for i in range(n + 1):
         pf[i], vf[i], af[i] = front_state(front, t[i])
+        p_meas[i], v_meas[i] = p[i] + n_p[i], v[i] + n_v[i]
         if i == n:
             break
-        res = filt.step(float(t[i]), float(p[i]), float(v[i]), float(pf[i]), float(vf[i]), float(af[i]))
+        res = filt.step(float(t[i]), float(p_meas[i]), float(v_meas[i]), float(pf[i]), float(vf[i]), float(af[i]))
         u[i], u_nom[i], status[i] = res.u, res.u_nom, res.status
+        box[i] = filt.parameter_box()
         s = np.asarray(res.slack, dtype=float)
         slack[i] = float(np.max(s)) if s.size else 0.0
         cost += step_cost(v[i], u[i], dt, tau_hat, k_hat, cp.q, cp.r, cp.v_ref)
@@ -168,6 +188,10 @@ def simulate(
         slack=slack,
         J_act=float(cost),
         mode=mode,
+        p_meas=p_meas,
+        v_meas=v_meas,
+        box=box,
+        falsified=filt.model_falsified,
         controller=(cp.tau, cp.k),
         plant=(tau_hat, k_hat),
         params=cp,

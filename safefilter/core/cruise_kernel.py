@@ -1,23 +1,43 @@
-"""The compiled cruise-control tick: nominal PMP law, HOCBF rows, projection, in one call.
+"""The compiled cruise-control tick: estimation, nominal PMP law, safety rows, projection, in one call.
 
 State and configuration live in one float64 array ``mem`` (layout below,
 built by :func:`make_mem`) and the rows in a ``(3, m)`` work array
 ``work = [g; h; slack]``, so a tick allocates nothing and the Python wrapper
-passes two arrays and the six measurements.
+passes two arrays and the six measurements. The math is in docs/design.md
+(section numbers below).
 
 Per tick, with the measured ``p, v`` and front ``p_f, v_f, a_f``:
 
     c     = delta - xi*(p_f - p)                 (safe iff c <= 0)
     c'    = xi*(v - v_f)
     u_nom = clamp(PMP unconstrained arc, U)      (or an external command, clamped)
-    row j:  (xi*k_j/tau_j) * u <= xi*(v/tau_j + a_f) - k1*xi*(v - v_f) - k0*c
 
-i.e. ``c'' + k1*c' + k0*c <= 0`` with ``c'' = xi*((k_j*u - v)/tau_j - a_f)``.
-``hocbf`` has one row (the model ``tau, k``), ``robust`` one per vertex of the
-box ``[tau_lo, tau_hi] x [k_lo, k_hi]``: ``c''`` is bilinear in
-``(k, 1/tau)``, so its largest value over the box is at a vertex and four rows
-make the input safe for every plant in the box. The answer is the projection
-of ``u_nom`` onto ``{u in U : rows}`` (:func:`safefilter.core.kernels.project_interval`).
+and one row ``g_j*u <= h_j`` per plant ``(tau_j, k_j)``: the model in
+``hocbf`` mode, the four vertices of the box ``[tau_lo, tau_hi] x [k_lo,
+k_hi]`` in ``robust`` mode, the four vertices of the current set's box in
+``adaptive`` mode. ``sampling="continuous"`` (section 3):
+
+    (xi*k_j/tau_j) * u <= xi*(v/tau_j + a_f) - k1*xi*(v - v_f) - k0*c
+
+i.e. ``c'' + k1*c' + k0*c <= 0`` with ``c'' = xi*((k_j*u - v)/tau_j - a_f)``,
+bilinear in ``(k, 1/tau)``, so its largest value over a box is at a vertex.
+``sampling="exact"`` (section 4), with ``H_j = c + tau_j*xi*(v - v_f)`` and
+``gamma = 1 - exp(-alpha1*dt)``:
+
+    (xi*k_j) * u <= xi*(v_f + tau_j*a_f) + xi*min(a_f, 0)*dt/2 - (gamma/dt)*H_j
+
+which makes ``c <= 0`` hold at and between samples for the plant ``j``
+(affine in ``(tau, k)`` for fixed ``u``: its worst case over a box is a
+vertex). With noise bounds ``w_v, w_p`` every row is tightened to the worst
+measured state (section 5). The answer is the projection of ``u_nom`` onto
+``{u in U : rows}`` (:func:`safefilter.core.kernels.project_interval`).
+
+``adaptive`` (section 6) first cuts its set-membership polygon
+(:mod:`safefilter.estimation`) with the last hold, ``(v_prev, u_prev, v)``,
+then uses the set's ``(tau, k)`` box for the rows and its point estimate as
+the nominal law's model (certainty equivalence). Once the set is empty the
+model is falsified: every tick returns the fallback with ``INVALID_INPUT``
+until :func:`reset_model`.
 
 ``paper`` reproduces the paper's switching law: the unconstrained arc until
 the first tick with ``c >= 0`` (latched until the next arming), then the
@@ -28,11 +48,13 @@ surface ``v = v_f``); when ``U`` forces ``u`` above the arc the row is
 violated, the status is ``RELAXED`` and the slack is that violation.
 
 Returned per tick: ``(u, u_nom, status, c, c_dot, slack)``, slack the
-largest row violation ``max_j (g_j*u - h_j)_+`` [units of ``c''``].
-Non-finite measurements: ``INVALID_INPUT``, ``u = u_nom =`` the point of
-``U`` nearest zero (a stop when ``U`` admits it, else the slowest admissible
-command ``u_min``: ``c''`` increases with ``u``, so it is the command that
-closes the gap least), ``c = c_dot = slack = 0``, and the state untouched.
+largest row violation ``max_j (g_j*u - h_j)_+`` [units of ``c''``, or of
+``xi*k*u`` (m/s) for exact rows]. Non-finite measurements:
+``INVALID_INPUT``, ``u = u_nom =`` the point of ``U`` nearest zero (a stop
+when ``U`` admits it, else the slowest admissible command ``u_min``: every
+row is an upper bound on ``u``, so it is the command that closes the gap
+least), ``c = c_dot = slack = 0``, and the state untouched (except that the
+adaptive mode's sample in progress is dropped).
 """
 
 import math
@@ -41,19 +63,31 @@ import numpy as np
 from numba import njit, types
 
 from safefilter.core.kernels import INVALID_INPUT, OPTIMAL, RELAXED, project_interval
+from safefilter.estimation import set_membership as _sm
 from safefilter.pmp import pmp_a0, pmp_plan, pmp_wa_planned
 
 from safefilter.names import MODES as _MODE_NAMES
+from safefilter.names import SAMPLINGS as _SAMPLING_NAMES
 
 MODE_PAPER = 0
 MODE_HOCBF = 1
 MODE_ROBUST = 2
+MODE_ADAPTIVE = 3
 #: The compiled code of each mode of :data:`safefilter.names.MODES`.
-MODES = {"paper": MODE_PAPER, "hocbf": MODE_HOCBF, "robust": MODE_ROBUST}
+MODES = {"paper": MODE_PAPER, "hocbf": MODE_HOCBF, "robust": MODE_ROBUST, "adaptive": MODE_ADAPTIVE}
 assert set(MODES) == set(_MODE_NAMES), "every mode of safefilter.names.MODES needs a compiled code"
+
+SAMPLING_CONTINUOUS = 0
+SAMPLING_EXACT = 1
+SAMPLINGS = {"continuous": SAMPLING_CONTINUOUS, "exact": SAMPLING_EXACT}
+assert set(SAMPLINGS) == set(_SAMPLING_NAMES), "every sampling of safefilter.names.SAMPLINGS needs a code"
 
 NOMINAL_OPEN_LOOP = 0
 NOMINAL_RECEDING = 1
+
+#: Slots of the adaptive mode's set-membership state (safefilter.estimation), fixed capacity.
+ESTIMATOR_CAPACITY = _sm.DEFAULT_CAPACITY
+ESTIMATOR_SIZE = _sm.HEADER + 4 * ESTIMATOR_CAPACITY + 2
 
 #: The ``mem`` layout, in order: ``(name, slots, meaning)``. Configuration is
 #: written once by :func:`make_mem`; state is changed by :func:`arm` and the
@@ -75,19 +109,28 @@ CONFIG_LAYOUT = (
     ("K1", 1, "alpha1 + alpha2"),
     ("K0", 1, "alpha1 * alpha2"),
     ("NOMINAL", 1, "NOMINAL_OPEN_LOOP or NOMINAL_RECEDING"),
-    ("MODE", 1, "MODE_PAPER, MODE_HOCBF or MODE_ROBUST"),
+    ("MODE", 1, "MODE_PAPER, MODE_HOCBF, MODE_ROBUST or MODE_ADAPTIVE"),
     ("FALLBACK", 1, "the point of U nearest 0"),
-    ("VERTEX_TAU", 4, "tau of each robust vertex"),
-    ("VERTEX_K", 4, "k of each robust vertex"),
+    ("VERTEX_TAU", 4, "tau of each robust vertex (the model in hocbf and paper mode)"),
+    ("VERTEX_K", 4, "k of each robust vertex (the model in hocbf and paper mode)"),
     ("PLAN", 4, "pmp_plan(T, omega, r, h), so a tick evaluates two exponentials"),
     ("ROW_G", 4, "xi*k_j/tau_j, the (constant) row normals"),
     ("ROW_V", 4, "xi/tau_j, the coefficient of v in h_j"),
     ("INV_K", 1, "1/k"),
+    ("SAMPLING", 1, "SAMPLING_CONTINUOUS or SAMPLING_EXACT"),
+    ("DT", 1, "sample time"),
+    ("GAMMA_DT", 1, "exact rows: gamma/dt, gamma = 1 - exp(-alpha1*dt)"),
+    ("V_NOISE", 1, "bound on the speed measurement noise"),
+    ("P_NOISE", 1, "bound on the position measurement noise"),
 )
 STATE_LAYOUT = (
     ("ARMED", 1, "1.0 once armed"),
     ("W0", 1, "v(0) - v_ref of the open-loop plan"),
     ("LATCHED", 1, "paper mode: 1.0 after the first tick with c >= 0"),
+    ("PREV_V", 1, "adaptive: the speed measured at the last valid tick"),
+    ("PREV_U", 1, "adaptive: the command applied after it"),
+    ("PREV_VALID", 1, "adaptive: 1.0 when (PREV_V, PREV_U) and this tick's v form a sample"),
+    ("ESTIMATOR", ESTIMATOR_SIZE, "adaptive: the set-membership state (safefilter.estimation)"),
 )
 
 
@@ -107,7 +150,7 @@ globals().update(OFFSETS)  # TAU, K, ..., ARMED, W0, LATCHED
 
 def rows_of(mode):
     """Number of constraint rows of a mode (the width of ``work``)."""
-    return 4 if mode == MODE_ROBUST else 1
+    return 4 if mode in (MODE_ROBUST, MODE_ADAPTIVE) else 1
 
 
 def make_mem(params, mode):
@@ -131,27 +174,75 @@ def make_mem(params, mode):
     mem[FALLBACK] = min(max(0.0, params.u_min), params.u_max)
     taus = (params.tau_lo, params.tau_lo, params.tau_hi, params.tau_hi)
     ks = (params.k_lo, params.k_hi, params.k_lo, params.k_hi)
+    # row 0 is the model's row in hocbf and paper mode; adaptive mode writes
+    # its rows from the current set every tick
+    if mode not in (MODE_ROBUST, MODE_ADAPTIVE):
+        taus, ks = (params.tau,) * 4, (params.k,) * 4
     for j in range(4):
         mem[VERTEX_TAU + j] = taus[j]
         mem[VERTEX_K + j] = ks[j]
     mem[PLAN:PLAN + 4] = pmp_plan(params.T, mem[OMEGA], params.r, params.h)
-    # the divisions are done once here, not per tick; row 0 is the model's row
-    # in hocbf and paper mode
-    if mode != MODE_ROBUST:
-        taus, ks = (params.tau,) * 4, (params.k,) * 4
+    # the divisions are done once here, not per tick
     for j in range(4):
         mem[ROW_G + j] = params.xi * ks[j] / taus[j]
         mem[ROW_V + j] = params.xi / taus[j]
     mem[INV_K] = 1.0 / params.k
+    mem[SAMPLING] = SAMPLINGS[params.sampling]
+    mem[DT] = params.dt
+    mem[GAMMA_DT] = -math.expm1(-params.alpha1 * params.dt) / params.dt
+    mem[V_NOISE] = params.v_noise_bound
+    mem[P_NOISE] = params.p_noise_bound
+    mem[ESTIMATOR:ESTIMATOR + ESTIMATOR_SIZE] = _sm.new_state(params.dt, params.tau_lo, params.tau_hi, params.k_lo,
+                                                              params.k_hi, ESTIMATOR_CAPACITY)
     return mem
 
 
 @njit(cache=True, nogil=True)
 def arm(mem, v0):
-    """Arm at ``s = 0``: plan the open-loop law from ``v0``, clear the paper latch."""
+    """Arm at ``s = 0``: plan the open-loop law from ``v0``, clear the paper latch.
+
+    The adaptive mode's set is kept; the sample in progress is dropped (the
+    time since the last tick is not ``dt``)."""
     mem[ARMED] = 1.0
     mem[W0] = v0 - mem[V_REF]
     mem[LATCHED] = 0.0
+    mem[PREV_VALID] = 0.0
+
+
+@njit(cache=True, nogil=True)
+def reset_model(mem):
+    """Adaptive mode: back to the prior set (what was learned is forgotten, a falsification cleared)."""
+    _sm.reset(mem[ESTIMATOR:ESTIMATOR + ESTIMATOR_SIZE])
+    mem[PREV_VALID] = 0.0
+
+
+@njit(cache=True, nogil=True, inline="always")
+def record(mem, u):
+    """The command ``u`` applied after this tick's measurement (adaptive mode: it pairs with the next speed)."""
+    mem[PREV_U] = u
+    mem[PREV_VALID] = 1.0
+
+
+@njit(cache=True, nogil=True)
+def model_box(mem):
+    """``(tau_lo, tau_hi, k_lo, k_hi)`` the rows use: the current set's box in adaptive mode."""
+    if mem[MODE] == MODE_ADAPTIVE:
+        return _sm.parameter_box(mem[ESTIMATOR:ESTIMATOR + ESTIMATOR_SIZE])
+    return mem[VERTEX_TAU], mem[VERTEX_TAU + 3], mem[VERTEX_K], mem[VERTEX_K + 3]
+
+
+@njit(cache=True, nogil=True)
+def model_estimate(mem):
+    """``(tau, k)`` of the nominal law: the point estimate in adaptive mode, else the model."""
+    if mem[MODE] == MODE_ADAPTIVE:
+        return _sm.estimate(mem[ESTIMATOR:ESTIMATOR + ESTIMATOR_SIZE])
+    return mem[TAU], mem[K]
+
+
+@njit(cache=True, nogil=True)
+def falsified(mem):
+    """Adaptive mode: True once no plant of the prior box explains the measurements."""
+    return mem[MODE] == MODE_ADAPTIVE and _sm.is_empty(mem[ESTIMATOR:ESTIMATOR + ESTIMATOR_SIZE])
 
 
 @njit(cache=True, nogil=True, inline="always")
@@ -178,24 +269,65 @@ def prepare(mem, work, s, p, v, p_f, v_f, a_f, use_ext, u_ext):
     if use_ext and not math.isfinite(u_ext):
         return False, 0.0, 0.0, 0.0
     tau = mem[TAU]
+    inv_k = mem[INV_K]
     xi = mem[XI]
     c = mem[DELTA] - xi * (p_f - p)
     c_dot = xi * (v - v_f)
     m = work.shape[1]
+    mode = mem[MODE]
+    w_v = mem[V_NOISE]
+    w_p = mem[P_NOISE]
+    tau_lo = tau_hi = k_lo = k_hi = 0.0
+    if mode == MODE_ADAPTIVE:
+        est = mem[ESTIMATOR:ESTIMATOR + ESTIMATOR_SIZE]
+        if _sm.is_empty(est):  # falsified: the fallback until reset_model
+            return False, 0.0, 0.0, 0.0
+        # learn from the last hold before using the set (docs/design.md, section 6)
+        if mem[PREV_VALID] != 0.0 and not _sm.update(est, mem[PREV_V], mem[PREV_U], v, w_v):
+            return False, 0.0, 0.0, 0.0
+        mem[PREV_V] = v
+        mem[PREV_VALID] = 0.0  # until record() gives the command of this tick
+        tau_lo, tau_hi, k_lo, k_hi = _sm.parameter_box(est)
+        tau, k_est = _sm.estimate(est)
+        inv_k = 1.0 / k_est
     # one expression for all modes, so a degenerate box reproduces hocbf bit for bit
     base = xi * a_f - mem[K1] * c_dot - mem[K0] * c
-    if mem[MODE] == MODE_PAPER:
+    if mode == MODE_PAPER:
         # the tangency row the constrained arc solves (c'' = 0 at v = v_f)
         work[0, 0] = mem[ROW_G]
         work[1, 0] = mem[ROW_V] * v_f + xi * a_f
+    elif mem[SAMPLING] == SAMPLING_EXACT:
+        # H = c + tau*xi*(v - v_f) over one hold (docs/design.md, section 4):
+        # g*u <= xi*(v_f + tau*a_f) + xi*min(a_f, 0)*dt/2 - (gamma/dt)*H_worst
+        gamma_dt = mem[GAMMA_DT]
+        base = xi * v_f + xi * min(a_f, 0.0) * 0.5 * mem[DT] - gamma_dt * (c + xi * w_p)
+        slope = xi * (a_f - gamma_dt * (v + w_v - v_f))
+        for j in range(m):
+            if mode == MODE_ADAPTIVE:
+                tau_j = tau_lo if j < 2 else tau_hi
+                k_j = k_lo if j % 2 == 0 else k_hi
+            else:
+                tau_j = mem[VERTEX_TAU + j]
+                k_j = mem[VERTEX_K + j]
+            work[0, j] = xi * k_j
+            work[1, j] = base + tau_j * slope
     else:
         for j in range(m):
-            work[0, j] = mem[ROW_G + j]
-            work[1, j] = mem[ROW_V + j] * v + base
+            if mode == MODE_ADAPTIVE:
+                tau_j = tau_lo if j < 2 else tau_hi
+                k_j = k_lo if j % 2 == 0 else k_hi
+                row_v = xi / tau_j
+                work[0, j] = xi * k_j / tau_j
+            else:
+                row_v = mem[ROW_V + j]
+                work[0, j] = mem[ROW_G + j]
+            # the worst measured state: v enters h with xi/tau_j - k1*xi, c with -k0
+            tighten = abs(row_v - mem[K1] * xi) * w_v + mem[K0] * xi * w_p
+            work[1, j] = row_v * v + base - tighten
     # Finite but absurd measurements (|v| ~ 1e307) overflow here; an infinite
     # h would read as "row off" to the projection, so they count as invalid,
     # and are rejected before they can arm the filter.
-    if not (math.isfinite(base) and math.isfinite(mem[ROW_V] * v)):
+    if not (math.isfinite(base) and math.isfinite(mem[ROW_V] * v) and math.isfinite(c)):
         return False, 0.0, 0.0, 0.0
     for j in range(m):
         if not math.isfinite(work[1, j]):
@@ -208,11 +340,11 @@ def prepare(mem, work, s, p, v, p_f, v_f, a_f, use_ext, u_ext):
     elif mem[NOMINAL] == NOMINAL_RECEDING:
         sc = _clamp(s, 0.0, T_)
         a0 = pmp_a0(v - mem[V_REF], T_ - sc, mem[OMEGA], mem[R], mem[H])
-        u_star = (v + tau * a0) * mem[INV_K]
+        u_star = (v + tau * a0) * inv_k
     else:
         w, a = pmp_wa_planned(mem[W0], s, T_, mem[OMEGA], mem[PLAN], mem[PLAN + 1], mem[PLAN + 2],
                               mem[PLAN + 3])
-        u_star = (mem[V_REF] + w + tau * a) * mem[INV_K]
+        u_star = (mem[V_REF] + w + tau * a) * inv_k
     # NaN would pass the clamp; +-inf clamps to an end of U
     if math.isnan(u_star):
         u_star = mem[FALLBACK]
@@ -259,13 +391,17 @@ def tick_core(mem, work, s, p, v, p_f, v_f, a_f, use_ext, u_ext):
     """One tick; see the module docstring. Returns ``(u, u_nom, status, c, c_dot, slack)``."""
     valid, u_nom, c, c_dot = prepare(mem, work, s, p, v, p_f, v_f, a_f, use_ext, u_ext)
     if not valid:
+        mem[PREV_VALID] = 0.0  # no sample for the estimator across an invalid tick
         fb = mem[FALLBACK]
         return fb, fb, INVALID_INPUT, 0.0, 0.0, 0.0
     if mem[MODE] == MODE_PAPER:
         u, status = _paper(mem, work, u_nom, c, v_f, a_f)
     else:
         u, status = project_interval(u_nom, mem[U_MIN], mem[U_MAX], work[0], work[1], work[2])
-    return _finish(mem, work, u, status, u_nom, c, c_dot)
+    result = _finish(mem, work, u, status, u_nom, c, c_dot)
+    if result[2] != INVALID_INPUT:
+        record(mem, result[0])
+    return result
 
 
 # Explicit signatures: the Python wrapper may pass ints or numpy scalars without
