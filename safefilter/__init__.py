@@ -1,10 +1,12 @@
 """safefilter: an exact, real-time QP safety filter for robots.
 
-Data path, one tick: measurement -> state -> nominal law (PMP, closed form)
--> constraint rows (HOCBF on ``c = delta - xi*(p_f - p)``) -> projection
-(``safefilter.core``, exact active-set, numba) -> command.
+Data path, one tick: measurement -> state (and, in ``adaptive`` mode, the
+set of plants consistent with the measurements, ``safefilter.estimation``)
+-> nominal law (PMP, closed form) -> constraint rows (on ``c = delta -
+xi*(p_f - p)``) -> projection (``safefilter.core``, exact active-set, numba)
+-> command. The math and the guarantees: docs/design.md.
 
-Public names (SPEC section 5)::
+Public names::
 
     from safefilter import CruiseParams, CruiseFilter, simulate, PAPER
 """

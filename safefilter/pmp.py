@@ -1,4 +1,4 @@
-"""The closed-form PMP law of the cruise-control problem (paper Sec. V, SPEC section 2).
+"""The closed-form PMP law of the cruise-control problem (paper Sec. V; docs/design.md, section 2).
 
 With ``w = v - v_ref`` and ``a = v'``, the unconstrained arc of
 

@@ -54,7 +54,7 @@ def quadprog_projection(u_nom, lb, ub, G, h):
 
 
 def row_scale(G, h, u):
-    """The scale of SPEC section 4: ``max(1, |h_i|, ||G_i|| ||u||)``."""
+    """The scale of the core's exactness contract (``safefilter.core`` docstring): ``max(1, |h_i|, ||G_i|| ||u||)``."""
     return np.maximum(np.maximum(1.0, np.abs(h)), np.linalg.norm(G, axis=1) * np.linalg.norm(u))
 
 

@@ -76,5 +76,5 @@ def test_robust_never_raises_on_the_infeasible_paper_numbers():
     relaxed = tr.status == RELAXED
     assert np.all(tr.u[relaxed] == cp.u_min)  # the least-violating command: c'' increases with u
     assert np.all(tr.slack[relaxed] > 0.0)
-    assert np.all(tr.slack[~relaxed] <= 1e-12)  # SPEC section 4: OPTIMAL rows hold to 1e-12
+    assert np.all(tr.slack[~relaxed] <= 1e-12)  # the core's contract: OPTIMAL rows hold to 1e-12
     assert np.all(np.isfinite(tr.u))

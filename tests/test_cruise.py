@@ -18,7 +18,7 @@ BOX = GAINS.replace(tau_lo=0.05, tau_hi=0.4, k_lo=1.0, k_hi=1.6)
 
 
 def rows(p, tau, k, pos, v, p_f, v_f, a_f):
-    """The HOCBF row for one (tau, k), written out from SPEC section 3: g*u <= h."""
+    """The HOCBF row for one (tau, k), written out from docs/design.md, section 3: g*u <= h."""
     c = p.delta - p.xi * (p_f - pos)
     k1, k0 = p.alpha1 + p.alpha2, p.alpha1 * p.alpha2
     return p.xi * k / tau, p.xi * (v / tau + a_f) - k1 * p.xi * (v - v_f) - k0 * c
