@@ -21,6 +21,8 @@ GROUP_TITLES = {
     "proj-6x8": "Projection, n=6, m=8, from Python",
     "tick-py": "Whole cruise tick from Python",
     "tick-loop": "Whole cruise tick inside a compiled loop (per tick)",
+    "adaptive-py": "Adaptive mode from Python, replaying a closed-loop run with noise (learning every tick)",
+    "adaptive-loop": "Adaptive mode inside a compiled loop, the same replay (per tick)",
     "node-tick": "Inside the node: one timer callback (in-process, no transport)",
     "e2e": "End to end, publish on a timer: ego odometry sent -> cmd_vel from it received (2 processes, rclpy, Fast DDS loopback)",
     "e2e-ego": "End to end, publish on receipt of the ego odometry (2 processes, rclpy, Fast DDS loopback)",

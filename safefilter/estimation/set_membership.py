@@ -103,10 +103,10 @@ def reset(state):
 
 @njit(cache=True, nogil=True)
 def _cut(state, na, nb, d):
-    """Clip the polygon by ``na*a + nb*b <= d`` (plus the rounding margin). Returns the vertex count."""
+    """Clip the polygon by ``na*a + nb*b <= d`` (plus the rounding margin). Returns True if it changed."""
     n = int(state[N_VERT])
     if n == 0:
-        return 0
+        return False
     cap = int(state[CAPACITY])
     A = HEADER
     B = HEADER + cap
@@ -119,7 +119,7 @@ def _cut(state, na, nb, d):
             inside = False
             break
     if inside:  # the usual case once the set is small: nothing to do
-        return n
+        return False
     m = 0
     for i in range(n):
         j = i + 1 if i + 1 < n else 0
@@ -139,12 +139,12 @@ def _cut(state, na, nb, d):
             m += 1
     if m > cap:  # keep the larger polygon: a superset never excludes the plant
         state[SKIPPED] += 1.0
-        return n
+        return False
     for i in range(m):
         state[A + i] = state[SA + i]
         state[B + i] = state[SB + i]
     state[N_VERT] = float(m)
-    return m
+    return True
 
 
 @njit(cache=True, nogil=True)
@@ -184,8 +184,8 @@ def _project(state, a, b):
 
 
 @njit(cache=True, nogil=True)
-def _refresh(state):
-    """Recompute the (tau, k) box and the point estimate from the vertices and the LS sums."""
+def _refresh(state, polygon_changed=True):
+    """Recompute the (tau, k) box (when the polygon changed) and the point estimate."""
     n = int(state[N_VERT])
     if n == 0:
         for j in range(BOX, HEADER):
@@ -195,38 +195,36 @@ def _refresh(state):
     dt = state[DT]
     A = HEADER
     B = HEADER + cap
-    a_min = math.inf
-    a_max = -math.inf
-    k_min = math.inf
-    k_max = -math.inf
-    a_sum = 0.0
-    b_sum = 0.0
-    for i in range(n):
-        a = state[A + i]
-        b = state[B + i]
-        a_sum += a
-        b_sum += b
-        a_min = min(a_min, a)
-        a_max = max(a_max, a)
-        kk = b / (1.0 - a)
-        k_min = min(k_min, kk)
-        k_max = max(k_max, kk)
-    down = 1.0 - _BOX_ULPS * _EPS
-    up = 1.0 + _BOX_ULPS * _EPS
-    tau_lo = -dt / math.log(a_min) * down if a_min > 0.0 else 0.0
-    tau_hi = -dt / math.log(a_max) * up if a_max < 1.0 else math.inf
-    k_min *= down
-    k_max *= up
-    p_tau_lo, p_tau_hi, p_k_lo, p_k_hi = state[PRIOR], state[PRIOR + 1], state[PRIOR + 2], state[PRIOR + 3]
-    # the true plant is in the prior box, so the prior bounds are valid bounds too
-    tau_hi = min(tau_hi, p_tau_hi)
-    tau_lo = min(max(tau_lo, p_tau_lo), tau_hi)
-    k_max = min(k_max, p_k_hi)
-    k_min = min(max(k_min, p_k_lo), k_max)
-    state[BOX] = tau_lo
-    state[BOX + 1] = tau_hi
-    state[BOX + 2] = k_min
-    state[BOX + 3] = k_max
+    if polygon_changed:
+        a_min = math.inf
+        a_max = -math.inf
+        k_min = math.inf
+        k_max = -math.inf
+        for i in range(n):
+            a = state[A + i]
+            b = state[B + i]
+            a_min = min(a_min, a)
+            a_max = max(a_max, a)
+            kk = b / (1.0 - a)
+            k_min = min(k_min, kk)
+            k_max = max(k_max, kk)
+        down = 1.0 - _BOX_ULPS * _EPS
+        up = 1.0 + _BOX_ULPS * _EPS
+        tau_lo = -dt / math.log(a_min) * down if a_min > 0.0 else 0.0
+        tau_hi = -dt / math.log(a_max) * up if a_max < 1.0 else math.inf
+        k_min *= down
+        k_max *= up
+        p_tau_lo, p_tau_hi, p_k_lo, p_k_hi = state[PRIOR], state[PRIOR + 1], state[PRIOR + 2], state[PRIOR + 3]
+        # the true plant is in the prior box, so the prior bounds are valid bounds too
+        tau_hi = min(tau_hi, p_tau_hi)
+        tau_lo = min(max(tau_lo, p_tau_lo), tau_hi)
+        k_max = min(k_max, p_k_hi)
+        k_min = min(max(k_min, p_k_lo), k_max)
+        state[BOX] = tau_lo
+        state[BOX + 1] = tau_hi
+        state[BOX + 2] = k_min
+        state[BOX + 3] = k_max
+    tau_lo, tau_hi, k_min, k_max = state[BOX], state[BOX + 1], state[BOX + 2], state[BOX + 3]
     # point estimate: least squares, else the vertex centroid, projected onto the polygon
     s_vv, s_vu, s_uu = state[S_VV], state[S_VU], state[S_UU]
     det = s_vv * s_uu - s_vu * s_vu
@@ -234,8 +232,13 @@ def _refresh(state):
         a = (s_uu * state[S_VY] - s_vu * state[S_UY]) / det
         b = (s_vv * state[S_UY] - s_vu * state[S_VY]) / det
     else:
-        a = a_sum / n
-        b = b_sum / n
+        a = 0.0
+        b = 0.0
+        for i in range(n):
+            a += state[A + i]
+            b += state[B + i]
+        a /= n
+        b /= n
     a, b = _project(state, a, b)
     state[EST_AB] = a
     state[EST_AB + 1] = b
@@ -257,15 +260,15 @@ def update(state, v, u, v_next, w):
     if not (math.isfinite(v) and math.isfinite(u) and math.isfinite(v_next) and math.isfinite(w)) or w < 0.0:
         return True
     # v_next - a*v - b*u <= (1 + a)*w   and   v_next - a*v - b*u >= -(1 + a)*w
-    _cut(state, -(v + w), -u, w - v_next)
-    _cut(state, v - w, u, v_next + w)
+    changed = _cut(state, -(v + w), -u, w - v_next)
+    changed = _cut(state, v - w, u, v_next + w) or changed
     state[S_VV] += v * v
     state[S_VU] += v * u
     state[S_UU] += u * u
     state[S_VY] += v * v_next
     state[S_UY] += u * v_next
     state[N_SAMPLES] += 1.0
-    _refresh(state)
+    _refresh(state, changed)
     return state[N_VERT] > 0.0
 
 
