@@ -156,7 +156,8 @@ class CruiseParams:
     degenerate box, i.e. ``robust == hocbf``).
     ``sampling``: ``"continuous"`` (the rows above) or ``"exact"`` (rows on the
     exact zero-order-hold map, safe at and between samples for every plant of
-    the box; gain ``gamma = 1 - exp(-alpha1*dt)``, docs/design.md section 4).
+    the box; gain ``gamma = 1 - exp(-alpha1*dt)``; ``alpha2`` is not used,
+    the rows' second "gain" is ``1/tau`` of each plant; docs/design.md section 4).
     ``v_noise_bound, p_noise_bound``: bounds on the ego's measurement noise; the
     rows hold for the worst measured state within them (docs/design.md section 5).
     """
