@@ -45,3 +45,15 @@ safety_filter:
     publish_on: "timer"          # "ego": publish on receipt of each ego odometry (lowest latency)
     diagnostics_period: 1.0      # s; /diagnostics at once on a level/message change, else this often (0 = every tick)
     executor: "single_threaded"  # or "events" (rclpy.experimental.EventsExecutor, driven by spin_once)
+    # dropping the node into a stack (see README, "In the paper's stack" and config/multi_limo.yaml)
+    arm_transient_local: false   # true: also receive a latched arm sent before start (then a volatile arm publisher no longer matches)
+    nominal_cmd_topic: ""        # "" = the built-in PMP law; else filter the command received here (linear.x; the rest passes through)
+    enable_stamped_cmd_vel: false  # TwistStamped in and out (nav2 enable_stamped_cmd_vel, twist_mux use_stamped)
+    base_frame_id: "base_link"   # frame_id of stamped commands made by the built-in law or the fallback
+    publish_before_arm: true     # false: no command until armed (lets a lower twist_mux priority drive meanwhile)
+    active: true                 # false: publish the nominal unfiltered, WARN "filter inactive" (settable at run time)
+    front_source: "odometry"     # or "scan": the gap from the ego's lidar (scan_topic)
+    scan_topic: "/limo_1/scan"
+    scan_half_angle: 0.1         # rad; beams within this of straight ahead
+    scan_offset: 0.0             # m; range + scan_offset = p_f - p (limo-sim: front_length/2 = 0.161)
+    front_speed_tau: 0.2         # s; low-pass of the front speed estimated from scans

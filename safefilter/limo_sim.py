@@ -47,7 +47,17 @@ Fault injection for tests and demos: front odometry is not published for
 scenario times in ``[front_drop_start, front_drop_end)``, published with a
 NaN speed in ``[front_nan_start, front_nan_end)`` (negative = off).
 ``duration > 0``: stop after that many scenario seconds and exit;
-``log_path``: write the run (``t, p, v, p_f, v_f, u, missed``) as ``.npz``.
+``log_path``: write the run (``t, p, v, p_f, v_f, u, missed``) as ``.npz``
+(kept in memory only when set: 56 bytes a tick).
+
+The ego's lidar (``publish_scan``, on ``scan_topic``, with the odometry of
+each tick and its stamp): a ``sensor_msgs/LaserScan`` of ``scan_beams`` beams
+over ``[-pi, pi)`` (beam ``scan_beams/2`` straight ahead), seen from the
+ego's reference point, of the front robot as a box ``front_length`` x
+``front_width`` m centred on ``p_f`` (both robots on the x axis); beams that
+miss it return ``+inf`` (REP 117). ``scan_noise`` [m]: standard deviation of
+Gaussian range noise (``scan_seed``), 0 = exact. The node's gap from this
+scan is the odometry gap with ``scan_offset = front_length/2``.
 """
 
 from __future__ import annotations
@@ -55,6 +65,7 @@ from __future__ import annotations
 import math
 import sys
 import time
+from array import array
 
 import numpy as np
 import rclpy
@@ -64,6 +75,7 @@ from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import LaserScan
 from std_msgs.msg import Bool
 
 from safefilter.names import DEFAULT_TOPICS
@@ -105,11 +117,58 @@ DEFAULTS = {
     "front_nan_start": -1.0,
     "front_nan_end": -1.0,
     "log_path": "",
+    "publish_scan": True,
+    "scan_topic": "/limo_1/scan",
+    "scan_beams": 360,
+    "scan_range_min": 0.1,
+    "scan_range_max": 12.0,
+    "scan_noise": 0.0,
+    "scan_seed": 0,
+    "front_length": 0.322,
+    "front_width": 0.22,
 }
 
 
 def _in(t, start, end) -> bool:
     return start >= 0.0 and start <= t < end
+
+
+class BoxScan:
+    """Ranges of ``n`` beams over ``[-pi, pi)`` from the origin of the ego to an axis-aligned box.
+
+    The box spans ``[p_f - length/2, p_f + length/2] x [-width/2, width/2]`` in a
+    frame whose origin is the sensor (slab method, per beam: the nearest entry
+    point with positive distance); a miss, or a return beyond ``range_max``, is
+    ``+inf``; returns are clipped below at ``range_min`` (the sensor's floor).
+    """
+
+    def __init__(self, n: int, length: float, width: float, range_min: float, range_max: float, noise: float, seed: int):
+        self.n = int(n)
+        self.angle_min = -math.pi
+        self.angle_increment = 2.0 * math.pi / self.n
+        angles = self.angle_min + self.angle_increment * np.arange(self.n)
+        self._cos, self._sin = np.cos(angles), np.sin(angles)
+        self.length, self.width = float(length), float(width)
+        self.range_min, self.range_max = float(range_min), float(range_max)
+        self.noise = float(noise)
+        self._rng = np.random.default_rng(int(seed))
+
+    def ranges(self, gap: float) -> np.ndarray:
+        """The ranges for a box centred ``gap`` m ahead of the sensor."""
+        with np.errstate(divide="ignore", invalid="ignore"):
+            x1 = (gap - 0.5 * self.length) / self._cos
+            x2 = (gap + 0.5 * self.length) / self._cos
+            y1 = (-0.5 * self.width) / self._sin
+            y2 = (0.5 * self.width) / self._sin
+            t_in = np.maximum(np.minimum(x1, x2), np.minimum(y1, y2))
+            t_out = np.minimum(np.maximum(x1, x2), np.maximum(y1, y2))
+        hit = (t_out >= t_in) & (t_in > 0.0)
+        r = np.where(hit, t_in, np.inf)
+        if self.noise > 0.0:
+            r = r + self.noise * self._rng.standard_normal(self.n)
+            r = np.where(np.isfinite(r), np.maximum(r, self.range_min), r)
+        r[r > self.range_max] = np.inf
+        return r
 
 
 class LimoSim(Node):
@@ -151,7 +210,29 @@ class LimoSim(Node):
         self.u = 0.0
         self.n_cmd = 0
         self.bad_cmds = 0
-        self.log = {k: [] for k in ("t", "p", "v", "p_f", "v_f", "u", "missed")}
+        # only when it is written: an unbounded in-memory log grew the process by ~200 bytes a tick
+        self.log = {k: array("d") for k in ("t", "p", "v", "p_f", "v_f", "u", "missed")} if g["log_path"] else None
+        self.scan_pub = None
+        if g["publish_scan"]:
+            if g["scan_beams"] < 1:
+                raise ValueError(f"scan_beams must be >= 1, got {g['scan_beams']!r}")
+            for name in ("front_length", "front_width", "scan_range_max"):
+                if not (math.isfinite(g[name]) and g[name] > 0.0):
+                    raise ValueError(f"{name} must be a positive number, got {g[name]!r}")
+            if not (math.isfinite(g["scan_noise"]) and g["scan_noise"] >= 0.0):
+                raise ValueError(f"scan_noise must be >= 0, got {g['scan_noise']!r}")
+            self.box_scan = BoxScan(
+                g["scan_beams"], g["front_length"], g["front_width"], g["scan_range_min"], g["scan_range_max"],
+                g["scan_noise"], g["scan_seed"],
+            )
+            self.scan_pub = self.create_publisher(LaserScan, g["scan_topic"], 10)
+            m = self._scan_msg = LaserScan()
+            m.header.frame_id = "limo_1/laser"
+            m.angle_min = self.box_scan.angle_min
+            m.angle_increment = self.box_scan.angle_increment
+            m.angle_max = self.box_scan.angle_min + self.box_scan.angle_increment * (self.box_scan.n - 1)
+            m.scan_time = self.dt
+            m.range_min, m.range_max = self.box_scan.range_min, self.box_scan.range_max
 
     def _on_cmd(self, msg: Twist):
         u = float(msg.linear.x)
@@ -172,6 +253,12 @@ class LimoSim(Node):
         m.twist.twist.linear.x = float(v)
         return m
 
+    def _publish_scan(self, stamp_ns, gap):
+        m = self._scan_msg
+        m.header.stamp.sec, m.header.stamp.nanosec = divmod(stamp_ns, 1_000_000_000)
+        m.ranges = array("f", self.box_scan.ranges(gap).astype(np.float32).tobytes())
+        self.scan_pub.publish(m)
+
     def _send_clock(self, stamp_ns):
         c = Clock()
         c.clock.sec, c.clock.nanosec = divmod(stamp_ns, 1_000_000_000)
@@ -186,6 +273,8 @@ class LimoSim(Node):
                 and self.ego_pub.get_subscription_count() > 0
                 and self.front_pub.get_subscription_count() > 0
                 and self.clock_pub.get_subscription_count() > 0
+                # the arm is sent once: a volatile subscription must be matched before it
+                and (not g["arm"] or self.arm_pub.get_subscription_count() > 0)
             ):
                 break
             self._send_clock(0)
@@ -217,6 +306,8 @@ class LimoSim(Node):
             if not _in(t, g["front_drop_start"], g["front_drop_end"]) or j < 0:
                 v_pub = math.nan if (j >= 0 and _in(t, g["front_nan_start"], g["front_nan_end"])) else v_f
                 self.front_pub.publish(self._odom(t_ns, "limo_2/base_link", p_f, v_pub))
+            if self.scan_pub is not None:
+                self._publish_scan(t_ns, p_f - self.p)
             if j == 0 and g["arm"]:
                 self.arm_pub.publish(Bool(data=True))
             if g["settle"] > 0.0:
@@ -262,13 +353,17 @@ class LimoSim(Node):
         return 0
 
     def _log(self, t, p_f, v_f, u, missed):
+        if self.log is None:
+            return
         for key, val in (("t", t), ("p", self.p), ("v", self.v), ("p_f", p_f), ("v_f", v_f), ("u", u), ("missed", missed)):
             self.log[key].append(val)
 
     def write_log(self):
         path = self.cfg["log_path"]
-        if path:
-            np.savez(path, **{k: np.asarray(v) for k, v in self.log.items()})
+        if path and self.log is not None:
+            arrays = {k: np.asarray(v) for k, v in self.log.items()}
+            arrays["missed"] = arrays["missed"].astype(bool)
+            np.savez(path, **arrays)
 
 
 def main(argv=None) -> int:

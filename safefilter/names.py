@@ -31,7 +31,9 @@ FRONT_PROFILES = ("constant", "braking", "stop_and_go")
 #: Node: how the front car's acceleration ``a_f`` is obtained.
 FRONT_ACCEL = ("zero", "estimate")
 #: Node: what triggers a control tick.
-PUBLISH_ON = ("timer", "ego")
+PUBLISH_ON = ("timer", "ego", "nominal")
+#: Node: where the front robot's gap and speed come from.
+FRONT_SOURCES = ("odometry", "scan")
 #: Node: the rclpy executor.
 EXECUTORS = ("single_threaded", "events")
 
@@ -42,6 +44,7 @@ DEFAULT_TOPICS = {
     "cmd_vel_topic": "/limo_1/cmd_vel",
     "arm_topic": "/limo_1/safety_filter/arm",
     "diagnostics_topic": "/diagnostics",
+    "scan_topic": "/limo_1/scan",
 }
 
 #: The name of the node's DiagnosticStatus.

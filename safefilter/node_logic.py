@@ -22,11 +22,24 @@ Per tick (:meth:`SafetyLogic.tick`):
    or, when ``arm_gap > 0``, at the first tick whose measured gap
    ``p_f - p <= arm_gap``. At arming the filter is reset with the measured
    ego speed (``reset(v0)``); afterwards ``s = (now - t_arm)``.
-3. The command. Not armed: ``fallback_command`` ("waiting for arm").
-   Bad input or a filter failure: ``fallback_command``, level ERROR.
-   Otherwise ``CruiseFilter.step(s, p, v, p_f, v_f, a_f).u``; the level is
-   OK (message ``ok`` or ``constraint active``) or WARN for ``RELAXED``
-   (infeasible, least-violation input). The output is always finite.
+3. The command. Not armed: ``fallback_command`` ("waiting for arm"), published
+   only with ``publish_before_arm`` (a lower-priority source of a twist_mux
+   keeps the robot until then). Bad input or a filter failure:
+   ``fallback_command``, level ERROR. Otherwise ``CruiseFilter.step(s, p, v,
+   p_f, v_f, a_f).u`` (the built-in law) or ``CruiseFilter.filter_command(u_nom,
+   ...)`` with ``u_nom`` the ``linear.x`` of the latest external nominal
+   (``nominal_cmd_topic``; missing or stale is bad input, like an odometry);
+   the level is OK (message ``ok`` or ``constraint active``) or WARN for
+   ``RELAXED`` (infeasible, least-violation input). ``active = False``: the
+   nominal unfiltered, WARN "filter inactive". Armed, every tick publishes
+   (fallback included). The output is always finite.
+4. Clock jumps. A tick earlier than the previous one (or the node's jump
+   callback, :meth:`SafetyLogic.on_clock_jump`) drops every input and
+   estimate and disarms: ages and ``s`` would otherwise be negative.
+
+The front robot comes from its odometry (``front_source = "odometry"``) or
+from range scans (``"scan"``, :class:`safefilter.node_inputs.ScanFront`:
+``p_f = p + gap``, ``v_f`` estimated).
 
 ``a_f`` is 0 (``front_accel = "zero"``) or a first-order low-pass filtered
 finite difference of the front odometry speed over header stamps
@@ -44,6 +57,7 @@ from safefilter.names import (
     ERROR,
     EXECUTORS,
     FRONT_ACCEL,
+    FRONT_SOURCES,
     INVALID_INPUT,
     MODES,
     OK,
@@ -51,6 +65,7 @@ from safefilter.names import (
     RELAXED,
     WARN,
 )
+from safefilter.node_inputs import AccelEstimator, InputSlot, NominalSlot, ScanFront
 from safefilter.params import CruiseParams, parameter, parameter_specs, require_finite, validate_fields
 
 __all__ = [
@@ -81,7 +96,9 @@ class NodeConfig:
     timer then only publishes the fallback while the ego odometry is missing
     or stale (:meth:`SafetyLogic.ego_timed_out`). ``/diagnostics`` goes out at
     once when the level or the message changes, otherwise at most every
-    ``diagnostics_period`` (:class:`DiagnosticsThrottle`).
+    ``diagnostics_period`` (:class:`DiagnosticsThrottle`). ``publish_on = "nominal"``: the same on
+    receipt of each external nominal command (:meth:`SafetyLogic.nominal_timed_out`).
+    ``front_source = "scan"``: the front robot from :class:`~safefilter.node_inputs.ScanFront`.
     """
 
     params: CruiseParams = field(default_factory=CruiseParams)
@@ -111,11 +128,40 @@ class NodeConfig:
     record_path: str = parameter("", check="string", startup_only=True,
                                  description="rosbag2 MCAP bag of inputs, commands and diagnostics (empty: off)")
     publish_on: str = parameter(PUBLISH_ON[0], check="choice", choices=PUBLISH_ON, startup_only=True,
-                                description="tick on the 1/dt timer, or on receipt of each ego odometry")
+                                description="tick on the 1/dt timer, or on receipt of each ego odometry, or of each nominal command")
     diagnostics_period: float = parameter(1.0, unit="s", check="nonnegative",
                                           description="diagnostics at once on a level/message change, else this often (0: every tick)")
     executor: str = parameter(EXECUTORS[0], check="choice", choices=EXECUTORS, startup_only=True,
                               description="rclpy executor (events: EventsExecutor driven by spin_once)")
+    # -- dropping the node into an existing stack (twist_mux, nav2, the paper's stack)
+    arm_transient_local: bool = parameter(False, check="bool", startup_only=True,
+                                          description="arm subscription transient local: receives a latched arm sent before the node "
+                                          "started, but no longer matches a volatile publisher (false: volatile, matches both)")
+    nominal_cmd_topic: str = parameter("", check="string", startup_only=True,
+                                       description="filter the latest command received here (its linear.x is u_nom, every other "
+                                       "field passes through); empty: the built-in PMP law")
+    enable_stamped_cmd_vel: bool = parameter(False, check="bool", startup_only=True,
+                                             description="geometry_msgs/TwistStamped in (nominal) and out; the output copies the "
+                                             "nominal's header")
+    base_frame_id: str = parameter("base_link", check="string",
+                                   description="frame_id of stamped commands not made from a nominal (built-in law, fallback)")
+    publish_before_arm: bool = parameter(True, check="bool",
+                                         description="publish the fallback before arming (false: nothing until armed; armed, "
+                                         "every tick publishes, fallback included)")
+    active: bool = parameter(True, check="bool",
+                             description="false: publish the nominal unfiltered (WARN filter inactive); arming and input "
+                             "checks unchanged")
+    front_source: str = parameter(FRONT_SOURCES[0], check="choice", choices=FRONT_SOURCES, startup_only=True,
+                                  description="the front robot from its odometry, or from a LaserScan (gap: nearest return ahead)")
+    scan_topic: str = parameter(DEFAULT_TOPICS["scan_topic"], check="topic", startup_only=True,
+                                description="sensor_msgs/LaserScan of the ego's lidar (front_source: scan)")
+    scan_half_angle: float = parameter(0.1, unit="rad", check="positive",
+                                       description="beams within this angle of straight ahead see the front robot (<= pi)")
+    scan_offset: float = parameter(0.0, unit="m", check="finite",
+                                   description="added to the nearest range to give the gap p_f - p (lidar ahead of the ego's "
+                                   "reference point, plus the front robot's rear to its reference point)")
+    front_speed_tau: float = parameter(0.2, unit="s", check="positive",
+                                       description="low-pass time constant of the front speed estimated from scans")
     #: The flat parameter values this config was built from (robust box as given, -1 = the
     #: model value), so that a change keeps every parameter it does not touch.
     source_values: dict | None = field(default=None, compare=False, repr=False)
@@ -124,6 +170,10 @@ class NodeConfig:
         if not isinstance(self.params, CruiseParams):
             raise ValueError(f"params must be a CruiseParams, got {type(self.params).__name__}")
         validate_fields(self)
+        if self.publish_on == "nominal" and not self.nominal_cmd_topic:
+            raise ValueError("publish_on 'nominal' needs a nominal_cmd_topic (the command to filter)")
+        if self.scan_half_angle > math.pi:
+            raise ValueError(f"scan_half_angle must be in (0, pi] rad, got {self.scan_half_angle!r}")
 
     @classmethod
     def parameter_defaults(cls) -> dict:
@@ -182,83 +232,6 @@ def node_parameter_specs() -> dict:
     return specs
 
 
-@dataclass
-class InputSlot:
-    """The latest odometry of one robot: ``p, v``, header stamp and node-clock receipt time [ns]."""
-
-    p: float = math.nan
-    v: float = math.nan
-    stamp_ns: int = 0
-    received_ns: int | None = None
-
-    def update(self, p, v, stamp_ns: int, received_ns: int) -> bool:
-        """Store a message; returns whether it is finite."""
-        self.p, self.v = float(p), float(v)
-        self.stamp_ns, self.received_ns = int(stamp_ns), int(received_ns)
-        return self.finite
-
-    @property
-    def finite(self) -> bool:
-        return math.isfinite(self.p) and math.isfinite(self.v)
-
-    def age(self, now_ns: int) -> float:
-        """Seconds since receipt (``inf`` before the first message)."""
-        if self.received_ns is None:
-            return math.inf
-        return (now_ns - self.received_ns) * 1e-9
-
-    def problem(self, now_ns: int, timeout: float) -> str | None:
-        """``None`` if usable, else ``"missing"``, ``"stale"`` or ``"non-finite"``."""
-        if self.received_ns is None:
-            return "missing"
-        if self.age(now_ns) > timeout:
-            return "stale"
-        if not self.finite:
-            return "non-finite"
-        return None
-
-
-class AccelEstimator:
-    """``a_f`` from successive front speeds: finite difference over header stamps, low-pass ``tau``.
-
-    ``a <- a + (1 - exp(-dt/tau)) * ((v - v_prev)/dt - a)``. Non-finite samples
-    are ignored; a gap longer than ``max_gap`` [s], a stamp that does not
-    advance, or a non-finite sample restarts it (estimate 0 until the next
-    pair of samples).
-    """
-
-    def __init__(self, tau: float, max_gap: float):
-        self.tau = float(tau)
-        self.max_gap = float(max_gap)
-        self.reset()
-
-    def reset(self):
-        self.value = 0.0
-        self._v = None
-        self._stamp = None
-        self._primed = False
-
-    def update(self, v: float, stamp_ns: int) -> float:
-        v = float(v)
-        if not math.isfinite(v):
-            self.reset()
-            return self.value
-        if self._stamp is not None:
-            dt = (int(stamp_ns) - self._stamp) * 1e-9
-            if dt <= 0.0:
-                return self.value  # duplicate / out-of-order stamp: keep the estimate
-            if dt > self.max_gap:
-                self.reset()
-            else:
-                raw = (v - self._v) / dt
-                if not self._primed:
-                    self.value, self._primed = raw, True
-                else:
-                    self.value += -math.expm1(-dt / self.tau) * (raw - self.value)
-        self._v, self._stamp = v, int(stamp_ns)
-        return self.value
-
-
 class DiagnosticsThrottle:
     """When to publish ``/diagnostics``: at once on a change of level or message, else every ``period`` [s].
 
@@ -288,7 +261,13 @@ class DiagnosticsThrottle:
 
 @dataclass
 class TickOutput:
-    """What one tick publishes: the command ``u`` and the diagnostics (``level``, ``message``, ``values``)."""
+    """What one tick publishes: the command ``u`` and the diagnostics (``level``, ``message``, ``values``).
+
+    ``publish``: whether the command goes out (false only before arming with
+    ``publish_before_arm = False``; the diagnostics go out regardless).
+    ``nominal``: the external nominal message the command was made from (its other fields are
+    passed through), ``None`` for the built-in law and for the fallback (all other fields zero).
+    """
 
     u: float
     level: int
@@ -297,6 +276,8 @@ class TickOutput:
     s: float
     status: int | None = None
     values: dict = field(default_factory=dict)
+    publish: bool = True
+    nominal: object = None
 
 
 def _default_filter_factory(config: NodeConfig):
@@ -312,11 +293,14 @@ class SafetyLogic:
         self._factory = filter_factory
         self.ego = InputSlot()
         self.front = InputSlot()
+        self.nominal = NominalSlot()
         self.armed = False
         self.arm_ns: int | None = None
         self.arm_v0: float | None = None
         self._arm_request = False
         self.ticks = 0
+        self.clock_jumps = 0
+        self._last_now: int | None = None
         self.configure(config)
 
     # ------------------------------------------------------------------ config
@@ -326,6 +310,7 @@ class SafetyLogic:
         self.config = config
         self.filter = filt
         self.accel = AccelEstimator(config.front_accel_tau, max_gap=config.input_timeout)
+        self.scan = ScanFront(config.scan_half_angle, config.scan_offset, config.front_speed_tau, config.input_timeout)
         if self.armed and self.arm_v0 is not None:
             self.filter.reset(v0=self.arm_v0)
 
@@ -334,6 +319,7 @@ class SafetyLogic:
         f = self._factory(self.config)
         f.reset(v0=0.5)
         f.step(0.0, 0.0, 0.5, 4.0, 0.1, 0.0)
+        f.filter_command(0.3, 0.0, 0.5, 4.0, 0.1, 0.0)
 
     # ------------------------------------------------------------------ inputs
     def on_ego(self, p, v, stamp_ns: int, now_ns: int):
@@ -343,6 +329,21 @@ class SafetyLogic:
         self.front.update(p, v, stamp_ns, now_ns)
         if self.config.front_accel == "estimate":
             self.accel.update(v, stamp_ns)
+
+    def on_scan(self, scan, stamp_ns: int, now_ns: int):
+        """A ``LaserScan`` as ``(angle_min, angle_increment, range_min, range_max, ranges)``
+        (``front_source = "scan"``; ignored otherwise). The ego odometry at hand places it in the world."""
+        if self.config.front_source != "scan":
+            return
+        ego = self.ego
+        self.scan.update(scan, stamp_ns, now_ns, ego.p, ego.v, ego.stamp_ns)
+        if self.config.front_accel == "estimate":
+            self.accel.update(self.scan.v_f, stamp_ns)  # NaN until estimated: restarts the estimate
+
+    def on_nominal(self, u, msg, stamp_ns: int, now_ns: int, finite: bool = True):
+        """An external nominal command (``nominal_cmd_topic``): ``u`` its ``linear.x``, ``msg`` the message,
+        ``finite`` whether all its fields are finite."""
+        self.nominal.update(u, msg, stamp_ns, now_ns, finite)
 
     def request_arm(self, arm: bool):
         """``True``: arm at the next tick (``s = 0`` there); ``False``: disarm now."""
@@ -355,10 +356,25 @@ class SafetyLogic:
             self.arm_ns = None
             self.arm_v0 = None
 
+    def on_clock_jump(self):
+        """The node clock went backwards (a simulator restarted, a bag looped under ``use_sim_time``):
+        every input and estimate is from another time line, so drop them and disarm. The node
+        recovers when fresh inputs arrive and it is armed again."""
+        self.clock_jumps += 1
+        for slot in (self.ego, self.front, self.nominal, self.scan):
+            slot.clear()
+        self.accel.reset()
+        self.request_arm(False)
+        self._last_now = None
+
     def ego_timed_out(self, now_ns: int) -> bool:
         """Ego odometry missing or older than ``input_timeout`` (the ``publish_on = "ego"`` watchdog)."""
         ego = self.ego
         return ego.received_ns is None or (now_ns - ego.received_ns) * 1e-9 > self.config.input_timeout
+
+    def nominal_timed_out(self, now_ns: int) -> bool:
+        """Nominal command missing or older than ``input_timeout`` (the ``publish_on = "nominal"`` watchdog)."""
+        return self.nominal.problem(now_ns, self.config.input_timeout) in ("missing", "stale")
 
     # ------------------------------------------------------------------ tick
     def tick(self, now_ns: int) -> TickOutput:
@@ -372,44 +388,77 @@ class SafetyLogic:
                 message=f"internal error: {type(exc).__name__}: {exc}",
                 armed=self.armed,
                 s=math.nan,
+                publish=self.armed or self.config.publish_before_arm,
             )
+
+    def _front(self):
+        """``(p_f, v_f, slot, name)`` of the configured front source."""
+        if self.config.front_source == "scan":
+            scan = self.scan
+            return self.ego.p + scan.gap, scan.v_f, scan, "front scan"
+        return self.front.p, self.front.v, self.front, "front odometry"
 
     def _tick(self, now_ns: int) -> TickOutput:
         cfg = self.config
+        if self._last_now is not None and now_ns < self._last_now:
+            self.on_clock_jump()  # (the node's jump callback normally got there first)
+        self._last_now = now_ns
         self.ticks += 1
         a_f = self.accel.value if cfg.front_accel == "estimate" else 0.0
+        p_f, v_f, front_slot, front_name = self._front()
+        external = bool(cfg.nominal_cmd_topic)
         values = {
             "p": self.ego.p,
             "v": self.ego.v,
-            "p_f": self.front.p,
-            "v_f": self.front.v,
+            "p_f": p_f,
+            "v_f": v_f,
             "a_f": a_f,
-            "gap": self.front.p - self.ego.p,
+            "gap": p_f - self.ego.p,
             "ego_stamp": self.ego.stamp_ns * 1e-9,
-            "front_stamp": self.front.stamp_ns * 1e-9,
+            "front_stamp": front_slot.stamp_ns * 1e-9,
             "ego_age": self.ego.age(now_ns),
-            "front_age": self.front.age(now_ns),
+            "front_age": front_slot.age(now_ns),
             "mode": cfg.mode,
+            "active": cfg.active,
             "tick": self.ticks,
         }
+        if cfg.front_source == "scan":
+            values["scan_range"] = self.scan.range
+        if external:
+            values["nominal_age"] = self.nominal.age(now_ns)
+        if self.clock_jumps:
+            values["clock_jumps"] = self.clock_jumps
         problems = []
-        for name, slot in (("ego", self.ego), ("front", self.front)):
+        inputs = [("ego odometry", self.ego), (front_name, front_slot)]
+        if external:
+            inputs.append(("nominal command", self.nominal))
+        for name, slot in inputs:
             why = slot.problem(now_ns, cfg.input_timeout)
             if why:
-                problems.append(f"{name} odometry {why}")
+                problems.append(f"{name} {why}")
         if not math.isfinite(a_f):
             problems.append("front acceleration estimate non-finite")
 
-        def out(u, level, message, status=None, s=math.nan):
+        def out(u, level, message, status=None, s=math.nan, nominal=None):
             values.update(u=u, armed=self.armed, s=s)
-            return TickOutput(u=u, level=level, message=message, armed=self.armed, s=s, status=status, values=values)
+            return TickOutput(
+                u=u,
+                level=level,
+                message=message,
+                armed=self.armed,
+                s=s,
+                status=status,
+                values=values,
+                publish=self.armed or cfg.publish_before_arm,
+                nominal=nominal,
+            )
 
         fallback = cfg.fallback_command
         if problems:
             return out(fallback, ERROR, "; ".join(problems) + ": fallback command")
 
         if not self.armed:
-            gap_arm = cfg.arm_gap > 0.0 and (self.front.p - self.ego.p) <= cfg.arm_gap
+            gap_arm = cfg.arm_gap > 0.0 and (p_f - self.ego.p) <= cfg.arm_gap
             if self._arm_request or gap_arm:
                 self.armed, self._arm_request = True, False
                 self.arm_ns, self.arm_v0 = now_ns, self.ego.v
@@ -418,16 +467,25 @@ class SafetyLogic:
                 return out(fallback, OK, "waiting for arm")
 
         s = (now_ns - self.arm_ns) * 1e-9
-        res = self.filter.step(s, self.ego.p, self.ego.v, self.front.p, self.front.v, a_f)
+        if external:
+            res = self.filter.filter_command(self.nominal.u, self.ego.p, self.ego.v, p_f, v_f, a_f)
+            msg = self.nominal.msg
+        else:
+            res = self.filter.step(s, self.ego.p, self.ego.v, p_f, v_f, a_f)
+            msg = None
         u, status = float(res.u), int(res.status)
         slack = _max_slack(res.slack)
         values.update(u_nom=float(res.u_nom), c=float(res.c), c_dot=float(res.c_dot), slack=slack, status=status)
         if status == INVALID_INPUT or not math.isfinite(u):
             return out(fallback, ERROR, "filter rejected the input: fallback command", status, s)
+        if not cfg.active:
+            # the nominal as it came (external) or as the law made it; finite (checked above / by the law)
+            u_pass = self.nominal.u if external else float(res.u_nom)
+            return out(u_pass, WARN, "filter inactive", status, s, msg)
         if status == RELAXED:
-            return out(u, WARN, f"RELAXED: infeasible, least violation {slack:.3g}", status, s)
+            return out(u, WARN, f"RELAXED: infeasible, least violation {slack:.3g}", status, s, msg)
         active = abs(u - float(res.u_nom)) > 1e-12
-        return out(u, OK, "constraint active" if active else "ok", status, s)
+        return out(u, OK, "constraint active" if active else "ok", status, s, msg)
 
 
 def _max_slack(slack) -> float:
