@@ -28,6 +28,7 @@ __all__ = ["BagRecorder", "read_bag", "plot_bag", "plot_main", "TYPES"]
 TYPES = {
     "odom": "nav_msgs/msg/Odometry",
     "cmd": "geometry_msgs/msg/Twist",
+    "cmd_stamped": "geometry_msgs/msg/TwistStamped",
     "diag": "diagnostic_msgs/msg/DiagnosticArray",
 }
 
@@ -41,7 +42,7 @@ def _typestore():
 class BagRecorder:
     """An open rosbag2 MCAP bag at ``path`` (which must not exist yet) with the node's four topics."""
 
-    def __init__(self, path, *, ego_topic, front_topic, cmd_topic, diagnostics_topic="/diagnostics"):
+    def __init__(self, path, *, ego_topic, front_topic, cmd_topic, diagnostics_topic="/diagnostics", cmd_stamped=False):
         from rclpy.serialization import serialize_message
         from rosbags.rosbag2 import StoragePlugin, Writer
 
@@ -53,7 +54,7 @@ class BagRecorder:
         self._writer = Writer(path, version=9, storage_plugin=StoragePlugin.MCAP)
         self._writer.open()
         self._conns = {}
-        for topic, kind in ((ego_topic, "odom"), (front_topic, "odom"), (cmd_topic, "cmd"), (diagnostics_topic, "diag")):
+        for topic, kind in ((ego_topic, "odom"), (front_topic, "odom"), (cmd_topic, "cmd_stamped" if cmd_stamped else "cmd"), (diagnostics_topic, "diag")):
             if topic not in self._conns:
                 self._conns[topic] = self._writer.add_connection(topic, TYPES[kind], typestore=store)
         self.path = path
@@ -122,7 +123,7 @@ def read_bag(path, *, ego_topic=None, front_topic=None, cmd_topic=None, diagnost
                 key = "ego" if conn.topic == ego_topic else "front"
                 rows[key].append((t, msg.pose.pose.position.x, msg.twist.twist.linear.x, stamp))
             elif conn.topic == cmd_topic:
-                rows["cmd"].append((t, msg.linear.x))
+                rows["cmd"].append((t, (msg.twist if hasattr(msg, "twist") else msg).linear.x))
             else:
                 d = _diag_values(msg)
                 if d:

@@ -3,11 +3,25 @@
 Subscribes (reliable, depth 10) ``ego_odom_topic`` and ``front_odom_topic``
 (``nav_msgs/Odometry``: ``pose.pose.position.x``, ``twist.twist.linear.x``,
 read from the raw CDR bytes by :func:`odom_fields`)
-and ``arm_topic`` (``std_msgs/Bool``, reliable + transient local, so an arm
-message sent before the node started still arms it; ``False`` disarms).
+and ``arm_topic`` (``std_msgs/Bool``, reliable; volatile, so it matches
+volatile and transient-local publishers alike; ``arm_transient_local``
+makes it transient local, to receive an arm latched before the node started;
+``False`` disarms).
+``nominal_cmd_topic`` (non-empty): the latest ``Twist`` (``TwistStamped`` with
+``enable_stamped_cmd_vel``) received there is the nominal: the output is that
+message with ``linear.x`` replaced by the filtered command (and, stamped, its
+header), as nav2's collision_monitor does from ``cmd_vel_in_topic`` to
+``cmd_vel_out_topic``; the fallback is a zero command but for ``linear.x``.
+``front_source = "scan"``: ``sensor_msgs/LaserScan`` on ``scan_topic`` instead
+of the front odometry. A backward jump of the node clock (rclpy jump callback)
+drops the inputs and disarms (:meth:`SafetyLogic.on_clock_jump`).
+``publish_before_arm = False``: no command before arming (a twist_mux's lower
+priority keeps the robot); armed, every tick publishes.
 ``publish_on = "timer"`` (default): a timer at ``1/dt`` on the node clock
 (sim time under ``use_sim_time``) runs a control tick and publishes
 ``geometry_msgs/Twist`` (``linear.x = u``) on ``cmd_vel_topic``.
+``publish_on = "nominal"``: the tick runs on receipt of each nominal command
+(the timer then only ticks while it is missing or stale).
 ``publish_on = "ego"``: the tick runs on receipt of each ego odometry (the
 lowest latency when the odometry arrives at the control rate); the ``1/dt``
 timer then only ticks while the ego odometry is missing or older than
@@ -43,26 +57,48 @@ workspace, ``ros2 run safefilter safety_filter --ros-args --params-file config/l
 
 from __future__ import annotations
 
+import math
 import struct
 import sys
 
+import numpy as np
+
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from geometry_msgs.msg import Twist
+from geometry_msgs.msg import Twist, TwistStamped
 from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.clock import ClockChange, JumpThreshold
+from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.serialization import deserialize_message
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import LaserScan
 from std_msgs.msg import Bool
 
 from safefilter.names import DIAGNOSTIC_NAME
 from safefilter.node_logic import DiagnosticsThrottle, NodeConfig, SafetyLogic, node_parameter_specs
 
-__all__ = ["SafetyFilterNode", "main", "ARM_QOS", "make_executor", "spin", "odom_fields", "parameter_descriptor"]
+__all__ = [
+    "SafetyFilterNode",
+    "main",
+    "ARM_QOS",
+    "ARM_QOS_VOLATILE",
+    "make_executor",
+    "spin",
+    "odom_fields",
+    "parameter_descriptor",
+]
 
+#: A latched arm: what ``limo-sim`` publishes, and the node's subscription with ``arm_transient_local``.
 ARM_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+#: The node's arm subscription by default: reliable + volatile matches volatile publishers (ROS 2's
+#: default QoS, the paper's stack) and transient-local ones; a transient-local subscription would
+#: not match a volatile publisher at all ("offering incompatible QoS").
+ARM_QOS_VOLATILE = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
+
+_VECTOR_FIELDS = (("linear", "y"), ("linear", "z"), ("angular", "x"), ("angular", "y"), ("angular", "z"))
 
 
 def parameter_descriptor(spec: dict) -> ParameterDescriptor:
@@ -167,29 +203,46 @@ class SafetyFilterNode(Node):
                 front_topic=self.config.front_odom_topic,
                 cmd_topic=self.config.cmd_vel_topic,
                 diagnostics_topic=self.config.diagnostics_topic,
+                cmd_stamped=self.config.enable_stamped_cmd_vel,
             )
 
         cfg = self.config
         self._clock_handle = self.get_clock().handle
         self._on_ego_tick = cfg.publish_on == "ego"
-        self._cmd = Twist()  # reused: publish() serialises synchronously
+        self._on_nominal_tick = cfg.publish_on == "nominal"
+        self._stamped = cfg.enable_stamped_cmd_vel
+        cmd_type = TwistStamped if self._stamped else Twist
+        self._cmd = cmd_type()  # reused: publish() serialises synchronously
+        self._twist = self._cmd.twist if self._stamped else self._cmd
         self._diag_throttle = DiagnosticsThrottle(cfg.diagnostics_period)
         self._diag_arr = DiagnosticArray()
         self._diag_status = DiagnosticStatus(name=DIAGNOSTIC_NAME, hardware_id=self.get_name())
         self._diag_arr.status = [self._diag_status]
         self._diag_kvs: dict = {}
-        self.cmd_pub = self.create_publisher(Twist, cfg.cmd_vel_topic, 10)
+        self.cmd_pub = self.create_publisher(cmd_type, cfg.cmd_vel_topic, 10)
         self.diag_pub = self.create_publisher(DiagnosticArray, cfg.diagnostics_topic, 10)
         # raw: the CDR bytes, of which odom_fields reads the three fields used (no full deserialisation)
         self.create_subscription(Odometry, cfg.ego_odom_topic, self._on_ego, 10, raw=True)
-        self.create_subscription(Odometry, cfg.front_odom_topic, self._on_front, 10, raw=True)
-        self.create_subscription(Bool, cfg.arm_topic, self._on_arm, ARM_QOS)
+        if cfg.front_source == "odometry":
+            self.create_subscription(Odometry, cfg.front_odom_topic, self._on_front, 10, raw=True)
+        else:
+            self.create_subscription(LaserScan, cfg.scan_topic, self._on_scan, 10)
+        if cfg.nominal_cmd_topic:
+            self.create_subscription(cmd_type, cfg.nominal_cmd_topic, self._on_nominal, 10)
+        self.create_subscription(Bool, cfg.arm_topic, self._on_arm, ARM_QOS if cfg.arm_transient_local else ARM_QOS_VOLATILE)
+        # a simulator restart or a looping bag sets the clock back: drop the inputs and disarm
+        self._jump_handle = self.get_clock().create_jump_callback(
+            JumpThreshold(min_forward=None, min_backward=Duration(nanoseconds=-1), on_clock_change=True),
+            post_callback=self._on_clock_jump,
+        )
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.timer = self.create_timer(cfg.params.dt, self._on_tick)
         self.get_logger().info(
             f"safety_filter up: mode={cfg.mode} backend={cfg.backend} dt={cfg.params.dt} "
             f"publish_on={cfg.publish_on} diagnostics_period={cfg.diagnostics_period} executor={cfg.executor} "
-            f"ego={cfg.ego_odom_topic} front={cfg.front_odom_topic} cmd={cfg.cmd_vel_topic} arm={cfg.arm_topic}"
+            f"ego={cfg.ego_odom_topic} front={cfg.front_odom_topic if cfg.front_source == 'odometry' else cfg.scan_topic} "
+            f"nominal={cfg.nominal_cmd_topic or '(built-in law)'} cmd={cfg.cmd_vel_topic} arm={cfg.arm_topic}"
+            f"{' (transient local)' if cfg.arm_transient_local else ''}"
         )
 
     # ----------------------------------------------------------------- callbacks
@@ -214,6 +267,36 @@ class SafetyFilterNode(Node):
         if self.recorder:
             self.recorder.write_raw(self.config.front_odom_topic, data, now)
 
+    def _on_scan(self, msg: LaserScan):
+        now = self._now_ns()
+        stamp = msg.header.stamp
+        ranges = np.frombuffer(msg.ranges, dtype=np.float32) if len(msg.ranges) else np.zeros(0)
+        scan = (msg.angle_min, msg.angle_increment, msg.range_min, msg.range_max, ranges)
+        self.logic.on_scan(scan, stamp.sec * 1_000_000_000 + stamp.nanosec, now)
+
+    def _on_nominal(self, msg):
+        now = self._now_ns()
+        twist = msg.twist if self._stamped else msg
+        finite = all(math.isfinite(getattr(getattr(twist, a), b)) for a, b in _VECTOR_FIELDS)
+        if self._stamped:
+            stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+        else:
+            stamp = now
+        self.logic.on_nominal(twist.linear.x, msg, stamp, now, finite)
+        if self._on_nominal_tick:
+            self._tick(now)
+
+    def _on_clock_jump(self, jump):
+        back = jump.delta.nanoseconds < 0
+        changed = jump.clock_change in (ClockChange.ROS_TIME_ACTIVATED, ClockChange.ROS_TIME_DEACTIVATED)
+        if not (back or changed):
+            return
+        had_state = self.logic.armed or self.logic.ego.received_ns is not None
+        self.logic.on_clock_jump()
+        if had_state:
+            what = f"jumped back by {-jump.delta.nanoseconds * 1e-9:.3f} s" if back else "changed its time source"
+            self.get_logger().warning(f"the clock {what}: inputs dropped, disarmed (arm again once inputs are fresh)")
+
     def _on_arm(self, msg: Bool):
         self.logic.request_arm(bool(msg.data))
         self.get_logger().info("arm requested" if msg.data else "disarmed")
@@ -223,20 +306,41 @@ class SafetyFilterNode(Node):
         now = self._now_ns()
         if self._on_ego_tick and not self.logic.ego_timed_out(now):
             return  # ego odometry flows: its callbacks publish
+        if self._on_nominal_tick and not self.logic.nominal_timed_out(now):
+            return  # nominal commands flow: their callbacks publish
         self._tick(now)
 
     def _tick(self, now: int):
         out = self.logic.tick(now)
-        cmd = self._cmd
-        cmd.linear.x = out.u  # finite float (SafetyLogic.tick)
-        self.cmd_pub.publish(cmd)  # the command first: the diagnostics do not delay it
-        if self.recorder:
-            self.recorder.write(self.config.cmd_vel_topic, cmd, now)
+        if out.publish:
+            cmd = self._fill_command(out, now)
+            self.cmd_pub.publish(cmd)  # the command first: the diagnostics do not delay it
+            if self.recorder:
+                self.recorder.write(self.config.cmd_vel_topic, cmd, now)
         if self._diag_throttle.due(now, out.level, out.message):
             arr = self._diagnostics(out, now)
             self.diag_pub.publish(arr)
             if self.recorder:
                 self.recorder.write(self.config.diagnostics_topic, arr, now)
+
+    def _fill_command(self, out, now: int):
+        """The reused output message: ``linear.x = u``; the other fields (and, stamped, the header)
+        from the nominal it was made from, else zero (and the node clock, ``base_frame_id``)."""
+        cmd, twist = self._cmd, self._twist
+        nominal = out.nominal
+        src = None if nominal is None else (nominal.twist if self._stamped else nominal)
+        for a, b in _VECTOR_FIELDS:
+            setattr(getattr(twist, a), b, 0.0 if src is None else getattr(getattr(src, a), b))
+        twist.linear.x = out.u  # finite float (SafetyLogic.tick)
+        if self._stamped:
+            if nominal is not None:
+                stamp = nominal.header.stamp  # copied field by field: cmd's stamp object is reused
+                cmd.header.stamp.sec, cmd.header.stamp.nanosec = stamp.sec, stamp.nanosec
+                cmd.header.frame_id = nominal.header.frame_id
+            else:
+                cmd.header.stamp.sec, cmd.header.stamp.nanosec = divmod(now, 1_000_000_000)
+                cmd.header.frame_id = self.config.base_frame_id
+        return cmd
 
     def _diagnostics(self, out, now: int) -> DiagnosticArray:
         """Fill the reused DiagnosticArray (and its reused KeyValues) from a tick's output."""

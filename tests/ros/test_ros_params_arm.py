@@ -113,7 +113,7 @@ def test_bad_parameter_refused_with_reason_good_one_applied(ros, tmp_path):
     assert rc == 0, (tmp_path / "node.log").read_text()
 
 
-def test_arm_message_sent_before_the_node_starts_arms_it(ros, tmp_path):
+def test_arm_message_sent_before_the_node_starts_arms_it_with_arm_transient_local(ros, tmp_path):
     node, ex = ros
     pub = node.create_publisher(Bool, "/limo_1/safety_filter/arm", ARM_QOS)
     pub.publish(Bool(data=True))
@@ -122,7 +122,8 @@ def test_arm_message_sent_before_the_node_starts_arms_it(ros, tmp_path):
     def node_matched():  # discovery of the new node; DDS then delivers the stored sample
         assert wait_for(lambda: (ex.spin_once(timeout_sec=0.05), pub.get_subscription_count() > 0)[1], 30.0)
 
-    bag, _ = closed_loop(tmp_path, DOMAIN, {}, {"duration": 1.0, "arm": False}, before_sim=node_matched)
+    bag, _ = closed_loop(tmp_path, DOMAIN, {"arm_transient_local": True}, {"duration": 1.0, "arm": False},
+                         before_sim=node_matched)
     node.destroy_publisher(pub)
     assert bag["armed"].any(), "the transient-local arm message did not arm the node"
     assert "waiting for arm" not in bag["message"]
