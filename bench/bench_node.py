@@ -160,7 +160,8 @@ class Driver:
         end = time.monotonic() + timeout
         while time.monotonic() < end:
             self.ex.spin_once(timeout_sec=0.05)
-            if self.node.count_subscribers(EGO) > 0 and self.node.count_publishers(CMD) > 0:
+            # the arm is sent once: the node's (volatile) arm subscription must be matched before it
+            if self.node.count_subscribers(EGO) > 0 and self.node.count_publishers(CMD) > 0 and self.arm_pub.get_subscription_count() > 0:
                 return True
         return False
 
@@ -180,7 +181,7 @@ def test_e2e(benchmark, tmp_path, config, executor):
     try:
         drv = Driver(domain)
         assert drv.wait_connected(), (tmp_path / "node.log").read_text()
-        # a first clock so the node's sim time is defined, then arm (transient local)
+        # a first clock so the node's sim time is defined, then arm
         drv.setup_round()
         drv.arm_pub.publish(Bool(data=True))
         for i in range(WARMUP):

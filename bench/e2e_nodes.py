@@ -23,7 +23,7 @@ from nav_msgs.msg import Odometry
 from rclpy.node import Node
 from std_msgs.msg import Bool
 
-from safefilter.ros_node import ARM_QOS
+from safefilter.ros_node import ARM_QOS_VOLATILE
 
 
 class RelayNode(Node):
@@ -42,7 +42,7 @@ class RelayNode(Node):
         # arrives right before the timed ego odometry in every round) and wait on the same entities
         self.declare_parameter("front_odom_topic", "/limo_2/odometry/filtered")
         self.create_subscription(Odometry, self.get_parameter("front_odom_topic").value, self._front, 10)
-        self.create_subscription(Bool, "/limo_1/safety_filter/arm", lambda msg: None, ARM_QOS)
+        self.create_subscription(Bool, "/limo_1/safety_filter/arm", lambda msg: None, ARM_QOS_VOLATILE)
         self.front_v = 0.0
         if on == "timer":
             self.create_timer(float(self.get_parameter("dt").value), self._on_tick)

@@ -123,3 +123,22 @@ def closed_loop(tmp_path, domain_id: int, node_params: dict, sim_params: dict, t
     assert node_rc == 0, f"safety_filter exit code {node_rc}: {(tmp_path / 'node.log').read_text()}"
     log = dict(np.load(log_path))
     return read_bag(bag_path), log
+
+
+def run_figures(bag, log, n: int, delta: float = 1.0, xi: float = 1.0) -> dict:
+    """Figures of a closed-loop run over its first ``n`` armed ticks: ``gap_err`` (largest
+    |node's gap - odometry gap|), ``speed_err`` (largest |node's v_f - true v_f| from s = 1 s on),
+    ``max_c`` (largest ``delta - xi*(p_f - p)`` of the emulator's states) and ``errors`` (ERROR ticks)."""
+    import numpy as np
+
+    a = bag["armed"]
+    arm = {k: v[a] for k, v in bag.items() if isinstance(v, np.ndarray) and v.shape == a.shape}
+    true_gap = (log["p_f"] - log["p"])[:n]
+    late = arm["s"][:n] >= 1.0 - 1e-9
+    c = delta - xi * (log["p_f"] - log["p"])
+    return {
+        "gap_err": float(np.abs(arm["gap"][:n] - true_gap).max()),
+        "speed_err": float(np.abs(arm["v_f"][:n] - log["v_f"][:n])[late].max()),
+        "max_c": float(c.max()),
+        "errors": int((arm["level"][:n] == 2).sum()),
+    }

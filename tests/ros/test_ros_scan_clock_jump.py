@@ -3,7 +3,7 @@
 
 import numpy as np
 import pytest
-from helpers import closed_loop, domain, start, stop, wait_exit
+from helpers import closed_loop, domain, run_figures, start, stop, wait_exit
 
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
@@ -34,26 +34,14 @@ def scan_run(tmp_path, noise=0.0, seed=0):
     return closed_loop(tmp_path, DOMAIN, node, sim)
 
 
-def figures(bag, log):
-    """Per-run figures: node gap vs odometry gap, front-speed error from 1 s after arming, max c."""
-    arm = _armed(bag)
-    true_gap = (log["p_f"] - log["p"])[:N]
-    gap_err = np.abs(arm["gap"][:N] - true_gap)
-    late = arm["s"][:N] >= 1.0 - 1e-9
-    speed_err = np.abs(arm["v_f"][:N] - log["v_f"][:N])[late]
-    c = PAPER.params.delta - PAPER.params.xi * (log["p_f"] - log["p"])
-    return {"gap_err": float(gap_err.max()), "speed_err": float(speed_err.max()), "max_c": float(c.max()),
-            "errors": int((arm["level"][:N] == ERROR).sum())}
-
-
 def test_scan_front_source_matches_odometry_gap_estimates_front_speed_and_keeps_robust_safe(tmp_path):
     for name in ("odometry", "scan"):
         (tmp_path / name).mkdir()
     odo_bag, odo_log = closed_loop(tmp_path / "odometry", DOMAIN, ROBUST, {"duration": PAPER.params.T})
     bag, log = scan_run(tmp_path / "scan")
     assert not log["missed"].any()
-    f = figures(bag, log)
-    odo = figures(odo_bag, odo_log)
+    f = run_figures(bag, log, N)
+    odo = run_figures(odo_bag, odo_log, N)
     print(f"scan: {f}; odometry: {odo}")
     assert len(_armed(bag)["gap"]) >= N
     assert f["errors"] == 0, "a tick fell back after arming"
