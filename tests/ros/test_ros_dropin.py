@@ -264,3 +264,43 @@ def test_stamped_built_in_law_uses_node_clock_and_base_frame_id(ros, tmp_path):
         stack.close()
         rc = stop(proc)
     assert rc == 0, (tmp_path / "node.log").read_text()
+
+
+def test_publish_on_nominal_one_command_per_nominal_then_timer_fallback(ros, tmp_path):
+    """publish_on: nominal: a filtered command per nominal received (none from the timer while they
+    flow); when they stop, the 1/dt timer publishes the fallback with ERROR."""
+    node, ex = ros
+    params = {"nominal_cmd_topic": "/limo_1/pmp_nominal", "publish_on": "nominal", "arm_gap": 100.0,
+              "input_timeout": 0.3, "diagnostics_period": 0.0, "cmd_vel_topic": "/limo_1/pmp_vel"}
+    proc = start("safefilter.ros_node", params, DOMAIN, tmp_path / "node.log")
+    stack = Stack(node, ex, stamped=False)
+    stack.send_nominal = False
+    try:
+        assert stack.spin_until(lambda: stack.nominal_pub.get_subscription_count() > 0 and len(stack.cmds) >= 2, 30.0)
+        assert all(_twist(m).linear.x == 0.0 for _, m in stack.cmds)  # the watchdog's fallback
+        stack.spin(0.3)
+        n = 30
+        t_start = time.monotonic()
+        for i in range(n):  # 30 ms apart: faster than 1/dt, never stale
+            t = Twist()
+            t.linear.x, t.angular.z = U_NOMINAL, ANGULAR_Z
+            stack.nominal_pub.publish(t)
+            stack.spin(0.03)
+        assert stack.spin_until(lambda: sum(_twist(m).angular.z == ANGULAR_Z for _, m in stack.cmds) >= n, 5.0)
+        stack.spin(0.1)
+        during = [m for t, m in stack.cmds if t > t_start]
+        filtered = [m for m in during if _twist(m).angular.z == ANGULAR_Z]
+        assert len(filtered) == n, "not one command per nominal"
+        expected = _expected_u()
+        assert all(_twist(m).linear.x == expected for m in filtered)
+        # the nominal stopped: fallback + ERROR from the timer, at 1/dt
+        t_stop = time.monotonic()
+        stack.spin(1.2)
+        late = [(t, m) for t, m in stack.cmds if t > t_stop + 0.3 + 2 * DT]
+        assert len(late) >= 5 and all(_twist(m).linear.x == 0.0 for _, m in late)
+        assert 7.0 < _rate(late) < 13.0
+        assert stack.diags[-1][1] == 2 and "nominal command stale" in stack.diags[-1][2]
+    finally:
+        stack.close()
+        rc = stop(proc)
+    assert rc == 0, (tmp_path / "node.log").read_text()
