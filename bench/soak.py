@@ -100,7 +100,7 @@ def main(argv=None) -> int:
         w = csv.writer(f)
         w.writerow(["wall_s", "node_rss_kib", "sim_rss_kib"])
         w.writerows(samples)
-    m = re.search(r"done: (\d+) scenario ticks, (\d+) without a fresh command", sim_log)
+    m = re.search(r"(\d+) scenario ticks, (\d+) without a fresh command", sim_log)
     ticks, lost = (int(m.group(1)), int(m.group(2))) if m else (None, None)
     if ticks is None:  # an emulator without the summary line: its warning, if any
         w = re.search(r"(\d+) scenario tick\(s\) without a fresh command", sim_log)

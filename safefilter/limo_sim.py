@@ -350,7 +350,7 @@ class LimoSim(Node):
             i += 1
         if missed_total:
             self.get_logger().warning(f"{missed_total} scenario tick(s) without a fresh command")
-        self.get_logger().info(f"done: {max(i - self.i0, 0)} scenario ticks, {missed_total} without a fresh command")
+        self.get_logger().info(f"run summary: {max(i - self.i0, 0)} scenario ticks, {missed_total} without a fresh command")
         return 0
 
     def _log(self, t, p_f, v_f, u, missed):

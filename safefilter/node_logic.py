@@ -310,7 +310,10 @@ class SafetyLogic:
         self.config = config
         self.filter = filt
         self.accel = AccelEstimator(config.front_accel_tau, max_gap=config.input_timeout)
-        self.scan = ScanFront(config.scan_half_angle, config.scan_offset, config.front_speed_tau, config.input_timeout)
+        scan_key = (config.scan_half_angle, config.scan_offset, config.front_speed_tau, config.input_timeout)
+        if getattr(self, "_scan_key", None) != scan_key:  # kept otherwise: a rebuilt one re-estimates v_f
+            self.scan = ScanFront(*scan_key)
+            self._scan_key = scan_key
         if self.armed and self.arm_v0 is not None:
             self.filter.reset(v0=self.arm_v0)
 

@@ -259,6 +259,10 @@ def test_scan_front_source_in_the_logic():
     ref = CruiseFilter(PAPER.params, mode="hocbf")
     ref.reset(v0=0.5)
     assert out.u == ref.step(out.s, p, 0.5, p + out.values["gap"], out.values["v_f"], 0.0).u
+    # a run-time change that does not touch the scan keeps its speed estimate (no fallback tick)
+    lg.configure(lg.config.with_changes({"active": False}))
+    lg.on_ego(p, 0.5, 2 * DT_NS + 1, 2 * DT_NS + 1)
+    assert lg.tick(2 * DT_NS + 1).level == WARN
     # a scan with nothing ahead is bad input
     lg.on_scan(_scan(np.full(n, math.inf)), 3 * DT_NS, 3 * DT_NS)
     out = lg.tick(3 * DT_NS)
