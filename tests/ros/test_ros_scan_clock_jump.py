@@ -1,6 +1,8 @@
 """safety_filter + limo-sim over real DDS under sim time: the front robot from the ego's lidar
 (front_source: scan), and a restarted simulator (the clock jumps back)."""
 
+import time
+
 import numpy as np
 import pytest
 from helpers import closed_loop, domain, run_figures, start, stop, wait_exit
@@ -87,6 +89,11 @@ def test_restarted_simulator_clock_jump_disarms_within_one_tick_then_the_new_run
     node = start("safefilter.ros_node", {"use_sim_time": True, "diagnostics_period": 0.0}, DOMAIN, tmp_path / "node.log")
     logs = []
     try:
+        # our listener matched to the node's diagnostics before the first (short, lock-step) run
+        end = time.monotonic() + 30.0
+        while sub.get_publisher_count() == 0 and time.monotonic() < end:
+            ex.spin_once(timeout_sec=0.05)
+        assert sub.get_publisher_count() > 0, (tmp_path / "node.log").read_text()
         for run, duration in enumerate((2.0, 3.0)):
             log_path = tmp_path / f"sim{run}.npz"
             sim = start("safefilter.limo_sim", {"lockstep": True, "real_time_factor": 0.0, "duration": duration,
@@ -115,7 +122,7 @@ def test_restarted_simulator_clock_jump_disarms_within_one_tick_then_the_new_run
     # the jump: the first tick on the new time line is disarmed and counts the jump
     t = np.array([d[0] for d in diags])
     back = np.flatnonzero(np.diff(t) < 0)
-    assert len(back) == 1, "expected one backward jump of the node clock"
+    assert len(back) == 1, f"expected one backward jump of the node clock: {len(diags)} diagnostics, stamps {t[:3]} .. {t[-3:]}"
     k = int(back[0]) + 1
     assert diags[k - 1][1], "armed at the end of the first run"
     assert not diags[k][1] and diags[k][3] == 1
