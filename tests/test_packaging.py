@@ -84,6 +84,7 @@ def test_ament_index_finds_the_package_and_its_files(installed_prefix, monkeypat
     share = Path(ament_index_python.get_package_share_directory("safefilter"))
     assert (share / "package.xml").read_text().count("<name>safefilter</name>") == 1
     assert "safety_filter:" in (share / "config" / "limo.yaml").read_text()
+    assert "/limo_1/pmp_vel" in (share / "config" / "multi_limo.yaml").read_text()
     executable = prefix / "lib" / "safefilter" / "safety_filter"
     assert executable.is_file() and os.access(executable, os.X_OK)
 
