@@ -84,13 +84,13 @@ def test_scan_front_extrapolates_the_ego_to_the_scan_stamp_and_reports_problems(
     front = ScanFront(half_angle=0.1, offset=0.0, speed_tau=0.2, max_gap=0.5)
     n = 360
     assert front.problem(0, 0.5) == "missing"
-    # odometry stamped 50 ms before each scan: p(t_scan) = p + v*0.05
+    # odometry stamped 0-60 ms before each scan, differently each time: p(t_scan) = p + v*lag
     v, v_f = 0.4, 0.1
-    for i in range(3):
+    for i, lag in enumerate((0.0, 0.06, 0.02)):
         t = i * 0.1
-        p_odom = v * (t - 0.05)
+        p_odom = v * (t - lag)
         gap = 3.0 + v_f * t - v * t
-        front.update(_scan(_ranges_with(n, {0: gap})), i * DT_NS, i * DT_NS, p_odom, v, i * DT_NS - 50_000_000)
+        front.update(_scan(_ranges_with(n, {0: gap})), i * DT_NS, i * DT_NS, p_odom, v, i * DT_NS - int(lag * S))
     assert front.v_f == pytest.approx(v_f, abs=1e-12)
     assert front.problem(2 * DT_NS, 0.5) is None
     assert front.problem(2 * DT_NS + 600_000_000, 0.5) == "stale"
