@@ -73,7 +73,7 @@ def ros():
     mp.undo()
 
 
-def test_restarted_simulator_clock_jump_disarms_within_one_tick_then_the_new_run_matches_simulate(ros, tmp_path):
+def test_simulator_restarted_mid_run_clock_jump_disarms_within_one_tick_then_the_new_run_matches_simulate(ros, tmp_path):
     listener, ex = ros
     diags = []
 
@@ -94,13 +94,17 @@ def test_restarted_simulator_clock_jump_disarms_within_one_tick_then_the_new_run
         while sub.get_publisher_count() == 0 and time.monotonic() < end:
             ex.spin_once(timeout_sec=0.05)
         assert sub.get_publisher_count() > 0, (tmp_path / "node.log").read_text()
-        for run, duration in enumerate((2.0, 3.0)):
+        # run 0 in real time, stopped mid-run (1.5 s after arming); run 1 from the start, in lock step
+        for run, (duration, rtf) in enumerate(((0.0, 1.0), (3.0, 0.0))):
             log_path = tmp_path / f"sim{run}.npz"
-            sim = start("safefilter.limo_sim", {"lockstep": True, "real_time_factor": 0.0, "duration": duration,
+            sim = start("safefilter.limo_sim", {"lockstep": True, "real_time_factor": rtf, "duration": duration,
                                                 "log_path": str(log_path)}, DOMAIN, tmp_path / f"sim{run}.log")
-            while sim.poll() is None:
+            end = time.monotonic() + 60.0
+            while sim.poll() is None and time.monotonic() < end:
                 ex.spin_once(timeout_sec=0.02)
-            rc = wait_exit(sim, 5.0)
+                if run == 0 and diags and diags[-1][1] and diags[-1][2] >= 1.5:
+                    break
+            rc = stop(sim) if run == 0 else wait_exit(sim, 5.0)
             stop(sim)
             assert rc == 0, (tmp_path / f"sim{run}.log").read_text()
             logs.append(dict(np.load(log_path)))
@@ -124,7 +128,7 @@ def test_restarted_simulator_clock_jump_disarms_within_one_tick_then_the_new_run
     back = np.flatnonzero(np.diff(t) < 0)
     assert len(back) == 1, f"expected one backward jump of the node clock: {len(diags)} diagnostics, stamps {t[:3]} .. {t[-3:]}"
     k = int(back[0]) + 1
-    assert diags[k - 1][1], "armed at the end of the first run"
+    assert diags[k - 1][1] and diags[k - 1][2] >= 1.5, "armed, mid-run, when the first emulator stopped"
     assert not diags[k][1] and diags[k][3] == 1
     # then it waits, is armed at the new scenario's start (clock 1.0 s) with s = 0, and runs
     after = diags[k:]
