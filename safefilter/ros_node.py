@@ -31,8 +31,13 @@ changed and otherwise at most every ``diagnostics_period`` seconds (node
 clock; ``0`` = every tick), a ``diagnostic_msgs/DiagnosticArray`` on
 ``/diagnostics`` (status name ``safety_filter``; level OK / WARN (RELAXED) /
 ERROR (stale, missing or non-finite input; fallback command); key/values
-``u, u_nom, c, c_dot, slack, s, armed, gap, ...`` of that tick). The message
-objects are built once and refilled.
+``u, u_nom, c, c_dot, slack, s, armed, gap, ...`` of that tick; in ``adaptive``
+mode also the learned box ``tau_lo, tau_hi, k_lo, k_hi``, the estimate
+``tau_est, k_est`` and ``model_falsified``, ERROR with the fallback once
+falsified). The message objects are built once and refilled.
+
+Service ``~/reset_model`` (``std_srvs/Trigger``): ``adaptive`` mode forgets
+what it learned and starts again from the prior box (clears a falsification).
 
 ``executor``: ``single_threaded`` (default) or ``events``
 (``rclpy.experimental.EventsExecutor``, driven by ``spin_once``: its
@@ -40,7 +45,7 @@ objects are built once and refilled.
 
 Parameters: the :class:`~safefilter.params.CruiseParams` fields (robust box
 ``tau_lo.. k_hi``: ``-1`` = the model value) and those of
-:class:`safefilter.node_logic.NodeConfig` (:func:`~safefilter.node_logic.node_parameter_specs`:
+:class:`safefilter.node_config.NodeConfig` (:func:`~safefilter.node_config.node_parameter_specs`:
 each declared with its description, unit and, for start-up-only ones, ``read_only``). A change at run time is
 validated as a whole; a bad value is refused with a reason (the old value
 stays), a good one rebuilds the filter (and the timer, if ``dt`` changed).
@@ -76,9 +81,11 @@ from rclpy.serialization import deserialize_message
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import LaserScan
 from std_msgs.msg import Bool
+from std_srvs.srv import Trigger
 
 from safefilter.names import DIAGNOSTIC_NAME
-from safefilter.node_logic import DiagnosticsThrottle, NodeConfig, SafetyLogic, node_parameter_specs
+from safefilter.node_config import NodeConfig, node_parameter_specs
+from safefilter.node_logic import DiagnosticsThrottle, SafetyLogic
 
 __all__ = [
     "SafetyFilterNode",
@@ -236,6 +243,8 @@ class SafetyFilterNode(Node):
             post_callback=self._on_clock_jump,
         )
         self.add_on_set_parameters_callback(self._on_set_parameters)
+        # adaptive mode: forget what was learned (after a falsification, or a change of robot)
+        self.create_service(Trigger, "~/reset_model", self._on_reset_model)
         self.timer = self.create_timer(cfg.params.dt, self._on_tick)
         self.get_logger().info(
             f"safety_filter up: mode={cfg.mode} backend={cfg.backend} dt={cfg.params.dt} "
@@ -357,6 +366,12 @@ class SafetyFilterNode(Node):
             values.append(kv)
         st.values = values
         return arr
+
+    def _on_reset_model(self, request, response):
+        response.message = self.logic.reset_model()
+        response.success = self.config.mode == "adaptive"
+        self.get_logger().info(response.message)
+        return response
 
     def _on_set_parameters(self, params) -> SetParametersResult:
         changes = {p.name: p.value for p in params if p.name in self._parameter_names}

@@ -12,7 +12,7 @@ import yaml
 from safefilter import names
 from safefilter.core import cruise_kernel as ck
 from safefilter.cruise import CruiseFilter
-from safefilter.node_logic import NodeConfig, SafetyLogic, node_parameter_specs
+from safefilter.node_config import NodeConfig, node_parameter_specs
 from safefilter.params import PAPER, CHECKS, CruiseParams, markdown_table, parameter_specs
 
 ROOT = Path(__file__).resolve().parent.parent

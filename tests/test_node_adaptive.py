@@ -1,0 +1,100 @@
+"""The node logic in ``adaptive`` mode: the learned box in the diagnostics, falsification as ERROR with
+the fallback, reset_model, and no sample across ticks that did not go through the filter."""
+
+import math
+
+import pytest
+
+from safefilter import PAPER
+from safefilter.names import ERROR, OK
+from safefilter.node_config import NodeConfig
+from safefilter.node_logic import SafetyLogic
+from safefilter.plant import zoh_step
+
+S = 1_000_000_000
+DT = PAPER.params.dt
+DT_NS = int(round(DT * S))
+PRIOR = {"tau_lo": 0.05, "tau_hi": 0.5, "k_lo": 0.8, "k_hi": 2.0}
+
+
+def _adaptive(**extra):
+    lg = SafetyLogic(NodeConfig.from_values({"mode": "adaptive", "sampling": "exact", "u_min": 0.0, **PRIOR, **extra}))
+    lg.request_arm(True)
+    return lg
+
+
+def run(lg, plant, ticks, front_down=(), t0=0, state=(0.0, 0.5), p_f0=4.0, v_f=0.2):
+    """Lockstep closed loop of the logic on the exact plant; ``front_down``: ticks without front odometry."""
+    p, v = state
+    outs = []
+    for i in range(ticks):
+        t = t0 + i * DT_NS
+        lg.on_ego(p, v, t, t)
+        if i not in front_down:
+            lg.on_front(p_f0 + v_f * (t * 1e-9), v_f, t, t)
+        out = lg.tick(t)
+        outs.append(out)
+        p, v = zoh_step(p, v, out.u, DT, *plant)
+    return outs, (p, v)
+
+
+def test_diagnostics_carry_the_learned_box_that_holds_the_plant_and_shrinks():
+    plant = (0.1, 1.4)
+    lg = _adaptive()
+    outs, _ = run(lg, plant, 60)
+    assert all(o.level in (OK,) for o in outs)
+    last = outs[-1].values
+    assert last["tau_lo"] <= plant[0] <= last["tau_hi"] and last["k_lo"] <= plant[1] <= last["k_hi"]
+    assert last["k_hi"] - last["k_lo"] < 0.1 * (PRIOR["k_hi"] - PRIOR["k_lo"])
+    assert last["model_falsified"] is False
+    assert last["tau_lo"] <= last["tau_est"] <= last["tau_hi"] and last["k_lo"] <= last["k_est"] <= last["k_hi"]
+    first = outs[0].values  # nothing learned yet: the prior
+    assert (first["tau_lo"], first["tau_hi"], first["k_lo"], first["k_hi"]) == pytest.approx(
+        (PRIOR["tau_lo"], PRIOR["tau_hi"], PRIOR["k_lo"], PRIOR["k_hi"]))
+
+
+def test_a_plant_outside_the_prior_is_falsified_error_fallback_then_reset_model():
+    lg = _adaptive(fallback_command=0.0)
+    outs, state = run(lg, (0.1, 3.0), 50)
+    bad = [i for i, o in enumerate(outs) if o.level == ERROR]
+    assert bad, "k = 3 outside k_hi = 2 was never flagged"
+    first = bad[0]
+    assert all(outs[i].level == ERROR and outs[i].u == 0.0 for i in range(first, len(outs)))
+    assert "falsified" in outs[first].message and outs[first].values["model_falsified"] is True
+    # reset_model: learning starts again from the prior, the commands are the filter's again
+    assert "prior box" in lg.reset_model()
+    t = 50 * DT_NS
+    lg.on_ego(state[0], state[1], t, t)
+    lg.on_front(4.0 + 0.2 * t * 1e-9, 0.2, t, t)
+    out = lg.tick(t)
+    assert out.level == OK and out.values["model_falsified"] is False
+
+
+def test_no_sample_spans_ticks_that_did_not_go_through_the_filter():
+    """During a front dropout the fallback (0) is sent and the filter is not called; the first tick
+    after it must not read the drop in speed as the answer of the plant to the command before it
+    (that would exclude the true plant, or falsify it)."""
+    plant = (0.1, 1.4)
+    lg = _adaptive(fallback_command=0.0)
+    outs, _ = run(lg, plant, 70, front_down=range(20, 36))
+    # stale after input_timeout = 0.5 s: the fallback from tick 26 until the front returns at 36
+    assert [o.level for o in outs[26:36]] == [ERROR] * 10 and all(o.u == 0.0 for o in outs[26:36])
+    assert all(o.values.get("model_falsified") is False for o in outs[36:])
+    last = outs[-1].values
+    assert last["tau_lo"] <= plant[0] <= last["tau_hi"] and last["k_lo"] <= plant[1] <= last["k_hi"]
+
+
+def test_inactive_filter_learns_from_the_nominal_it_passes_through():
+    plant = (0.1, 1.4)
+    lg = _adaptive(active=False, u_max=0.4)
+    outs, _ = run(lg, plant, 40, p_f0=1.6)  # close: the filter would brake, the nominal goes out
+    assert all(o.message == "filter inactive" for o in outs)
+    last = outs[-1].values
+    assert last["model_falsified"] is False
+    assert last["k_lo"] <= plant[1] <= last["k_hi"]
+
+
+def test_reset_model_is_a_no_op_outside_adaptive_mode():
+    lg = SafetyLogic(NodeConfig.from_values({"mode": "robust", **PRIOR}))
+    assert "nothing to reset" in lg.reset_model()
+    assert math.isfinite(lg.tick(0).u)
