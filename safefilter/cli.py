@@ -1,4 +1,4 @@
-"""Command line: ``safefilter {paper, compare, node, limo-sim, plot}``.
+"""Command line: ``safefilter {paper, compare, study, node, limo-sim, plot}``.
 
 ``paper``    the paper's two runs (Sec. V): the switching law with the plant's
              parameters ("opt", controller (0.1, 1.4)) and with the model's
@@ -7,6 +7,8 @@
 ``compare``  the paper law vs ``hocbf`` vs ``robust`` on the paper scenario and
              on feasible variants, against the true optimum ``J*``
              (:mod:`safefilter.optimum`). Writes ``compare.csv`` and ``compare.md``.
+``study``    every law on random plants against each one's ``J*``
+             (:mod:`safefilter.study`). Writes ``study.csv`` and ``study.png``.
 ``node``, ``limo-sim``, ``plot``  the ROS 2 tools; their own flags pass through.
 """
 
@@ -178,6 +180,31 @@ def _cmd_compare(args) -> int:
     return 0
 
 
+def _cmd_study(args) -> int:
+    from safefilter.study import StudyConfig, config_text, run_study, summarise, write_outputs
+
+    try:
+        config = StudyConfig(
+            plants=args.plants, seed=args.seed, tau_range=tuple(args.tau_range), k_range=tuple(args.k_range),
+            front_speed=tuple(args.front_speed), front_gap=tuple(args.front_gap), u_min=args.u_min,
+            u_max=args.u_max, v0=args.v0, model=tuple(args.model), v_noise=args.v_noise, p_noise=args.p_noise,
+            modes=args.modes, nominals=args.nominals,
+        )
+        rows = run_study(config, jobs=args.jobs)
+    except ValueError as exc:
+        print(f"safefilter study: {exc}", file=sys.stderr)
+        return 2
+    csv_path, png_path = write_outputs(rows, args.out)
+    print(f"study: {config_text(config)}")
+    print(f"{'law':24s} {'median J/J*':>12s} {'90th pct':>9s} {'largest c [m]':>14s} {'runs c>0':>9s} "
+          f"{'RELAXED ticks':>14s}")
+    for law, s in summarise(rows).items():
+        print(f"{law:24s} {s['median']:12.3f} {s['p90']:9.3f} {s['max_c']:+14.4f} "
+              f"{s['runs_violating']:>4d}/{s['runs']:<4d} {s['relaxed_ticks']:14d}")
+    print(f"wrote {csv_path}, {png_path}")
+    return 0
+
+
 _DELEGATED = {
     "node": ("safefilter.ros_node", "main", "the ROS 2 safety_filter node"),
     "limo-sim": ("safefilter.limo_sim", "main", "the ROS 2 LIMO plant and front-car emulator"),
@@ -209,6 +236,29 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, help="output directory (created)")
     p.add_argument("--backend", choices=("numba", "osqp"), default="numba")
     p.set_defaults(func=_cmd_compare)
+    p = sub.add_parser("study", help="every law on random plants against each one's true optimum J*")
+    p.add_argument("--plants", type=int, default=60, help="number of random scenarios (default 60)")
+    p.add_argument("--out", required=True, help="output directory (created)")
+    p.add_argument("--seed", type=int, default=0, help="study seed; plant i uses default_rng([seed, i])")
+    p.add_argument("--jobs", type=int, default=1, help="worker processes (default 1)")
+    p.add_argument("--tau-range", type=float, nargs=2, default=(0.05, 0.5), metavar=("LO", "HI"),
+                   help="plant lag tau [s], also the robust/adaptive box")
+    p.add_argument("--k-range", type=float, nargs=2, default=(0.8, 2.0), metavar=("LO", "HI"),
+                   help="plant gain k, also the robust/adaptive box")
+    p.add_argument("--front-speed", type=float, nargs=2, default=(0.05, 0.3), metavar=("LO", "HI"),
+                   help="constant front-car speed [m/s]")
+    p.add_argument("--front-gap", type=float, nargs=2, default=(2.5, 6.0), metavar=("LO", "HI"),
+                   help="front car's start ahead of the ego [m]")
+    p.add_argument("--u-min", type=float, default=0.0)
+    p.add_argument("--u-max", type=float, default=0.4)
+    p.add_argument("--v0", type=float, default=0.5, help="ego's initial speed [m/s]")
+    p.add_argument("--model", type=float, nargs=2, default=(0.3, 1.2), metavar=("TAU", "K"),
+                   help="the controller's model")
+    p.add_argument("--v-noise", type=float, default=0.0, help="speed measurement noise bound [m/s]")
+    p.add_argument("--p-noise", type=float, default=0.0, help="position measurement noise bound [m]")
+    p.add_argument("--modes", nargs="+", default=None, help="modes to run (default: all)")
+    p.add_argument("--nominals", nargs="+", default=None, help="nominal variants to run (default: all)")
+    p.set_defaults(func=_cmd_study)
     for name, (_, _, help_) in _DELEGATED.items():
         # listed for --help only: main() hands these their argv untouched (argparse
         # REMAINDER would still parse flags such as --ros-args placed first)
