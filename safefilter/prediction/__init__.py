@@ -1,0 +1,78 @@
+"""The predictive nominal law: a receding-horizon version of the paper's Problem 1.
+
+Each tick it plans the next ``horizon`` inputs, each held over ``block``
+ticks, on the controller's model, with ``U``, ``c <= 0`` at the predicted
+samples for the front car extrapolated at its measured speed and
+acceleration, a terminal condition that keeps the problem recursively
+feasible and the PMP law's value function as terminal cost (the QP is in
+the docstring of :mod:`safefilter.prediction.horizon`). The plan's first
+input is the nominal command ``u_nom``; the mode's safety rows then project
+it as with the PMP nominal, so the guarantee does not depend on this layer.
+An infeasible horizon problem (the core says ``RELAXED``) falls back to the
+PMP law (re-planned from the measured ``v``) for that tick and is counted.
+
+::
+
+    from safefilter.prediction import HorizonPlanner
+    planner = HorizonPlanner(params, horizon=16, block=8)
+    u0, status = planner.solve(s, p, v, p_f, v_f, a_f)       # the model of params
+    planner.plan                                             # the whole plan (after OPTIMAL)
+
+The compiled functions (:func:`~safefilter.prediction.horizon.solve`) take
+the model ``(tau, k)`` per call, so an adaptive estimate can replace it.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from safefilter.params import CruiseParams
+from safefilter.prediction import horizon as _hz
+from safefilter.prediction.horizon import BLOCK_MAX, INPUTS_MAX, INVALID_INPUT, OPTIMAL, RELAXED
+
+__all__ = ["HorizonPlanner", "INPUTS_MAX", "BLOCK_MAX", "OPTIMAL", "RELAXED", "INVALID_INPUT"]
+
+
+class HorizonPlanner:
+    """The horizon QP of :mod:`safefilter.prediction.horizon` for ``params`` (a :class:`CruiseParams`).
+
+    ``horizon`` decision variables (1..16) held over ``block`` ticks (1..64) each;
+    the lookahead is ``horizon*block*dt`` at most (time-aligned blocks).
+    """
+
+    def __init__(self, params: CruiseParams, horizon: int = 16, block: int = 8):
+        if not isinstance(params, CruiseParams):
+            raise ValueError(f"params must be a CruiseParams, got {type(params).__name__}")
+        for name, value, top in (("horizon", horizon, INPUTS_MAX), ("block", block, BLOCK_MAX)):
+            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or not 1 <= value <= top:
+                raise ValueError(f"{name} must be an integer in 1..{top}, got {value!r}")
+        self.params = params
+        self.work = _hz.make_work(int(horizon), int(block), params.dt, params.T, params.v_ref, params.q, params.r,
+                                  params.h, params.delta, params.xi, params.u_min, params.u_max)
+
+    def solve(self, s, p, v, p_f, v_f, a_f, tau=None, k=None) -> tuple[float, int]:
+        """Plan from this tick's measurements; ``(u_0, status)`` (``u_0`` NaN unless ``OPTIMAL``).
+
+        ``tau, k`` default to the model of ``params``."""
+        tau = self.params.tau if tau is None else float(tau)
+        k = self.params.k if k is None else float(k)
+        u0, status = _hz.solve(self.work, tau, k, float(s), float(p), float(v), float(p_f), float(v_f), float(a_f))
+        return float(u0), int(status)
+
+    def build(self, s, p, v, p_f, v_f, a_f, tau=None, k=None):
+        """Only build this tick's QP: copies of ``(H, f, G, h, block lengths)`` of
+        ``min 1/2 u'Hu + f'u  s.t.  G u <= h`` (``U`` included as the last ``2n`` rows)."""
+        tau = self.params.tau if tau is None else float(tau)
+        k = self.params.k if k is None else float(k)
+        _hz.build(self.work, tau, k, float(s), float(p), float(v), float(p_f), float(v_f), float(a_f))
+        return tuple(np.array(x) for x in _hz.problem(self.work))
+
+    @property
+    def plan(self) -> np.ndarray:
+        """The last plan (one input per block), a copy."""
+        return np.array(_hz.plan(self.work))
+
+    @property
+    def relaxed_count(self) -> int:
+        """Horizon problems that were not solved (``RELAXED`` or ``INVALID_INPUT``) since construction."""
+        return int(self.work[_hz.RELAXED_COUNT])

@@ -1,0 +1,450 @@
+"""Compiled kernels of the predictive nominal law: the horizon QP, built and solved in one array.
+
+Each tick, from the measured ego ``(p, v)`` and front car ``(p_f, v_f, a_f)``
+at tick index ``t = round(s/dt)`` since arming, on the controller's model
+``(tau, k)``::
+
+    minimise    sum_j  int_{block j} q*(v - v_ref)^2 + r*a^2 dt  +  P(H_rem) * (v_end - v_ref)^2
+    over        u_0 .. u_{n-1}            (u_j held over block j, exact ZOH)
+    subject to  u_min <= u_j <= u_max
+                c_j = delta - xi*(p_f(t_j) - p_j) <= 0          at the end of every block
+                c_end + xi*tau*(v_end - v_f(t_end)) <= 0         (terminal condition)
+
+``a = (k*u - v)/tau`` is the model's acceleration; the stage cost of a block
+is integrated exactly (the in-hold trajectory is one exponential,
+:func:`safefilter.plant.step_cost_matrix` over the block's length). The
+front car is extrapolated from its measured speed and acceleration
+(``p_f + v_f*t + a_f*t^2/2``; a braking car stops at ``v_f/|a_f|`` and
+stands). The terminal condition says the ego can still match the front
+car's speed from the end of the horizon without crossing the line: holding
+``u = v_f/k`` from ``(c_end, v_end)`` gives ``c -> c_end + xi*tau*(v_end - v_f)``
+monotonically. ``P(H)`` is the value function of the PMP law
+(:mod:`safefilter.pmp`) over the rest of the paper's horizon, ``H_rem = T - t_end``:
+``P(H) = r*omega*(h + r*omega*tanh(omega*H))/(r*omega + h*tanh(omega*H))``,
+the solution of the Riccati equation ``P' = q - P^2/r``, ``P(0) = h``.
+
+Move blocking, aligned in time: the block boundaries are the multiples of
+``block`` ticks since arming, so the first block shrinks by one tick per tick
+and the others keep their place until a new block is appended. The previous
+tick's plan (its tail) is then a feasible point of this tick's problem, with
+the appended block held at ``v_f/k`` (for an exact model and a constant
+front car; docs/design.md, section "Predictive nominal"): the problem is
+recursively feasible. The horizon ends at the paper's ``T`` (fewer blocks
+near the end); past ``T`` it slides on with ``P = h``.
+
+The QP ``min 1/2 u'Hu + f'u, rows`` is dense (``n <= 16``, ``m = 3n + 1 <= 49``:
+the ``n + 1`` rows above and ``U`` as ``2n`` rows) and goes to the projection
+core through the change of variables ``w = L'u``, ``H = L L'``: it becomes
+``min 1/2 ||w - w_nom||^2`` with ``w_nom = -L^{-1} f`` and rows
+``(L^{-1} g_i)' w <= h_i`` (:func:`safefilter.core.kernels.project_into`).
+
+Everything lives in one float64 array ``pw`` (:func:`make_work`): the
+configuration in its first slots, then the problem, then the core's work
+arrays, so a tick allocates nothing.
+"""
+
+import math
+
+import numpy as np
+from numba import njit
+
+from safefilter.core.kernels import (
+    FWORK_SIZE,
+    INVALID_INPUT,
+    IWORK_SIZE,
+    OPTIMAL,
+    RELAXED,
+    project_into,
+)
+
+#: Largest number of decision variables (the projection core's ``N_MAX``).
+INPUTS_MAX = 16
+#: Largest block length [ticks].
+BLOCK_MAX = 64
+ROWS_MAX = 3 * INPUTS_MAX + 1
+
+# configuration
+_N = 0  # decision variables
+_BLOCK = 1  # ticks per block
+_DT = 2
+_TICKS = 3  # round(T/dt): the paper's horizon in ticks
+_V_REF = 4
+_Q = 5
+_R = 6
+_HW = 7  # the terminal weight h of the paper's cost
+_DELTA = 8
+_XI = 9
+_U_MIN = 10
+_U_MAX = 11
+_OMEGA = 12
+# outputs of the last plan
+N_USED = 13  # decision variables of the last problem
+STATUS = 14  # core status of the last problem (OPTIMAL, RELAXED, INVALID_INPUT)
+RELAXED_COUNT = 15  # horizon problems that fell back to the PMP law since make_work / reset_count
+ROWS_USED = 16
+_HEADER = 24
+
+# problem arrays (fixed maximal sizes, views of the used part)
+_OFF_LEN = _HEADER  # block lengths [ticks]
+_OFF_COEF = _OFF_LEN + INPUTS_MAX  # per block: e, k(1-e), tau(1-e), k tau (x - (1-e)), M00 M01 M02 M11 M12 M22
+_NCOEF = 10
+_OFF_CV = _OFF_COEF + INPUTS_MAX * _NCOEF  # v at block starts: constant parts (n + 1)
+_OFF_CP = _OFF_CV + INPUTS_MAX + 1
+_OFF_SV = _OFF_CP + INPUTS_MAX + 1  # sensitivities dv_j/du, dp_j/du ((n + 1) x n)
+_OFF_SP = _OFF_SV + (INPUTS_MAX + 1) * INPUTS_MAX
+_OFF_PF = _OFF_SP + (INPUTS_MAX + 1) * INPUTS_MAX  # front gap displacement at block ends (relative)
+_OFF_VF = _OFF_PF + INPUTS_MAX + 1
+_OFF_H = _OFF_VF + INPUTS_MAX + 1  # Hessian, then its Cholesky factor and inverse factor (n x n)
+_OFF_L = _OFF_H + INPUTS_MAX * INPUTS_MAX
+_OFF_LINV = _OFF_L + INPUTS_MAX * INPUTS_MAX
+_OFF_F = _OFF_LINV + INPUTS_MAX * INPUTS_MAX
+_OFF_G = _OFF_F + INPUTS_MAX  # rows in u (m x n), then in w
+_OFF_GW = _OFF_G + ROWS_MAX * INPUTS_MAX
+_OFF_HV = _OFF_GW + ROWS_MAX * INPUTS_MAX
+_OFF_WNOM = _OFF_HV + ROWS_MAX
+_OFF_W = _OFF_WNOM + INPUTS_MAX
+_OFF_U = _OFF_W + INPUTS_MAX  # the plan
+_OFF_LB = _OFF_U + INPUTS_MAX
+_OFF_UB = _OFF_LB + INPUTS_MAX
+_OFF_SLACK = _OFF_UB + INPUTS_MAX
+_OFF_DUAL = _OFF_SLACK + ROWS_MAX
+_OFF_FWORK = _OFF_DUAL + ROWS_MAX + INPUTS_MAX
+_OFF_IWORK = _OFF_FWORK + FWORK_SIZE
+WORK_SIZE = _OFF_IWORK + IWORK_SIZE
+
+# Below this x = dt/tau the series of x - (1 - exp(-x)) is used (as in safefilter.plant).
+_SERIES_X = 1e-2
+
+
+def make_work(horizon, block, dt, T, v_ref, q, r, h, delta, xi, u_min, u_max):
+    """The ``pw`` array of a predictive law with ``horizon`` decision variables held over
+    ``block`` ticks each (validated values; see :class:`safefilter.params.CruiseParams`)."""
+    if not 1 <= horizon <= INPUTS_MAX:
+        raise ValueError(f"horizon must be in 1..{INPUTS_MAX}, got {horizon!r}")
+    if not 1 <= block <= BLOCK_MAX:
+        raise ValueError(f"block must be in 1..{BLOCK_MAX}, got {block!r}")
+    pw = np.zeros(WORK_SIZE)
+    pw[_N] = horizon
+    pw[_BLOCK] = block
+    pw[_DT] = dt
+    pw[_TICKS] = round(T / dt)
+    pw[_V_REF] = v_ref
+    pw[_Q] = q
+    pw[_R] = r
+    pw[_HW] = h
+    pw[_DELTA] = delta
+    pw[_XI] = xi
+    pw[_U_MIN] = u_min
+    pw[_U_MAX] = u_max
+    pw[_OMEGA] = math.sqrt(q / r)
+    return pw
+
+
+@njit(cache=True, nogil=True)
+def terminal_weight(H, q, r, h):
+    """``P(H)`` with ``P(H)*w0^2`` the optimal cost of the unconstrained problem
+    ``int_0^H q*w^2 + r*a^2 dt + h*w(H)^2`` (``w' = a``) from ``w0``."""
+    if H <= 0.0:
+        return h
+    omega = math.sqrt(q / r)
+    if omega * H < 1e-150:  # q = 0 (or H ~ 0): the linear limit
+        return r * h / (r + h * H)
+    ro = r * omega
+    th = math.tanh(omega * H)
+    return ro * (h + ro * th) / (ro + h * th)
+
+
+@njit(cache=True, nogil=True)
+def _x_minus_one_minus_e(x):
+    if x < _SERIES_X:
+        return x * x * (1 / 2 - x * (1 / 6 - x * (1 / 24 - x * (1 / 120 - x * (1 / 720 - x / 5040)))))
+    return x + math.expm1(-x)
+
+
+@njit(cache=True, nogil=True)
+def _block_coefficients(coef, j, duration, tau, k, q, r, v_ref):
+    """Exact ZOH map and stage-cost matrix of a hold of ``duration`` seconds (row ``j`` of ``coef``)."""
+    x = duration / tau
+    ome = -math.expm1(-x)  # 1 - e
+    ome2 = -math.expm1(-2.0 * x)  # 1 - e^2
+    coef[j, 0] = 1.0 - ome
+    coef[j, 1] = k * ome
+    coef[j, 2] = tau * ome
+    coef[j, 3] = k * tau * _x_minus_one_minus_e(x)
+    # M = q*D*w w' + q*tau*(1-e)*(w d' + d w') + (q*tau/2 + r/(2*tau))*(1-e^2)*d d'
+    # with w = [0, k, -v_ref], d = [1, -k, 0] over z = [v, u, 1]
+    a = q * duration
+    b = q * tau * ome
+    c = (q * tau / 2.0 + r / (2.0 * tau)) * ome2
+    coef[j, 4] = c  # M00
+    coef[j, 5] = b * k - c * k  # M01
+    coef[j, 6] = -b * v_ref  # M02
+    coef[j, 7] = a * k * k - 2.0 * b * k * k + c * k * k  # M11
+    coef[j, 8] = -a * k * v_ref + b * k * v_ref  # M12
+    coef[j, 9] = a * v_ref * v_ref  # M22
+
+
+@njit(cache=True, nogil=True)
+def _front(gap, v_f, a_f, t):
+    """Front car extrapolated ``t`` seconds ahead: ``(gap displacement, speed)``; a braking car stops."""
+    if a_f < 0.0:
+        if v_f <= 0.0:
+            return gap + v_f * t, v_f
+        t_stop = -v_f / a_f
+        if t >= t_stop:
+            return gap + 0.5 * v_f * t_stop, 0.0
+    return gap + v_f * t + 0.5 * a_f * t * t, v_f + a_f * t
+
+
+@njit(cache=True, nogil=True)
+def _blocks(pw, tick):
+    """Write the block lengths from tick index ``tick``; return their number and the ticks
+    left after the horizon within ``T`` (-1 past ``T``)."""
+    n_max = int(pw[_N])
+    b = int(pw[_BLOCK])
+    n_ticks = int(pw[_TICKS])
+    lengths = pw[_OFF_LEN:_OFF_LEN + INPUTS_MAX]
+    start = tick
+    boundary = (tick // b + 1) * b
+    n = 0
+    while n < n_max:
+        end = boundary
+        if tick < n_ticks and end > n_ticks:
+            end = n_ticks
+        lengths[n] = end - start
+        n += 1
+        start = end
+        boundary += b
+        if tick < n_ticks and start >= n_ticks:
+            break
+    rest = n_ticks - start if tick < n_ticks else -1
+    return n, rest
+
+
+@njit(cache=True, nogil=True)
+def build(pw, tau, k, s, p, v, p_f, v_f, a_f):
+    """Write the horizon QP of this tick into ``pw``; return ``(n, m)``.
+
+    ``H`` (n x n) at ``_OFF_H``, ``f`` at ``_OFF_F``, rows ``G u <= hv`` (m x n,
+    the ``n`` block-end rows, the terminal row, then ``u <= u_max`` and
+    ``-u <= -u_min``) at ``_OFF_G``/``_OFF_HV``. Positions are relative to the ego
+    (``p_0 = 0``). Inputs are assumed finite (the tick checks them).
+    """
+    dt = pw[_DT]
+    q = pw[_Q]
+    r = pw[_R]
+    v_ref = pw[_V_REF]
+    xi = pw[_XI]
+    delta = pw[_DELTA]
+    tick = int(math.floor(max(s, 0.0) / dt + 0.5))
+    n, rest = _blocks(pw, tick)
+    m = 3 * n + 1
+    lengths = pw[_OFF_LEN:_OFF_LEN + n]
+    coef = pw[_OFF_COEF:_OFF_COEF + INPUTS_MAX * _NCOEF].reshape((INPUTS_MAX, _NCOEF))
+    b = pw[_BLOCK]
+    # the full-length block once, the (at most two) shorter ones on their own
+    full = -1
+    for j in range(n):
+        if lengths[j] == b and full >= 0:
+            for i in range(_NCOEF):
+                coef[j, i] = coef[full, i]
+        else:
+            _block_coefficients(coef, j, lengths[j] * dt, tau, k, q, r, v_ref)
+            if lengths[j] == b:
+                full = j
+    cv = pw[_OFF_CV:_OFF_CV + n + 1]
+    cp = pw[_OFF_CP:_OFF_CP + n + 1]
+    sv = pw[_OFF_SV:_OFF_SV + (n + 1) * n].reshape((n + 1, n))
+    sp = pw[_OFF_SP:_OFF_SP + (n + 1) * n].reshape((n + 1, n))
+    pf = pw[_OFF_PF:_OFF_PF + n + 1]
+    vf = pw[_OFF_VF:_OFF_VF + n + 1]
+    H = pw[_OFF_H:_OFF_H + n * n].reshape((n, n))
+    f = pw[_OFF_F:_OFF_F + n]
+    G = pw[_OFF_G:_OFF_G + m * n].reshape((m, n))
+    hv = pw[_OFF_HV:_OFF_HV + m]
+    for i in range(n):
+        f[i] = 0.0
+        for j in range(n):
+            H[i, j] = 0.0
+            sv[0, j] = 0.0
+            sp[0, j] = 0.0
+    cv[0] = v
+    cp[0] = 0.0
+    gap0 = p_f - p
+    pf[0] = gap0
+    vf[0] = v_f
+    elapsed = 0.0
+    for j in range(n):
+        e, kome, tome, ktx = coef[j, 0], coef[j, 1], coef[j, 2], coef[j, 3]
+        m00, m01, m02, m11, m12 = coef[j, 4], coef[j, 5], coef[j, 6], coef[j, 7], coef[j, 8]
+        # stage cost z'Mz, z = [v_j, u_j, 1], v_j = cv_j + sv_j.u: Hessian 2*(...), gradient 2*(...)
+        c = cv[j]
+        for a in range(j):
+            sa = sv[j, a]
+            f[a] += 2.0 * (m00 * c + m02) * sa
+            H[a, j] += 2.0 * m01 * sa
+            H[j, a] += 2.0 * m01 * sa
+            for bb in range(j):
+                H[a, bb] += 2.0 * m00 * sa * sv[j, bb]
+        H[j, j] += 2.0 * m11
+        f[j] += 2.0 * (m01 * c + m12)
+        # the block's exact map
+        cv[j + 1] = e * cv[j]
+        cp[j + 1] = cp[j] + tome * cv[j]
+        for a in range(n):
+            sv[j + 1, a] = e * sv[j, a]
+            sp[j + 1, a] = sp[j, a] + tome * sv[j, a]
+        sv[j + 1, j] += kome
+        sp[j + 1, j] += ktx
+        elapsed += lengths[j] * dt
+        pf[j + 1], vf[j + 1] = _front(gap0, v_f, a_f, elapsed)
+    # terminal cost P*(v_n - v_ref)^2
+    P = terminal_weight(rest * dt if rest >= 0 else 0.0, q, r, pw[_HW])
+    c = cv[n] - v_ref
+    for a in range(n):
+        f[a] += 2.0 * P * c * sv[n, a]
+        for bb in range(n):
+            H[a, bb] += 2.0 * P * sv[n, a] * sv[n, bb]
+    # c_j = delta - xi*(pf_j - p_j) <= 0 at block ends:  xi*sp_j.u <= xi*(pf_j - cp_j) - delta
+    for j in range(n):
+        for a in range(n):
+            G[j, a] = xi * sp[j + 1, a]
+        hv[j] = xi * (pf[j + 1] - cp[j + 1]) - delta
+    # terminal: c_n + xi*tau*(v_n - vf_n) <= 0
+    for a in range(n):
+        G[n, a] = xi * (sp[n, a] + tau * sv[n, a])
+    hv[n] = xi * (pf[n] - cp[n]) - delta - xi * tau * (cv[n] - vf[n])
+    for i in range(n):
+        for a in range(n):
+            G[n + 1 + i, a] = 0.0
+            G[2 * n + 1 + i, a] = 0.0
+        G[n + 1 + i, i] = 1.0
+        hv[n + 1 + i] = pw[_U_MAX]
+        G[2 * n + 1 + i, i] = -1.0
+        hv[2 * n + 1 + i] = -pw[_U_MIN]
+    pw[N_USED] = n
+    pw[ROWS_USED] = m
+    return n, m
+
+
+@njit(cache=True, nogil=True)
+def _cholesky(H, L, n):
+    """``H = L L'`` (lower); False if ``H`` is not numerically positive definite."""
+    for j in range(n):
+        d = H[j, j]
+        for a in range(j):
+            d -= L[j, a] * L[j, a]
+        if not d > 0.0:
+            return False
+        ljj = math.sqrt(d)
+        L[j, j] = ljj
+        for i in range(j + 1, n):
+            x = H[i, j]
+            for a in range(j):
+                x -= L[i, a] * L[j, a]
+            L[i, j] = x / ljj
+        for i in range(j):
+            L[i, j] = 0.0
+    return True
+
+
+@njit(cache=True, nogil=True)
+def _lower_inverse(L, Linv, n):
+    """``Linv = L^{-1}`` by forward substitution, column by column."""
+    for col in range(n):
+        for i in range(n):
+            if i < col:
+                Linv[i, col] = 0.0
+                continue
+            x = 1.0 if i == col else 0.0
+            for a in range(col, i):
+                x -= L[i, a] * Linv[a, col]
+            Linv[i, col] = x / L[i, i]
+
+
+@njit(cache=True, nogil=True)
+def solve(pw, tau, k, s, p, v, p_f, v_f, a_f):
+    """Build and solve this tick's horizon QP. Returns ``(u_0, status)``.
+
+    ``status`` is the core's: ``OPTIMAL`` (``u_0`` is the plan's first input, the
+    whole plan at ``plan(pw)``), ``RELAXED`` (the horizon problem is infeasible)
+    or ``INVALID_INPUT`` (non-finite data or a Hessian that is not positive
+    definite); on the last two the caller falls back to the PMP law.
+    """
+    if not (math.isfinite(tau) and math.isfinite(k) and tau > 0.0 and k > 0.0):
+        pw[STATUS] = INVALID_INPUT
+        return math.nan, INVALID_INPUT
+    n, m = build(pw, tau, k, s, p, v, p_f, v_f, a_f)
+    H = pw[_OFF_H:_OFF_H + n * n].reshape((n, n))
+    L = pw[_OFF_L:_OFF_L + n * n].reshape((n, n))
+    Linv = pw[_OFF_LINV:_OFF_LINV + n * n].reshape((n, n))
+    f = pw[_OFF_F:_OFF_F + n]
+    G = pw[_OFF_G:_OFF_G + m * n].reshape((m, n))
+    Gw = pw[_OFF_GW:_OFF_GW + m * n].reshape((m, n))
+    hv = pw[_OFF_HV:_OFF_HV + m]
+    w_nom = pw[_OFF_WNOM:_OFF_WNOM + n]
+    w = pw[_OFF_W:_OFF_W + n]
+    u = pw[_OFF_U:_OFF_U + n]
+    lb = pw[_OFF_LB:_OFF_LB + n]
+    ub = pw[_OFF_UB:_OFF_UB + n]
+    if not _cholesky(H, L, n):
+        pw[STATUS] = INVALID_INPUT
+        pw[RELAXED_COUNT] += 1.0
+        return math.nan, INVALID_INPUT
+    _lower_inverse(L, Linv, n)
+    for i in range(n):
+        x = 0.0
+        for a in range(i + 1):
+            x -= Linv[i, a] * f[a]
+        w_nom[i] = x
+        lb[i] = -np.inf
+        ub[i] = np.inf
+    # row g.u = g.L^{-T} w = (L^{-1} g).w
+    for row in range(m):
+        for i in range(n):
+            x = 0.0
+            for a in range(i + 1):
+                x += Linv[i, a] * G[row, a]
+            Gw[row, i] = x
+    status = project_into(w_nom, lb, ub, Gw, hv, w, pw[_OFF_SLACK:_OFF_SLACK + m],
+                          pw[_OFF_DUAL:_OFF_DUAL + m + n], pw[_OFF_FWORK:_OFF_IWORK],
+                          pw[_OFF_IWORK:WORK_SIZE].view(np.int64))
+    pw[STATUS] = status
+    if status != OPTIMAL:
+        pw[RELAXED_COUNT] += 1.0
+        return math.nan, status
+    # u = L^{-T} w: back substitution
+    for i in range(n - 1, -1, -1):
+        x = w[i]
+        for a in range(i + 1, n):
+            x -= L[a, i] * u[a]
+        u[i] = x / L[i, i]
+    # U holds to rounding through the change of variables; make it exact
+    for i in range(n):
+        if u[i] < pw[_U_MIN]:
+            u[i] = pw[_U_MIN]
+        if u[i] > pw[_U_MAX]:
+            u[i] = pw[_U_MAX]
+    return u[0], OPTIMAL
+
+
+def problem(pw):
+    """Views of the last problem built in ``pw``: ``(H, f, G, hv, lengths)`` (for tests and tools)."""
+    n = int(pw[N_USED])
+    m = int(pw[ROWS_USED])
+    return (
+        pw[_OFF_H:_OFF_H + n * n].reshape((n, n)),
+        pw[_OFF_F:_OFF_F + n],
+        pw[_OFF_G:_OFF_G + m * n].reshape((m, n)),
+        pw[_OFF_HV:_OFF_HV + m],
+        pw[_OFF_LEN:_OFF_LEN + n],
+    )
+
+
+def plan(pw):
+    """The last solved plan ``u_0 .. u_{n-1}`` (a view; valid after an ``OPTIMAL`` :func:`solve`)."""
+    return pw[_OFF_U:_OFF_U + int(pw[N_USED])]
+
+
+__all__ = ["INPUTS_MAX", "BLOCK_MAX", "WORK_SIZE", "STATUS", "RELAXED_COUNT", "N_USED", "make_work", "build",
+           "solve", "problem", "plan", "terminal_weight", "OPTIMAL", "RELAXED", "INVALID_INPUT"]
