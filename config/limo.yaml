@@ -29,6 +29,8 @@ safety_filter:
     sampling: "continuous"
     v_noise_bound: 0.0
     p_noise_bound: 0.0
+    horizon: 16                  # nominal "predictive": inputs planned per tick, each held
+    block: 8                     # over block ticks (lookahead horizon*block*dt = 12.8 s)
     mode: "paper"
     backend: "numba"
     ego_odom_topic: "/limo_1/odometry/filtered"

@@ -187,7 +187,7 @@ def _cmd_study(args) -> int:
         config = StudyConfig(
             plants=args.plants, seed=args.seed, tau_range=tuple(args.tau_range), k_range=tuple(args.k_range),
             front_speed=tuple(args.front_speed), front_gap=tuple(args.front_gap), u_min=args.u_min,
-            u_max=args.u_max, v0=args.v0, model=tuple(args.model), v_noise=args.v_noise, p_noise=args.p_noise,
+            u_max=args.u_max, v0=args.v0, model=None if args.model_is_plant else tuple(args.model), v_noise=args.v_noise, p_noise=args.p_noise,
             modes=args.modes, nominals=args.nominals,
         )
         rows = run_study(config, jobs=args.jobs)
@@ -197,10 +197,10 @@ def _cmd_study(args) -> int:
     csv_path, png_path = write_outputs(rows, args.out)
     print(f"study: {config_text(config)}")
     print(f"{'law':24s} {'median J/J*':>12s} {'90th pct':>9s} {'largest c [m]':>14s} {'runs c>0':>9s} "
-          f"{'RELAXED ticks':>14s}")
+          f"{'RELAXED ticks':>14s} {'horizon fallbacks':>18s}")
     for law, s in summarise(rows).items():
         print(f"{law:24s} {s['median']:12.3f} {s['p90']:9.3f} {s['max_c']:+14.4f} "
-              f"{s['runs_violating']:>4d}/{s['runs']:<4d} {s['relaxed_ticks']:14d}")
+              f"{s['runs_violating']:>4d}/{s['runs']:<4d} {s['relaxed_ticks']:14d} {s['horizon_fallbacks']:18d}")
     print(f"wrote {csv_path}, {png_path}")
     return 0
 
@@ -254,6 +254,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--v0", type=float, default=0.5, help="ego's initial speed [m/s]")
     p.add_argument("--model", type=float, nargs=2, default=(0.3, 1.2), metavar=("TAU", "K"),
                    help="the controller's model")
+    p.add_argument("--model-is-plant", action="store_true",
+                   help="give each run its plant as the model (the nominal law's ceiling)")
     p.add_argument("--v-noise", type=float, default=0.0, help="speed measurement noise bound [m/s]")
     p.add_argument("--p-noise", type=float, default=0.0, help="position measurement noise bound [m]")
     p.add_argument("--modes", nargs="+", default=None, help="modes to run (default: all)")

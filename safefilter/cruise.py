@@ -8,8 +8,9 @@
     r = f.step(s, p, v, p_f, v_f, a_f)     # StepResult(u, u_nom, status, c, c_dot, slack)
 
 Per tick the filter computes the nominal command ``u_nom`` (the PMP
-unconstrained arc of :mod:`safefilter.pmp`, clamped to ``U = [u_min, u_max]``)
-and returns the closest admissible command that keeps the HOCBF condition
+unconstrained arc of :mod:`safefilter.pmp`, or with ``nominal="predictive"``
+the first input of a horizon QP, :mod:`safefilter.prediction`; clamped to
+``U = [u_min, u_max]``) and returns the closest admissible command that keeps the HOCBF condition
 
     c'' + k1*c' + k0*c <= 0,   c = delta - xi*(p_f - p),   k1 = alpha1 + alpha2,  k0 = alpha1*alpha2
 
@@ -66,6 +67,7 @@ from typing import NamedTuple
 import numpy as np
 
 from safefilter.core import cruise_kernel as _ck
+from safefilter.prediction import horizon as _horizon
 from safefilter.names import BACKENDS, INVALID_INPUT, MODES, OPTIMAL, RELAXED
 from safefilter.params import CruiseParams
 
@@ -142,6 +144,15 @@ class CruiseFilter:
     def latched(self) -> bool:
         """``paper`` mode: True once ``c >= 0`` has been seen since arming."""
         return self._mem[_ck.LATCHED] != 0.0
+
+    @property
+    def horizon_fallbacks(self) -> int:
+        """``nominal="predictive"``: ticks whose horizon QP was not solved (``RELAXED``,
+        or ``INVALID_INPUT`` for a degenerate model) and used the PMP law instead, since
+        construction (0 for the other nominal laws)."""
+        if self.params.nominal != "predictive":
+            return 0
+        return int(self._mem[_ck.MEM_SIZE + _horizon.RELAXED_COUNT])
 
     @property
     def v0(self) -> float:

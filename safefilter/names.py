@@ -25,7 +25,7 @@ BACKENDS = ("numba", "osqp")
 #: condition at the tick, or rows on the exact zero-order-hold map.
 SAMPLINGS = ("continuous", "exact")
 #: Nominal laws (``CruiseParams.nominal``).
-NOMINAL_VARIANTS = ("open_loop", "receding")
+NOMINAL_VARIANTS = ("open_loop", "receding", "predictive")
 #: Front-car motion profiles (``FrontCar.profile``).
 FRONT_PROFILES = ("constant", "braking", "stop_and_go")
 #: Node: how the front car's acceleration ``a_f`` is obtained.

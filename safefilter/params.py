@@ -33,8 +33,12 @@ __all__ = [
     "require_finite",
 ]
 
+#: Limits of the predictive nominal's horizon QP: the projection core's 16 variables; block length [ticks].
+HORIZON_MAX = 16
+BLOCK_MAX = 64
+
 #: The checks a declared parameter can ask for (``parameter(check=...)``).
-CHECKS = ("finite", "positive", "nonnegative", "optional_positive", "choice", "string", "topic", "bool")
+CHECKS = ("finite", "positive", "nonnegative", "optional_positive", "choice", "string", "topic", "bool", "count")
 
 
 def parameter(default, *, unit: str = "", description: str, check: str, choices: tuple = (),
@@ -43,7 +47,7 @@ def parameter(default, *, unit: str = "", description: str, check: str, choices:
 
     ``unit``: SI unit ("" for none); ``description``: one line for users;
     ``check``: one of :data:`CHECKS` (``optional_positive``: ``None`` or
-    > 0; ``choice``: one of ``choices``; ``topic``: a non-empty string);
+    > 0; ``count``: an integer >= 1; ``choice``: one of ``choices``; ``topic``: a non-empty string);
     ``startup_only``: the node cannot change it at run time (a read-only ROS
     parameter). :func:`validate_fields` applies the checks; the node's
     parameter descriptors, the README's parameter table and the YAML tests
@@ -90,6 +94,13 @@ def _checked(name: str, check: str, choices: tuple, value):
         if not isinstance(value, bool):
             raise ValueError(f"{name} must be true or false, got {value!r}")
         return value
+    if check == "count":
+        integral = isinstance(value, int) or isinstance(value, float) and value.is_integer()
+        if isinstance(value, bool) or not integral:
+            raise ValueError(f"{name} must be an integer, got {value!r}")
+        if value < 1:
+            raise ValueError(f"{name} must be >= 1, got {value!r}")
+        return int(value)
     if check == "optional_positive" and value is None:
         return None
     value = require_finite(name, value)
@@ -124,7 +135,8 @@ def markdown_table(specs: dict) -> str:
     (:func:`parameter_specs`); start-up-only parameters are marked."""
     lines = ["| parameter | default | unit | allowed | description |", "|---|---|---|---|---|"]
     allowed = {"positive": "> 0", "nonnegative": ">= 0", "finite": "finite", "optional_positive": "> 0, or -1",
-               "string": "string", "topic": "topic name", "bool": "true / false"}
+               "string": "string", "topic": "topic name", "bool": "true / false",
+               "count": "integer >= 1"}
     for name, spec in specs.items():
         default = spec["default"]
         default = f'"{default}"' if isinstance(default, str) else str(default).lower() if isinstance(default, bool) else default
@@ -160,6 +172,8 @@ class CruiseParams:
     the rows' second "gain" is ``1/tau`` of each plant; docs/design.md section 4).
     ``v_noise_bound, p_noise_bound``: bounds on the ego's measurement noise; the
     rows hold for the worst measured state within them (docs/design.md section 5).
+    ``nominal = "predictive"`` plans ``horizon`` inputs held over ``block``
+    ticks each (:mod:`safefilter.prediction`).
     """
 
     tau: float = parameter(0.3, unit="s", check="positive", description="model time constant of v' = (k*u - v)/tau")
@@ -177,7 +191,7 @@ class CruiseParams:
     alpha1: float = parameter(0.3, unit="1/s", check="nonnegative", description="HOCBF gain (k1 = alpha1 + alpha2, k0 = alpha1*alpha2)")
     alpha2: float = parameter(0.3, unit="1/s", check="nonnegative", description="HOCBF gain (k1 = alpha1 + alpha2, k0 = alpha1*alpha2)")
     nominal: str = parameter("open_loop", check="choice", choices=NOMINAL_VARIANTS,
-                             description="nominal law: open_loop (the paper: planned once at arming) or receding (re-planned each tick)")
+                             description="nominal law: open_loop (the paper: planned once at arming) or receding (re-planned each tick) or predictive (a horizon QP each tick)")
     tau_lo: float | None = parameter(None, unit="s", check="optional_positive", description="robust box: smallest plant tau (None / -1: the model's)")
     tau_hi: float | None = parameter(None, unit="s", check="optional_positive", description="robust box: largest plant tau (None / -1: the model's)")
     k_lo: float | None = parameter(None, check="optional_positive", description="robust box: smallest plant k (None / -1: the model's)")
@@ -188,11 +202,17 @@ class CruiseParams:
                                      description="bound on the ego speed measurement noise (rows hold for the worst case; adaptive: the slab width)")
     p_noise_bound: float = parameter(0.0, unit="m", check="nonnegative",
                                      description="bound on the ego position measurement noise (rows hold for the worst case)")
+    horizon: int = parameter(16, check="count", description="predictive nominal: decision variables of the horizon QP (<= 16)")
+    block: int = parameter(8, check="count", description="predictive nominal: ticks each decision variable is held (<= 64); lookahead horizon*block*dt")
 
     def __post_init__(self):
         validate_fields(self)
         if self.u_min > self.u_max:
             raise ValueError(f"u_min must be <= u_max, got u_min={self.u_min!r} > u_max={self.u_max!r}")
+        if self.horizon > HORIZON_MAX:
+            raise ValueError(f"horizon must be <= {HORIZON_MAX}, got {self.horizon!r}")
+        if self.block > BLOCK_MAX:
+            raise ValueError(f"block must be <= {BLOCK_MAX}, got {self.block!r}")
         for name, model in (("tau_lo", self.tau), ("tau_hi", self.tau), ("k_lo", self.k), ("k_hi", self.k)):
             if getattr(self, name) is None:
                 object.__setattr__(self, name, model)

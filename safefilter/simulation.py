@@ -66,6 +66,8 @@ class Trajectory:
     controller: tuple[float, float]
     plant: tuple[float, float]
     params: CruiseParams = field(repr=False)
+    #: ``nominal="predictive"``: ticks whose horizon QP fell back to the PMP law.
+    horizon_fallbacks: int = 0
 
     @property
     def max_c(self) -> float:
@@ -195,6 +197,7 @@ def simulate(
         controller=(cp.tau, cp.k),
         plant=(tau_hat, k_hat),
         params=cp,
+        horizon_fallbacks=filt.horizon_fallbacks,
     )
 
 

@@ -6,8 +6,8 @@ uniformly in ``tau in [0.05, 0.5]``, ``k in [0.8, 2.0]`` (the prior box),
 starting ``[2.5, 6]`` m ahead, ``v0 = 0.5`` m/s; the controller's model is
 ``(0.3, 1.2)`` and the ``robust`` box is the prior box. Each scenario is
 run in closed loop (:func:`safefilter.simulation.simulate`) with every law
-(each mode of :data:`safefilter.cruise.MODES` with each nominal variant of
-:data:`safefilter.params.NOMINAL_VARIANTS`) and compared with its own
+(each mode of :data:`safefilter.names.MODES` with each nominal variant of
+:data:`safefilter.names.NOMINAL_VARIANTS`) and compared with its own
 constrained optimum ``J*`` (:func:`safefilter.optimum.true_optimum`: the
 controller that knows the plant and the front car's whole future).
 
@@ -34,19 +34,20 @@ from dataclasses import asdict, dataclass, fields
 
 import numpy as np
 
-from safefilter.params import NOMINAL_VARIANTS, CruiseParams, FrontCar, Scenario, require_finite
+from safefilter.names import NOMINAL_VARIANTS
+from safefilter.params import CruiseParams, FrontCar, Scenario, require_finite
 
 __all__ = ["StudyConfig", "draw_scenario", "study_laws", "run_plant", "run_study", "summarise", "write_csv",
            "study_figure", "CSV_COLUMNS"]
 
 #: One row per (run, law) of ``study.csv``.
 CSV_COLUMNS = ("seed", "plant", "tau_hat", "k_hat", "front_v", "front_p0", "v_noise", "p_noise", "law", "mode",
-               "nominal", "max_c", "n_c_pos", "n_relaxed", "J_act", "J_star", "J_ratio", "optimum_feasible")
+               "nominal", "max_c", "n_c_pos", "n_relaxed", "horizon_fallbacks", "J_act", "J_star", "J_ratio", "optimum_feasible")
 
 
 def _modes() -> tuple[str, ...]:
-    # the filter's own list, so a new mode (adaptive) joins the study without an edit here
-    from safefilter.cruise import MODES
+    # the shared list, so a new mode (adaptive) joins the study without an edit here
+    from safefilter.names import MODES
 
     return tuple(MODES)
 
@@ -73,7 +74,8 @@ class StudyConfig:
     the ``robust``/``adaptive`` box. ``front_speed`` [m/s], ``front_gap`` [m]:
     the constant front car's speed and start ahead of the ego. ``u_min, u_max``:
     ``U``. ``v0`` [m/s]: the ego's initial speed. ``model``: the controller's
-    ``(tau, k)``. ``v_noise, p_noise``: uniform measurement noise bounds
+    ``(tau, k)``, or ``None``: each plant's own (the oracle, to see
+    what the nominal law gives when the model is right). ``v_noise, p_noise``: uniform measurement noise bounds
     [m/s, m] (needs the noisy simulation of issue 10). ``modes``, ``nominals``:
     the laws (default: every mode of the filter, every nominal variant).
     ``params``: the rest of the controller's parameters (cost, ``T``, ``dt``,
@@ -89,7 +91,7 @@ class StudyConfig:
     u_min: float = 0.0
     u_max: float = 0.4
     v0: float = 0.5
-    model: tuple[float, float] = (0.3, 1.2)
+    model: tuple[float, float] | None = (0.3, 1.2)
     v_noise: float = 0.0
     p_noise: float = 0.0
     modes: tuple[str, ...] | None = None
@@ -107,12 +109,12 @@ class StudyConfig:
         set_("front_speed", _range("front_speed", self.front_speed))
         set_("front_gap", _range("front_gap", self.front_gap))
         try:
-            tau, k = (require_finite("model", x) for x in self.model)
+            tau, k = (0.0, 0.0) if self.model is None else (require_finite("model", x) for x in self.model)
         except (TypeError, ValueError):
             raise ValueError(f"model must be a pair (tau, k) of positive numbers, got {self.model!r}") from None
-        if tau <= 0.0 or k <= 0.0:
+        if self.model is not None and (tau <= 0.0 or k <= 0.0):
             raise ValueError(f"model must be a pair (tau, k) of positive numbers, got {self.model!r}")
-        set_("model", (tau, k))
+        set_("model", None if self.model is None else (tau, k))
         for name in ("u_min", "u_max", "v0", "v_noise", "p_noise"):
             set_(name, require_finite(name, getattr(self, name)))
         if self.v_noise < 0.0 or self.p_noise < 0.0:
@@ -136,9 +138,10 @@ class StudyConfig:
         # the controller's parameters: validated here, once, rather than in a worker
         self.controller_params()
 
-    def controller_params(self, nominal: str | None = None) -> CruiseParams:
-        """The controller's :class:`CruiseParams` of the study (``nominal`` default: ``params.nominal``)."""
-        tau, k = self.model
+    def controller_params(self, nominal: str | None = None, plant=None) -> CruiseParams:
+        """The controller's :class:`CruiseParams` of the study (``nominal`` default: ``params.nominal``;
+        ``plant = (tau_hat, k_hat)`` is the model when ``model`` is ``None``, else ignored)."""
+        tau, k = self.model or plant or (self.params.tau, self.params.k)
         changes = dict(tau=tau, k=k, u_min=self.u_min, u_max=self.u_max, tau_lo=self.tau_range[0],
                        tau_hi=self.tau_range[1], k_lo=self.k_range[0], k_hi=self.k_range[1])
         names = CruiseParams.field_names()
@@ -182,12 +185,12 @@ def run_plant(config: StudyConfig, i: int) -> list[dict]:
     star = true_optimum(sc)
     rows = []
     for law, mode, nominal in study_laws(config):
-        tr = simulate(sc, mode=mode, params=config.controller_params(nominal))
+        tr = simulate(sc, mode=mode, params=config.controller_params(nominal, (sc.tau_hat, sc.k_hat)))
         rows.append(dict(
             seed=config.seed, plant=i, tau_hat=sc.tau_hat, k_hat=sc.k_hat, front_v=sc.front.v0,
             front_p0=sc.front.p0, v_noise=config.v_noise, p_noise=config.p_noise, law=law, mode=mode,
             nominal=nominal, max_c=tr.max_c, n_c_pos=tr.n_violations,
-            n_relaxed=int(np.count_nonzero(tr.status == RELAXED)), J_act=tr.J_act, J_star=star.J,
+            n_relaxed=int(np.count_nonzero(tr.status == RELAXED)), horizon_fallbacks=tr.horizon_fallbacks, J_act=tr.J_act, J_star=star.J,
             J_ratio=tr.J_act / star.J if star.J > 0.0 else math.nan, optimum_feasible=bool(star.feasible),
         ))
     return rows
@@ -230,6 +233,7 @@ def summarise(rows: list[dict]) -> dict[str, dict]:
             max_c=max(r["max_c"] for r in mine),
             runs_violating=sum(r["max_c"] > 0.0 for r in mine),
             relaxed_ticks=sum(r["n_relaxed"] for r in mine),
+            horizon_fallbacks=sum(r["horizon_fallbacks"] for r in mine),
         )
     return out
 

@@ -10,7 +10,7 @@ Per tick, with the measured ``p, v`` and front ``p_f, v_f, a_f``:
 
     c     = delta - xi*(p_f - p)                 (safe iff c <= 0)
     c'    = xi*(v - v_f)
-    u_nom = clamp(PMP unconstrained arc, U)      (or an external command, clamped)
+    u_nom = clamp(nominal law, U)                (or an external command, clamped)
 
 and one row ``g_j*u <= h_j`` per plant ``(tau_j, k_j)``: the model in
 ``hocbf`` mode, the four vertices of the box ``[tau_lo, tau_hi] x [k_lo,
@@ -38,6 +38,11 @@ then uses the set's ``(tau, k)`` box for the rows and its point estimate as
 the nominal law's model (certainty equivalence). Once the set is empty the
 model is falsified: every tick returns the fallback with ``INVALID_INPUT``
 until :func:`reset_model`.
+
+The nominal law is the PMP unconstrained arc (``open_loop``, ``receding``)
+or the first input of the predictive horizon QP (``predictive``:
+:func:`safefilter.prediction.horizon.solve`, its work array at
+``mem[MEM_SIZE:]``; when that problem is not solved, the ``receding`` arc).
 
 ``paper`` reproduces the paper's switching law: the unconstrained arc until
 the first tick with ``c >= 0`` (latched until the next arming), then the
@@ -67,7 +72,9 @@ from safefilter.estimation import set_membership as _sm
 from safefilter.pmp import pmp_a0, pmp_plan, pmp_wa_planned
 
 from safefilter.names import MODES as _MODE_NAMES
+from safefilter.names import NOMINAL_VARIANTS as _NOMINAL_NAMES
 from safefilter.names import SAMPLINGS as _SAMPLING_NAMES
+from safefilter.prediction import horizon as _horizon
 
 MODE_PAPER = 0
 MODE_HOCBF = 1
@@ -84,6 +91,10 @@ assert set(SAMPLINGS) == set(_SAMPLING_NAMES), "every sampling of safefilter.nam
 
 NOMINAL_OPEN_LOOP = 0
 NOMINAL_RECEDING = 1
+NOMINAL_PREDICTIVE = 2
+#: The compiled code of each nominal law of :data:`safefilter.names.NOMINAL_VARIANTS`.
+NOMINALS = {"open_loop": NOMINAL_OPEN_LOOP, "receding": NOMINAL_RECEDING, "predictive": NOMINAL_PREDICTIVE}
+assert set(NOMINALS) == set(_NOMINAL_NAMES), "every nominal of safefilter.names.NOMINAL_VARIANTS needs a code"
 
 #: Slots of the adaptive mode's set-membership state (safefilter.estimation), fixed capacity.
 ESTIMATOR_CAPACITY = _sm.DEFAULT_CAPACITY
@@ -108,7 +119,7 @@ CONFIG_LAYOUT = (
     ("U_MAX", 1, "upper end of U"),
     ("K1", 1, "alpha1 + alpha2"),
     ("K0", 1, "alpha1 * alpha2"),
-    ("NOMINAL", 1, "NOMINAL_OPEN_LOOP or NOMINAL_RECEDING"),
+    ("NOMINAL", 1, "NOMINAL_OPEN_LOOP, NOMINAL_RECEDING or NOMINAL_PREDICTIVE"),
     ("MODE", 1, "MODE_PAPER, MODE_HOCBF, MODE_ROBUST or MODE_ADAPTIVE"),
     ("FALLBACK", 1, "the point of U nearest 0"),
     ("VERTEX_TAU", 4, "tau of each robust vertex (the model in hocbf and paper mode)"),
@@ -154,8 +165,16 @@ def rows_of(mode):
 
 
 def make_mem(params, mode):
-    """The ``mem`` array for :class:`~safefilter.params.CruiseParams` ``params``, unarmed."""
-    mem = np.zeros(MEM_SIZE)
+    """The ``mem`` array for :class:`~safefilter.params.CruiseParams` ``params``, unarmed.
+
+    With the predictive nominal, the horizon QP's work array
+    (:func:`safefilter.prediction.horizon.make_work`) follows the state at ``mem[MEM_SIZE:]``."""
+    predictive = params.nominal == "predictive"
+    mem = np.zeros(MEM_SIZE + (_horizon.WORK_SIZE if predictive else 0))
+    if predictive:
+        mem[MEM_SIZE:] = _horizon.make_work(params.horizon, params.block, params.dt, params.T, params.v_ref,
+                                            params.q, params.r, params.h, params.delta, params.xi, params.u_min,
+                                            params.u_max)
     mem[TAU] = params.tau
     mem[K] = params.k
     mem[V_REF] = params.v_ref
@@ -169,7 +188,7 @@ def make_mem(params, mode):
     mem[U_MAX] = params.u_max
     mem[K1] = params.k1
     mem[K0] = params.k0
-    mem[NOMINAL] = NOMINAL_RECEDING if params.nominal == "receding" else NOMINAL_OPEN_LOOP
+    mem[NOMINAL] = NOMINALS[params.nominal]
     mem[MODE] = mode
     mem[FALLBACK] = min(max(0.0, params.u_min), params.u_max)
     taus = (params.tau_lo, params.tau_lo, params.tau_hi, params.tau_hi)
@@ -269,6 +288,7 @@ def prepare(mem, work, s, p, v, p_f, v_f, a_f, use_ext, u_ext):
     if use_ext and not math.isfinite(u_ext):
         return False, 0.0, 0.0, 0.0
     tau = mem[TAU]
+    k_model = mem[K]
     inv_k = mem[INV_K]
     xi = mem[XI]
     c = mem[DELTA] - xi * (p_f - p)
@@ -288,8 +308,8 @@ def prepare(mem, work, s, p, v, p_f, v_f, a_f, use_ext, u_ext):
         mem[PREV_V] = v
         mem[PREV_VALID] = 0.0  # until record() gives the command of this tick
         tau_lo, tau_hi, k_lo, k_hi = _sm.parameter_box(est)
-        tau, k_est = _sm.estimate(est)
-        inv_k = 1.0 / k_est
+        tau, k_model = _sm.estimate(est)
+        inv_k = 1.0 / k_model
     # one expression for all modes, so a degenerate box reproduces hocbf bit for bit
     base = xi * a_f - mem[K1] * c_dot - mem[K0] * c
     if mode == MODE_PAPER:
@@ -335,16 +355,24 @@ def prepare(mem, work, s, p, v, p_f, v_f, a_f, use_ext, u_ext):
     if mem[ARMED] == 0.0:
         arm(mem, v)
     T_ = mem[T]
+    nominal = mem[NOMINAL]
     if use_ext:
         u_star = u_ext
-    elif mem[NOMINAL] == NOMINAL_RECEDING:
-        sc = _clamp(s, 0.0, T_)
-        a0 = pmp_a0(v - mem[V_REF], T_ - sc, mem[OMEGA], mem[R], mem[H])
-        u_star = (v + tau * a0) * inv_k
-    else:
+    elif nominal == NOMINAL_OPEN_LOOP:
         w, a = pmp_wa_planned(mem[W0], s, T_, mem[OMEGA], mem[PLAN], mem[PLAN + 1], mem[PLAN + 2],
                               mem[PLAN + 3])
         u_star = (mem[V_REF] + w + tau * a) * inv_k
+    else:
+        u_star = math.nan
+        if nominal == NOMINAL_PREDICTIVE:
+            # the plan's first input on the model (adaptive: the estimate); NaN when the
+            # horizon problem was not solved (RELAXED or INVALID_INPUT, counted in the
+            # work array): the PMP law re-planned from the measured v stands in
+            u_star, _status = _horizon.solve(mem[MEM_SIZE:], tau, k_model, s, p, v, p_f, v_f, a_f)
+        if math.isnan(u_star):
+            sc = _clamp(s, 0.0, T_)
+            a0 = pmp_a0(v - mem[V_REF], T_ - sc, mem[OMEGA], mem[R], mem[H])
+            u_star = (v + tau * a0) * inv_k
     # NaN would pass the clamp; +-inf clamps to an end of U
     if math.isnan(u_star):
         u_star = mem[FALLBACK]
