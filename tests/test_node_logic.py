@@ -300,3 +300,25 @@ def test_ego_timed_out_is_the_ego_watchdog():
     assert logic.ego_timed_out(4 * DT_NS)  # 0.4 s > 0.3 s
     logic.on_ego(math.nan, 0.5, 0, 4 * DT_NS)
     assert not logic.ego_timed_out(4 * DT_NS)  # non-finite but arriving: the ego callback reports it
+
+
+# --------------------------------------------------------------------------- predictive nominal
+def test_predictive_nominal_from_the_parameters_and_its_fallbacks_in_the_diagnostics():
+    """``nominal: predictive`` (with ``horizon``, ``block``) reaches the filter through the CruiseParams
+    fields: the node's commands are those of a CruiseFilter with the same parameters, and the horizon
+    problems that fell back to the PMP law are counted in the diagnostics."""
+    lg = _logic(nominal="predictive", horizon=12, block=6, u_min=0.0, mode="hocbf")
+    assert (lg.config.params.nominal, lg.config.params.horizon, lg.config.params.block) == ("predictive", 12, 6)
+    ref = CruiseFilter(PAPER.params.replace(nominal="predictive", horizon=12, block=6, u_min=0.0), mode="hocbf")
+    pmp_ref = CruiseFilter(PAPER.params.replace(u_min=0.0, nominal="receding"), mode="hocbf")
+    ref.reset(v0=0.5)
+    lg.request_arm(True)
+    gaps = [3.0, 2.9, 2.8, 0.5, 2.7]  # the fourth tick is inside the margin: no feasible horizon
+    for i, gap in enumerate(gaps):
+        _feed(lg, i * DT_NS, p=0.1 * i, v=0.5, p_f=0.1 * i + gap)
+        out = lg.tick(i * DT_NS)
+        r = ref.step(i * 0.1, 0.1 * i, 0.5, 0.1 * i + gap, 0.1, 0.0)
+        assert out.u == r.u and out.values["u_nom"] == r.u_nom
+        assert out.values["horizon_fallbacks"] == (1 if i >= 3 else 0)
+        if i < 3:  # a plan, not the PMP law (which asks for more here)
+            assert out.values["u_nom"] < pmp_ref.step(i * 0.1, 0.1 * i, 0.5, 0.1 * i + gap, 0.1, 0.0).u_nom
