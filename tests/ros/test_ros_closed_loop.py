@@ -178,3 +178,21 @@ def test_publish_on_ego_one_command_per_odometry_stale_front_fallback_throttled_
     assert len(ok_after) and ok_after.min() <= back + DT + 1e-6
     after = cmd_t > back + DT + 1e-6
     assert after.sum() >= 10 and np.all(cmd_u[after] >= PAPER.params.u_min)
+
+
+def test_predictive_nominal_over_dds_matches_simulate(tmp_path):
+    """``nominal: predictive`` set as a node parameter: the node plans the horizon QP each tick and the
+    two-process loop reproduces simulate() with the same parameters tick by tick."""
+    n = int(round(PAPER.params.T / DT))
+    bag, log = closed_loop(tmp_path, DOMAIN, {"mode": "hocbf", "nominal": "predictive", "horizon": 12, "block": 6},
+                           {"duration": PAPER.params.T})
+    params = PAPER.params.replace(nominal="predictive", horizon=12, block=6)
+    ref = simulate(PAPER, mode="hocbf", params=params)
+    assert not log["missed"].any()
+    np.testing.assert_allclose(log["u"][:n], ref.u, rtol=0, atol=TOL)
+    np.testing.assert_allclose(log["p"], ref.p, rtol=0, atol=TOL)
+    arm = _armed_ticks(bag)
+    np.testing.assert_allclose(arm["u_nom"][:n], ref.u_nom, rtol=0, atol=TOL)
+    # the plan, not the PMP arc: the PMP nominal asks for u_max over the first seconds here
+    pmp = simulate(PAPER, mode="hocbf", params=PAPER.params)
+    assert np.max(np.abs(ref.u_nom[:20] - pmp.u_nom[:20])) > 0.01
