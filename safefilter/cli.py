@@ -22,6 +22,7 @@ import sys
 
 import numpy as np
 
+from safefilter.names import SAMPLINGS
 from safefilter.params import PAPER, FrontCar, Scenario
 
 __all__ = ["main", "paper_runs", "compare_rows", "COMPARE_PARAMS", "compare_scenarios"]
@@ -181,6 +182,7 @@ def _cmd_compare(args) -> int:
 
 
 def _cmd_study(args) -> int:
+    from safefilter.params import CruiseParams
     from safefilter.study import StudyConfig, config_text, run_study, summarise, write_outputs
 
     try:
@@ -189,6 +191,7 @@ def _cmd_study(args) -> int:
             front_speed=tuple(args.front_speed), front_gap=tuple(args.front_gap), u_min=args.u_min,
             u_max=args.u_max, v0=args.v0, model=None if args.model_is_plant else tuple(args.model), v_noise=args.v_noise, p_noise=args.p_noise,
             modes=args.modes, nominals=args.nominals,
+            params=CruiseParams(sampling=args.sampling, alpha1=args.gains[0], alpha2=args.gains[1]),
         )
         rows = run_study(config, jobs=args.jobs)
     except ValueError as exc:
@@ -258,6 +261,9 @@ def _parser() -> argparse.ArgumentParser:
                    help="give each run its plant as the model (the nominal law's ceiling)")
     p.add_argument("--v-noise", type=float, default=0.0, help="speed measurement noise bound [m/s]")
     p.add_argument("--p-noise", type=float, default=0.0, help="position measurement noise bound [m]")
+    p.add_argument("--sampling", choices=SAMPLINGS, default=SAMPLINGS[0], help="the safety rows' sampling")
+    p.add_argument("--gains", type=float, nargs=2, default=(0.3, 0.3), metavar=("ALPHA1", "ALPHA2"),
+                   help="the rows' gains alpha1, alpha2 [1/s]")
     p.add_argument("--modes", nargs="+", default=None, help="modes to run (default: all)")
     p.add_argument("--nominals", nargs="+", default=None, help="nominal variants to run (default: all)")
     p.set_defaults(func=_cmd_study)

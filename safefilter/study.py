@@ -276,8 +276,9 @@ def study_figure(rows: list[dict], path) -> None:
 def config_text(config: StudyConfig) -> str:
     """One line naming the study's family and seed (printed by ``safefilter study``)."""
     d = asdict(config)
-    d.pop("params")
-    return ", ".join(f"{k} = {v}" for k, v in d.items())
+    params = d.pop("params")
+    text = ", ".join(f"{k} = {v}" for k, v in d.items())
+    return text + f", sampling = {params['sampling']}, alpha1 = {params['alpha1']}, alpha2 = {params['alpha2']}"
 
 
 def write_outputs(rows: list[dict], out_dir) -> tuple[str, str]:

@@ -1,4 +1,4 @@
-"""The compiled tick allocates nothing per tick, in every mode (numba's NRT allocation counters).
+"""The compiled tick allocates nothing per tick, in every mode and nominal law (numba's NRT allocation counters).
 
 NRT statistics are only kept when ``NUMBA_NRT_STATS=1`` is set before numba is
 imported, so the measurement runs in a fresh interpreter.
@@ -16,18 +16,19 @@ import numpy as np
 from numba.core.runtime import rtsys
 from safefilter import PAPER, CruiseFilter
 from safefilter.core import cruise_kernel as ck
-from safefilter.names import MODES, SAMPLINGS
+from safefilter.names import MODES, NOMINAL_VARIANTS, SAMPLINGS
 
 params = PAPER.params.replace(tau_lo=0.05, tau_hi=0.5, k_lo=0.8, k_hi=2.0, u_min=0.0, v_noise_bound=0.002)
 tau, k, dt = 0.1, 1.4, 0.1
 a = math.exp(-dt / tau)
 rng = np.random.default_rng(0)
 out = {}
-for mode in MODES:
+for mode, nominal in [(mode, "open_loop") for mode in MODES] + [("hocbf", n) for n in NOMINAL_VARIANTS[1:]] \
+        + [("adaptive", "predictive")]:
     for sampling in SAMPLINGS:
         # a closed-loop run on a plant of the box, so that the adaptive mode learns every tick
         # (a synthetic trajectory would falsify it and time the fallback)
-        f = CruiseFilter(params.replace(sampling=sampling), mode=mode)
+        f = CruiseFilter(params.replace(sampling=sampling, nominal=nominal), mode=mode)
         f.reset(0.5)
         mem0 = f._mem.copy()
         n = 5000
@@ -50,7 +51,7 @@ for mode in MODES:
             ck.run_ticks(f._mem, f._work, *arrays, out_u, out_status)
             counts.append(rtsys.get_allocation_stats().alloc - before)
             assert not np.any(out_status == 2), (mode, sampling)  # learning, not falsified
-        out[f"{mode}/{sampling}"] = counts
+        out[f"{mode}/{sampling}/{nominal}"] = counts
 print(json.dumps(out))
 """
 
