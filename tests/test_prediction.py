@@ -222,3 +222,26 @@ def test_horizon_and_block_are_validated():
         with pytest.raises(ValueError, match=name):
             CruiseParams(**kw)
     assert CruiseParams(horizon=4.0).horizon == 4 and isinstance(CruiseParams(horizon=4.0).horizon, int)
+
+
+def test_adaptive_mode_plans_on_the_learned_estimate():
+    """mode="adaptive": the horizon QP uses the set-membership estimate of this tick, not the
+    configured model; after a few holds on the plant the estimate and the plan follow the plant."""
+    params = PARAMS.replace(nominal="predictive", sampling="exact", tau_lo=0.05, tau_hi=0.5, k_lo=0.8, k_hi=2.0,
+                            alpha1=3.0)
+    filt = CruiseFilter(params, mode="adaptive")
+    planner = HorizonPlanner(params, params.horizon, params.block)
+    tau_hat, k_hat = 0.12, 1.8
+    p, v, gap, v_f = 0.0, 0.5, 5.0, 0.2
+    filt.reset(v)
+    differs = 0
+    for i in range(40):
+        s, p_f = i * params.dt, gap + v_f * i * params.dt
+        r = filt.step(s, p, v, p_f, v_f, 0.0)
+        tau_est, k_est = filt.model_estimate()
+        u0, status = planner.solve(s, p, v, p_f, v_f, 0.0, tau=tau_est, k=k_est)
+        assert status == OPTIMAL and r.u_nom == min(max(u0, params.u_min), params.u_max)
+        fixed, _ = planner.solve(s, p, v, p_f, v_f, 0.0)  # on the configured model (0.3, 1.2)
+        differs += abs(fixed - u0) > 1e-3
+        p, v = zoh_step(p, v, r.u, params.dt, tau_hat, k_hat)
+    assert abs(filt.model_estimate()[1] - k_hat) < 0.05 and differs > 20
