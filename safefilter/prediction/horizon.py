@@ -29,23 +29,10 @@ and the others keep their place until a new block is appended. The horizon
 ends at the paper's ``T`` (fewer blocks near the end); past ``T`` it slides
 on with ``P = h``.
 
-Recursive feasibility (exact model, no noise, a front car at constant speed
-or stopped, ``v_f/k`` in ``U``): let the plan at tick ``t`` be feasible. At
-``t + 1`` the state is the one it predicted. If the first block had more than
-one tick, the new problem has the same block ends and the same end, and the
-same inputs give the same trajectory: feasible. If it had one tick, the new
-problem drops it and appends a block; take the old inputs 1..n-1 and hold
-``u = v_f/k`` on the new block. From ``(c_end, v_end)`` that input gives
-``v - v_f = (v_end - v_f)*exp(-t/tau)`` and
-``c(t) = c_end + xi*tau*(v_end - v_f)*(1 - exp(-t/tau))``, which lies between
-``c_end <= 0`` and ``c_end + xi*tau*(v_end - v_f) <= 0`` (the terminal row),
-and the terminal quantity is unchanged, so both new rows hold. At ``T`` the
-same argument runs with the appended blocks all at ``v_f/k``. Only block ends
-are constrained: between them a plan may cross the line for a few ticks (a
-braking hold overshoots), which is one reason the mode's rows stay in charge.
-With a model error or measurement noise the next state is not the predicted
-one and a problem can be infeasible; it then falls back (module
-:mod:`safefilter.prediction`).
+Recursive feasibility (exact model, no noise, a constant front car): the
+previous plan's tail, with ``u = v_f/k`` on an appended block, is feasible
+for the next tick's problem (docs/design.md, section 2.1, the math of this module, with the proof
+and what the layer does not give).
 
 The QP ``min 1/2 u'Hu + f'u, rows`` is dense (``n <= 16``, ``m = 3n + 1 <= 49``:
 the ``n + 1`` rows above and ``U`` as ``2n`` rows) and goes to the projection
