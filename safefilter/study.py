@@ -41,8 +41,8 @@ __all__ = ["StudyConfig", "draw_scenario", "study_laws", "run_plant", "run_study
            "study_figure", "CSV_COLUMNS"]
 
 #: One row per (run, law) of ``study.csv``.
-CSV_COLUMNS = ("seed", "plant", "tau_hat", "k_hat", "front_v", "front_p0", "v_noise", "p_noise", "law", "mode",
-               "nominal", "max_c", "n_c_pos", "n_relaxed", "horizon_fallbacks", "J_act", "J_star", "J_ratio", "optimum_feasible")
+CSV_COLUMNS = ("seed", "plant", "tau_hat", "k_hat", "front_v", "front_p0", "v_noise", "p_noise", "noise_seed", "law",
+               "mode", "nominal", "max_c", "n_c_pos", "n_relaxed", "horizon_fallbacks", "J_act", "J_star", "J_ratio", "optimum_feasible")
 
 
 def _modes() -> tuple[str, ...]:
@@ -188,7 +188,8 @@ def run_plant(config: StudyConfig, i: int) -> list[dict]:
         tr = simulate(sc, mode=mode, params=config.controller_params(nominal, (sc.tau_hat, sc.k_hat)))
         rows.append(dict(
             seed=config.seed, plant=i, tau_hat=sc.tau_hat, k_hat=sc.k_hat, front_v=sc.front.v0,
-            front_p0=sc.front.p0, v_noise=config.v_noise, p_noise=config.p_noise, law=law, mode=mode,
+            front_p0=sc.front.p0, v_noise=config.v_noise, p_noise=config.p_noise,
+            noise_seed=-1 if getattr(sc, "seed", None) is None else int(sc.seed), law=law, mode=mode,
             nominal=nominal, max_c=tr.max_c, n_c_pos=tr.n_violations,
             n_relaxed=int(np.count_nonzero(tr.status == RELAXED)), horizon_fallbacks=tr.horizon_fallbacks, J_act=tr.J_act, J_star=star.J,
             J_ratio=tr.J_act / star.J if star.J > 0.0 else math.nan, optimum_feasible=bool(star.feasible),

@@ -118,3 +118,19 @@ def test_cli_writes_csv_and_figure_and_prints_the_summary(tmp_path, capsys):
 def test_cli_refuses_a_bad_range(tmp_path, capsys):
     assert main(["study", "--plants", "2", "--out", str(tmp_path), "--tau-range", "0.5", "0.1"]) == 2
     assert "tau_range" in capsys.readouterr().err
+
+
+def test_noise_is_seeded_per_plant_and_given_to_the_filter():
+    quiet = StudyConfig(plants=2, seed=8, modes=("adaptive",), nominals=("predictive",),
+                        params=StudyConfig().params.replace(sampling="exact"))
+    noisy = StudyConfig(plants=2, seed=8, modes=("adaptive",), nominals=("predictive",), v_noise=0.002,
+                        p_noise=0.002, params=quiet.params)
+    a, b, c = run_study(quiet), run_study(noisy), run_study(noisy)
+    assert b == c  # the noise of plant i comes from (seed, i): the same rows every time
+    assert [r["tau_hat"] for r in a] == [r["tau_hat"] for r in b]  # same plants with and without noise
+    assert all(r["noise_seed"] == -1 for r in a) and len({r["noise_seed"] for r in b}) == 2
+    assert all(x["J_act"] != y["J_act"] for x, y in zip(a, b))
+    p = noisy.controller_params()
+    assert (p.v_noise_bound, p.p_noise_bound, p.sampling) == (0.002, 0.002, "exact")
+    # the adaptive mode with the bounds given holds the gap on these plants despite the noise
+    assert all(r["max_c"] <= 0.0 for r in b)
