@@ -31,6 +31,7 @@ safety_filter:
     p_noise_bound: 0.0
     horizon: 16                  # nominal "predictive": inputs planned per tick, each held
     block: 8                     # over block ticks (lookahead horizon*block*dt = 12.8 s)
+    horizon_margin: 0.02         # m; the plan keeps c <= -horizon_margin
     mode: "paper"
     backend: "numba"
     ego_odom_topic: "/limo_1/odometry/filtered"

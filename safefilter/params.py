@@ -173,7 +173,7 @@ class CruiseParams:
     ``v_noise_bound, p_noise_bound``: bounds on the ego's measurement noise; the
     rows hold for the worst measured state within them (docs/design.md section 5).
     ``nominal = "predictive"`` plans ``horizon`` inputs held over ``block``
-    ticks each (:mod:`safefilter.prediction`).
+    ticks each, keeping ``c <= -horizon_margin`` (:mod:`safefilter.prediction`).
     """
 
     tau: float = parameter(0.3, unit="s", check="positive", description="model time constant of v' = (k*u - v)/tau")
@@ -204,6 +204,8 @@ class CruiseParams:
                                      description="bound on the ego position measurement noise (rows hold for the worst case)")
     horizon: int = parameter(16, check="count", description="predictive nominal: decision variables of the horizon QP (<= 16)")
     block: int = parameter(8, check="count", description="predictive nominal: ticks each decision variable is held (<= 64); lookahead horizon*block*dt")
+    horizon_margin: float = parameter(0.02, unit="m", check="nonnegative",
+                                      description="predictive nominal: the plan keeps c <= -horizon_margin, so that the rows (tightened for noise) rarely bind")
 
     def __post_init__(self):
         validate_fields(self)

@@ -19,7 +19,7 @@ from safefilter.prediction import horizon as hz
 from safefilter.simulation import simulate
 from safefilter.study import StudyConfig, draw_scenario
 
-PARAMS = CruiseParams(u_min=0.0, u_max=0.4)
+PARAMS = CruiseParams(u_min=0.0, u_max=0.4, horizon_margin=0.02)
 
 
 def _random_problems(count, seed):
@@ -99,8 +99,11 @@ def test_horizon_qp_is_the_model_cost_and_the_predicted_constraints():
             cost += P * (v_end - PARAMS.v_ref) ** 2
             offsets.append(cost - (0.5 * u @ H @ u + f @ u))
             rows = G @ u - h
-            np.testing.assert_allclose(rows[:n], c_ends, rtol=0, atol=1e-12 * (1 + np.abs(h[:n]).max()))
-            assert np.all(np.isfinite(h)) and rows[n] == pytest.approx(terminal, abs=1e-12 * (1 + abs(terminal)))
+            # the plan's rows are c + horizon_margin <= 0
+            margin = PARAMS.horizon_margin
+            np.testing.assert_allclose(rows[:n], c_ends + margin, rtol=0, atol=1e-12 * (1 + np.abs(h[:n]).max()))
+            assert np.all(np.isfinite(h))
+            assert rows[n] == pytest.approx(terminal + margin, abs=1e-12 * (1 + abs(terminal)))
             np.testing.assert_allclose(rows[n + 1:], np.concatenate([u - PARAMS.u_max, PARAMS.u_min - u]),
                                        atol=1e-15)
         assert np.ptp(offsets) <= 1e-10 * (1 + abs(offsets[0])), offsets

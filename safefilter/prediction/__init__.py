@@ -37,7 +37,8 @@ class HorizonPlanner:
     """The horizon QP of :mod:`safefilter.prediction.horizon` for ``params`` (a :class:`CruiseParams`).
 
     ``horizon`` decision variables (1..16) held over ``block`` ticks (1..64) each;
-    the lookahead is ``horizon*block*dt`` at most (time-aligned blocks).
+    the lookahead is ``horizon*block*dt`` at most (time-aligned blocks). The plan keeps
+    ``c <= -params.horizon_margin`` (the QP's ``delta`` is ``delta + horizon_margin``).
     """
 
     def __init__(self, params: CruiseParams, horizon: int = 16, block: int = 8):
@@ -48,7 +49,8 @@ class HorizonPlanner:
                 raise ValueError(f"{name} must be an integer in 1..{top}, got {value!r}")
         self.params = params
         self.work = _hz.make_work(int(horizon), int(block), params.dt, params.T, params.v_ref, params.q, params.r,
-                                  params.h, params.delta, params.xi, params.u_min, params.u_max)
+                                  params.h, params.delta + params.horizon_margin, params.xi, params.u_min,
+                                  params.u_max)
 
     def solve(self, s, p, v, p_f, v_f, a_f, tau=None, k=None) -> tuple[float, int]:
         """Plan from this tick's measurements; ``(u_0, status)`` (``u_0`` NaN unless ``OPTIMAL``).
