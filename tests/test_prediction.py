@@ -248,3 +248,21 @@ def test_adaptive_mode_plans_on_the_learned_estimate():
         differs += abs(fixed - u0) > 1e-3
         p, v = zoh_step(p, v, r.u, params.dt, tau_hat, k_hat)
     assert abs(filt.model_estimate()[1] - k_hat) < 0.05 and differs > 20
+
+
+def test_absurd_finite_measurements_never_break_the_tick():
+    """Finite but absurd values (1e300, 1e-300, huge times) overflow the horizon QP; the tick still
+    returns a command in U (the horizon problem falls back or the filter reports INVALID_INPUT)."""
+    import itertools
+
+    filt = CruiseFilter(PARAMS.replace(nominal="predictive"), mode="hocbf")
+    values = [0.0, 1e-300, 1e300, -1e300, 1e150, 5.0]
+    for s, p, v, p_f, v_f, a_f in itertools.product([0.0, 1e300, -5.0], values[:4], values, values, values[:4],
+                                                    [0.0, -1e300, 1e300]):
+        r = filt.step(s, p, v, p_f, v_f, a_f)
+        assert math.isfinite(r.u) and PARAMS.u_min <= r.u <= PARAMS.u_max and math.isfinite(r.u_nom)
+    assert filt.horizon_fallbacks > 0
+    # and the next ordinary tick plans again
+    before = filt.horizon_fallbacks
+    r = filt.step(1.0, 0.0, 0.5, 4.0, 0.1, 0.0)
+    assert filt.horizon_fallbacks == before and r.status == OPTIMAL
