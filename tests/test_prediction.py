@@ -203,7 +203,7 @@ def test_filter_uses_the_first_input_and_falls_back_to_the_pmp_law():
         r = filt.step(s, 0.0, v, gap, v_f, 0.0)
         u0, status = planner.solve(s, 0.0, v, gap, v_f, 0.0)
         assert status == OPTIMAL
-        assert r.u_nom == min(max(u0, params.u_min), params.u_max)
+        assert r.u_nom == pytest.approx(min(max(u0, params.u_min), params.u_max), abs=1e-12)
         # the mode's row then projects it as with the PMP nominal
         assert r.u == CruiseFilter(params.replace(nominal="receding")).filter_command(r.u_nom, 0.0, v, gap, v_f,
                                                                                      0.0).u
@@ -243,7 +243,8 @@ def test_adaptive_mode_plans_on_the_learned_estimate():
         r = filt.step(s, p, v, p_f, v_f, 0.0)
         tau_est, k_est = filt.model_estimate()
         u0, status = planner.solve(s, p, v, p_f, v_f, 0.0, tau=tau_est, k=k_est)
-        assert status == OPTIMAL and r.u_nom == min(max(u0, params.u_min), params.u_max)
+        # (to rounding: the planner's warm start has another history than the filter's)
+        assert status == OPTIMAL and r.u_nom == pytest.approx(min(max(u0, params.u_min), params.u_max), abs=1e-12)
         fixed, _ = planner.solve(s, p, v, p_f, v_f, 0.0)  # on the configured model (0.3, 1.2)
         differs += abs(fixed - u0) > 1e-3
         p, v = zoh_step(p, v, r.u, params.dt, tau_hat, k_hat)
@@ -266,3 +267,32 @@ def test_absurd_finite_measurements_never_break_the_tick():
     before = filt.horizon_fallbacks
     r = filt.step(1.0, 0.0, 0.5, 4.0, 0.1, 0.0)
     assert filt.horizon_fallbacks == before and r.status == OPTIMAL
+
+
+def test_warm_start_gives_the_cold_answer():
+    """The previous tick's active set, tried first, is accepted only when it is the answer: along
+    closed-loop runs (and after a jump in the state) warm and cold plans agree to rounding, and the
+    warm start does the work on most ticks."""
+    config = StudyConfig(plants=8, seed=2, model=None)
+    worst, hits, ticks = 0.0, 0, 0
+    for i in range(config.plants):
+        sc = draw_scenario(config, i)
+        params = config.controller_params("predictive", (sc.tau_hat, sc.k_hat))
+        warm = HorizonPlanner(params, 16, 8, warm_start=True)
+        cold = HorizonPlanner(params, 16, 8, warm_start=False)
+        p, v = sc.p0, sc.v0
+        for tick in range(150):
+            s = tick * params.dt
+            p_f, v_f, a_f = front_state(sc.front, s)
+            if tick == 75:  # a jump (a new measurement source): the old active set is wrong
+                v, p = v + 0.15, p + 0.3
+            u_warm, st_warm = warm.solve(s, p, v, p_f, v_f, a_f)
+            u_cold, st_cold = cold.solve(s, p, v, p_f, v_f, a_f)
+            assert st_warm == st_cold == OPTIMAL
+            worst = max(worst, float(np.max(np.abs(warm.plan - cold.plan))))
+            p, v = zoh_step(p, v, u_cold, params.dt, sc.tau_hat, sc.k_hat)
+            ticks += 1
+        assert cold.warm_hits == 0
+        hits += warm.warm_hits
+    assert worst <= 1e-12
+    assert hits >= 0.8 * ticks

@@ -41,7 +41,7 @@ class HorizonPlanner:
     ``c <= -params.horizon_margin`` (the QP's ``delta`` is ``delta + horizon_margin``).
     """
 
-    def __init__(self, params: CruiseParams, horizon: int = 16, block: int = 8):
+    def __init__(self, params: CruiseParams, horizon: int = 16, block: int = 8, warm_start: bool = True):
         if not isinstance(params, CruiseParams):
             raise ValueError(f"params must be a CruiseParams, got {type(params).__name__}")
         for name, value, top in (("horizon", horizon, INPUTS_MAX), ("block", block, BLOCK_MAX)):
@@ -50,7 +50,7 @@ class HorizonPlanner:
         self.params = params
         self.work = _hz.make_work(int(horizon), int(block), params.dt, params.T, params.v_ref, params.q, params.r,
                                   params.h, params.delta + params.horizon_margin, params.xi, params.u_min,
-                                  params.u_max)
+                                  params.u_max, warm_start=bool(warm_start))
 
     def solve(self, s, p, v, p_f, v_f, a_f, tau=None, k=None) -> tuple[float, int]:
         """Plan from this tick's measurements; ``(u_0, status)`` (``u_0`` NaN unless ``OPTIMAL``).
@@ -73,6 +73,11 @@ class HorizonPlanner:
     def plan(self) -> np.ndarray:
         """The last plan (one input per block), a copy."""
         return np.array(_hz.plan(self.work))
+
+    @property
+    def warm_hits(self) -> int:
+        """Problems solved from the previous tick's active set, without calling the core."""
+        return int(self.work[_hz.WARM_HITS])
 
     @property
     def relaxed_count(self) -> int:

@@ -84,6 +84,10 @@ N_USED = 13  # decision variables of the last problem
 STATUS = 14  # core status of the last problem (OPTIMAL, RELAXED, INVALID_INPUT)
 RELAXED_COUNT = 15  # horizon problems that fell back to the PMP law since make_work / reset_count
 ROWS_USED = 16
+_TICK_NOW = 17  # tick index of the last problem
+WARM_HITS = 18  # problems solved from the previous tick's active set (no call to the core)
+_N_ACTIVE = 19  # rows of the remembered active set (-1: none)
+_WARM = 20  # 1.0: try the previous active set first
 _HEADER = 24
 
 # problem arrays (fixed maximal sizes, views of the used part)
@@ -110,7 +114,14 @@ _OFF_LB = _OFF_U + INPUTS_MAX
 _OFF_UB = _OFF_LB + INPUTS_MAX
 _OFF_SLACK = _OFF_UB + INPUTS_MAX
 _OFF_DUAL = _OFF_SLACK + ROWS_MAX
-_OFF_FWORK = _OFF_DUAL + ROWS_MAX + INPUTS_MAX
+_OFF_ACT_TYPE = _OFF_DUAL + ROWS_MAX + INPUTS_MAX  # remembered active rows: kind (0 block end, 1 terminal,
+_OFF_ACT_END = _OFF_ACT_TYPE + ROWS_MAX  # 2 upper, 3 lower bound) and the absolute end tick of its block
+_OFF_ACT_ROW = _OFF_ACT_END + ROWS_MAX  # their rows in this tick's problem
+_OFF_GRAM = _OFF_ACT_ROW + ROWS_MAX  # Gram matrix of the active rows, its factor, the multipliers
+_OFF_GRAM_L = _OFF_GRAM + INPUTS_MAX * INPUTS_MAX
+_OFF_LAMBDA = _OFF_GRAM_L + INPUTS_MAX * INPUTS_MAX
+_OFF_ENDS = _OFF_LAMBDA + INPUTS_MAX  # absolute end tick of each block
+_OFF_FWORK = _OFF_ENDS + INPUTS_MAX
 _OFF_IWORK = _OFF_FWORK + FWORK_SIZE
 WORK_SIZE = _OFF_IWORK + IWORK_SIZE
 
@@ -118,9 +129,10 @@ WORK_SIZE = _OFF_IWORK + IWORK_SIZE
 _SERIES_X = 1e-2
 
 
-def make_work(horizon, block, dt, T, v_ref, q, r, h, delta, xi, u_min, u_max):
+def make_work(horizon, block, dt, T, v_ref, q, r, h, delta, xi, u_min, u_max, warm_start=True):
     """The ``pw`` array of a predictive law with ``horizon`` decision variables held over
-    ``block`` ticks each (validated values; see :class:`safefilter.params.CruiseParams`)."""
+    ``block`` ticks each (validated values; see :class:`safefilter.params.CruiseParams`).
+    ``warm_start``: try the previous tick's active set before the core (:func:`solve`)."""
     if not 1 <= horizon <= INPUTS_MAX:
         raise ValueError(f"horizon must be in 1..{INPUTS_MAX}, got {horizon!r}")
     if not 1 <= block <= BLOCK_MAX:
@@ -139,6 +151,8 @@ def make_work(horizon, block, dt, T, v_ref, q, r, h, delta, xi, u_min, u_max):
     pw[_U_MIN] = u_min
     pw[_U_MAX] = u_max
     pw[_OMEGA] = math.sqrt(q / r)
+    pw[_N_ACTIVE] = -1.0
+    pw[_WARM] = 1.0 if warm_start else 0.0
     return pw
 
 
@@ -326,6 +340,7 @@ def build(pw, tau, k, s, p, v, p_f, v_f, a_f):
         hv[2 * n + 1 + i] = -pw[_U_MIN]
     pw[N_USED] = n
     pw[ROWS_USED] = m
+    pw[_TICK_NOW] = tick
     return n, m
 
 
@@ -365,8 +380,127 @@ def _lower_inverse(L, Linv, n):
 
 
 @njit(cache=True, nogil=True)
+def _block_ends(pw, n):
+    ends = pw[_OFF_ENDS:_OFF_ENDS + n]
+    total = pw[_TICK_NOW]
+    for j in range(n):
+        total += pw[_OFF_LEN + j]
+        ends[j] = total
+    return ends
+
+
+@njit(cache=True, nogil=True)
+def _remember(pw, n, m, dual):
+    """Keep the active rows (positive multipliers) by what they are, not by index: a block
+    keeps its absolute end tick from one tick to the next while indices shift."""
+    ends = _block_ends(pw, n)
+    count = 0
+    for row in range(m):
+        if dual[row] > 0.0:
+            if row < n:
+                kind, blk = 0, row
+            elif row == n:
+                kind, blk = 1, n - 1
+            elif row < 2 * n + 1:
+                kind, blk = 2, row - n - 1
+            else:
+                kind, blk = 3, row - 2 * n - 1
+            pw[_OFF_ACT_TYPE + count] = kind
+            pw[_OFF_ACT_END + count] = ends[blk]
+            count += 1
+    pw[_N_ACTIVE] = count
+
+
+@njit(cache=True, nogil=True)
+def _warm_solve(pw, n, m, Gw, hv, w_nom, w, dual):
+    """Try the previous tick's active set: the projection of ``w_nom`` onto its rows held
+    as equalities. Accepted only when it is the answer (KKT): every multiplier positive and
+    every row met within the core's contract; otherwise False and the core solves it cold."""
+    count = int(pw[_N_ACTIVE])
+    if count < 0:
+        return False
+    ends = _block_ends(pw, n)
+    rows = pw[_OFF_ACT_ROW:_OFF_ACT_ROW + ROWS_MAX]
+    k = 0
+    for i in range(count):
+        kind = int(pw[_OFF_ACT_TYPE + i])
+        if kind == 1:
+            rows[k] = n
+            k += 1
+            continue
+        end = pw[_OFF_ACT_END + i]
+        for j in range(n):
+            if ends[j] == end:
+                rows[k] = j if kind == 0 else (n + 1 + j if kind == 2 else 2 * n + 1 + j)
+                k += 1
+                break
+    if k > n:
+        return False
+    gram = pw[_OFF_GRAM:_OFF_GRAM + k * k].reshape((k, k))
+    gram_l = pw[_OFF_GRAM_L:_OFF_GRAM_L + k * k].reshape((k, k))
+    lam = pw[_OFF_LAMBDA:_OFF_LAMBDA + k]
+    for a in range(k):
+        ra = int(rows[a])
+        x = -hv[ra]
+        for i in range(n):
+            x += Gw[ra, i] * w_nom[i]
+        lam[a] = x
+        for b in range(a + 1):
+            rb = int(rows[b])
+            y = 0.0
+            for i in range(n):
+                y += Gw[ra, i] * Gw[rb, i]
+            gram[a, b] = y
+            gram[b, a] = y
+    if k > 0:
+        if not _cholesky(gram, gram_l, k):
+            return False
+        # lam = gram^{-1} (G_A w_nom - h_A): forward then backward substitution
+        for a in range(k):
+            x = lam[a]
+            for b in range(a):
+                x -= gram_l[a, b] * lam[b]
+            lam[a] = x / gram_l[a, a]
+        for a in range(k - 1, -1, -1):
+            x = lam[a]
+            for b in range(a + 1, k):
+                x -= gram_l[b, a] * lam[b]
+            lam[a] = x / gram_l[a, a]
+    for i in range(n):
+        w[i] = w_nom[i]
+    for a in range(k):
+        if not lam[a] > 0.0:
+            return False
+        ra = int(rows[a])
+        for i in range(n):
+            w[i] -= lam[a] * Gw[ra, i]
+    w_norm = 0.0
+    for i in range(n):
+        w_norm += w[i] * w[i]
+    w_norm = math.sqrt(w_norm)
+    for row in range(m):
+        r = -hv[row]
+        g_norm = 0.0
+        for i in range(n):
+            r += Gw[row, i] * w[i]
+            g_norm += Gw[row, i] * Gw[row, i]
+        if r > 1e-12 * max(1.0, abs(hv[row]), math.sqrt(g_norm) * w_norm):
+            return False
+    for row in range(m + n):
+        dual[row] = 0.0
+    for a in range(k):
+        dual[int(rows[a])] = lam[a]
+    return True
+
+
+@njit(cache=True, nogil=True)
 def solve(pw, tau, k, s, p, v, p_f, v_f, a_f):
     """Build and solve this tick's horizon QP. Returns ``(u_0, status)``.
+
+    Warm start: the rows active at the previous tick (kept by block, so the shift of the
+    blocks does not lose them) are tried first as equalities; when that point satisfies the
+    KKT conditions (positive multipliers, every row within the core's contract of 1e-12
+    relative) it is the answer and the core is not called; else the core solves it cold.
 
     ``status`` is the core's: ``OPTIMAL`` (``u_0`` is the plan's first input, the
     whole plan at ``plan(pw)``), ``RELAXED`` (the horizon problem is infeasible)
@@ -390,6 +524,7 @@ def solve(pw, tau, k, s, p, v, p_f, v_f, a_f):
     lb = pw[_OFF_LB:_OFF_LB + n]
     ub = pw[_OFF_UB:_OFF_UB + n]
     if not _cholesky(H, L, n):
+        pw[_N_ACTIVE] = -1.0
         pw[STATUS] = INVALID_INPUT
         pw[RELAXED_COUNT] += 1.0
         return math.nan, INVALID_INPUT
@@ -408,13 +543,19 @@ def solve(pw, tau, k, s, p, v, p_f, v_f, a_f):
             for a in range(i + 1):
                 x += Linv[i, a] * G[row, a]
             Gw[row, i] = x
-    status = project_into(w_nom, lb, ub, Gw, hv, w, pw[_OFF_SLACK:_OFF_SLACK + m],
-                          pw[_OFF_DUAL:_OFF_DUAL + m + n], pw[_OFF_FWORK:_OFF_IWORK],
-                          pw[_OFF_IWORK:WORK_SIZE].view(np.int64))
+    dual = pw[_OFF_DUAL:_OFF_DUAL + m + n]
+    if pw[_WARM] != 0.0 and _warm_solve(pw, n, m, Gw, hv, w_nom, w, dual):
+        status = OPTIMAL
+        pw[WARM_HITS] += 1.0
+    else:
+        status = project_into(w_nom, lb, ub, Gw, hv, w, pw[_OFF_SLACK:_OFF_SLACK + m], dual,
+                              pw[_OFF_FWORK:_OFF_IWORK], pw[_OFF_IWORK:WORK_SIZE].view(np.int64))
     pw[STATUS] = status
     if status != OPTIMAL:
+        pw[_N_ACTIVE] = -1.0
         pw[RELAXED_COUNT] += 1.0
         return math.nan, status
+    _remember(pw, n, m, dual)
     # u = L^{-T} w: back substitution
     for i in range(n - 1, -1, -1):
         x = w[i]
