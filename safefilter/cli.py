@@ -1,4 +1,4 @@
-"""Command line: ``safefilter {paper, compare, study, node, limo-sim, plot}``.
+"""Command line: ``safefilter {paper, compare, study, identify, node, limo-sim, plot}``.
 
 ``paper``    the paper's two runs (Sec. V): the switching law with the plant's
              parameters ("opt", controller (0.1, 1.4)) and with the model's
@@ -9,6 +9,9 @@
              (:mod:`safefilter.optimum`). Writes ``compare.csv`` and ``compare.md``.
 ``study``    every law on random plants against each one's ``J*``
              (:mod:`safefilter.study`). Writes ``study.csv`` and ``study.png``.
+``identify`` the ego plant ``(tau, k)`` from a bag or a ``limo-sim`` log
+             (:mod:`safefilter.identify`): writes ``identified.yaml`` and
+             ``identification.png``.
 ``node``, ``limo-sim``, ``plot``  the ROS 2 tools; their own flags pass through.
 """
 
@@ -212,6 +215,7 @@ _DELEGATED = {
     "node": ("safefilter.ros_node", "main", "the ROS 2 safety_filter node"),
     "limo-sim": ("safefilter.limo_sim", "main", "the ROS 2 LIMO plant and front-car emulator"),
     "plot": ("safefilter.bag", "plot_main", "the paper's figures from a rosbag"),
+    "identify": ("safefilter.identify", "main", "the plant (tau, k) from a rosbag or a limo-sim log"),
 }
 
 

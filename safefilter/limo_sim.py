@@ -47,8 +47,9 @@ Fault injection for tests and demos: front odometry is not published for
 scenario times in ``[front_drop_start, front_drop_end)``, published with a
 NaN speed in ``[front_nan_start, front_nan_end)`` (negative = off).
 ``duration > 0``: stop after that many scenario seconds and exit;
-``log_path``: write the run (``t, p, v, p_f, v_f, u, missed``) as ``.npz``
-(kept in memory only when set: 56 bytes a tick).
+``log_path``: write the run (``t, p, v, p_f, v_f, u, missed``, the published
+ego odometry ``p_meas, v_meas`` and ``nonfinite``) as ``.npz`` (kept in memory
+only when set).
 
 The ego's lidar (``publish_scan``, on ``scan_topic``, with the odometry of
 each tick and its stamp): a ``sensor_msgs/LaserScan`` of ``scan_beams`` beams
@@ -58,6 +59,17 @@ ego's reference point, of the front robot as a box ``front_length`` x
 miss it return ``+inf`` (REP 117). ``scan_noise`` [m]: standard deviation of
 Gaussian range noise (``scan_seed``), 0 = exact. The node's gap from this
 scan is the odometry gap with ``scan_offset = front_length/2``.
+
+Measurement noise: ``odom_noise_p`` [m] and ``odom_noise_v`` [m/s] add
+independent uniform noise in ``[-bound, bound]`` to the position and speed of
+every published ego odometry (the plant itself is exact; the log keeps both);
+``seed`` (``>= 0``) makes this noise reproducible, ``-1`` draws a fresh seed
+(the scan's noise has its own ``scan_seed``).
+
+A non-finite command (NaN, inf) is applied as 0 (a stop), logged as a warning
+when it happens (at most once per second) and counted in the run summary
+logged at the end (``nonfinite`` in the ``.npz``: the ticks whose command was
+replaced).
 """
 
 from __future__ import annotations
@@ -126,6 +138,9 @@ DEFAULTS = {
     "scan_seed": 0,
     "front_length": 0.322,
     "front_width": 0.22,
+    "odom_noise_v": 0.0,
+    "odom_noise_p": 0.0,
+    "seed": -1,
 }
 
 
@@ -188,6 +203,10 @@ class LimoSim(Node):
         for name in ("dt", "tau_hat", "k_hat"):
             if not (isinstance(g[name], float) and math.isfinite(g[name]) and g[name] > 0.0):
                 raise ValueError(f"{name} must be a positive number, got {g[name]!r}")
+        for name in ("odom_noise_v", "odom_noise_p"):
+            if not (math.isfinite(g[name]) and g[name] >= 0.0):
+                raise ValueError(f"{name} must be a finite number >= 0, got {g[name]!r}")
+        self.rng = np.random.default_rng(None if g["seed"] < 0 else g["seed"])
         self.front = FrontCar(
             profile=g["front_profile"],
             p0=g["front_p0"],
@@ -210,8 +229,11 @@ class LimoSim(Node):
         self.u = 0.0
         self.n_cmd = 0
         self.bad_cmds = 0
+        self.u_nonfinite = False  # the command held now replaced a non-finite one
+        self.meas = (self.p, self.v)  # the ego odometry last published
         # only when it is written: an unbounded in-memory log grew the process by ~200 bytes a tick
-        self.log = {k: array("d") for k in ("t", "p", "v", "p_f", "v_f", "u", "missed")} if g["log_path"] else None
+        self.log = ({k: array("d") for k in ("t", "p", "v", "p_f", "v_f", "u", "missed", "p_meas", "v_meas", "nonfinite")}
+                    if g["log_path"] else None)
         self.scan_pub = None
         if g["publish_scan"]:
             if g["scan_beams"] < 1:
@@ -236,11 +258,24 @@ class LimoSim(Node):
 
     def _on_cmd(self, msg: Twist):
         u = float(msg.linear.x)
-        if not math.isfinite(u):
+        self.u_nonfinite = not math.isfinite(u)
+        if self.u_nonfinite:
             self.bad_cmds += 1
+            self.get_logger().warning(f"non-finite command {u!r} on {self.cfg['cmd_vel_topic']}: applying 0.0 "
+                                      f"({self.bad_cmds} so far)", throttle_duration_sec=1.0)
             u = 0.0
         self.u = u
         self.n_cmd += 1
+
+    def _measure(self):
+        """The published ego odometry: the state plus bounded uniform noise (none when both bounds are 0)."""
+        g = self.cfg
+        p, v = self.p, self.v
+        if g["odom_noise_p"] > 0.0 or g["odom_noise_v"] > 0.0:
+            e_p, e_v = self.rng.uniform(-1.0, 1.0, size=2)
+            p, v = p + g["odom_noise_p"] * e_p, v + g["odom_noise_v"] * e_v
+        self.meas = (p, v)
+        return p, v
 
     # ------------------------------------------------------------------
     def _odom(self, stamp_ns, frame, p, v) -> Odometry:
@@ -302,7 +337,7 @@ class LimoSim(Node):
             p_f, v_f, _ = front_state(self.front, t)
             if g["clock_first"]:
                 self._send_clock(t_ns)
-            self.ego_pub.publish(self._odom(t_ns, "limo_1/base_link", self.p, self.v))
+            self.ego_pub.publish(self._odom(t_ns, "limo_1/base_link", *self._measure()))
             if not _in(t, g["front_drop_start"], g["front_drop_end"]) or j < 0:
                 v_pub = math.nan if (j >= 0 and _in(t, g["front_nan_start"], g["front_nan_end"])) else v_f
                 self.front_pub.publish(self._odom(t_ns, "limo_2/base_link", p_f, v_pub))
@@ -350,13 +385,20 @@ class LimoSim(Node):
             i += 1
         if missed_total:
             self.get_logger().warning(f"{missed_total} scenario tick(s) without a fresh command")
-        self.get_logger().info(f"run summary: {max(i - self.i0, 0)} scenario ticks, {missed_total} without a fresh command")
+        summary = (f"run summary: {max(i - self.i0, 0)} scenario ticks, {missed_total} without a fresh command, "
+                   f"{self.bad_cmds} non-finite command(s) received (applied as 0.0)")
+        if self.bad_cmds:
+            self.get_logger().warning(summary)
+        else:
+            self.get_logger().info(summary)
         return 0
 
     def _log(self, t, p_f, v_f, u, missed):
         if self.log is None:
             return
-        for key, val in (("t", t), ("p", self.p), ("v", self.v), ("p_f", p_f), ("v_f", v_f), ("u", u), ("missed", missed)):
+        nonfinite = self.u_nonfinite and not math.isnan(u)  # the final tick (u = nan) applies nothing
+        for key, val in (("t", t), ("p", self.p), ("v", self.v), ("p_f", p_f), ("v_f", v_f), ("u", u), ("missed", missed),
+                         ("p_meas", self.meas[0]), ("v_meas", self.meas[1]), ("nonfinite", nonfinite)):
             self.log[key].append(val)
 
     def write_log(self):
@@ -364,6 +406,7 @@ class LimoSim(Node):
         if path and self.log is not None:
             arrays = {k: np.asarray(v) for k, v in self.log.items()}
             arrays["missed"] = arrays["missed"].astype(bool)
+            arrays["nonfinite"] = arrays["nonfinite"].astype(bool)
             np.savez(path, **arrays)
 
 

@@ -133,6 +133,7 @@ def test_compare_table(tmp_path, capsys):
     ("node", "safefilter.ros_node", "main"),
     ("limo-sim", "safefilter.limo_sim", "main"),
     ("plot", "safefilter.bag", "plot_main"),
+    ("identify", "safefilter.identify", "main"),
 ])
 def test_ros_subcommands_delegate_with_their_own_flags(command, module, func, monkeypatch):
     seen = []
