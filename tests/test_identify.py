@@ -9,6 +9,7 @@ always does.
 """
 
 import math
+import re
 
 import numpy as np
 import pytest
@@ -83,8 +84,12 @@ def test_a_noise_bound_below_the_actual_noise_falsifies_the_model():
     t, _, v_meas, u = plant_run(0.1, 1.4, DT, 150, v0=0.5, seed=1, noise=0.01)
     ident = identify(_run(t, v_meas, u), noise_bound=0.01)
     assert ident.box[0] <= 0.1 <= ident.box[1]
-    with pytest.raises(IdentificationError, match="falsify the model for noise bound 0.0001"):
+    with pytest.raises(IdentificationError, match="falsify the model for noise bound 0.0001") as exc:
         identify(_run(t, v_meas, u), noise_bound=1e-4)
+    # the bound it suggests is one for which the set is not empty
+    w = float(re.search(r"with W >= (\S+) m/s the least-squares fit explains every tick", str(exc.value)).group(1))
+    assert w < 0.01
+    identify(_run(t, v_meas, u), noise_bound=w * 1.001)  # the printed value is rounded to 3 digits
 
 
 def test_too_few_samples_and_no_excitation_are_errors_naming_the_problem():

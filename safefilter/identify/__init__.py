@@ -5,7 +5,7 @@ The plant is ``v' = (k*u - v)/tau`` driven by a command held over each tick
 
     v_{k+1} = a*v_k + b*u_k,    a = exp(-dt/tau),  b = k*(1 - a)
 
-(docs/design.md, section "Sampled-data rows"), so a run gives one linear
+(docs/design.md, section 6.1), so a run gives one linear
 equation in ``theta = (a, b)`` per tick and the plant comes back as
 ``tau = -dt/ln(a)``, ``k = b/(1 - a)``. Two answers are computed from the
 same triples ``(v_k, u_k, v_{k+1})``:

@@ -139,7 +139,12 @@ def identify(run: Run, noise_bound: float | None = None, prior=DEFAULT_PRIOR) ->
     box = polygon = None
     skipped = 0
     if noise_bound is not None:
-        box, polygon, skipped = membership_box(x, u, y, noise_bound, dt, prior)
+        try:
+            box, polygon, skipped = membership_box(x, u, y, noise_bound, dt, prior)
+        except IdentificationError as exc:
+            # the least-squares point lies in the set for any W at or above its largest scaled residual
+            w_ls = float(np.max(np.abs(r))) / (1.0 + a)
+            raise IdentificationError(f"{exc}; with W >= {w_ls:.3g} m/s the least-squares fit explains every tick") from None
     ident = Identification(
         dt=dt, n=n, a=a, b=b, cov=cov, residual_std=math.sqrt(float(r @ r) / dof), tau=tau, k=k,
         a_ci=a_ci, b_ci=b_ci, tau_ci=(_tau_of_a(a_ci[0], dt), _tau_of_a(a_ci[1], dt)), k_ci=k_ci,
