@@ -80,7 +80,7 @@ def plot_identification(run: Run, ident: Identification, path) -> Path:
 
 
 def _fmt_ci(ci) -> str:
-    return f"[{ci[0]:.4g}, {ci[1]:.4g}]"
+    return f"[{ci[0]:.6g}, {ci[1]:.6g}]"
 
 
 def report(run: Run, ident: Identification) -> str:
