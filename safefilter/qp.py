@@ -224,8 +224,8 @@ def project_qpsolvers(u_nom, lb, ub, G, h, **settings):
     n, m = u_nom.shape[0], G.shape[0]
     if _is_invalid(u_nom, lb, ub, G, h):
         return _invalid_answer(lb, ub, m)
-    options = {k: v for k, v in {**OSQP_SETTINGS, **settings}.items()}
-    options.setdefault("polish", options.pop("polishing", True))
+    # qpsolvers passes these to osqp.OSQP.setup as they are (osqp >= 1.0 names: polishing)
+    options = {**OSQP_SETTINGS, **settings}
     live = np.isfinite(h)
 
     def solve(P, q, G_rows, h_rows, lower, upper):

@@ -140,3 +140,78 @@ def daqp_projection(u_nom, lb, ub, G, h):
     x, _fval, exitflag, _info = daqp.solve(np.eye(n), -u_nom, A, upper, lower, np.zeros(n + m, dtype=np.int32),
                                           primal_tol=1e-12, zero_tol=1e-20, presolve=0)
     return np.asarray(x), exitflag
+
+
+DEGENERATE_FAMILIES = ("around_point", "single_point", "opposite_tight", "duplicates", "thin_slab")
+
+
+def degenerate_problem(rng: np.random.Generator, n: int, family: str, scale: float):
+    """A feasible problem built around a known point ``x0`` (issue 8): ``h = G @ x0 + slack``
+    computed in floating point, so rows meant to be tight at ``x0`` hold there only to
+    rounding, and the feasible set may be thinner than rounding. Returns
+    ``(problem, x0, pinned)``; ``pinned`` says the feasible set is the single point ``x0``.
+
+    - ``around_point``: random rows, the slack zero on about half of them;
+    - ``single_point``: rows tight at ``x0`` whose normals positively span the space
+      (each normal and its negative, plus random ones): the set is ``{x0}``;
+    - ``opposite_tight``: several rows tight at ``x0``, normals of both signs, plus loose rows;
+    - ``duplicates``: rows and near-duplicates (relative difference 1e-9 .. 1e-15,
+      or exact) of both signs, all tight at ``x0``;
+    - ``thin_slab``: pairs ``a.u <= c`` and ``-a.u <= -c + w`` with ``w`` zero or below rounding.
+
+    Every row is then scaled by a random power of ten in 1e-8 .. 1e8, and ``x0``, the
+    box and ``u_nom`` by ``scale``.
+    """
+    x0 = rng.normal(size=n) * scale
+    pinned = False
+    if family == "around_point":
+        G = rng.normal(size=(int(rng.integers(2, 9)), n))
+        slack = np.where(rng.random(G.shape[0]) < 0.5, 0.0, rng.uniform(0.0, 1.0, G.shape[0]) * scale)
+    elif family == "single_point":
+        normals = rng.normal(size=(n, n))
+        extra = rng.normal(size=(int(rng.integers(0, 3)), n))
+        G = np.vstack([normals, -normals * rng.uniform(0.5, 2.0, size=(n, 1)), extra])
+        slack = np.zeros(G.shape[0])
+        pinned = True
+    elif family == "opposite_tight":
+        tight = rng.normal(size=(int(rng.integers(2, 5)), n))
+        tight[1::2] *= -1.0
+        loose = rng.normal(size=(2, n))
+        G = np.vstack([tight, loose])
+        slack = np.concatenate([np.zeros(tight.shape[0]), rng.uniform(0.1, 1.0, 2) * scale])
+    elif family == "duplicates":
+        base = rng.normal(size=(int(rng.integers(1, 3)), n))
+        rows = []
+        for row in base:
+            rows.append(row)
+            for relative in (1e-9, 1e-12, 1e-15, 0.0):
+                sign = rng.choice([1.0, -1.0])
+                rows.append(sign * row * (1.0 + relative * rng.choice([1.0, -1.0])))
+        G = np.array(rows)
+        slack = np.zeros(G.shape[0])
+    elif family == "thin_slab":
+        a = rng.normal(size=(int(rng.integers(1, n + 1)), n))
+        G = np.vstack([a, -a])
+        slack = np.zeros(G.shape[0])
+    else:
+        raise ValueError(f"unknown family {family!r}")
+    h = G @ x0 + slack * np.linalg.norm(G, axis=1)
+    if family == "thin_slab":
+        # the lower side moved inwards by less than an ulp of its terms: no float in between
+        half = G.shape[0] // 2
+        h[half:] = -h[:half] - np.abs(h[:half]) * rng.choice([0.0, 1e-17, 2e-17])
+    if n == 1 and family != "around_point":
+        # one input: the set is {x0} iff rows tight at x0 have normals of both signs
+        tight = G[slack == 0.0, 0]
+        pinned = bool(np.any(tight > 0) and np.any(tight < 0))
+    row_factor = 10.0 ** rng.integers(-8, 9, size=G.shape[0])
+    G, h = G * row_factor[:, None], h * row_factor
+    width = rng.uniform(0.5, 2.0, size=n) * scale
+    lb, ub = x0 - width, x0 + width
+    kind = rng.integers(3)
+    if kind == 1:
+        lb[rng.random(n) < 0.5] = -np.inf
+    elif kind == 2:
+        ub[:] = np.inf
+    u_nom = x0 + rng.normal(size=n) * scale * rng.choice([0.5, 3.0])
+    return (u_nom, lb, ub, G, h), x0, pinned

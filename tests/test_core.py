@@ -7,7 +7,9 @@ import os
 import shutil
 import subprocess
 import sys
+import tempfile
 import textwrap
+import zlib
 from pathlib import Path
 
 import numba
@@ -18,11 +20,14 @@ from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
 from safefilter.core import INVALID_INPUT, M_MAX, N_MAX, OPTIMAL, RELAXED, Projector, project, project_interval
-from safefilter.core.kernels import project_into, workspace
+from safefilter.core import _numba_cache, kernels
+from safefilter.core.kernels import FWORK_SIZE, IWORK_SIZE, project_into, workspace
 from tests.core_cases import (
+    DEGENERATE_FAMILIES,
     SIZES_M,
     SIZES_N,
     check_kkt,
+    degenerate_problem,
     daqp_projection,
     least_violation_reference,
     quadprog_projection,
@@ -62,7 +67,9 @@ def test_random_instances_kkt_and_quadprog(n, m):
                 quadprog_projection(*problem)
             u_nom, lb, ub, G, h = problem
             assert np.all(u >= lb) and np.all(u <= ub)
-            np.testing.assert_allclose(slack, np.maximum(G @ u - h, 0.0), rtol=0, atol=1e-14)
+            # the same sum in another order: equal to a few ulps of the row's terms
+            terms = np.abs(h) + np.abs(G) @ np.abs(u)
+            assert np.all(np.abs(slack - np.maximum(G @ u - h, 0.0)) <= 4 * np.finfo(float).eps * terms)
             assert slack.max() > 0.0
     if m == 0:
         assert counts[RELAXED] == 0
@@ -216,6 +223,7 @@ def test_exact_row_satisfaction_at_the_boundary():
     """A safety filter may not overshoot its row by a solver tolerance."""
     rng = np.random.default_rng(3)
     worst = 0.0
+    on_boundary = 0
     for _ in range(2000):
         n = int(rng.integers(2, 8))
         G = rng.normal(size=(3, n))
@@ -223,9 +231,77 @@ def test_exact_row_satisfaction_at_the_boundary():
         u_nom = rng.normal(size=n) * 10
         lb, ub = _box(n, -100, 100)
         u, status, _ = project(u_nom, lb, ub, G, h)
-        if status == OPTIMAL:
+        if status == OPTIMAL and np.any(G @ u_nom > h):
+            # a row was violated by u_nom, so the answer sits on the boundary
+            on_boundary += 1
             worst = max(worst, np.max((G @ u - h) / row_scale(G, h, u)))
+    assert on_boundary >= 1000  # the loop must have something to check (1906 of 2000 here)
     assert worst <= 1e-12 * 1e-2  # a few ulps, two orders below the contract
+
+
+# ------------------------------------------------------------------ degenerate feasible sets (issue 8)
+
+
+def _reference_distance(u, u_nom, lb, ub, G, h, x0):
+    """How far ``u`` is from the projection by daqp (C, dual active set; quadprog loops
+    forever on exactly duplicated rows), in the limit: daqp on the set with unit rows
+    loosened by ``delta`` of the size of x0 (on a set thinner than rounding a solver may
+    call it infeasible), for ``delta`` and ``10 delta``. The loosened projection moves
+    ~linearly in ``delta`` (by C delta, C large at ill-conditioned vertices), so the exact
+    one is within ``0.25 |p(10 d) - p(d)|`` of ``p(d)``, plus the solver's rounding.
+    Returns ``distance - that bound`` (<= 0: agrees)."""
+    norms = np.linalg.norm(G, axis=1)
+    size = max(1.0, np.abs(x0).max())
+    unit_G = G / norms[:, None]
+    for delta in (1e-11, 1e-10, 1e-9):
+        near, flag_near = daqp_projection(u_nom, lb, ub, unit_G, h / norms + delta * size)
+        far, flag_far = daqp_projection(u_nom, lb, ub, unit_G, h / norms + 10 * delta * size)
+        if flag_near == 1 and flag_far == 1:
+            return np.abs(u - near).max() - (0.25 * np.abs(far - near).max() + 1e-11 * size)
+    raise AssertionError("daqp found no point even with the rows loosened by 1e-9")
+
+
+@pytest.mark.parametrize("family", DEGENERATE_FAMILIES)
+@pytest.mark.parametrize("n", [1, 2, 3, 6])
+def test_degenerate_feasible_sets_are_optimal(family, n):
+    """Sets around a known feasible point x0, thinner than rounding or pinned to x0, at
+    scales 1e-4 .. 1e4 with rows scaled by 1e-8 .. 1e8: always OPTIMAL, KKT to 1e-12,
+    the independent solver's answer, and the same answer when the rows are rescaled."""
+    rng = np.random.default_rng(zlib.crc32(f"{family}-{n}".encode()))
+    for scale in (1e-4, 1e-2, 1.0, 1e2, 1e4):
+        for _ in range(40):
+            problem, x0, pinned = degenerate_problem(rng, n, family, scale)
+            u_nom, lb, ub, G, h = problem
+            u, status, slack, dual = _solve(problem)
+            assert status == OPTIMAL, (family, scale, problem)
+            assert np.all(slack == 0.0)
+            check_kkt(*problem, u, dual, tol_kkt=1e-12, tol_feas=1e-12)
+            size = max(1.0, np.abs(x0).max(), np.abs(u).max())
+            if pinned:
+                np.testing.assert_allclose(u, x0, rtol=0, atol=1e-9 * size)
+            assert _reference_distance(u, *problem, x0) <= 0.0
+            # rescaling a row (by a power of two: exact) or all rows (not exact) keeps the answer
+            factor = 2.0 ** rng.integers(-30, 31, size=G.shape[0])
+            u2, status2, _, _ = _solve((u_nom, lb, ub, G * factor[:, None], h * factor))
+            assert status2 == OPTIMAL
+            np.testing.assert_allclose(u2, u, rtol=0, atol=1e-9 * size)
+
+
+def test_one_input_rows_tight_from_both_sides():
+    """The issue's 3% case: one input, several rows tight at x0 from both sides; x0 is
+    a common point of rows and box, so the answer is x0 and OPTIMAL (it was RELAXED)."""
+    rng = np.random.default_rng(8)
+    relaxed = 0
+    for _ in range(2000):
+        x0 = rng.normal() * 10.0 ** rng.integers(-4, 5)
+        g = rng.normal(size=int(rng.integers(2, 6)))
+        g[0], g[1] = abs(g[0]), -abs(g[1])  # both signs
+        h = g * x0
+        u, status, slack = project(np.array([x0 + rng.normal() * 3.0]), [x0 - 5.0], [x0 + 5.0], g[:, None], h)
+        relaxed += status != OPTIMAL
+        assert np.all(slack == 0.0) or status != OPTIMAL
+        assert abs(u[0] - x0) <= 1e-15 * max(1.0, abs(x0)) * 4
+    assert relaxed == 0
 
 
 # ------------------------------------------------------------------ infeasible sets
@@ -273,6 +349,70 @@ def test_relaxed_one_input_exact():
         assert abs(u - res.x) <= 1e-6 * max(1.0, abs(u))
         np.testing.assert_allclose(slack, np.maximum(g * u - h, 0.0), atol=1e-15)
         done += 1
+
+
+def test_relaxed_rows_that_can_hold_do_hold():
+    """Issue 12, defect 3: u0 <= -3 can hold, u1 >= 4 cannot (ub = 1). The least violation
+    is (0, 3) exactly; stage 1's weight used to leave slack[0] at 3e-10 .. 8e-10."""
+    G = np.array([[1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
+    h = np.array([-3.0, -4.0])
+    for u_nom in ([5.0, -5.0, 7.0], [0.0, 0.0, 0.0], [100.0, -3.0, 0.0], [-2.0, 0.5, 3.0], [1e4, 1e4, -1e4]):
+        u, status, slack = project(np.array(u_nom), np.full(3, -np.inf), np.ones(3), G, h)
+        assert status == RELAXED
+        assert slack[0] <= 1e-12 * row_scale(G, h, u)[0], slack
+        assert slack[1] == 3.0 and u[1] == 1.0
+        # then the closest such point: u0 = min(u_nom0, -3), u2 = min(u_nom2, 1)
+        np.testing.assert_allclose(u[[0, 2]], [min(u_nom[0], -3.0), min(u_nom[2], 1.0)], rtol=1e-15)
+
+
+def test_relaxed_satisfiable_block_holds_exactly():
+    """Random instances of the same structure: coordinates split in two blocks, rows on the
+    first block that contradict the box, rows on the second that hold somewhere (some tight,
+    scaled by 1e-4 .. 1e4 next to each other: see kernels._PROXIMAL_PASSES). The second
+    block's rows must hold within the
+    contract, the first block's violation must be the exact least one."""
+    rng = np.random.default_rng(12)
+    for _ in range(300):
+        n1, n2 = int(rng.integers(1, 3)), int(rng.integers(1, 4))
+        n = n1 + n2
+        lb, ub = -np.ones(n), np.ones(n)
+        lb[n1:] = -np.inf
+        # block 1: e_j . u >= 1 + a_j (a_j > 0): least violation a_j at u_j = 1
+        excess = rng.uniform(0.01, 2.0, n1)
+        G1 = np.hstack([-np.eye(n1), np.zeros((n1, n2))])
+        h1 = -(1.0 + excess)
+        # block 2: rows through x0 (half of them tight), wildly scaled
+        x0 = rng.normal(size=n2) * 3.0
+        B = rng.normal(size=(int(rng.integers(1, 5)), n2))
+        B *= 10.0 ** rng.integers(-4, 5, size=(B.shape[0], 1))
+        h2 = B @ x0 + np.where(rng.random(B.shape[0]) < 0.5, 0.0, np.abs(B).sum(axis=1))
+        G2 = np.hstack([np.zeros((B.shape[0], n1)), B])
+        ub[n1:] = np.maximum(x0 + 1.0, 1.0)
+        G, h = np.vstack([G1, G2]), np.concatenate([h1, h2])
+        u_nom = rng.normal(size=n) * 5.0
+        u, status, slack, _ = _solve((u_nom, lb, ub, G, h))
+        assert status == RELAXED
+        np.testing.assert_array_equal(u[:n1], 1.0)
+        np.testing.assert_array_equal(slack[:n1], -1.0 - h1)  # (G u - h) at u_j = 1, exactly
+        assert np.all(slack[n1:] <= 1e-12 * row_scale(G2, h2, u)), slack[n1:]
+
+
+def test_verified_rejects_a_violated_row():
+    """_verified is the last line of defence of the active-set solve: an ill-conditioned
+    active set may end on a point that misses a row, and the solve must then not say
+    OPTIMAL. No natural instance reaches it in the suite (it is defensive), so it is
+    forced here: a point off a unit row by 1e-9 is rejected, one on it accepted."""
+    A = np.zeros((2, 3))
+    A[0, :2] = [0.6, 0.8]
+    A[1, 2] = 1.0
+    b = np.array([1.0, 0.5])
+    norm = np.ones(2)
+    on_row = np.array([0.6, 0.8, 0.0])
+    assert kernels._verified(A, b, norm, 2, 2, on_row) == kernels._GI_OK
+    off_row = on_row * (1.0 + 1e-9)
+    assert kernels._verified(A, b, norm, 2, 2, off_row) == kernels._GI_INFEASIBLE
+    # the active row too: the third coordinate breaks row 1
+    assert kernels._verified(A, b, norm, 2, 3, np.array([0.0, 0.0, 0.5 + 1e-9])) == kernels._GI_INFEASIBLE
 
 
 def test_paper_numbers_one_input():
@@ -352,6 +492,63 @@ def test_wrong_shapes_raise_value_error_naming_the_argument(kwargs, name):
         project(**args)
 
 
+def test_projector_answers_another_size_invalid_input():
+    """Issue 12, defect 2: without check=True a problem of another size used to be solved
+    (n = 3 into a 1-input projector: OPTIMAL with a 1-element u) or read past the arrays."""
+    u_nom, lb, ub = np.array([0.5, 0.2, 0.1]), -np.ones(3), np.ones(3)
+    G, h = np.ones((1, 3)), np.ones(1)
+    u, status, slack = Projector(1, 1).solve(u_nom, lb, ub, G, h)
+    assert status == INVALID_INPUT and u.shape == (1,) and u[0] == 0.0 and slack[0] == 0.0
+    # more rows than the projector's m, more inputs than N_MAX, short bounds, short h
+    assert Projector(3, 1).solve(u_nom, lb, ub, np.ones((2, 3)), np.ones(2))[1] == INVALID_INPUT
+    big = np.zeros(N_MAX + 1)
+    assert Projector(2, 1).solve(big, big - 1, big + 1, np.ones((1, N_MAX + 1)), h)[1] == INVALID_INPUT
+    projector = Projector(3, 1)
+    assert projector.solve(u_nom, lb[:2], ub, G, h)[1] == INVALID_INPUT
+    assert projector.solve(u_nom, lb, ub, G, np.ones(0))[1] == INVALID_INPUT
+    assert projector.solve(u_nom, lb, ub, np.ones((1, 2)), h)[1] == INVALID_INPUT
+    # and the same projector still solves its own problem
+    u, status, _ = projector.solve(u_nom, lb, ub, G, np.array([0.5]))
+    assert status == OPTIMAL and abs(u.sum() - 0.5) < 1e-15
+
+
+def test_compiled_entry_never_touches_memory_outside_the_arrays():
+    """Every array a view of a larger buffer filled with a sentinel: inconsistent sizes
+    give INVALID_INPUT, and no sentinel is read into the answer or overwritten."""
+    sentinel = 12345.0
+
+    def view(values, room=8):
+        buffer = np.full(len(values) + room, sentinel)
+        buffer[:len(values)] = values
+        return buffer, buffer[:len(values)]
+
+    n, m = 3, 2
+    good = dict(u_nom=[0.5, 0.2, 0.1], lb=[-1.0] * 3, ub=[1.0] * 3, h=[1.0, 1.0], u=[0.0] * 3, slack=[0.0] * 2,
+                dual=[0.0] * 5)
+    for short in good:
+        values = {k: list(v) for k, v in good.items()}
+        values[short] = values[short][:-1]
+        buffers = {k: view(v) for k, v in values.items()}
+        G_buffer = np.full((m + 4, n), sentinel)
+        G_buffer[:m] = 1.0
+        fwork, iwork = workspace()
+        args = {k: b[1] for k, b in buffers.items()}
+        status = project_into(args["u_nom"], args["lb"], args["ub"], G_buffer[:m], args["h"], args["u"], args["slack"],
+                              args["dual"], fwork, iwork)
+        assert status == INVALID_INPUT, short
+        for k, (buffer, inner) in buffers.items():
+            assert np.all(buffer[len(inner):] == sentinel), (short, k)
+        assert np.all(np.abs(args["u"]) <= 1.0) and np.all(args["slack"] == 0.0) and np.all(args["dual"] == 0.0)
+        assert np.all(G_buffer[m:] == sentinel)
+    # short work arrays
+    fwork, iwork = workspace()
+    u = np.zeros(3)
+    args = (np.zeros(3), -np.ones(3), np.ones(3), np.ones((2, 3)), np.ones(2), u, np.zeros(2), np.zeros(5))
+    assert project_into(*args, fwork[:FWORK_SIZE - 1], iwork) == INVALID_INPUT
+    assert project_into(*args, fwork, iwork[:IWORK_SIZE - 1]) == INVALID_INPUT
+    assert project_into(*args, fwork, iwork) == OPTIMAL
+
+
 def test_projector_rejects_sizes():
     with pytest.raises(ValueError, match="n must"):
         Projector(0, 1)
@@ -403,6 +600,36 @@ def test_no_allocation_per_call():
         assert rtsys.get_allocation_stats().alloc > before
     finally:
         _nrt.memsys_disable_stats()
+
+
+def test_ensure_writable_cache_picks_the_first_writable_place(tmp_path, monkeypatch):
+    """The read-only-install logic itself, without needing a second user: a "package folder"
+    under a regular file can never be created (not even by root)."""
+    blocker = tmp_path / "not-a-folder"
+    blocker.write_text("")
+    read_only_package = blocker / "safefilter" / "core"
+    monkeypatch.delenv("NUMBA_CACHE_DIR", raising=False)
+    monkeypatch.setattr(numba.config, "CACHE_DIR", "")
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "xdg"))
+    chosen = _numba_cache.ensure_writable_cache(read_only_package)
+    assert chosen == str(tmp_path / "xdg" / "safefilter" / "numba") == numba.config.CACHE_DIR
+    # no usable XDG folder: the home folder's cache
+    monkeypatch.setattr(numba.config, "CACHE_DIR", "")
+    monkeypatch.setenv("XDG_CACHE_HOME", str(blocker / "xdg"))
+    monkeypatch.setenv("HOME", str(tmp_path / "home"))
+    assert _numba_cache.ensure_writable_cache(read_only_package) == str(tmp_path / "home" / ".cache" / "safefilter"
+                                                                        / "numba")
+    # neither: the per-user temporary folder
+    monkeypatch.setattr(numba.config, "CACHE_DIR", "")
+    monkeypatch.setenv("HOME", str(blocker / "home"))
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path / "tmp"))
+    chosen = _numba_cache.ensure_writable_cache(read_only_package)
+    assert chosen is not None and Path(chosen).parent == tmp_path / "tmp" and Path(chosen).is_dir()
+    # a writable package folder, or the user's own choice: numba's default is left alone
+    monkeypatch.setattr(numba.config, "CACHE_DIR", "")
+    assert _numba_cache.ensure_writable_cache(tmp_path / "pkg") is None and numba.config.CACHE_DIR == ""
+    monkeypatch.setenv("NUMBA_CACHE_DIR", str(tmp_path / "mine"))
+    assert _numba_cache.ensure_writable_cache(read_only_package) is None and numba.config.CACHE_DIR == ""
 
 
 @pytest.fixture

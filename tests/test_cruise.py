@@ -301,17 +301,25 @@ def test_bad_constructor_arguments():
         CruiseParams(tau_lo=0.5, tau_hi=0.2)
 
 
-@pytest.mark.parametrize("mode", ["hocbf", "robust", "paper"])
+@pytest.mark.parametrize("mode", ["hocbf", "robust"])
 def test_osqp_backend_agrees(mode):
-    pytest.importorskip("safefilter.qp", reason="the lead's OSQP backend (safefilter.qp) is not there yet")
+    """The OSQP backend against the compiled tick on the same states. Measured differences
+    (150 states, both statuses): |du| <= 4.8e-13 and |dslack| <= 1.9e-12 (hocbf),
+    5.1e-10 and 2.9e-9 (robust, RELAXED answers from OSQP's first-order stage 1): bounds
+    ~10x above those. (``paper`` mode has no QP: both backends run the same compiled
+    tick, so comparing them would compare a path with itself.)"""
     fn, fo = CruiseFilter(BOX, mode=mode), CruiseFilter(BOX, mode=mode, backend="osqp")
     fn.reset(0.5)
     fo.reset(0.5)
+    tolerance_u, tolerance_slack = (5e-12, 2e-11) if mode == "hocbf" else (5e-9, 3e-8)
+    statuses = set()
     for state in random_states(150, 6):
         rn, ro = fn.step(*state), fo.step(*state)
-        assert ro.u == pytest.approx(rn.u, abs=1e-6)
+        assert ro.u == pytest.approx(rn.u, abs=tolerance_u)
         assert ro.status == rn.status
+        statuses.add(rn.status)
         assert ro.u_nom == rn.u_nom and ro.c == rn.c and ro.c_dot == rn.c_dot
-        assert ro.slack == pytest.approx(rn.slack, abs=1e-6)
+        assert ro.slack == pytest.approx(rn.slack, abs=tolerance_slack)
+    assert statuses == {OPTIMAL, RELAXED}
     bad = fo.step(1.0, math.nan, 0.4, 4.0, 0.1, 0.0)
     assert bad.status == INVALID_INPUT and bad.u == BOX.u_min

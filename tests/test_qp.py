@@ -17,24 +17,30 @@ pytestmark = [pytest.mark.filterwarnings("ignore:OSQP exited"), pytest.mark.filt
 
 
 def assert_same_answer(problem, u_core, status_core, u, status):
-    """OPTIMAL: the same point to 1e-6, and OSQP's within the row tolerance.
+    """OPTIMAL: the same point, and OSQP's within the row tolerance. OSQP_SETTINGS
+    (eps 1e-9, polishing) land within 1.6e-9 of the core on these instances (measured
+    over the 785 OPTIMAL answers of test_osqp_projector_agrees_with_core): 5e-9.
 
-    RELAXED: OSQP's two stages are first-order accurate, and on nearly
-    feasible problems its point is up to ~1e-4 off; the core's answer must
-    be at least as good in the lexicographic order (violation, then distance).
+    RELAXED: OSQP's two stages are first-order accurate: its least violation is up to
+    7% above the core's and its point up to 2.2e-4 away (measured, same instances).
+    The core's answer must be at least as good in the lexicographic order (violation,
+    then distance); the distance is compared only where the violations tie to 1e-12,
+    and then to 1e-6: the violation is flat (quadratic) at its minimum, so a tie to
+    1e-12 leaves ~1e-6 of room in the point (5e-11 relative more violation bought 4e-6
+    relative less distance on a 2 x 64 instance).
     """
     assert status == status_core
     u_nom, lb, ub, G, h = problem
     if status == OPTIMAL:
-        np.testing.assert_allclose(u, u_core, rtol=0, atol=1e-6)
+        np.testing.assert_allclose(u, u_core, rtol=0, atol=5e-9)
         assert row_violation(G, h, u) <= ROW_TOLERANCE
         assert np.all(u >= lb) and np.all(u <= ub)
     else:
         ours, theirs = violation_objective(G, h, u_core), violation_objective(G, h, u)
-        assert ours <= theirs * (1 + 1e-6) + 1e-12
-        if ours >= theirs * (1 - 1e-6):
-            assert np.linalg.norm(u_core - u_nom) <= np.linalg.norm(u - u_nom) * (1 + 1e-6) + 1e-9
-        np.testing.assert_allclose(u, u_core, rtol=0, atol=1e-3)
+        assert ours <= theirs * (1 + 1e-9) + 1e-12
+        if ours >= theirs * (1 - 1e-12):
+            assert np.linalg.norm(u_core - u_nom) <= np.linalg.norm(u - u_nom) * (1 + 1e-6) + 1e-12
+        np.testing.assert_allclose(u, u_core, rtol=0, atol=5e-4)
 
 
 @pytest.mark.parametrize("n,m", list(itertools.product(SIZES_N, SIZES_M)))
@@ -145,3 +151,39 @@ def test_wrong_sizes_raise():
 def test_settings_are_the_documented_ones():
     assert OSQP_SETTINGS["eps_abs"] <= 1e-9 and OSQP_SETTINGS["eps_rel"] <= 1e-9
     assert OSQP_SETTINGS["polishing"] is True
+
+
+def test_loose_osqp_answers_are_not_optimal():
+    """The backend grades every answer itself: at OSQP's default eps (1e-3) without
+    polishing, OSQP reports OSQP_SOLVED for points that miss rows by up to ~1e-3; those
+    must come back INACCURATE, never OPTIMAL (an OPTIMAL must be within 1e-9)."""
+    rng = np.random.default_rng(31)
+    projector = OsqpProjector(6, 8, eps_abs=1e-3, eps_rel=1e-3, polishing=False)
+    graded = 0
+    for _ in range(100):
+        problem = random_problem(rng, 6, 8)
+        if project(*problem)[1] != OPTIMAL:
+            continue  # feasible problems only: RELAXED answers violate rows by design
+        u, status, _ = projector.solve(*problem)
+        assert projector.last_osqp_status == osqp.SolverStatus.OSQP_SOLVED
+        _, _, _, G, h = problem
+        if row_violation(G, h, u) > ROW_TOLERANCE:
+            graded += 1
+            assert status == INACCURATE
+        else:
+            assert status == OPTIMAL
+    assert graded >= 10  # the loose settings do miss rows on these instances
+
+
+def test_unsolved_osqp_is_inaccurate_even_on_a_good_point():
+    """OSQP stopped by max_iter = 1 has not solved anything, whatever its point: with rows
+    far away (h = 100) every point of the box meets them, so the clipped point passes the
+    row check, and the status must still be INACCURATE (OSQP did not say SOLVED)."""
+    rng = np.random.default_rng(32)
+    projector = OsqpProjector(3, 2, max_iter=1, polishing=False)
+    for _ in range(20):
+        G, h = rng.normal(size=(2, 3)), np.full(2, 100.0)
+        u, status, _ = projector.solve(rng.normal(size=3) * 3.0, -np.ones(3), np.ones(3), G, h)
+        assert projector.last_osqp_status == osqp.SolverStatus.OSQP_MAX_ITER_REACHED
+        assert row_violation(G, h, u) <= ROW_TOLERANCE  # the point itself would pass
+        assert status == INACCURATE

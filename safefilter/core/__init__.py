@@ -6,12 +6,16 @@ Solves, for ``n <= 16`` inputs and ``m <= 64`` rows::
 
 ``project(u_nom, lb, ub, G, h) -> (u, status, slack)``:
 
-- ``OPTIMAL`` (0): the exact projection. Active rows hold to rounding, no row
-  or bound is violated by more than a few ulps of its own terms (well inside
-  the contract of 1e-12 relative to ``max(1, |h_i|, ||G_i|| ||u||)``).
-- ``RELAXED`` (1): rows and box have no common point. ``u`` is the
+- ``OPTIMAL`` (0): the exact projection. Bounds hold exactly, no row is
+  violated beyond the contract, 1e-12 relative to
+  ``max(1, |h_i|, ||G_i|| ||u||)`` (on the common path: a few ulps of the
+  row's own terms); ``slack`` is zero. One rule on every path: a feasible
+  set thinner than rounding (a single point, rows tight at one point from
+  both sides, near-duplicate rows of opposite signs) is ``OPTIMAL``.
+- ``RELAXED`` (1): no admissible point within the contract. ``u`` is the
   least-violating admissible point: it minimises ``||(G u - h)_+||^2`` over
-  the box, then the distance to ``u_nom``; ``slack = (G u - h)_+``.
+  the box, then the distance to ``u_nom``; exact, i.e. rows that can hold
+  hold within the contract; ``slack = (G u - h)_+``.
 - ``INVALID_INPUT`` (2): NaN or infinity in ``u_nom``, ``G`` or ``h``
   (``h_i = +inf`` is allowed: row i is off), NaN bounds, ``lb = +inf``,
   ``ub = -inf`` or ``lb > ub``. ``u`` is finite: per component the point of
@@ -20,7 +24,10 @@ Solves, for ``n <= 16`` inputs and ``m <= 64`` rows::
   velocity command. ``slack`` is zero.
 
 Wrong shapes or sizes are programming errors and raise ``ValueError`` naming
-the argument; values never raise.
+the argument in :func:`project` (and ``Projector.solve(..., check=True)``);
+values never raise. The compiled entries check sizes too (O(1)) and answer
+inconsistent ones ``INVALID_INPUT``, so no caller can make them read or
+write outside their arrays.
 
 :class:`Projector` is the same with preallocated outputs and work arrays, for
 a loop (no allocation per call); the kernels themselves are in
@@ -148,13 +155,18 @@ class Projector:
     with ``dual[:m] >= 0`` and ``dual[m + j]`` positive at an active upper
     bound, negative at an active lower bound.
 
-    Inputs must already be C-contiguous float64 arrays of the right shapes
-    (this is the hot path: it checks them once, with ``check=True``).
+    Inputs must already be C-contiguous float64 arrays (this is the hot
+    path; ``check=True`` converts and checks them, raising ``ValueError``).
+    Without the check, a problem of another size than the projector's, or
+    inconsistent array lengths, is answered ``INVALID_INPUT`` by the compiled
+    entry (an O(1) check: nothing outside the arrays is read or written; ``u``
+    is then, per component, the point of ``[lb_j, ub_j]`` nearest zero where
+    both are given, else 0).
     """
 
     def __init__(self, n: int, m: int):
         self.n, self.m = n, m = check_sizes(n, m)
-        self._work = packed_workspace()
+        self._work = packed_workspace(n, m)
         # views of the packed work array, which the kernel writes
         self.u = self._work[PACKED_U:PACKED_U + n]
         self.slack = self._work[PACKED_SLACK:PACKED_SLACK + m]

@@ -41,8 +41,24 @@ from numba import njit
 
 from safefilter.names import INVALID_INPUT, OPTIMAL, RELAXED
 
+# Every kernel: compiled once and cached, the GIL released; divisions without
+# Python's zero check (error_model="numpy": a zero divisor gives inf/NaN,
+# which the code guards against where it can occur); and no reference
+# counting (numba's _nrt=False): the kernels only read and write arrays
+# their caller owns, never allocate, keep or return one, so the counting is
+# pure cost -- an incref/decref pair per array argument and per view, ~200 ns
+# of a 1-input solve measured here. A kernel that allocates does not compile
+# under _nrt=False, so this cannot silently leak.
+_kernel = njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
+_kernel_inline = njit(cache=True, nogil=True, inline="always", error_model="numpy", _nrt=False)
+
 N_MAX = 16
 M_MAX = 64
+
+# The contract of an OPTIMAL answer: no row violated by more than this,
+# relative to max(1, |h_i|, ||G_i|| ||u||); bounds hold exactly.
+CONTRACT = 1e-12
+_HALF_CONTRACT = 0.5 * CONTRACT
 
 # The relaxed (lifted) problem has n + m variables and m + 2n rows.
 _DIM_MAX = N_MAX + M_MAX
@@ -52,6 +68,17 @@ _ROWS_MAX = M_MAX + 2 * N_MAX
 # enough not to trade violation for distance beyond ~1e-10, large enough to
 # keep the lifted Hessian well conditioned (its condition number is 1/eps).
 _RELAX_EPS = 1e-10
+# Proximal passes of stage 1 (see project_into), at most, each with the
+# weight of the distance multiplied by _PROXIMAL_SHRINK: down to 1e-20, below
+# which the lifted problem is too ill-conditioned to gain (measured: at 1e-22
+# a 2 x 64 instance came out 5e-11 worse). With these, rows whose coefficients
+# differ by up to 1e4 either way end exact (tests/test_core.py); 1e6 apart, 4%
+# of random instances leave a satisfiable row violated by ~1e-5 relative.
+_PROXIMAL_PASSES = 6
+_PROXIMAL_SHRINK = 1e-2
+# Stage 1 leaves a row violated by at most this (relative to max(1, |h_i|)):
+# stage 2 first asks it to hold.
+_NEARLY_HOLDS = 1e-6
 
 _EPS = 2.220446049250313e-16
 # A row counts as violated when its residual exceeds this many ulps of the
@@ -87,7 +114,7 @@ _OFF_Z = _OFF_D + _DIM_MAX
 _OFF_RV = _OFF_Z + _DIM_MAX
 _OFF_H2 = _OFF_RV + _DIM_MAX
 _OFF_U1 = _OFF_H2 + M_MAX
-FWORK_SIZE = _OFF_U1 + N_MAX
+FWORK_SIZE = _OFF_U1 + 2 * N_MAX  # stage 1's point and a trial point
 
 # Integer work: active set (indices into the rows), row -> is active flag,
 # row -> index of the G row it came from (or -1 for bounds).
@@ -105,7 +132,7 @@ def workspace():
     return np.zeros(FWORK_SIZE), np.zeros(IWORK_SIZE, dtype=np.int64)
 
 
-@njit(cache=True, nogil=True)
+@_kernel
 def _nearest_to_zero(lo, hi):
     """The point of ``[lo, hi]`` nearest zero, ignoring non-finite ends;
     when ``lo > hi`` (no point inside) the end nearest zero."""
@@ -121,7 +148,7 @@ def _nearest_to_zero(lo, hi):
     return x
 
 
-@njit(cache=True, nogil=True)
+@_kernel
 def fallback_point(lb, ub, u):
     """The ``INVALID_INPUT`` answer: componentwise, the point of ``[lb_i, ub_i]``
     nearest zero (non-finite or NaN bounds ignored; where ``lb_i > ub_i``, the
@@ -131,7 +158,7 @@ def fallback_point(lb, ub, u):
         u[i] = _nearest_to_zero(lb[i], ub[i])
 
 
-@njit(cache=True, nogil=True)
+@_kernel
 def _bounds_invalid(lb, ub):
     for i in range(lb.shape[0]):
         lo = lb[i]
@@ -144,7 +171,7 @@ def _bounds_invalid(lb, ub):
 # ---------------------------------------------------------------- 1-D path
 
 
-@njit(cache=True, nogil=True)
+@_kernel
 def _violation_slope(u, g, h, m):
     """Half the derivative of ``sum_i (g_i u - h_i)_+^2``."""
     total = 0.0
@@ -155,7 +182,17 @@ def _violation_slope(u, g, h, m):
     return total
 
 
-@njit(cache=True, nogil=True)
+@_kernel
+def _interval_within_contract(u, g, h, m):
+    """No row ``g_i u <= h_i`` violated beyond ``CONTRACT * max(1, |h_i|, |g_i u|)``."""
+    for i in range(m):
+        excess = g[i] * u - h[i]
+        if excess > 0.0 and excess > CONTRACT * max(1.0, abs(h[i]), abs(g[i] * u)):
+            return False
+    return True
+
+
+@_kernel
 def project_interval(u_nom, lb, ub, g, h, slack):
     """Projection for one input: ``argmin (u - u_nom)^2`` s.t. ``lb <= u <= ub``,
     ``g[i] * u <= h[i]`` for all rows.
@@ -164,7 +201,10 @@ def project_interval(u_nom, lb, ub, g, h, slack):
     lower bounds; the feasible set is an interval and the answer is ``u_nom``
     clamped to it. A row with ``g_i == 0`` and ``h_i < 0`` can never hold: it
     is reported in ``slack`` (status ``RELAXED``) and the rest is solved as usual.
-    An empty interval: the unique minimiser on ``[lb, ub]`` of the convex
+    An interval empty by rounding only (rows tight at one point from both
+    sides; every row holds within ``CONTRACT`` at a point between the two
+    ends) is that point, status ``OPTIMAL``.
+    An empty interval otherwise: the unique minimiser on ``[lb, ub]`` of the convex
     piecewise quadratic ``f(u) = sum_i (g_i u - h_i)_+^2`` (found where its
     piecewise linear, nondecreasing slope changes sign), status ``RELAXED``.
     ``h_i = +inf`` disables a row. Returns ``(u, status)``; writes
@@ -219,6 +259,22 @@ def project_interval(u_nom, lb, ub, g, h, slack):
         elif hi_row < 0.0:
             status = RELAXED
 
+    if lo > hi:
+        # An interval empty by less than rounding (rows tight at one point
+        # from both sides): a point of the gap [hi, lo] violates each row by
+        # rounding only; if within the contract, the set is that point.
+        u = u_nom
+        if u < hi:
+            u = hi
+        if u > lo:
+            u = lo
+        if u < lb:
+            u = lb
+        if u > ub:
+            u = ub
+        if _interval_within_contract(u, g, h, m):
+            lo = u
+            hi = u
     if lo <= hi:
         u = u_nom
         if u < lo:
@@ -275,16 +331,20 @@ def project_interval(u_nom, lb, ub, g, h, slack):
 # ---------------------------------------------------------------- n-D path
 
 
-@njit(cache=True, nogil=True)
+@_kernel
 def _givens(a, b):
     """``(c, s)`` with ``[c s; -s c] @ [a; b] = [r; 0]``."""
     if b == 0.0:
         return 1.0, 0.0
-    r = np.hypot(a, b)
+    # the rotated entries are components of unit rows (|a|, |b| <= 1): no
+    # overflow, and hypot (a libm call) only where the squares could underflow
+    r = np.sqrt(a * a + b * b)
+    if r < 1e-150:
+        r = np.hypot(a, b)
     return a / r, b / r
 
 
-@njit(cache=True, nogil=True)
+@_kernel
 def _row_residual(A, b, i, y, dim):
     """``A_i y - b_i``."""
     s = -b[i]
@@ -293,7 +353,7 @@ def _row_residual(A, b, i, y, dim):
     return s
 
 
-@njit(cache=True, nogil=True, inline="always")
+@_kernel_inline
 def _solve_upper(R, q, rhs, x):
     """``x[:q] = R[:q, :q]^-1 rhs[:q]`` (back substitution; ``x`` may be ``rhs``)."""
     for k in range(q - 1, -1, -1):
@@ -303,7 +363,7 @@ def _solve_upper(R, q, rhs, x):
         x[k] = s / R[k, k]
 
 
-@njit(cache=True, nogil=True, inline="always")
+@_kernel_inline
 def _solve_transposed_in_place(R, q, x):
     """``x[:q] = R[:q, :q]^-T x[:q]`` (forward substitution with the lower triangular ``R'``)."""
     for k in range(q):
@@ -313,7 +373,7 @@ def _solve_transposed_in_place(R, q, x):
         x[k] = s / R[k, k]
 
 
-@njit(cache=True, nogil=True)
+@_kernel
 def _refine(A, b, dim, y0, y, J, R, q, act, lam, d):
     """Recompute ``y`` and the multipliers from the active set alone.
 
@@ -355,7 +415,7 @@ def _refine(A, b, dim, y0, y, J, R, q, act, lam, d):
         y[j] -= s
 
 
-@njit(cache=True, nogil=True)
+@_kernel
 def _verified(A, b, norm, nrows, dim, y):
     """``_GI_OK`` if no row (active or not) is violated beyond rounding at
     ``y``, else ``_GI_INFEASIBLE``: an ill-conditioned active set (nearly
@@ -372,7 +432,7 @@ def _verified(A, b, norm, nrows, dim, y):
     return _GI_OK
 
 
-@njit(cache=True, nogil=True)
+@_kernel
 def _gi_solve(A, b, norm, nrows, dim, y0, y, J, R, lam, d, z, rv, act, flag, max_iter):
     """Dual active-set projection: ``argmin 1/2||y - y0||^2`` s.t. ``A[:nrows] y <= b``,
     the rows of ``A`` of unit norm (so residuals are distances and one set of
@@ -540,7 +600,7 @@ def _gi_solve(A, b, norm, nrows, dim, y0, y, J, R, lam, d, z, rv, act, flag, max
     return _GI_ITERATION_LIMIT, q
 
 
-@njit(cache=True, nogil=True)
+@_kernel
 def _views(fwork, iwork):
     A = fwork[_OFF_A:_OFF_J].reshape((_ROWS_MAX, _DIM_MAX))
     J = fwork[_OFF_J:_OFF_R].reshape((_DIM_MAX, _DIM_MAX))
@@ -565,7 +625,7 @@ def _views(fwork, iwork):
     )
 
 
-@njit(cache=True, nogil=True)
+@_kernel
 def _build_rows(G, h, h_shift, lb, ub, n, A, b, norm, rowmap, lift_scale):
     """Stack the live rows (``G`` rows with finite ``h`` and a nonzero normal,
     then finite upper and lower bounds) into ``A y <= b``, each row scaled to
@@ -634,7 +694,7 @@ def _build_rows(G, h, h_shift, lb, ub, n, A, b, norm, rowmap, lift_scale):
     return nrows, dim
 
 
-@njit(cache=True, nogil=True)
+@_kernel
 def _clip_into(y, lb, ub, u):
     """``u = clip(y[:n], lb, ub)``: an active bound holds to rounding after the
     active-set solve; clipping makes it hold exactly (bounds are cheap to be
@@ -648,7 +708,7 @@ def _clip_into(y, lb, ub, u):
         u[j] = x
 
 
-@njit(cache=True, nogil=True)
+@_kernel
 def _write_slack(G, h, u, slack):
     m = G.shape[0]
     for i in range(m):
@@ -661,7 +721,7 @@ def _write_slack(G, h, u, slack):
         slack[i] = s if s > 0.0 else 0.0
 
 
-@njit(cache=True, nogil=True)
+@_kernel
 def _project_shifted(u_nom, lb, ub, G, h, h_shift, A, J, R, b, norm, lam, y0, y, d, z, rv, act, flag, rowmap,
                      max_iter):
     """The projection of ``u_nom`` onto ``{lb <= u <= ub, G u <= h + h_shift}``
@@ -673,7 +733,7 @@ def _project_shifted(u_nom, lb, ub, G, h, h_shift, A, J, R, b, norm, lam, y0, y,
     return _gi_solve(A, b, norm, nrows, dim, y0, y, J, R, lam, d, z, rv, act, flag, max_iter)
 
 
-@njit(cache=True, nogil=True)
+@_kernel
 def _write_duals(q, act, lam, rowmap, norm, n, m, dual):
     """Multipliers by row of the user's problem: ``dual[:m]`` for ``G``,
     ``dual[m:]`` the bound multipliers signed (upper minus lower), so that
@@ -691,7 +751,7 @@ def _write_duals(q, act, lam, rowmap, norm, n, m, dual):
             dual[m + (-1 - n - r)] -= lam[k]
 
 
-@njit(cache=True, nogil=True)
+@_kernel
 def _interval_duals(u_nom, u, lb, ub, g, h, m, dual):
     """Multipliers of the one-input projection: the clamping constraint (a
     bound, else the tightest row on that side) carries ``|u_nom - u|``."""
@@ -721,56 +781,159 @@ def _interval_duals(u_nom, u, lb, ub, g, h, m, dual):
 
 
 # Packed work array of project_packed: the outputs, then the float and the
-# integer work (the latter viewed as int64), all at fixed offsets.
+# integer work (the latter viewed as int64), then the size (n, m) the array
+# was made for, all at fixed offsets.
 PACKED_U = 0
 PACKED_SLACK = PACKED_U + N_MAX
 PACKED_DUAL = PACKED_SLACK + M_MAX
 PACKED_FWORK = PACKED_DUAL + M_MAX + N_MAX
 PACKED_IWORK = PACKED_FWORK + FWORK_SIZE
-PACKED_SIZE = PACKED_IWORK + IWORK_SIZE
+PACKED_SHAPE = PACKED_IWORK + IWORK_SIZE
+PACKED_SIZE = PACKED_SHAPE + 2
 
 
-def packed_workspace():
-    """A fresh work array for :func:`project_packed` (one per thread)."""
-    return np.zeros(PACKED_SIZE)
+def packed_workspace(n, m):
+    """A fresh work array for :func:`project_packed`, for problems of ``n``
+    inputs and ``m`` rows (one per thread)."""
+    work = np.zeros(PACKED_SIZE)
+    work[PACKED_SHAPE] = n
+    work[PACKED_SHAPE + 1] = m
+    return work
 
 
-@njit(cache=True, nogil=True)
+@_kernel
+def _size_fallback(lb, ub, u, slack, dual):
+    """The answer to arrays of inconsistent sizes: ``INVALID_INPUT``, nothing
+    read or written outside the arrays' own lengths. ``u[j]`` is the point of
+    ``[lb_j, ub_j]`` nearest zero where both bounds exist, else 0 (stop)."""
+    for j in range(u.shape[0]):
+        if j < lb.shape[0] and j < ub.shape[0]:
+            u[j] = _nearest_to_zero(lb[j], ub[j])
+        else:
+            u[j] = 0.0
+    for i in range(slack.shape[0]):
+        slack[i] = 0.0
+    for i in range(dual.shape[0]):
+        dual[i] = 0.0
+
+
+@_kernel
 def project_packed(u_nom, lb, ub, G, h, work):
     """:func:`project_into` with its outputs and work arrays packed into one
     array (six arguments instead of ten: each array passed from Python costs
     ~50 ns of unboxing). The answer is at ``work[PACKED_U:][:n]``, the slack
-    at ``work[PACKED_SLACK:][:m]``, the multipliers at ``work[PACKED_DUAL:][:m + n]``."""
-    n = u_nom.shape[0]
-    m = G.shape[0]
+    at ``work[PACKED_SLACK:][:m]``, the multipliers at ``work[PACKED_DUAL:][:m + n]``.
+
+    ``work`` (from :func:`packed_workspace`) records the size it was made
+    for: a problem of another size, or a too short ``work``, is answered
+    ``INVALID_INPUT`` (outputs as in :func:`_size_fallback`, at the size of
+    ``work``) without touching memory outside the arrays.
+    """
+    if work.shape[0] < PACKED_SIZE:
+        return INVALID_INPUT
+    n = int(work[PACKED_SHAPE])
+    m = int(work[PACKED_SHAPE + 1])
+    if n < 1 or n > N_MAX or m < 0 or m > M_MAX:
+        return INVALID_INPUT
+    u = work[PACKED_U:PACKED_U + n]
+    slack = work[PACKED_SLACK:PACKED_SLACK + m]
+    dual = work[PACKED_DUAL:PACKED_DUAL + m + n]
+    if u_nom.shape[0] != n or G.shape[0] != m:
+        _size_fallback(lb, ub, u, slack, dual)
+        return INVALID_INPUT
     return project_into(
-        u_nom,
-        lb,
-        ub,
-        G,
-        h,
-        work[PACKED_U:PACKED_U + n],
-        work[PACKED_SLACK:PACKED_SLACK + m],
-        work[PACKED_DUAL:PACKED_DUAL + m + n],
-        work[PACKED_FWORK:PACKED_IWORK],
-        work[PACKED_IWORK:PACKED_SIZE].view(np.int64),
+        u_nom, lb, ub, G, h, u, slack, dual, work[PACKED_FWORK:PACKED_IWORK],
+        work[PACKED_IWORK:PACKED_SHAPE].view(np.int64),
     )
 
 
-@njit(cache=True, nogil=True)
+
+
+@_kernel
+def _norm2(x, count):
+    """The 2-norm of ``x[:count]`` without overflow or underflow."""
+    largest = 0.0
+    for j in range(count):
+        largest = max(largest, abs(x[j]))
+    if largest == 0.0:
+        return 0.0
+    total = 0.0
+    if 1e-150 < largest < 1e150:
+        for j in range(count):
+            total += x[j] * x[j]
+        return np.sqrt(total)
+    for j in range(count):
+        total += (x[j] / largest) ** 2
+    return largest * np.sqrt(total)
+
+
+@_kernel
+def _violation_objective(G, h, u):
+    """``sum_i (G_i u - h_i)_+^2`` over the rows with finite ``h``."""
+    total = 0.0
+    for i in range(G.shape[0]):
+        if h[i] == np.inf:
+            continue
+        residual = -h[i]
+        for j in range(u.shape[0]):
+            residual += G[i, j] * u[j]
+        if residual > 0.0:
+            total += residual * residual
+    return total
+
+
+@_kernel
+def _contract_excess(G, h, u):
+    """``max_i (G_i u - h_i) / max(1, |h_i|, ||G_i|| ||u||)`` over the rows
+    with finite ``h`` (0 without rows): the answer is within the contract
+    iff this is ``<= CONTRACT``. Zero rows count (``0 <= h_i``)."""
+    n = u.shape[0]
+    u_norm = _norm2(u, n)
+    worst = 0.0
+    for i in range(G.shape[0]):
+        if h[i] == np.inf:
+            continue
+        residual = -h[i]
+        for j in range(n):
+            residual += G[i, j] * u[j]
+        if residual <= 0.0:
+            continue
+        scale = max(1.0, abs(h[i]), _norm2(G[i], n) * u_norm)
+        worst = max(worst, residual / scale)
+    return worst
+
+
+@_kernel
 def project_into(u_nom, lb, ub, G, h, u, slack, dual, fwork, iwork):
     """Solve the projection; write ``u`` (n,), ``slack`` (m,), ``dual`` (m + n,).
 
-    Returns the status: ``OPTIMAL``, ``RELAXED`` (infeasible: least-violation
-    answer, see the module docstring) or ``INVALID_INPUT`` (NaN/inf in
-    ``u_nom``, ``G``, ``h`` (``h_i = +inf`` is allowed and disables row i),
-    NaN bounds, ``lb = +inf``, ``ub = -inf`` or ``lb > ub``: ``u`` is
-    :func:`fallback_point`). ``dual`` holds the multipliers at ``OPTIMAL``
-    (zero otherwise). Requires ``n <= N_MAX``, ``m <= M_MAX`` (checked by the
-    Python wrappers).
+    Returns the status, by one rule on every path:
+
+    - ``OPTIMAL``: the answer violates no row or bound beyond the contract
+      (``CONTRACT`` = 1e-12 relative to ``max(1, |h_i|, ||G_i|| ||u||)``;
+      bounds hold exactly); ``slack`` is zero and ``dual`` holds the
+      multipliers. A feasible set thinner than rounding (a single point,
+      rows tight at one point from both sides) is feasible.
+    - ``RELAXED``: the least violation exceeds the contract. ``u`` is the
+      least-violating admissible point (module docstring), exact: rows that
+      can hold, hold within the contract. ``slack = (G u - h)_+``, ``dual`` zero.
+    - ``INVALID_INPUT``: NaN/inf in ``u_nom``, ``G``, ``h`` (``h_i = +inf`` is
+      allowed and disables row i), NaN bounds, ``lb = +inf``, ``ub = -inf``
+      or ``lb > ub``: ``u`` is :func:`fallback_point`. Also arrays of
+      inconsistent sizes (``lb``, ``ub``, ``u`` not of length n, ``G`` not
+      ``(m, n)``, ``h``/``slack`` not of length m, ``dual`` not ``m + n``,
+      ``n`` outside ``1..N_MAX``, ``m > M_MAX``, ``fwork``/``iwork`` shorter
+      than ``FWORK_SIZE``/``IWORK_SIZE``): checked first, in O(1), and
+      answered by :func:`_size_fallback` without touching memory outside
+      the arrays, whatever the caller passes.
     """
     n = u_nom.shape[0]
     m = G.shape[0]
+    if (n < 1 or n > N_MAX or m > M_MAX or lb.shape[0] != n or ub.shape[0] != n or G.shape[1] != n
+            or h.shape[0] != m or u.shape[0] != n or slack.shape[0] != m or dual.shape[0] != m + n
+            or fwork.shape[0] < FWORK_SIZE or iwork.shape[0] < IWORK_SIZE):
+        _size_fallback(lb, ub, u, slack, dual)
+        return INVALID_INPUT
     for i in range(m):
         slack[i] = 0.0
     for i in range(m + n):
@@ -799,23 +962,30 @@ def project_into(u_nom, lb, ub, G, h, u, slack, dual, fwork, iwork):
             hh[i] = h[i]
         u0, status1 = project_interval(u_nom[0], lb[0], ub[0], g, hh, slack)
         u[0] = u0
+        if status1 == RELAXED and _contract_excess(G, h, u) <= CONTRACT:
+            # rows tight at one point from both sides: the interval came out
+            # empty by rounding, and its least-violation point is that point
+            status1 = OPTIMAL
+            for i in range(m):
+                slack[i] = 0.0
         if status1 == OPTIMAL:
             _interval_duals(u_nom[0], u0, lb[0], ub[0], g, hh, m, dual)
         return status1
 
     A, J, R, b, norm, lam, y0, y, d, z, rv, h2, u1, act, flag, rowmap = _views(fwork, iwork)
+    u_try = u1[N_MAX:N_MAX + n]
     u1 = u1[:n]
 
     # rows that no input can satisfy (zero normal, h < 0) stay violated whatever
     # we do; the rest of the problem is solved as if they were not there.
-    status = OPTIMAL
+    zero_row_violated = False
     for i in range(m):
         zero = True
         for j in range(n):
             if abs(G[i, j]) > _TINY_ROW:
                 zero = False
         if zero and h[i] < 0.0:
-            status = RELAXED
+            zero_row_violated = True
         h2[i] = 0.0
 
     max_iter = 8 * (n + m) + 32
@@ -823,56 +993,133 @@ def project_into(u_nom, lb, ub, G, h, u, slack, dual, fwork, iwork):
                                max_iter)
     if code == _GI_OK:
         _clip_into(y, lb, ub, u)
-        if status == OPTIMAL:
-            # rows hold to rounding (a few ulps of their terms): no slack to report
+        if not zero_row_violated:
+            # rows hold to a few ulps of their terms (_verified): no slack to report
             _write_duals(q, act, lam, rowmap, norm, n, m, dual)
-        else:
-            _write_slack(G, h, u, slack)
-        return status
+            return OPTIMAL
+        _write_slack(G, h, u, slack)
+        return _classify(G, h, u, slack, dual, q, act, lam, rowmap, norm, n, m)
 
-    # Infeasible: stage 1, the lifted least-violation problem.
-    zero_row_violated = status == RELAXED
-    status = RELAXED
+    # Infeasible, or a set too thin for the first solve to tell (a single
+    # point, rows tight at one point from both sides, where rounding leaves
+    # no common float). Stage 0: the projection onto the rows loosened by
+    # half the contract, relative to the size of their terms. If that exists
+    # it is within the contract of the original rows: OPTIMAL.
+    # (Scale-free: the contract's floor of 1 would let rows with small terms
+    # move by far more than rounding. _classify judges the answer.)
+    u_size = 0.0
+    for j in range(n):
+        u_size = max(u_size, abs(u_nom[j]))
+    for i in range(m):
+        g_size = 0.0
+        for j in range(n):
+            g_size = max(g_size, abs(G[i, j]))
+        h2[i] = _HALF_CONTRACT * max(abs(h[i]), g_size * u_size)
+    code, q = _project_shifted(u_nom, lb, ub, G, h, h2, A, J, R, b, norm, lam, y0, y, d, z, rv, act, flag, rowmap,
+                               max_iter)
+    if code == _GI_OK:
+        _clip_into(y, lb, ub, u)
+        _write_slack(G, h, u, slack)
+        status = _classify(G, h, u, slack, dual, q, act, lam, rowmap, norm, n, m)
+        if status == OPTIMAL:
+            return OPTIMAL
+
+    # Stage 1: the lifted least-violation problem.
     # Weigh the distance by eps * (largest coefficient)^2: in the units of the
     # violations, so the trade-off does not depend on how G, h or u are scaled.
+    for i in range(m):
+        h2[i] = 0.0
     largest = 0.0
     for i in range(m):
         for j in range(n):
             largest = max(largest, abs(G[i, j]))
-    scale = np.sqrt(_RELAX_EPS) * largest
-    nrows, dim = _build_rows(G, h, h2, lb, ub, n, A, b, norm, rowmap, scale)
-    for j in range(dim):
-        y0[j] = scale * u_nom[j] if j < n else 0.0
-    max_iter_lift = 8 * (dim + nrows) + 32
-    code, q = _gi_solve(A, b, norm, nrows, dim, y0, y, J, R, lam, d, z, rv, act, flag, max_iter_lift)
+    # The weight trades violation for distance by ~eps relative; proximal
+    # passes (the distance now measured from the last answer, with a weight
+    # smaller each time) take that trade-off away, also for rows whose
+    # coefficients are small next to the largest (their curvature is small).
+    weight = _RELAX_EPS
     for j in range(n):
-        u1[j] = y[j] / scale
-        # the lifted solve holds the box to rounding; make it exact
-        if u1[j] < lb[j]:
-            u1[j] = lb[j]
-        if u1[j] > ub[j]:
-            u1[j] = ub[j]
-    # Stage 2: closest point to u_nom among those with no more violation.
+        u1[j] = u_nom[j]
+    best = np.inf
+    for _pass in range(_PROXIMAL_PASSES):
+        scale = np.sqrt(weight) * largest
+        nrows, dim = _build_rows(G, h, h2, lb, ub, n, A, b, norm, rowmap, scale)
+        for j in range(dim):
+            y0[j] = scale * u1[j] if j < n else 0.0
+        max_iter_lift = 8 * (dim + nrows) + 32
+        code, q = _gi_solve(A, b, norm, nrows, dim, y0, y, J, R, lam, d, z, rv, act, flag, max_iter_lift)
+        if code != _GI_OK and _pass > 0:
+            break
+        moved = False
+        for j in range(n):
+            x = y[j] / scale
+            # the lifted solve holds the box to rounding; make it exact
+            if x < lb[j]:
+                x = lb[j]
+            if x > ub[j]:
+                x = ub[j]
+            if x != u1[j]:
+                moved = True
+            u_try[j] = x
+        # a proximal step never increases the violation in exact arithmetic;
+        # one that does by more than rounding (the objective is flat to ~1e-16
+        # relative at its minimum, so compare with room) is a lifted problem
+        # too ill-conditioned at this weight: keep the last point
+        violation = _violation_objective(G, h, u_try)
+        if violation > best * (1.0 + 1e-9):
+            break
+        best = violation
+        for j in range(n):
+            u1[j] = u_try[j]
+        if not moved:
+            break
+        weight *= _PROXIMAL_SHRINK
     _write_slack(G, h, u1, slack)
+    # Stage 2: the closest point to u_nom among those with no more violation.
+    # A row the weight left violated by a hair (a row of small coefficients
+    # next to large ones gets little weight) is first asked to hold (within
+    # half the contract): if that is feasible the violation vector only
+    # shrank, so it is the least violation, exact (issue 12, defect 3);
+    # if not, the rows keep stage 1's violation.
+    nearly = False
     for i in range(m):
-        h2[i] = slack[i]
-    code, q = _project_shifted(u_nom, lb, ub, G, h, h2, A, J, R, b, norm, lam, y0, y, d, z, rv, act, flag, rowmap,
-                               max_iter)
+        if slack[i] > 0.0 and slack[i] <= _NEARLY_HOLDS * max(1.0, abs(h[i])):
+            nearly = True
+    code = _GI_INFEASIBLE
+    # exactly first; at a degenerate vertex rounding may need half the contract
+    for margin in (0.0, _HALF_CONTRACT):
+        if not nearly or code == _GI_OK:
+            break
+        for i in range(m):
+            floor = max(1.0, abs(h[i]))
+            h2[i] = margin * floor if slack[i] <= _NEARLY_HOLDS * floor else slack[i]
+        code, q = _project_shifted(u_nom, lb, ub, G, h, h2, A, J, R, b, norm, lam, y0, y, d, z, rv, act, flag,
+                                   rowmap, max_iter)
+    if code != _GI_OK:
+        _write_slack(G, h, u1, slack)
+        for i in range(m):
+            h2[i] = slack[i]
+        code, q = _project_shifted(u_nom, lb, ub, G, h, h2, A, J, R, b, norm, lam, y0, y, d, z, rv, act, flag,
+                                   rowmap, max_iter)
     if code == _GI_OK:
         _clip_into(y, lb, ub, u)
     else:
         for j in range(n):
             u[j] = u1[j]
+        q = -1
     _write_slack(G, h, u, slack)
-    if code == _GI_OK and status == RELAXED:
-        # Stage 1 found no violation: the first solve's verdict was rounding
-        # at an ill-conditioned or degenerate active set, and stage 2 was the
-        # original problem, solved.
-        no_violation = True
-        for i in range(m):
-            if slack[i] > 0.0:
-                no_violation = False
-        if no_violation and not zero_row_violated:
-            _write_duals(q, act, lam, rowmap, norm, n, m, dual)
-            return OPTIMAL
-    return status
+    return _classify(G, h, u, slack, dual, q, act, lam, rowmap, norm, n, m)
+
+
+@_kernel
+def _classify(G, h, u, slack, dual, q, act, lam, rowmap, norm, n, m):
+    """The one status rule at a computed answer ``u`` with ``slack`` written:
+    ``OPTIMAL`` (slack cleared, multipliers of the last projection written
+    when it succeeded, ``q >= 0``) if no row is violated beyond the contract,
+    else ``RELAXED``."""
+    if _contract_excess(G, h, u) > CONTRACT or q < 0:
+        return RELAXED
+    for i in range(m):
+        slack[i] = 0.0
+    _write_duals(q, act, lam, rowmap, norm, n, m, dual)
+    return OPTIMAL
