@@ -636,17 +636,15 @@ def _build_rows(G, h, h_shift, lb, ub, n, A, b, norm, rowmap, lift_scale):
     lift = lift_scale > 0.0
     scale = lift_scale if lift else 1.0
     # columns: u first, then one slack per live G row when lifted
-    live = 0
-    for i in range(m):
-        if h[i] == np.inf:
-            continue
-        nonzero = False
-        for j in range(n):
-            if G[i, j] != 0.0:
-                nonzero = True
-        if nonzero:
-            live += 1
-    dim = n + live if lift else n
+    dim = n
+    if lift:
+        for i in range(m):
+            if h[i] == np.inf:
+                continue
+            for j in range(n):
+                if G[i, j] != 0.0:
+                    dim += 1
+                    break
     nrows = 0
     slack_col = n
     for i in range(m):
@@ -657,17 +655,25 @@ def _build_rows(G, h, h_shift, lb, ub, n, A, b, norm, rowmap, lift_scale):
             largest = max(largest, abs(G[i, j]))
         if largest <= _TINY_ROW:
             continue
-        # the norm, computed without under- or overflow
+        # the norm, without under- or overflow (scaled only where the squares could)
         row_norm_sq = 0.0
-        for j in range(n):
-            row_norm_sq += (G[i, j] / largest) ** 2
-        row_norm = largest * np.sqrt(row_norm_sq) / scale
+        if 1e-150 < largest < 1e150:
+            for j in range(n):
+                row_norm_sq += G[i, j] * G[i, j]
+            row_norm = np.sqrt(row_norm_sq) / scale
+        else:
+            for j in range(n):
+                row_norm_sq += (G[i, j] / largest) ** 2
+            row_norm = largest * np.sqrt(row_norm_sq) / scale
         if lift:
             row_norm = np.hypot(row_norm, 1.0)
-        for j in range(dim):
-            A[nrows, j] = 0.0
+            for j in range(n, dim):
+                A[nrows, j] = 0.0
+        # one division per row: the normalisation is a scaling, its rounding is
+        # the same for A and b (residuals stay consistent)
+        inverse = 1.0 / (row_norm * scale)
         for j in range(n):
-            A[nrows, j] = G[i, j] / scale / row_norm
+            A[nrows, j] = G[i, j] * inverse
         if lift:
             A[nrows, slack_col] = -1.0 / row_norm
             slack_col += 1
@@ -758,26 +764,21 @@ def _interval_duals(u_nom, u, lb, ub, g, h, m, dual):
     push = u_nom - u  # = sum_i lam_i g_i + mu at the optimum
     if push == 0.0:
         return
-    if push > 0.0:
-        if u == ub:
-            dual[m] = push
-            return
-        best = -1
-        for i in range(m):
-            if g[i] > 0.0 and h[i] != np.inf and (best < 0 or h[i] / g[i] < h[best] / g[best]):
-                best = i
-        if best >= 0:
-            dual[best] = push / g[best]
-    else:
-        if u == lb:
-            dual[m] = push
-            return
-        best = -1
-        for i in range(m):
-            if g[i] < 0.0 and h[i] != np.inf and (best < 0 or h[i] / g[i] > h[best] / g[best]):
-                best = i
-        if best >= 0:
-            dual[best] = push / g[best]
+    if (push > 0.0 and u == ub) or (push < 0.0 and u == lb):
+        dual[m] = push
+        return
+    # the tightest row on the side u was clamped from (one division per row)
+    best = -1
+    best_bound = 0.0
+    for i in range(m):
+        if h[i] == np.inf or (g[i] <= 0.0 if push > 0.0 else g[i] >= 0.0):
+            continue
+        bound = h[i] / g[i]
+        if best < 0 or (bound < best_bound if push > 0.0 else bound > best_bound):
+            best = i
+            best_bound = bound
+    if best >= 0:
+        dual[best] = push / g[best]
 
 
 # Packed work array of project_packed: the outputs, then the float and the
@@ -934,10 +935,27 @@ def project_into(u_nom, lb, ub, G, h, u, slack, dual, fwork, iwork):
             or fwork.shape[0] < FWORK_SIZE or iwork.shape[0] < IWORK_SIZE):
         _size_fallback(lb, ub, u, slack, dual)
         return INVALID_INPUT
-    for i in range(m):
-        slack[i] = 0.0
     for i in range(m + n):
         dual[i] = 0.0
+    if n == 1:
+        # interval fast path on a contiguous copy of the column of G (the
+        # strided view measured slower); project_interval checks the values
+        # itself and handles rows that no input can satisfy
+        g = fwork[_OFF_D:_OFF_D + m]
+        for i in range(m):
+            g[i] = G[i, 0]
+        u0, status1 = project_interval(u_nom[0], lb[0], ub[0], g, h, slack)
+        u[0] = u0
+        if status1 == RELAXED and _contract_excess(G, h, u) <= CONTRACT:
+            status1 = OPTIMAL
+            for i in range(m):
+                slack[i] = 0.0
+        if status1 == OPTIMAL:
+            _interval_duals(u_nom[0], u0, lb[0], ub[0], g, h, m, dual)
+        return status1
+
+    for i in range(m):
+        slack[i] = 0.0
     invalid = _bounds_invalid(lb, ub)
     for j in range(n):
         if not np.isfinite(u_nom[j]):
@@ -951,26 +969,6 @@ def project_into(u_nom, lb, ub, G, h, u, slack, dual, fwork, iwork):
     if invalid:
         fallback_point(lb, ub, u)
         return INVALID_INPUT
-
-    if n == 1:
-        # interval fast path on the (contiguous copy of the) column of G;
-        # project_interval handles rows that no input can satisfy itself
-        g = fwork[_OFF_D:_OFF_D + m]
-        hh = fwork[_OFF_Z:_OFF_Z + m]
-        for i in range(m):
-            g[i] = G[i, 0]
-            hh[i] = h[i]
-        u0, status1 = project_interval(u_nom[0], lb[0], ub[0], g, hh, slack)
-        u[0] = u0
-        if status1 == RELAXED and _contract_excess(G, h, u) <= CONTRACT:
-            # rows tight at one point from both sides: the interval came out
-            # empty by rounding, and its least-violation point is that point
-            status1 = OPTIMAL
-            for i in range(m):
-                slack[i] = 0.0
-        if status1 == OPTIMAL:
-            _interval_duals(u_nom[0], u0, lb[0], ub[0], g, hh, m, dual)
-        return status1
 
     A, J, R, b, norm, lam, y0, y, d, z, rv, h2, u1, act, flag, rowmap = _views(fwork, iwork)
     u_try = u1[N_MAX:N_MAX + n]
