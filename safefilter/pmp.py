@@ -91,7 +91,17 @@ def pmp_wa_planned(w0, s, T, omega, one_p, one_m, E, coef):
         return w0 + b * s, b
     e_s = math.exp(-omega * s)
     em = math.expm1(-omega * (T - s))  # exp(-omega*(T-s)) - 1, in (-1, 0]
-    far = E * (1.0 + em)  # exp(-omega*(2T - s)) <= 1
+    return pmp_wa_terms(w0, omega, one_p, one_m, E, coef, e_s, em, 1.0 + em)
+
+
+@njit(cache=True, nogil=True, inline="always")
+def pmp_wa_terms(w0, omega, one_p, one_m, E, coef, e_s, em, e_far):
+    """:func:`pmp_wa_planned` from its exponentials ``e_s = exp(-omega*s)``,
+    ``em = expm1(-omega*(T - s))`` and ``e_far = exp(-omega*(T - s)) = 1 + em``
+    (``omega > 0``), however they were obtained (the compiled tick advances them by a
+    recurrence when ``s`` advances by ``dt``, ``e_far`` multiplicatively: ``1 + em``
+    loses its relative accuracy where it is small)."""
+    far = E * e_far  # exp(-omega*(2T - s)) <= 1
     gap = -em * (2.0 + em)  # 1 - exp(-2*omega*(T - s)) >= 0, no cancellation
     A = w0 * coef
     return A * (e_s * gap + one_p * far), -omega * A * (e_s * gap + one_m * far)

@@ -69,7 +69,7 @@ from numba import njit, types
 
 from safefilter.core.kernels import INVALID_INPUT, OPTIMAL, RELAXED, project_interval
 from safefilter.estimation import set_membership as _sm
-from safefilter.pmp import pmp_a0, pmp_plan, pmp_wa_planned
+from safefilter.pmp import _OMEGA_LINEAR, pmp_a0, pmp_plan, pmp_wa_planned, pmp_wa_terms
 
 from safefilter.names import MODES as _MODE_NAMES
 from safefilter.names import NOMINAL_VARIANTS as _NOMINAL_NAMES
@@ -133,6 +133,9 @@ CONFIG_LAYOUT = (
     ("GAMMA_DT", 1, "exact rows: gamma/dt, gamma = 1 - exp(-alpha1*dt)"),
     ("V_NOISE", 1, "bound on the speed measurement noise"),
     ("P_NOISE", 1, "bound on the position measurement noise"),
+    ("PMP_DECAY", 1, "exp(-omega*dt): e_s = exp(-omega*s) one tick on"),
+    ("PMP_GROW", 1, "exp(omega*dt): 1 + em one tick on, em = expm1(-omega*(T - s))"),
+    ("PMP_GROW_M1", 1, "expm1(omega*dt)"),
 )
 STATE_LAYOUT = (
     ("ARMED", 1, "1.0 once armed"),
@@ -142,6 +145,11 @@ STATE_LAYOUT = (
     ("PREV_U", 1, "adaptive: the command applied after it"),
     ("PREV_VALID", 1, "adaptive: 1.0 when (PREV_V, PREV_U) and this tick's v form a sample"),
     ("ESTIMATOR", ESTIMATOR_SIZE, "adaptive: the set-membership state (safefilter.estimation)"),
+    ("PMP_S", 1, "open-loop law: the s of the last evaluation (NaN: none; recurrence below)"),
+    ("PMP_ES", 1, "exp(-omega*s) at PMP_S"),
+    ("PMP_EM", 1, "expm1(-omega*(T - s)) at PMP_S"),
+    ("PMP_EFAR", 1, "exp(-omega*(T - s)) at PMP_S"),
+    ("PMP_STEPS", 1, "recurrence steps since the last exact evaluation"),
 )
 
 
@@ -212,6 +220,10 @@ def make_mem(params, mode):
     mem[GAMMA_DT] = -math.expm1(-params.alpha1 * params.dt) / params.dt
     mem[V_NOISE] = params.v_noise_bound
     mem[P_NOISE] = params.p_noise_bound
+    mem[PMP_DECAY] = math.exp(-mem[OMEGA] * params.dt)
+    mem[PMP_GROW] = math.exp(mem[OMEGA] * params.dt)
+    mem[PMP_GROW_M1] = math.expm1(mem[OMEGA] * params.dt)
+    mem[PMP_S] = math.nan
     mem[ESTIMATOR:ESTIMATOR + ESTIMATOR_SIZE] = _sm.new_state(params.dt, params.tau_lo, params.tau_hi, params.k_lo,
                                                               params.k_hi, ESTIMATOR_CAPACITY)
     return mem
@@ -227,6 +239,65 @@ def arm(mem, v0):
     mem[W0] = v0 - mem[V_REF]
     mem[LATCHED] = 0.0
     mem[PREV_VALID] = 0.0
+    mem[PMP_S] = math.nan
+
+
+# Recurrence steps before an exact evaluation: each step adds ~1 ulp to the two
+# exponentials, so the law stays within ~1e-14 relative of the exact one.
+PMP_RESYNC = 64
+
+
+@njit(cache=True, nogil=True, inline="always")
+def open_loop(mem, s):
+    """The open-loop PMP law ``(w, a)`` at ``s`` (:func:`safefilter.pmp.pmp_wa_planned`).
+
+    Its two exponentials cost ~26 ns of a ~80 ns tick. When ``s`` is the last
+    evaluation's plus ``dt`` (to 4 ulps of ``s``, inside ``[0, T]``) they are advanced
+    by multiplications (``e_s *= exp(-omega dt)``, ``exp(-omega (T - s)) *= exp(omega dt)``
+    and, where ``exp(-omega (T - s)) > 1/2``, ``em = em*exp(omega dt) + expm1(omega dt)``,
+    which keeps ``em``'s accuracy near ``s = T``); otherwise, and every ``PMP_RESYNC``
+    steps, evaluated exactly."""
+    T_ = mem[T]
+    omega = mem[OMEGA]
+    w0 = mem[W0]
+    last = mem[PMP_S]
+    dt = mem[DT]
+    step = last + dt
+    if (omega >= _OMEGA_LINEAR and abs(s - step) <= 4.0 * _ULP * abs(s) and step <= T_ and last >= 0.0
+            and mem[PMP_STEPS] < PMP_RESYNC):
+        e_s = mem[PMP_ES] * mem[PMP_DECAY]
+        e_far = mem[PMP_EFAR] * mem[PMP_GROW]
+        # em from e_far where that does not cancel; the additive recurrence only on
+        # the last stretch (e_far > 1/2), where it amplifies errors by at most 2
+        if e_far <= 0.5:
+            em = e_far - 1.0
+        else:
+            em = mem[PMP_EM] * mem[PMP_GROW] + mem[PMP_GROW_M1]
+        if em > 0.0:  # rounding at s = T
+            em = 0.0
+            e_far = 1.0
+        mem[PMP_S] = step
+        mem[PMP_ES] = e_s
+        mem[PMP_EM] = em
+        mem[PMP_EFAR] = e_far
+        mem[PMP_STEPS] += 1.0
+        return pmp_wa_terms(w0, omega, mem[PLAN], mem[PLAN + 1], mem[PLAN + 2], mem[PLAN + 3], e_s, em, e_far)
+    if omega >= _OMEGA_LINEAR and 0.0 <= s <= T_:
+        e_s = math.exp(-omega * s)
+        em = math.expm1(-omega * (T_ - s))
+        mem[PMP_S] = s
+        mem[PMP_ES] = e_s
+        mem[PMP_EM] = em
+        # the seed of the multiplicative recurrence: exp itself, not 1 + em, which
+        # has lost its relative accuracy where it is small (early in the horizon)
+        mem[PMP_EFAR] = math.exp(-omega * (T_ - s))
+        mem[PMP_STEPS] = 0.0
+        return pmp_wa_terms(w0, omega, mem[PLAN], mem[PLAN + 1], mem[PLAN + 2], mem[PLAN + 3], e_s, em, 1.0 + em)
+    mem[PMP_S] = math.nan
+    return pmp_wa_planned(w0, s, T_, omega, mem[PLAN], mem[PLAN + 1], mem[PLAN + 2], mem[PLAN + 3])
+
+
+_ULP = 2.220446049250313e-16
 
 
 @njit(cache=True, nogil=True)
@@ -360,8 +431,7 @@ def prepare(mem, work, s, p, v, p_f, v_f, a_f, use_ext, u_ext):
     if use_ext:
         u_star = u_ext
     elif nominal == NOMINAL_OPEN_LOOP:
-        w, a = pmp_wa_planned(mem[W0], s, T_, mem[OMEGA], mem[PLAN], mem[PLAN + 1], mem[PLAN + 2],
-                              mem[PLAN + 3])
+        w, a = open_loop(mem, s)
         u_star = (mem[V_REF] + w + tau * a) * inv_k
     else:
         u_star = math.nan
