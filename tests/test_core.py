@@ -235,7 +235,7 @@ def test_exact_row_satisfaction_at_the_boundary():
             # a row was violated by u_nom, so the answer sits on the boundary
             on_boundary += 1
             worst = max(worst, np.max((G @ u - h) / row_scale(G, h, u)))
-    assert on_boundary >= 1000  # the loop must have something to check (1906 of 2000 here)
+    assert on_boundary >= 1500  # the loop must have something to check (1733 of the 2000)
     assert worst <= 1e-12 * 1e-2  # a few ulps, two orders below the contract
 
 

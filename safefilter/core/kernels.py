@@ -18,14 +18,23 @@ recomputed from the active set (``u = u_nom - N @ lambda`` with
 ``N.T @ u = b_active``), so active rows hold to rounding and no row is left
 violated beyond a few ulps of its own terms.
 
-Infeasible problems (the rows and the box have no common point) are answered
-with the least-violating admissible point, lexicographically:
+When the first solve finds no common point of the rows and the box:
+
+0. the projection onto the rows loosened by half the contract (relative to
+   their terms): a set thinner than rounding (a single point, rows tight at
+   one point from both sides) is feasible, and the answer ``OPTIMAL`` if it
+   is within the contract (one rule on every path: :func:`_classify`);
+
+otherwise the least-violating admissible point, lexicographically:
 
 1. ``s* = argmin_{u in box} ||(G u - h)_+||^2`` (the violation vector is unique),
    solved as the strictly convex lifted projection over ``(w*u, s)`` of
-   ``1/2 ||s||^2 + w^2/2 ||u - u_nom||^2`` s.t. ``G u - s <= h``, box, with
-   ``w = sqrt(1e-10) * max |G_ij|`` (in the units of the violations);
-2. the projection of ``u_nom`` onto ``{u in box : G u <= h + s*}``.
+   ``1/2 ||s||^2 + w^2/2 ||u - u_prev||^2`` s.t. ``G u - s <= h``, box, with
+   ``w^2 = 1e-10 * max |G_ij|^2`` (in the units of the violations) and
+   ``u_prev = u_nom``, then proximal passes (``u_prev`` the last answer, the
+   weight 100x smaller each time) that take the weight's trade-off away;
+2. the projection of ``u_nom`` onto ``{u in box : G u <= h + s*}``, where rows
+   that stage 1 left violated by a hair are first asked to hold exactly.
 
 One input (``n == 1``) takes a fast path: interval intersection, and for the
 infeasible case the exact minimiser of the convex piecewise quadratic
