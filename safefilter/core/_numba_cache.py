@@ -9,13 +9,27 @@ package folder, and if it is not writable and the user has not chosen
 ``NUMBA_CACHE_DIR`` we point numba at the first writable place of:
 ``$XDG_CACHE_HOME/safefilter/numba``, ``~/.cache/safefilter/numba``, the
 system temporary folder (per user).
+
+numba's cache checks only the file a function is defined in, but the cruise
+tick inlines kernels of other files (the projection, the PMP law, the
+estimator, the horizon QP): an edited ``kernels.py`` would leave the cached
+tick stale. :func:`drop_stale_cache` therefore keeps a digest of every
+numba-compiled source file of the package next to the cache and empties the
+package's cache when it changed (a developer's edit; a pip upgrade rewrites
+every file and numba notices by itself).
 """
 
 from __future__ import annotations
 
+import hashlib
 import os
 import tempfile
 from pathlib import Path
+
+#: The ``safefilter`` package folder.
+PACKAGE_ROOT = Path(__file__).resolve().parents[1]
+_STAMP = "safefilter-numba-sources.sha256"
+_checked = False
 
 
 def _writable(folder: Path) -> bool:
@@ -52,12 +66,49 @@ def ensure_writable_cache(package_dir: Path) -> str | None:
     set ``NUMBA_CACHE_DIR``."""
     import numba
 
-    if os.environ.get("NUMBA_CACHE_DIR") or numba.config.CACHE_DIR:
-        return None
-    if _writable(package_dir / "__pycache__"):
-        return None
-    for place in candidate_dirs():
-        if _writable(place):
-            numba.config.CACHE_DIR = str(place)
-            return str(place)
-    return None
+    chosen = None
+    if not (os.environ.get("NUMBA_CACHE_DIR") or numba.config.CACHE_DIR) and not _writable(package_dir / "__pycache__"):
+        for place in candidate_dirs():
+            if _writable(place):
+                numba.config.CACHE_DIR = chosen = str(place)
+                break
+    global _checked
+    if not _checked:
+        _checked = True
+        drop_stale_cache(PACKAGE_ROOT, numba.config.CACHE_DIR or None)
+    return chosen
+
+
+def sources_digest(package_root: Path) -> str:
+    """SHA-256 over the path and content of every numba-compiled source file under ``package_root``."""
+    digest = hashlib.sha256()
+    for path in sorted(package_root.rglob("*.py")):
+        text = path.read_bytes()
+        if b"numba" in text:
+            digest.update(str(path.relative_to(package_root)).encode() + b"\0" + text)
+    return digest.hexdigest()
+
+
+def drop_stale_cache(package_root: Path, cache_dir: str | None) -> bool:
+    """Empty the package's numba cache when a compiled source changed since it was written.
+
+    The cache is ``__pycache__/*.nbi|*.nbc`` under ``package_root`` or, with
+    ``cache_dir``, the files under it whose path names the package. Returns
+    whether anything was dropped; never raises (a read-only install is left as it is)."""
+    try:
+        digest = sources_digest(package_root)
+        if cache_dir:
+            stamp = Path(cache_dir) / _STAMP
+            files = [p for p in Path(cache_dir).rglob("*.nb[ic]") if package_root.name in str(p.parent)]
+        else:
+            stamp = package_root / "__pycache__" / _STAMP
+            files = list(package_root.rglob("__pycache__/*.nb[ic]"))
+        if stamp.is_file() and stamp.read_text().strip() == digest:
+            return False
+        for path in files:
+            path.unlink(missing_ok=True)
+        stamp.parent.mkdir(parents=True, exist_ok=True)
+        stamp.write_text(digest + "\n")
+        return bool(files)
+    except OSError:
+        return False

@@ -1,0 +1,53 @@
+"""The numba cache is emptied when a compiled source changed (numba itself checks only each
+function's own file, and the cruise tick inlines kernels of other files)."""
+
+from pathlib import Path
+
+from safefilter.core import _numba_cache
+
+
+def _package(tmp_path: Path) -> Path:
+    root = tmp_path / "safefilter"
+    (root / "core" / "__pycache__").mkdir(parents=True)
+    (root / "core" / "kernels.py").write_text("from numba import njit\n")
+    (root / "core" / "cruise_kernel.py").write_text("from numba import njit\n")
+    (root / "params.py").write_text("x = 1\n")  # not compiled: not part of the digest
+    return root
+
+
+def _cached(root: Path):
+    files = [root / "core" / "__pycache__" / "cruise_kernel.tick-1.py311.nbi",
+             root / "core" / "__pycache__" / "cruise_kernel.tick-1.py311.1.nbc"]
+    for f in files:
+        f.write_bytes(b"compiled")
+    return files
+
+
+def test_a_changed_compiled_source_empties_the_cache_and_an_unchanged_one_keeps_it(tmp_path):
+    root = _package(tmp_path)
+    files = _cached(root)
+    assert _numba_cache.drop_stale_cache(root, None)  # no stamp yet: provenance unknown, dropped
+    assert not any(f.exists() for f in files)
+    files = _cached(root)
+    assert not _numba_cache.drop_stale_cache(root, None)  # nothing changed: kept
+    assert all(f.exists() for f in files)
+    (root / "params.py").write_text("x = 2\n")  # a file numba does not compile
+    assert not _numba_cache.drop_stale_cache(root, None) and all(f.exists() for f in files)
+    (root / "core" / "kernels.py").write_text("from numba import njit\n# edited\n")  # inlined elsewhere
+    assert _numba_cache.drop_stale_cache(root, None)
+    assert not any(f.exists() for f in files)
+
+
+def test_a_separate_cache_folder_is_checked_the_same_way(tmp_path):
+    root = _package(tmp_path)
+    cache = tmp_path / "cache"
+    mine = cache / "x" / "safefilter" / "core" / "cruise_kernel.tick-1.py311.nbi"
+    other = cache / "x" / "otherpkg" / "mod.f-1.py311.nbi"
+    for f in (mine, other):
+        f.parent.mkdir(parents=True)
+        f.write_bytes(b"compiled")
+    _numba_cache.drop_stale_cache(root, str(cache))
+    assert not mine.exists() and other.exists()  # only this package's entries go
+    mine.write_bytes(b"compiled")
+    assert not _numba_cache.drop_stale_cache(root, str(cache)) and mine.exists()
+
