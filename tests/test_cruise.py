@@ -205,7 +205,6 @@ def test_invalid_measurements_keep_the_state(mode):
 
 @pytest.mark.parametrize("backend", ["numba", "osqp"])
 def test_non_numbers_are_invalid_input(backend):
-    pytest.importorskip("safefilter.qp")
     f = CruiseFilter(GAINS, backend=backend)
     f.reset(0.5)
     for bad in (None, "1.0", [1.0]):
