@@ -27,7 +27,32 @@ import numpy as np
 __all__ = ["InputSlot", "NominalSlot", "RateEstimator", "AccelEstimator", "ScanWindow", "ScanFront"]
 
 
-class InputSlot:
+class _Received:
+    """Age and usability of an input by its node-clock receipt time ``received_ns`` (``None``:
+    nothing received yet). A subclass says what else makes its value unusable (:meth:`_why`)."""
+
+    __slots__ = ()
+
+    def age(self, now_ns: int) -> float:
+        """Seconds since receipt (``inf`` before the first message)."""
+        if self.received_ns is None:
+            return math.inf
+        return (now_ns - self.received_ns) * 1e-9
+
+    def problem(self, now_ns: int, timeout: float) -> str | None:
+        """``None`` if usable, else ``"missing"``, ``"stale"`` (older than ``timeout`` [s]) or the
+        value's own problem (e.g. ``"non-finite"``)."""
+        if self.received_ns is None:
+            return "missing"
+        if self.age(now_ns) > timeout:
+            return "stale"
+        return self._why()
+
+    def _why(self) -> str | None:
+        raise NotImplementedError
+
+
+class InputSlot(_Received):
     """The latest odometry of one robot: ``p, v``, header stamp and node-clock receipt time [ns]."""
 
     __slots__ = ("p", "v", "stamp_ns", "received_ns")
@@ -52,24 +77,11 @@ class InputSlot:
     def finite(self) -> bool:
         return math.isfinite(self.p) and math.isfinite(self.v)
 
-    def age(self, now_ns: int) -> float:
-        """Seconds since receipt (``inf`` before the first message)."""
-        if self.received_ns is None:
-            return math.inf
-        return (now_ns - self.received_ns) * 1e-9
-
-    def problem(self, now_ns: int, timeout: float) -> str | None:
-        """``None`` if usable, else ``"missing"``, ``"stale"`` or ``"non-finite"``."""
-        if self.received_ns is None:
-            return "missing"
-        if self.age(now_ns) > timeout:
-            return "stale"
-        if not self.finite:
-            return "non-finite"
-        return None
+    def _why(self) -> str | None:
+        return None if self.finite else "non-finite"
 
 
-class NominalSlot:
+class NominalSlot(_Received):
     """The latest external nominal command: ``u`` (its ``linear.x``) and the message, kept as received.
 
     ``finite`` is whether *every* numeric field of the message is finite: a NaN
@@ -95,20 +107,8 @@ class NominalSlot:
         self.stamp_ns, self.received_ns = int(stamp_ns), int(received_ns)
         self._finite = bool(finite) and math.isfinite(self.u)
 
-    def age(self, now_ns: int) -> float:
-        if self.received_ns is None:
-            return math.inf
-        return (now_ns - self.received_ns) * 1e-9
-
-    def problem(self, now_ns: int, timeout: float) -> str | None:
-        """``None`` if usable, else ``"missing"``, ``"stale"`` or ``"non-finite"``."""
-        if self.received_ns is None:
-            return "missing"
-        if self.age(now_ns) > timeout:
-            return "stale"
-        if not self._finite:
-            return "non-finite"
-        return None
+    def _why(self) -> str | None:
+        return None if self._finite else "non-finite"
 
 
 class RateEstimator:
@@ -198,7 +198,7 @@ class ScanWindow:
         return float(valid.min()), None
 
 
-class ScanFront:
+class ScanFront(_Received):
     """The front robot from range scans: the gap ``p_f - p`` and the front speed ``v_f``.
 
     ``gap = nearest return within the window + offset`` (``offset`` = ``scan_offset``:
@@ -253,17 +253,8 @@ class ScanFront:
             self.speed.reset()
         return True
 
-    def age(self, now_ns: int) -> float:
-        if self.received_ns is None:
-            return math.inf
-        return (now_ns - self.received_ns) * 1e-9
-
-    def problem(self, now_ns: int, timeout: float) -> str | None:
-        """``None`` if the gap and the speed are usable, else why not."""
-        if self.received_ns is None:
-            return "missing"
-        if self.age(now_ns) > timeout:
-            return "stale"
+    def _why(self) -> str | None:
+        """Why the gap or the speed is not usable, once a fresh scan is there."""
         if self.why is not None:
             return self.why
         if not self.speed.primed:

@@ -263,8 +263,6 @@ def test_logic_uses_the_estimate_only_when_asked():
 
 # --------------------------------------------------------------------------- publish_on, diagnostics rate, executor
 def test_publish_on_diagnostics_period_executor_validated_and_startup_only():
-    from safefilter.node_logic import DiagnosticsThrottle  # noqa: F401
-
     cfg = NodeConfig.from_values({"publish_on": "ego", "diagnostics_period": 0.0, "executor": "events"})
     assert (cfg.publish_on, cfg.diagnostics_period, cfg.executor) == ("ego", 0.0, "events")
     for bad, field in (({"publish_on": "front"}, "publish_on"), ({"executor": "multi"}, "executor"),

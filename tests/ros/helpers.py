@@ -142,3 +142,27 @@ def run_figures(bag, log, n: int, delta: float = 1.0, xi: float = 1.0) -> dict:
         "max_c": float(c.max()),
         "errors": int((arm["level"][:n] == 2).sum()),
     }
+
+
+def participant(domain_id: int, name: str):
+    """A ROS 2 participant of the test process in ``domain_id`` on loopback: yields ``(node, executor)``
+    and cleans up after. For a module fixture: ``yield from participant(DOMAIN, "client")``."""
+    import pytest
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+
+    mp = pytest.MonkeyPatch()
+    mp.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    mp.setenv("ROS_DOMAIN_ID", str(domain_id))
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, domain_id=domain_id)
+    node = rclpy.create_node(name, context=ctx)
+    ex = SingleThreadedExecutor(context=ctx)
+    ex.add_node(node)
+    try:
+        yield node, ex
+    finally:
+        ex.shutdown()
+        node.destroy_node()
+        rclpy.shutdown(context=ctx)
+        mp.undo()

@@ -31,8 +31,6 @@ def _diagnostics(bag_path):
 
 
 def _sim_params(**plant):
-    import inspect
-
     from safefilter.limo_sim import DEFAULTS
 
     params = {"duration": 8.0, "front_v0": 0.2, **plant}

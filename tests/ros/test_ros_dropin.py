@@ -5,15 +5,12 @@ one volatile arm on /limo_1/pmp after the node is up, a nominal Twist (or TwistS
 angular.z, odometry of a constant state, and a twist_mux-like consumer of /limo_1/pmp_vel.
 """
 
-import math
 import time
 
 import numpy as np
 import pytest
-from helpers import domain, start, stop, wait_for
+from helpers import domain, participant, start, stop, wait_for
 
-import rclpy
-from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
 from rclpy.qos import QoSProfile
@@ -37,19 +34,7 @@ FRAME = "limo_1/base_footprint"
 
 @pytest.fixture(scope="module")
 def ros():
-    mp = pytest.MonkeyPatch()
-    mp.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-    mp.setenv("ROS_DOMAIN_ID", str(DOMAIN))
-    ctx = rclpy.Context()
-    rclpy.init(context=ctx, domain_id=DOMAIN)
-    node = rclpy.create_node("paper_stack", context=ctx)
-    ex = SingleThreadedExecutor(context=ctx)
-    ex.add_node(node)
-    yield node, ex
-    ex.shutdown()
-    node.destroy_node()
-    rclpy.shutdown(context=ctx)
-    mp.undo()
+    yield from participant(DOMAIN, "paper_stack")
 
 
 class Stack:

@@ -14,10 +14,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
-from helpers import closed_loop, domain, start, stop, wait_exit
+from helpers import closed_loop, domain, participant, start, stop, wait_exit
 
-import rclpy
-from rclpy.executors import SingleThreadedExecutor
 
 DOMAIN = domain(66)
 TAU, K = 0.2, 1.1  # the emulated plant: not the node's model (0.3, 1.2)
@@ -26,19 +24,7 @@ TOPICS = {"ego_odom_topic": "/robot1/odom", "front_odom_topic": "/robot2/odom", 
 
 @pytest.fixture(scope="module")
 def ros():
-    mp = pytest.MonkeyPatch()
-    mp.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-    mp.setenv("ROS_DOMAIN_ID", str(DOMAIN))
-    ctx = rclpy.Context()
-    rclpy.init(context=ctx, domain_id=DOMAIN)
-    node = rclpy.create_node("test_identify_client", context=ctx)
-    ex = SingleThreadedExecutor(context=ctx)
-    ex.add_node(node)
-    yield node, ex
-    ex.shutdown()
-    node.destroy_node()
-    rclpy.shutdown(context=ctx)
-    mp.undo()
+    yield from participant(DOMAIN, "test_identify_client")
 
 
 def _sim_alone(tmp_path, name, params, timeout=60.0):

@@ -6,10 +6,8 @@ The test process is itself a ROS 2 participant (parameter client, arm publisher)
 import time
 
 import pytest
-from helpers import closed_loop, domain, start, stop, wait_for
+from helpers import closed_loop, domain, participant, start, stop, wait_for
 
-import rclpy
-from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
 from std_msgs.msg import Bool
@@ -21,19 +19,7 @@ DOMAIN = domain(62)
 
 @pytest.fixture(scope="module")
 def ros():
-    mp = pytest.MonkeyPatch()
-    mp.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-    mp.setenv("ROS_DOMAIN_ID", str(DOMAIN))
-    ctx = rclpy.Context()
-    rclpy.init(context=ctx, domain_id=DOMAIN)
-    node = rclpy.create_node("test_client", context=ctx)
-    ex = SingleThreadedExecutor(context=ctx)
-    ex.add_node(node)
-    yield node, ex
-    ex.shutdown()
-    node.destroy_node()
-    rclpy.shutdown(context=ctx)
-    mp.undo()
+    yield from participant(DOMAIN, "test_client")
 
 
 def _wait(ex, future, timeout=10.0):

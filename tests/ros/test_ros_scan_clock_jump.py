@@ -5,15 +5,13 @@ import time
 
 import numpy as np
 import pytest
-from helpers import closed_loop, domain, run_figures, start, stop, wait_exit
+from helpers import closed_loop, domain, participant, run_figures, start, stop, wait_exit
 
-import rclpy
-from rclpy.executors import SingleThreadedExecutor
 
 from diagnostic_msgs.msg import DiagnosticArray
 
 from safefilter import PAPER
-from safefilter.node_logic import ERROR
+
 from safefilter.simulation import simulate
 
 DOMAIN = domain(64)
@@ -58,19 +56,7 @@ def test_scan_front_source_matches_odometry_gap_estimates_front_speed_and_keeps_
 
 @pytest.fixture(scope="module")
 def ros():
-    mp = pytest.MonkeyPatch()
-    mp.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-    mp.setenv("ROS_DOMAIN_ID", str(DOMAIN))
-    ctx = rclpy.Context()
-    rclpy.init(context=ctx, domain_id=DOMAIN)
-    node = rclpy.create_node("diagnostics_listener", context=ctx)
-    ex = SingleThreadedExecutor(context=ctx)
-    ex.add_node(node)
-    yield node, ex
-    ex.shutdown()
-    node.destroy_node()
-    rclpy.shutdown(context=ctx)
-    mp.undo()
+    yield from participant(DOMAIN, "diagnostics_listener")
 
 
 def test_simulator_restarted_mid_run_clock_jump_disarms_within_one_tick_then_the_new_run_matches_simulate(ros, tmp_path):
