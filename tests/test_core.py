@@ -20,7 +20,7 @@ from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
 from safefilter.core import INVALID_INPUT, M_MAX, N_MAX, OPTIMAL, RELAXED, Projector, project, project_interval
-from safefilter.core import _numba_cache, kernels
+from safefilter.core import _numba_cache, fast_path, kernels
 from safefilter.core.kernels import FWORK_SIZE, IWORK_SIZE, project_into, workspace
 from tests.core_cases import (
     DEGENERATE_FAMILIES,
@@ -685,3 +685,77 @@ def test_read_only_install_still_imports_and_runs(world_readable_dir):
         p.suffix in (".nbi", ".nbc") for p in (target / "core" / "__pycache__").iterdir()
     )
     assert any(p.suffix == ".nbi" for p in (tmp_path / "tmp").rglob("*"))
+
+
+def _slowly_varying(rng, n, m, steps, drift):
+    """A feasible problem whose nominal and row limits drift a little each step
+    (a control loop's ticks), as a list of problems."""
+    u_nom, lb, ub, G, h = random_problem(rng, n, m)
+    direction = rng.standard_normal(n)
+    h_direction = rng.uniform(-1.0, 1.0, m)
+    return [
+        (u_nom + drift * t * direction, lb, ub, G, np.where(np.isfinite(h), h + drift * t * h_direction, h))
+        for t in range(steps)
+    ]
+
+
+@pytest.mark.parametrize("n, m", [(2, 4), (3, 6), (6, 8), (16, 64)])
+@pytest.mark.parametrize("drift", [1e-4, 1e-2, 0.3])
+def test_warm_start_equals_cold_bit_for_bit(n, m, drift):
+    """project_warm_into (the previous active set tried first) returns the
+    cold solve's answer, status, slack and multipliers exactly, on sequences
+    whose active set stays (small drift) or changes (large drift); and the
+    warm set is accepted on most ticks of a slow sequence (else the test
+    would only compare the cold solve with itself)."""
+    rng = np.random.default_rng(1000 * n + m + int(1e4 * drift))
+    warm_arrays = (np.empty(n), np.empty(m), np.empty(m + n), *workspace())
+    accepted = 0
+    eligible = 0  # ticks after one the lean path answered (the others are cold by design)
+    for _sequence in range(5):
+        for u_nom, lb, ub, G, h in _slowly_varying(rng, n, m, 40, drift):
+            cold = (np.empty(n), np.empty(m), np.empty(m + n), *workspace())
+            cold_status = project_into(u_nom, lb, ub, G, h, *cold)
+            # would the recorded set be accepted as it is?
+            iwork = warm_arrays[4]
+            record = iwork[kernels._IOFF_WARM:kernels.IWORK_SIZE]
+            q = record[0]
+            if q >= 0:
+                eligible += 1
+                w = warm_arrays[3][kernels._OFF_A:kernels._OFF_J].copy()
+                act = record[1:1 + n].copy()
+                if fast_path._setup(G, h, n, m, w) and fast_path._active_set_point(
+                        u_nom, lb, ub, n, m, w, act, q, np.empty(n), np.empty(m + n)):
+                    accepted += 1
+            warm_status = kernels.project_warm_into(u_nom, lb, ub, G, h, *warm_arrays)
+            assert warm_status == cold_status
+            for warm_out, cold_out in zip(warm_arrays[:3], cold[:3]):
+                assert np.array_equal(warm_out, cold_out)
+    assert eligible >= 10
+    if drift <= 1e-4:
+        assert accepted >= 0.8 * eligible
+    elif drift <= 1e-2:
+        assert accepted >= 0.5 * eligible
+
+
+@pytest.mark.parametrize("n, m", [(2, 4), (6, 8), (16, 64)])
+def test_lean_path_answers_within_the_stricter_check(n, m):
+    """When the lean solve (fast_path) accepts, its answer holds every row to
+    64 ulps of its terms (so within the contract), every multiplier is >= 0,
+    and it is the careful solver's projection (quadprog to 1e-9)."""
+    rng = np.random.default_rng(7 * n + m)
+    accepted = 0
+    for _ in range(200):
+        u_nom, lb, ub, G, h = random_problem(rng, n, m)
+        u, dual = np.empty(n), np.empty(m + n)
+        w = np.zeros(fast_path.fast_work_size(n, m))
+        if not fast_path.fast_project(u_nom, lb, ub, G, h, u, dual, w, np.zeros(n + 1, np.int64),
+                                      np.zeros(m + 2 * n, np.int64), np.zeros(N_MAX + 1, np.int64)):
+            continue
+        accepted += 1
+        assert kernels._contract_excess(G, h, u) <= kernels.CONTRACT
+        assert np.all(lb <= u) and np.all(u <= ub)
+        assert np.all(dual[:m] >= 0.0)
+        check_kkt(u_nom, lb, ub, G, h, u, dual)
+        reference = quadprog_projection(u_nom, lb, ub, G, h)
+        assert np.max(np.abs(u - reference)) <= 1e-9 * (1.0 + np.max(np.abs(reference)))
+    assert accepted >= 50  # the rest: infeasible (a quarter, more with 64 rows) or rejected

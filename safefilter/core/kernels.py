@@ -48,6 +48,7 @@ Nothing here allocates per call: the callers pass preallocated work arrays
 import numpy as np
 from numba import njit
 
+from safefilter.core.fast_path import fast_project, warm_project
 from safefilter.names import INVALID_INPUT, OPTIMAL, RELAXED
 
 # Every kernel: compiled once and cached, the GIL released; divisions without
@@ -130,7 +131,9 @@ FWORK_SIZE = _OFF_U1 + 2 * N_MAX  # stage 1's point and a trial point
 _IOFF_ACT = 0
 _IOFF_FLAG = _IOFF_ACT + _DIM_MAX
 _IOFF_ROWMAP = _IOFF_FLAG + _ROWS_MAX
-IWORK_SIZE = _IOFF_ROWMAP + _ROWS_MAX
+# the active set of the last lean solve (fast_path.py): count (-1: none), rows
+_IOFF_WARM = _IOFF_ROWMAP + _ROWS_MAX
+IWORK_SIZE = _IOFF_WARM + N_MAX + 1
 
 
 def workspace():
@@ -915,6 +918,20 @@ def _contract_excess(G, h, u):
 
 @_kernel
 def project_into(u_nom, lb, ub, G, h, u, slack, dual, fwork, iwork):
+    """Solve the projection (cold); see :func:`_project`."""
+    return _project(u_nom, lb, ub, G, h, u, slack, dual, fwork, iwork, False)
+
+
+@_kernel
+def project_warm_into(u_nom, lb, ub, G, h, u, slack, dual, fwork, iwork):
+    """:func:`project_into` that first tries the active set of the previous
+    call with the same ``iwork`` (``fast_path.warm_project``): the same
+    answer, bit for bit, whenever the active set is unique."""
+    return _project(u_nom, lb, ub, G, h, u, slack, dual, fwork, iwork, True)
+
+
+@_kernel
+def _project(u_nom, lb, ub, G, h, u, slack, dual, fwork, iwork, warm_start):
     """Solve the projection; write ``u`` (n,), ``slack`` (m,), ``dual`` (m + n,).
 
     Returns the status, by one rule on every path:
@@ -978,6 +995,18 @@ def project_into(u_nom, lb, ub, G, h, u, slack, dual, fwork, iwork):
     if invalid:
         fallback_point(lb, ub, u)
         return INVALID_INPUT
+
+    # The lean solve (fast_path.py) answers the well-conditioned cases; what
+    # it does not accept is solved below, as if it had not been tried.
+    lean = fwork[_OFF_A:_OFF_J]
+    active = iwork[_IOFF_ACT:_IOFF_FLAG]
+    flags = iwork[_IOFF_FLAG:_IOFF_ROWMAP]
+    warm = iwork[_IOFF_WARM:IWORK_SIZE]
+    if warm_start:
+        if warm_project(u_nom, lb, ub, G, h, u, dual, lean, active, flags, warm):
+            return OPTIMAL
+    elif fast_project(u_nom, lb, ub, G, h, u, dual, lean, active, flags, warm):
+        return OPTIMAL
 
     A, J, R, b, norm, lam, y0, y, d, z, rv, h2, u1, act, flag, rowmap = _views(fwork, iwork)
     u_try = u1[N_MAX:N_MAX + n]

@@ -1,0 +1,466 @@
+"""The lean first attempt at an ``n > 1`` projection, and its warm start.
+
+The problem is the one of :mod:`safefilter.core.kernels`::
+
+    minimize 1/2 ||u - u_nom||^2   s.t.   lb <= u <= ub,   G u <= h
+
+Most ticks are well conditioned and non-degenerate, and for those the
+careful solver's machinery (rows stacked with a stride of 80, refine /
+strict / verify passes, the stages of the infeasible case) is pure cost.
+This module solves them in two steps:
+
+1. **find the active set**: Goldfarb-Idnani (the dual active-set method of
+   the careful solver) on the user's rows, unit-normalised once, bounds as
+   the rows ``+-e_j`` read straight from ``lb``/``ub``, work arrays with a
+   stride of the actual ``n``, no safeguards while iterating;
+2. **the answer from the active set alone** (:func:`_active_set_point`):
+   the active rows in index order, a QR factorisation of their normals
+   (modified Gram-Schmidt), ``u`` and the multipliers from it, one step of
+   refinement, ``u`` clipped into the box; accepted only if every
+   multiplier is ``>= 0`` and every row and bound holds to a few ulps of its
+   own terms (:func:`_holds`, the careful solver's final check, stricter
+   than the contract).
+
+Anything else -- a dependent normal, an iteration limit, a zero row, a
+check that fails (degenerate, ill-conditioned or infeasible problems) --
+returns ``False`` and the caller runs the careful solver, unchanged.
+
+Step 2 depends on the active set only, not on the path that found it, so a
+**warm start** (:func:`warm_project`: step 2 on the previous call's active
+set, step 1 only if that is rejected) returns the same bits as the cold
+solve whenever both end on the same active set -- always, unless a row is
+tight with a zero multiplier (then both answers are the projection to
+rounding, and may differ in the last bits).
+
+Accepting the check implies the contract of ``OPTIMAL``: a residual below
+``64 eps (|h_i| + ||G_i|| ||u||_1 + 1)`` is below
+``64 eps * 3 * 4 * max(1, |h_i|, ||G_i|| ||u||_2) < 1.7e-13 * max(...)``
+(``||u||_1 <= sqrt(16) ||u||_2``), under ``CONTRACT = 1e-12``.
+"""
+
+import numpy as np
+from numba import njit
+
+_kernel = njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
+# helpers called per row or per step: inlined in numba's IR (a call with array
+# arguments is not inlined by LLVM across numba functions, and costs ~10 ns)
+_inline = njit(cache=True, nogil=True, inline="always", error_model="numpy", _nrt=False)
+
+_EPS = 2.220446049250313e-16
+# the careful solver's values (kernels.py): selection while iterating, final check
+_VIOLATION_ULPS = 8.0
+_VERIFY_ULPS = 64.0
+_DEPENDENCE_TOL = 1e-12
+_RATIO_TOL = 1e-13
+_TINY_ROW = 1e-290
+
+# Float work layout (offsets in units of n or m, the actual sizes): the
+# caller hands a slice of at least fast_work_size(n, m) floats.
+
+
+@_kernel
+def fast_work_size(n, m):
+    return m * n + 3 * m + 4 * n * n + 10 * n
+
+
+@_inline
+def _setup(G, h, n, m, w):
+    """Unit-normalised rows ``A`` (m x n, stride n) and ``b`` into ``w``;
+    ``False`` if a row needs the careful solver (zero row that cannot hold,
+    coefficients whose squares could under- or overflow, ``h / ||G_i||``
+    overflowing to ``-inf``)."""
+    A = w[:m * n]
+    b = w[m * n:m * n + m]
+    norm = w[m * n + m:m * n + 2 * m]
+    for i in range(m):
+        hi = h[i]
+        largest = 0.0
+        total = 0.0
+        for j in range(n):
+            x = G[i, j]
+            largest = max(largest, abs(x))
+            total += x * x
+        if hi == np.inf or largest <= _TINY_ROW:
+            if hi < 0.0:
+                return False
+            # a row that holds for every input: off
+            for j in range(n):
+                A[i * n + j] = 0.0
+            b[i] = np.inf
+            norm[i] = 0.0
+            continue
+        if not 1e-150 < largest < 1e150:
+            return False
+        row_norm = np.sqrt(total)
+        inverse = 1.0 / row_norm
+        for j in range(n):
+            A[i * n + j] = G[i, j] * inverse
+        b[i] = hi * inverse
+        if b[i] == -np.inf:
+            return False
+        norm[i] = row_norm
+    return True
+
+
+@_inline
+def _residual(A, b, lb, ub, n, m, p, y):
+    """``a_p y - b_p`` for row ``p``: ``G`` rows ``0..m-1``, then upper bounds, then lower bounds."""
+    if p < m:
+        s = -b[p]
+        base = p * n
+        for j in range(n):
+            s += A[base + j] * y[j]
+        return s
+    if p < m + n:
+        return y[p - m] - ub[p - m]
+    return lb[p - m - n] - y[p - m - n]
+
+
+@_inline
+def _row_size(b, lb, ub, n, m, p):
+    """``|b_p|``: the size of the row's right-hand side."""
+    if p < m:
+        return abs(b[p])
+    if p < m + n:
+        return abs(ub[p - m])
+    return abs(lb[p - m - n])
+
+
+@_inline
+def _normal_times(A, n, m, p, M, out, count):
+    """``out[l] = sum_j M[j, l] a_p[j]`` for ``l < count`` (``M`` n x n, stride n)."""
+    if p < m:
+        base = p * n
+        for l in range(count):
+            s = 0.0
+            for j in range(n):
+                s += M[j * n + l] * A[base + j]
+            out[l] = s
+    elif p < m + n:
+        j = p - m
+        for l in range(count):
+            out[l] = M[j * n + l]
+    else:
+        j = p - m - n
+        for l in range(count):
+            out[l] = -M[j * n + l]
+
+
+@_inline
+def _find_active_set(u_nom, lb, ub, n, m, w, act, flag, max_iter):
+    """Goldfarb-Idnani from ``u_nom``; returns ``q`` (rows ``act[:q]``, flags
+    set) or ``-1`` when the careful solver is needed."""
+    A = w[:m * n]
+    b = w[m * n:m * n + m]
+    off = m * n + 3 * m
+    J = w[off:off + n * n]
+    R = w[off + n * n:off + 2 * n * n]
+    off += 4 * n * n
+    y = w[off:off + n]
+    d = w[off + n:off + 2 * n]
+    z = w[off + 2 * n:off + 3 * n]
+    rv = w[off + 3 * n:off + 4 * n]
+    lam = w[off + 4 * n:off + 5 * n]
+    rows = m + 2 * n
+    y0_norm = 0.0
+    for j in range(n):
+        y[j] = u_nom[j]
+        y0_norm += abs(u_nom[j])
+        for l in range(n):
+            J[j * n + l] = 0.0
+        J[j * n + j] = 1.0
+    for i in range(rows):
+        flag[i] = 0
+    q = 0
+    for _ in range(max_iter):
+        y_scale = y0_norm
+        for j in range(n):
+            y_scale += abs(y[j])
+        p = -1
+        worst = 0.0
+        for i in range(rows):
+            if flag[i] != 0:
+                continue
+            s = _residual(A, b, lb, ub, n, m, i, y)
+            if s > worst and s > _VIOLATION_ULPS * _EPS * (_row_size(b, lb, ub, n, m, i) + y_scale):
+                worst = s
+                p = i
+        if p < 0:
+            return q
+        lam_p = 0.0
+        for _inner in range(max_iter):
+            _normal_times(A, n, m, p, J, d, n)
+            z_norm_sq = 0.0
+            for l in range(q, n):
+                z_norm_sq += d[l] * d[l]
+            for j in range(n):
+                s = 0.0
+                for l in range(q, n):
+                    s += J[j * n + l] * d[l]
+                z[j] = s
+            for k in range(q - 1, -1, -1):
+                s = d[k]
+                for l in range(k + 1, q):
+                    s -= R[k * n + l] * rv[l]
+                rv[k] = s / R[k * n + k]
+            dependent = np.sqrt(z_norm_sq) <= _DEPENDENCE_TOL
+            t_dual = np.inf
+            k_drop = -1
+            for k in range(q):
+                if rv[k] > _RATIO_TOL:
+                    ratio = lam[k] / rv[k]
+                    if ratio < t_dual:
+                        t_dual = ratio
+                        k_drop = k
+            if dependent:
+                if k_drop < 0:
+                    return -1  # p cannot be made to hold (or rounding): the careful solver decides
+                t_primal = np.inf
+            else:
+                t_primal = _residual(A, b, lb, ub, n, m, p, y) / z_norm_sq
+                if t_primal < 0.0:
+                    t_primal = 0.0
+            step = t_primal if t_primal <= t_dual else t_dual
+            if not dependent:
+                for j in range(n):
+                    y[j] -= step * z[j]
+            for k in range(q):
+                lam[k] -= step * rv[k]
+            lam_p += step
+            if not dependent and t_primal <= t_dual:
+                for l in range(n - 1, q, -1):
+                    a = d[l - 1]
+                    c2 = d[l]
+                    if c2 == 0.0:
+                        continue
+                    r = np.sqrt(a * a + c2 * c2)
+                    if r < 1e-150:
+                        r = np.hypot(a, c2)
+                    c = a / r
+                    sn = c2 / r
+                    d[l - 1] = r
+                    d[l] = 0.0
+                    for j in range(n):
+                        a1 = J[j * n + l - 1]
+                        a2 = J[j * n + l]
+                        J[j * n + l - 1] = c * a1 + sn * a2
+                        J[j * n + l] = -sn * a1 + c * a2
+                for k in range(q + 1):
+                    R[k * n + q] = d[k]
+                act[q] = p
+                lam[q] = lam_p
+                flag[p] = 1
+                q += 1
+                break
+            # drop k_drop and re-triangularise
+            lam[k_drop] = 0.0
+            flag[act[k_drop]] = 0
+            for k in range(k_drop, q - 1):
+                act[k] = act[k + 1]
+                lam[k] = lam[k + 1]
+                for l in range(q):
+                    R[l * n + k] = R[l * n + k + 1]
+            q -= 1
+            for k in range(k_drop, q):
+                a = R[k * n + k]
+                c2 = R[(k + 1) * n + k]
+                if c2 == 0.0:
+                    continue
+                r = np.sqrt(a * a + c2 * c2)
+                if r < 1e-150:
+                    r = np.hypot(a, c2)
+                c = a / r
+                sn = c2 / r
+                for l in range(k, q):
+                    a1 = R[k * n + l]
+                    a2 = R[(k + 1) * n + l]
+                    R[k * n + l] = c * a1 + sn * a2
+                    R[(k + 1) * n + l] = -sn * a1 + c * a2
+                R[(k + 1) * n + k] = 0.0
+                for j in range(n):
+                    a1 = J[j * n + k]
+                    a2 = J[j * n + k + 1]
+                    J[j * n + k] = c * a1 + sn * a2
+                    J[j * n + k + 1] = -sn * a1 + c * a2
+        else:
+            return -1
+    return -1
+
+
+@_inline
+def _active_set_point(u_nom, lb, ub, n, m, w, act, q, u, dual):
+    """The projection onto the rows ``act[:q]`` (in increasing order) held as
+    equalities, checked: ``True`` with ``u`` (clipped into the box) and
+    ``dual`` written if the normals are independent, every multiplier is
+    ``>= 0`` and every row and bound holds to a few ulps at ``u``."""
+    A = w[:m * n]
+    b = w[m * n:m * n + m]
+    norm = w[m * n + m:m * n + 2 * m]
+    off = m * n + 3 * m + 2 * n * n
+    Q = w[off:off + n * n]  # row k: the k-th orthonormal vector
+    R = w[off + n * n:off + 2 * n * n]
+    off += 2 * n * n
+    y = w[off + 5 * n:off + 6 * n]
+    t = w[off + 6 * n:off + 7 * n]
+    c = w[off + 7 * n:off + 8 * n]
+    lam = w[off + 8 * n:off + 9 * n]
+    v = w[off + 9 * n:off + 10 * n]
+    if q > n:
+        return False
+    # A_S' = Q' R by modified Gram-Schmidt on the normals in index order
+    for k in range(q):
+        p = act[k]
+        for j in range(n):
+            v[j] = 0.0
+        if p < m:
+            for j in range(n):
+                v[j] = A[p * n + j]
+        elif p < m + n:
+            v[p - m] = 1.0
+        else:
+            v[p - m - n] = -1.0
+        for l in range(k):
+            s = 0.0
+            for j in range(n):
+                s += Q[l * n + j] * v[j]
+            R[l * n + k] = s
+            for j in range(n):
+                v[j] -= s * Q[l * n + j]
+        s = 0.0
+        for j in range(n):
+            s += v[j] * v[j]
+        r = np.sqrt(s)
+        if not r > _DEPENDENCE_TOL:
+            return False
+        R[k * n + k] = r
+        inverse = 1.0 / r
+        for j in range(n):
+            Q[k * n + j] = v[j] * inverse
+    # c = R^-T b_S, t = Q y0; y = y0 + Q'(c - t); lam = R^-1 (t - c)
+    for k in range(q):
+        p = act[k]
+        if p < m:
+            s = b[p]
+        elif p < m + n:
+            s = ub[p - m]
+        else:
+            s = -lb[p - m - n]
+        for l in range(k):
+            s -= R[l * n + k] * c[l]
+        c[k] = s / R[k * n + k]
+        s = 0.0
+        for j in range(n):
+            s += Q[k * n + j] * u_nom[j]
+        t[k] = s
+    for j in range(n):
+        y[j] = u_nom[j]
+    for k in range(q):
+        delta = c[k] - t[k]
+        lam[k] = -delta
+        for j in range(n):
+            y[j] += Q[k * n + j] * delta
+    # one step of refinement on the active residuals: y -= Q' R^-T r_S
+    for k in range(q):
+        s = _residual(A, b, lb, ub, n, m, act[k], y)
+        for l in range(k):
+            s -= R[l * n + k] * c[l]
+        c[k] = s / R[k * n + k]
+    for k in range(q):
+        lam[k] += c[k]
+        for j in range(n):
+            y[j] -= Q[k * n + j] * c[k]
+    for k in range(q - 1, -1, -1):
+        s = lam[k]
+        for l in range(k + 1, q):
+            s -= R[k * n + l] * lam[l]
+        lam[k] = s / R[k * n + k]
+        if not lam[k] >= 0.0:
+            return False
+    # clip, then every row and bound to a few ulps of its terms
+    u_size = 0.0
+    for j in range(n):
+        x = y[j]
+        if x < lb[j]:
+            x = lb[j]
+        if x > ub[j]:
+            x = ub[j]
+        u[j] = x
+        u_size += abs(x)
+    for j in range(n):
+        if y[j] - ub[j] > _VERIFY_ULPS * _EPS * (abs(ub[j]) + u_size + 1.0):
+            return False
+        if lb[j] - y[j] > _VERIFY_ULPS * _EPS * (abs(lb[j]) + u_size + 1.0):
+            return False
+    for i in range(m):
+        if norm[i] == 0.0:
+            continue
+        s = -b[i]
+        for j in range(n):
+            s += A[i * n + j] * u[j]
+        if s > _VERIFY_ULPS * _EPS * (abs(b[i]) + u_size + 1.0 / norm[i]):
+            return False
+    for i in range(m + n):
+        dual[i] = 0.0
+    for k in range(q):
+        p = act[k]
+        if p < m:
+            dual[p] = lam[k] / norm[p]
+        elif p < m + n:
+            dual[p] += lam[k]
+        else:
+            dual[p - n] -= lam[k]
+    return True
+
+
+@_inline
+def _sorted_active(act, flag, rows):
+    """``act[:q]`` = the flagged rows in increasing order; returns ``q``."""
+    q = 0
+    for i in range(rows):
+        if flag[i] != 0:
+            act[q] = i
+            q += 1
+    return q
+
+
+@_kernel
+def fast_project(u_nom, lb, ub, G, h, u, dual, w, act, flag, warm):
+    """Cold lean solve (inputs already validated, ``n > 1``): ``True`` with
+    ``u``, ``dual`` written and the active set recorded in ``warm``
+    (``warm[0]`` = q, ``warm[1:q+1]`` the rows), else ``False`` (``warm[0] = -1``)."""
+    n = u_nom.shape[0]
+    m = G.shape[0]
+    warm[0] = -1
+    if not _setup(G, h, n, m, w):
+        return False
+    q = _find_active_set(u_nom, lb, ub, n, m, w, act, flag, 4 * (n + m) + 16)
+    if q < 0:
+        return False
+    q = _sorted_active(act, flag, m + 2 * n)
+    if not _active_set_point(u_nom, lb, ub, n, m, w, act, q, u, dual):
+        return False
+    warm[0] = q
+    for k in range(q):
+        warm[1 + k] = act[k]
+    return True
+
+
+@_kernel
+def warm_project(u_nom, lb, ub, G, h, u, dual, w, act, flag, warm):
+    """:func:`fast_project`, first trying the active set recorded in ``warm``
+    by the previous call (accepted only if it passes the same check: it is
+    then the KKT point); cold otherwise."""
+    n = u_nom.shape[0]
+    m = G.shape[0]
+    q = warm[0]
+    if 0 <= q <= n:
+        ok = True
+        for k in range(q):
+            p = warm[1 + k]
+            if p < 0 or p >= m + 2 * n or (k > 0 and p <= warm[k]):
+                ok = False
+            act[k] = p
+        if ok and _setup(G, h, n, m, w):
+            if _active_set_point(u_nom, lb, ub, n, m, w, act, q, u, dual):
+                return True
+    return fast_project(u_nom, lb, ub, G, h, u, dual, w, act, flag, warm)
