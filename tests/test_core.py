@@ -759,3 +759,48 @@ def test_lean_path_answers_within_the_stricter_check(n, m):
         reference = quadprog_projection(u_nom, lb, ub, G, h)
         assert np.max(np.abs(u - reference)) <= 1e-9 * (1.0 + np.max(np.abs(reference)))
     assert accepted >= 50  # the rest: infeasible (a quarter, more with 64 rows) or rejected
+
+
+@pytest.mark.parametrize("warm_start", [False, True])
+@pytest.mark.parametrize("n, m", [(1, 3), (2, 4), (6, 8), (16, 64)])
+def test_bound_projector_equals_unbound(n, m, warm_start):
+    """bind() + solve() gives the same bits as solve(arrays), for feasible,
+    infeasible and invalid problems, also after the bound arrays are
+    rewritten in place; and the warm projector the same as the cold one."""
+    rng = np.random.default_rng(31 * n + m)
+    cold = Projector(n, m)
+    unbound = Projector(n, m, warm_start=warm_start)
+    problem = random_problem(rng, n, m)
+    bound = Projector(n, m, warm_start=warm_start).bind(*problem)
+    statuses = set()
+    for step in range(150):
+        u_nom, lb, ub, G, h = random_problem(rng, n, m) if step % 3 == 0 else problem
+        u_nom = u_nom + 1e-3 * step * np.ones(n)
+        if step % 50 == 7:
+            u_nom = u_nom.copy()
+            u_nom[0] = np.nan
+        bound.u_nom[:], bound.lb[:], bound.ub[:], bound.G[:], bound.h[:] = u_nom, lb, ub, G, h
+        u_b, status_b, slack_b = bound.solve()
+        u_u, status_u, slack_u = unbound.solve(u_nom, lb, ub, G, h)
+        u_c, status_c, slack_c = cold.solve(u_nom, lb, ub, G, h)
+        assert status_b == status_u == status_c
+        assert np.array_equal(u_b, u_u) and np.array_equal(u_u, u_c)
+        assert np.array_equal(slack_b, slack_u) and np.array_equal(slack_u, slack_c)
+        assert np.array_equal(bound.dual, unbound.dual) and np.array_equal(unbound.dual, cold.dual)
+        statuses.add(int(status_b))
+    assert {OPTIMAL, INVALID_INPUT} <= statuses
+
+
+def test_bind_checks_and_solve_without_bind_raises():
+    projector = Projector(2, 1)
+    with pytest.raises(ValueError, match="bind"):
+        projector.solve()
+    with pytest.raises(ValueError, match="G"):
+        projector.bind(np.zeros(2), -np.ones(2), np.ones(2), np.ones((1, 3)), np.ones(1))
+    with pytest.raises(ValueError, match="n=2, m=2"):
+        projector.bind(np.zeros(2), -np.ones(2), np.ones(2), np.ones((2, 2)), np.ones(2))
+    projector.bind(np.array([2.0, 0.0]), -np.ones(2), np.ones(2), np.array([[1.0, 1.0]]), np.array([0.5]))
+    u, status, _ = projector.solve()
+    assert status == OPTIMAL and np.allclose(u, [1.0, -0.5])  # row and the bound u_0 <= 1 active
+    with pytest.raises(ValueError, match="bind"):
+        projector.solve(lb=np.zeros(2))

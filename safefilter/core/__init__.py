@@ -51,13 +51,21 @@ from safefilter.core.kernels import (  # noqa: E402 (after the cache set-up)
     N_MAX,
     OPTIMAL,
     PACKED_DUAL,
+    PACKED_G,
+    PACKED_H,
+    PACKED_LB,
     PACKED_SLACK,
     PACKED_U,
+    PACKED_U_NOM,
+    PACKED_UB,
     RELAXED,
     packed_workspace,
     project_interval,
     project_into,
+    project_bound,
+    project_bound_warm,
     project_packed,
+    project_packed_warm,
     workspace,
 )
 
@@ -162,22 +170,60 @@ class Projector:
     entry (an O(1) check: nothing outside the arrays is read or written; ``u``
     is then, per component, the point of ``[lb_j, ub_j]`` nearest zero where
     both are given, else 0).
+
+    ``warm_start=True``: each solve first tries the active set of the
+    previous one (a control loop's active set rarely changes), accepted only
+    if it is the KKT point; the answer is the cold solve's, bit for bit,
+    whenever the active set is unique (``safefilter.core.fast_path``).
+
+    ``bind(u_nom, lb, ub, G, h)`` copies a problem into the projector once;
+    then ``solve()`` without arguments solves it. The bound arrays are the
+    attributes ``u_nom``, ``lb``, ``ub``, ``G``, ``h``: write new values into
+    them in place (``projector.u_nom[:] = ...``) between solves. One array
+    crosses into compiled code per call instead of six.
     """
 
-    def __init__(self, n: int, m: int):
+    def __init__(self, n: int, m: int, warm_start: bool = False):
         self.n, self.m = n, m = check_sizes(n, m)
-        self._work = packed_workspace(n, m)
+        self.warm_start = bool(warm_start)
+        self._kernel = project_packed_warm if self.warm_start else project_packed
+        self._bound_kernel = project_bound_warm if self.warm_start else project_bound
+        self._work = packed_workspace(n, m, bound=True)
         # views of the packed work array, which the kernel writes
         self.u = self._work[PACKED_U:PACKED_U + n]
         self.slack = self._work[PACKED_SLACK:PACKED_SLACK + m]
         self.dual = self._work[PACKED_DUAL:PACKED_DUAL + m + n]
+        self._bound = False
 
-    def solve(self, u_nom, lb, ub, G, h, check: bool = False):
+    def bind(self, u_nom, lb, ub, G, h) -> "Projector":
+        """Copy the problem into the projector (checked: ``ValueError`` naming
+        the argument); ``solve()`` then takes no arguments. Returns ``self``."""
+        u_nom, lb, ub, G, h = _check_problem(u_nom, lb, ub, G, h)
+        if u_nom.shape[0] != self.n or G.shape[0] != self.m:
+            raise ValueError(
+                f"problem has n={u_nom.shape[0]}, m={G.shape[0]}; this Projector is n={self.n}, m={self.m}"
+            )
+        n, m = self.n, self.m
+        self.u_nom = self._work[PACKED_U_NOM:PACKED_U_NOM + n]
+        self.lb = self._work[PACKED_LB:PACKED_LB + n]
+        self.ub = self._work[PACKED_UB:PACKED_UB + n]
+        self.h = self._work[PACKED_H:PACKED_H + m]
+        self.G = self._work[PACKED_G:PACKED_G + m * n].reshape(m, n)
+        self.u_nom[:], self.lb[:], self.ub[:], self.G[:], self.h[:] = u_nom, lb, ub, G, h
+        self._bound = True
+        return self
+
+    def solve(self, u_nom=None, lb=None, ub=None, G=None, h=None, check: bool = False):
+        if u_nom is None:
+            if not self._bound or not (lb is None and ub is None and G is None and h is None):
+                raise ValueError("solve() without u_nom solves the bound problem: call bind() first, pass no arrays")
+            status = self._bound_kernel(self._work)
+            return self.u, status, self.slack
         if check:
             u_nom, lb, ub, G, h = _check_problem(u_nom, lb, ub, G, h)
             if u_nom.shape[0] != self.n or G.shape[0] != self.m:
                 raise ValueError(
                     f"problem has n={u_nom.shape[0]}, m={G.shape[0]}; this Projector is n={self.n}, m={self.m}"
                 )
-        status = project_packed(u_nom, lb, ub, G, h, self._work)
+        status = self._kernel(u_nom, lb, ub, G, h, self._work)
         return self.u, status, self.slack
