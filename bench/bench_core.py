@@ -94,11 +94,26 @@ def qpsolvers_osqp(u_nom, lb, ub, G, h):
 
 # ----------------------------------------------------------------------------- projection groups
 @pytest.mark.parametrize("group", list(SHAPES))
-def test_core_projector(benchmark, group):
+@pytest.mark.parametrize("warm_start", [False, True])
+def test_core_projector(benchmark, group, warm_start):
     u_nom, lb, ub, G, h = SHAPES[group]()
-    pr = Projector(u_nom.shape[0], G.shape[0])
+    pr = Projector(u_nom.shape[0], G.shape[0], warm_start=warm_start)
     solve = pr.solve
-    run(benchmark, lambda: solve(u_nom, lb, ub, G, h), group=group, what="core Projector.solve")
+    run(benchmark, lambda: solve(u_nom, lb, ub, G, h), group=group,
+        what="core Projector.solve" + (" (warm_start)" if warm_start else ""))
+
+
+@pytest.mark.parametrize("group", list(SHAPES))
+@pytest.mark.parametrize("warm_start", [False, True])
+def test_core_projector_bound(benchmark, group, warm_start):
+    """The problem bound once (Projector.bind), solve() without arrays."""
+    problem = SHAPES[group]()
+    pr = Projector(problem[0].shape[0], problem[3].shape[0], warm_start=warm_start).bind(*problem)
+    reference = Projector(problem[0].shape[0], problem[3].shape[0]).solve(*problem)[0].copy()
+    solve = pr.solve
+    assert np.array_equal(solve()[0], reference)
+    run(benchmark, solve, group=group,
+        what="core Projector.bind, solve()" + (" (warm_start)" if warm_start else ""))
 
 
 def test_core_project_interval(benchmark):

@@ -21,7 +21,7 @@ import numba
 import numpy as np
 
 from _common import instance
-from safefilter.core.kernels import project_into, workspace
+from safefilter.core.kernels import project_into, project_warm_into, workspace
 
 SIZES = ((1, 4), (2, 4), (6, 8), (16, 64))
 INSTANCES = 64
@@ -34,6 +34,63 @@ def _loop(repeats, U, LB, UB, Gs, Hs, u, slack, dual, fwork, iwork):
         for i in range(U.shape[0]):
             total += project_into(U[i], LB[i], UB[i], Gs[i], Hs[i], u, slack, dual, fwork, iwork)
     return total
+
+
+@numba.njit(nogil=True)
+def _loop_warm(repeats, U, LB, UB, Gs, Hs, u, slack, dual, fwork, iwork):
+    total = 0
+    for _ in range(repeats):
+        for i in range(U.shape[0]):
+            total += project_warm_into(U[i], LB[i], UB[i], Gs[i], Hs[i], u, slack, dual, fwork, iwork)
+    return total
+
+
+STEPS = 256
+
+
+def _sequence(n, m):
+    """A slowly varying sequence (a control loop's ticks): one instance whose
+    nominal drifts by 1e-3 per step along a fixed direction."""
+    u_nom, lb, ub, G, h = instance(n, m, seed=100)
+    direction = np.random.default_rng(7).standard_normal(n)
+    U = np.ascontiguousarray([u_nom + 1e-3 * t * direction for t in range(STEPS)])
+    return [U] + [np.ascontiguousarray(np.repeat(a[None], STEPS, axis=0)) for a in (lb, ub, G, h)]
+
+
+def sequence_times(n, m, repeats):
+    """Per step on the sequence: core cold, core warm, daqp.solve (cold) and
+    daqp.Model (warm, f updated each step) C times; and whether warm = cold bit for bit."""
+    arrays = _sequence(n, m)
+    result = []
+    answers = []
+    for loop in (_loop, _loop_warm):
+        out = (np.empty(n), np.empty(m), np.empty(m + n), *workspace())
+        loop(1, *arrays, *out)
+        inner = max(1, int(2e4 / (n * m + 4)) // 4)
+        samples = []
+        for _ in range(repeats):
+            start = time.perf_counter()
+            loop(inner, *arrays, *out)
+            samples.append((time.perf_counter() - start) / (inner * STEPS))
+        result.append(float(np.median(samples)))
+        us = []
+        for t in range(STEPS):
+            loop(1, *(a[t:t + 1] for a in arrays), *out)
+            us.append(out[0].copy())
+        answers.append(np.array(us))
+    identical = bool(np.array_equal(answers[0], answers[1]))
+    U, LB, UB, Gs, Hs = arrays
+    bu = np.concatenate([UB[0], Hs[0]])
+    bl = np.concatenate([LB[0], np.full(m, -1e30)])
+    sense = np.zeros(n + m, dtype=np.int32)
+    model = daqp.Model()
+    model.setup(np.eye(n), -U[0], Gs[0], bu, bl, sense)
+    cold, warm = [], []
+    for t in range(STEPS):
+        cold.append(daqp.solve(np.eye(n), -U[t], Gs[0], bu, bl, sense)[3]["solve_time"])
+        model.update(f=-U[t])
+        warm.append(model.solve()[3]["solve_time"])
+    return (*result, float(np.median(cold)), float(np.median(warm)), identical)
 
 
 def _stacked(n, m):
@@ -91,6 +148,18 @@ def main(argv=None):
         core = core_time(n, m, repeats)
         cold, warm = daqp_times(n, m, repeats)
         lines.append(f"| {n} x {m} | {_fmt(core)} | {_fmt(cold)} | {_fmt(warm)} | {core / cold:.2f} | {core / warm:.2f} |")
+    lines += [
+        "",
+        f"### Slowly varying sequence inside compiled code (per step, median; {STEPS} steps, nominal drifting 1e-3 per step)",
+        "",
+        "| n x m | core cold | core warm_start | warm = cold bit for bit | daqp.solve C (cold) "
+        "| daqp.Model C (warm) | core warm / daqp cold | core warm / daqp warm |",
+        "|---|---:|---:|---|---:|---:|---:|---:|",
+    ]
+    for n, m in SIZES[1:]:
+        core_cold, core_warm, cold, warm, identical = sequence_times(n, m, repeats)
+        lines.append(f"| {n} x {m} | {_fmt(core_cold)} | {_fmt(core_warm)} | {'yes' if identical else 'NO'} "
+                     f"| {_fmt(cold)} | {_fmt(warm)} | {core_warm / cold:.2f} | {core_warm / warm:.2f} |")
     text = "\n".join(lines) + "\n"
     open(out, "w").write(text)
     print(text)

@@ -45,6 +45,9 @@ _kernel = njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
 # helpers called per row or per step: inlined in numba's IR (a call with array
 # arguments is not inlined by LLVM across numba functions, and costs ~10 ns)
 _inline = njit(cache=True, nogil=True, inline="always", error_model="numpy", _nrt=False)
+# The search for the active set may reassociate sums (measured ~12% faster at
+# 6 x 8): it only picks the rows; the answer is computed from them without.
+_search_kernel = njit(cache=True, nogil=True, error_model="numpy", _nrt=False, fastmath={"reassoc", "contract"})
 
 _EPS = 2.220446049250313e-16
 # the careful solver's values (kernels.py): selection while iterating, final check
@@ -146,7 +149,7 @@ def _normal_times(A, n, m, p, M, out, count):
             out[l] = -M[j * n + l]
 
 
-@_inline
+@_search_kernel
 def _find_active_set(u_nom, lb, ub, n, m, w, act, flag, max_iter):
     """Goldfarb-Idnani from ``u_nom``; returns ``q`` (rows ``act[:q]``, flags
     set) or ``-1`` when the careful solver is needed."""
