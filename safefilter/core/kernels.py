@@ -36,6 +36,12 @@ otherwise the least-violating admissible point, lexicographically:
 2. the projection of ``u_nom`` onto ``{u in box : G u <= h + s*}``, where rows
    that stage 1 left violated by a hair are first asked to hold exactly.
 
+For ``n > 1`` a lean pass runs first (:mod:`safefilter.core.fast_path`): the
+same method without safeguards on work arrays of the actual size, its answer
+recomputed from the active set and checked (multipliers >= 0, every row and
+bound within 64 ulps of its terms, which implies the contract); what it does
+not accept is solved by everything above, as if it had not been tried.
+
 One input (``n == 1``) takes a fast path: interval intersection, and for the
 infeasible case the exact minimiser of the convex piecewise quadratic
 ``sum_i (g_i u - h_i)_+^2`` on ``[lb, ub]``.
