@@ -149,6 +149,16 @@ def _normal_times(A, n, m, p, M, out, count):
             out[l] = -M[j * n + l]
 
 
+@_inline
+def _rotation(a, b):
+    """``(c, s, r)`` with ``[c s; -s c] @ [a; b] = [r; 0]``: ``sqrt`` (cheaper than ``hypot``)
+    unless the squares underflow."""
+    r = np.sqrt(a * a + b * b)
+    if r < 1e-150:
+        r = np.hypot(a, b)
+    return a / r, b / r, r
+
+
 @_search_kernel
 def _find_active_set(u_nom, lb, ub, n, m, w, act, flag, max_iter):
     """Goldfarb-Idnani from ``u_nom``; returns ``q`` (rows ``act[:q]``, flags
@@ -232,15 +242,9 @@ def _find_active_set(u_nom, lb, ub, n, m, w, act, flag, max_iter):
             lam_p += step
             if not dependent and t_primal <= t_dual:
                 for l in range(n - 1, q, -1):
-                    a = d[l - 1]
-                    c2 = d[l]
-                    if c2 == 0.0:
+                    if d[l] == 0.0:
                         continue
-                    r = np.sqrt(a * a + c2 * c2)
-                    if r < 1e-150:
-                        r = np.hypot(a, c2)
-                    c = a / r
-                    sn = c2 / r
+                    c, sn, r = _rotation(d[l - 1], d[l])
                     d[l - 1] = r
                     d[l] = 0.0
                     for j in range(n):
@@ -265,15 +269,9 @@ def _find_active_set(u_nom, lb, ub, n, m, w, act, flag, max_iter):
                     R[l * n + k] = R[l * n + k + 1]
             q -= 1
             for k in range(k_drop, q):
-                a = R[k * n + k]
-                c2 = R[(k + 1) * n + k]
-                if c2 == 0.0:
+                if R[(k + 1) * n + k] == 0.0:
                     continue
-                r = np.sqrt(a * a + c2 * c2)
-                if r < 1e-150:
-                    r = np.hypot(a, c2)
-                c = a / r
-                sn = c2 / r
+                c, sn, _r = _rotation(R[k * n + k], R[(k + 1) * n + k])
                 for l in range(k, q):
                     a1 = R[k * n + l]
                     a2 = R[(k + 1) * n + l]
