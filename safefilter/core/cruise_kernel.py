@@ -67,6 +67,8 @@ import math
 import numpy as np
 from numba import njit, types
 
+from safefilter.core import _jit
+from safefilter.core._jit import kernel, kernel_inline
 from safefilter.core.kernels import INVALID_INPUT, OPTIMAL, RELAXED, project_interval
 from safefilter.estimation import set_membership as _sm
 from safefilter.pmp import _OMEGA_LINEAR, pmp_a0, pmp_plan, pmp_wa_planned, pmp_wa_terms
@@ -229,7 +231,7 @@ def make_mem(params, mode):
     return mem
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def arm(mem, v0):
     """Arm at ``s = 0``: plan the open-loop law from ``v0``, clear the paper latch.
 
@@ -247,7 +249,7 @@ def arm(mem, v0):
 PMP_RESYNC = 64
 
 
-@njit(cache=True, nogil=True, inline="always")
+@kernel_inline
 def open_loop(mem, s):
     """The open-loop PMP law ``(w, a)`` at ``s`` (:func:`safefilter.pmp.pmp_wa_planned`).
 
@@ -300,21 +302,21 @@ def open_loop(mem, s):
 _ULP = 2.220446049250313e-16
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def reset_model(mem):
     """Adaptive mode: back to the prior set (what was learned is forgotten, a falsification cleared)."""
     _sm.reset(mem[ESTIMATOR:ESTIMATOR + ESTIMATOR_SIZE])
     mem[PREV_VALID] = 0.0
 
 
-@njit(cache=True, nogil=True, inline="always")
+@kernel_inline
 def record(mem, u):
     """The command ``u`` applied after this tick's measurement (adaptive mode: it pairs with the next speed)."""
     mem[PREV_U] = u
     mem[PREV_VALID] = 1.0
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def model_box(mem):
     """``(tau_lo, tau_hi, k_lo, k_hi)`` the rows use: the current set's box in adaptive mode."""
     if mem[MODE] == MODE_ADAPTIVE:
@@ -322,7 +324,7 @@ def model_box(mem):
     return mem[VERTEX_TAU], mem[VERTEX_TAU + 3], mem[VERTEX_K], mem[VERTEX_K + 3]
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def model_estimate(mem):
     """``(tau, k)`` of the nominal law: the point estimate in adaptive mode, else the model."""
     if mem[MODE] == MODE_ADAPTIVE:
@@ -330,13 +332,13 @@ def model_estimate(mem):
     return mem[TAU], mem[K]
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def falsified(mem):
     """Adaptive mode: True once no plant of the prior box explains the measurements."""
     return mem[MODE] == MODE_ADAPTIVE and _sm.is_empty(mem[ESTIMATOR:ESTIMATOR + ESTIMATOR_SIZE])
 
 
-@njit(cache=True, nogil=True, inline="always")
+@kernel_inline
 def _clamp(x, lo, hi):
     if x < lo:
         return lo
@@ -345,7 +347,7 @@ def _clamp(x, lo, hi):
     return x
 
 
-@njit(cache=True, nogil=True, inline="always")
+@kernel_inline
 def prepare(mem, work, s, p, v, p_f, v_f, a_f, use_ext, u_ext):
     """Everything before the projection. Returns ``(valid, u_nom, c, c_dot)``
     and writes the rows ``work[0] = g``, ``work[1] = h``.
@@ -451,7 +453,7 @@ def prepare(mem, work, s, p, v, p_f, v_f, a_f, use_ext, u_ext):
     return True, u_nom, c, c_dot
 
 
-@njit(cache=True, nogil=True, inline="always")
+@kernel_inline
 def _finish(mem, work, u, status, u_nom, c, c_dot):
     """Result tuple; a non-finite ``u`` (overflowing inputs) becomes the fallback."""
     if status == INVALID_INPUT or not math.isfinite(u):
@@ -467,7 +469,7 @@ def _finish(mem, work, u, status, u_nom, c, c_dot):
     return u, u_nom, status, c, c_dot, worst
 
 
-@njit(cache=True, nogil=True, inline="always")
+@kernel_inline
 def _paper(mem, work, u_nom, c, v_f, a_f):
     if c >= 0.0:
         mem[LATCHED] = 1.0
@@ -485,7 +487,7 @@ def _paper(mem, work, u_nom, c, v_f, a_f):
     return u, status
 
 
-@njit(cache=True, nogil=True, inline="always")
+@kernel_inline
 def tick_core(mem, work, s, p, v, p_f, v_f, a_f, use_ext, u_ext):
     """One tick; see the module docstring. Returns ``(u, u_nom, status, c, c_dot, slack)``."""
     valid, u_nom, c, c_dot = prepare(mem, work, s, p, v, p_f, v_f, a_f, use_ext, u_ext)
@@ -509,13 +511,13 @@ _RESULT = types.Tuple((types.float64, types.float64, types.int64, types.float64,
 _TICK_SIG = _RESULT(types.float64[::1], types.float64[:, ::1], *([types.float64] * 6))
 
 
-@njit(_TICK_SIG, cache=True, nogil=True)
+@njit(_TICK_SIG, **_jit.OPTIONS)
 def tick(mem, work, s, p, v, p_f, v_f, a_f):
     """One tick with the PMP nominal: ``(u, u_nom, status, c, c_dot, slack)``."""
     return tick_core(mem, work, s, p, v, p_f, v_f, a_f, False, 0.0)
 
 
-@njit(_TICK_SIG, cache=True, nogil=True)
+@njit(_TICK_SIG, **_jit.OPTIONS)
 def tick_command(mem, work, u_cmd, p, v, p_f, v_f, a_f):
     """One tick filtering an external command ``u_cmd`` (clamped to ``U`` as ``u_nom``).
 
@@ -524,7 +526,7 @@ def tick_command(mem, work, u_cmd, p, v, p_f, v_f, a_f):
     return tick_core(mem, work, 0.0, p, v, p_f, v_f, a_f, True, u_cmd)
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def run_ticks(mem, work, s, p, v, p_f, v_f, a_f, out_u, out_status):
     """Run ``len(s)`` ticks over measurement arrays inside compiled code.
 

@@ -10,7 +10,8 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+
+from safefilter.core._jit import kernel
 
 DEFAULT_CAPACITY = 64
 
@@ -70,7 +71,7 @@ def new_state(dt, tau_lo, tau_hi, k_lo, k_hi, capacity=DEFAULT_CAPACITY) -> np.n
     return state
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def reset(state):
     """Back to the prior quadrilateral; the data seen so far are forgotten."""
     cap = int(state[CAPACITY])
@@ -101,7 +102,7 @@ def reset(state):
     _refresh(state)
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def _cut(state, na, nb, d):
     """Clip the polygon by ``na*a + nb*b <= d`` (plus the rounding margin). Returns True if it changed."""
     n = int(state[N_VERT])
@@ -147,7 +148,7 @@ def _cut(state, na, nb, d):
     return True
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def _project(state, a, b):
     """The point of the polygon nearest ``(a, b)`` (Euclidean)."""
     n = int(state[N_VERT])
@@ -183,7 +184,7 @@ def _project(state, a, b):
     return pa, pb
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def _refresh(state, polygon_changed=True):
     """Recompute the (tau, k) box (when the polygon changed) and the point estimate."""
     n = int(state[N_VERT])
@@ -248,7 +249,7 @@ def _refresh(state, polygon_changed=True):
     state[EST_TAU_K + 1] = min(max(k, k_min), k_max)
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def update(state, v, u, v_next, w):
     """Cut the set with one sample: speed ``v`` [m/s], command ``u`` held for ``dt``, next speed ``v_next``.
 
@@ -272,7 +273,7 @@ def update(state, v, u, v_next, w):
     return state[N_VERT] > 0.0
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def update_many(state, v, u, v_next, w):
     """:func:`update` over arrays of samples, in order. Returns True while non-empty."""
     for i in range(v.shape[0]):
@@ -281,25 +282,25 @@ def update_many(state, v, u, v_next, w):
     return state[N_VERT] > 0.0
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def is_empty(state):
     """True once no plant of the prior box explains the data: the model is falsified."""
     return state[N_VERT] == 0.0
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def parameter_box(state):
     """``(tau_lo, tau_hi, k_lo, k_hi)`` bounding the set (NaN when empty)."""
     return state[BOX], state[BOX + 1], state[BOX + 2], state[BOX + 3]
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def estimate(state):
     """The point estimate ``(tau, k)``: least squares projected into the set (NaN when empty)."""
     return state[EST_TAU_K], state[EST_TAU_K + 1]
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def estimate_ab(state):
     """The point estimate as ``(a, b)``."""
     return state[EST_AB], state[EST_AB + 1]

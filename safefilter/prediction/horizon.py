@@ -48,8 +48,8 @@ arrays, so a tick allocates nothing.
 import math
 
 import numpy as np
-from numba import njit
 
+from safefilter.core._jit import kernel
 from safefilter.core.kernels import (
     FWORK_SIZE,
     INVALID_INPUT,
@@ -156,7 +156,7 @@ def make_work(horizon, block, dt, T, v_ref, q, r, h, delta, xi, u_min, u_max, wa
     return pw
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def terminal_weight(H, q, r, h):
     """``P(H)`` with ``P(H)*w0^2`` the optimal cost of the unconstrained problem
     ``int_0^H q*w^2 + r*a^2 dt + h*w(H)^2`` (``w' = a``) from ``w0``."""
@@ -170,14 +170,14 @@ def terminal_weight(H, q, r, h):
     return ro * (h + ro * th) / (ro + h * th)
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def _x_minus_one_minus_e(x):
     if x < _SERIES_X:
         return x * x * (1 / 2 - x * (1 / 6 - x * (1 / 24 - x * (1 / 120 - x * (1 / 720 - x / 5040)))))
     return x + math.expm1(-x)
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def _block_coefficients(coef, j, duration, tau, k, q, r, v_ref):
     """Exact ZOH map and stage-cost matrix of a hold of ``duration`` seconds (row ``j`` of ``coef``)."""
     x = duration / tau
@@ -200,7 +200,7 @@ def _block_coefficients(coef, j, duration, tau, k, q, r, v_ref):
     coef[j, 9] = a * v_ref * v_ref  # M22
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def _front(gap, v_f, a_f, t):
     """Front car extrapolated ``t`` seconds ahead: ``(gap displacement, speed)``; a braking car stops."""
     if a_f < 0.0:
@@ -212,7 +212,7 @@ def _front(gap, v_f, a_f, t):
     return gap + v_f * t + 0.5 * a_f * t * t, v_f + a_f * t
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def _blocks(pw, tick):
     """Write the block lengths from tick index ``tick``; return their number and the ticks
     left after the horizon within ``T`` (-1 past ``T``)."""
@@ -237,7 +237,7 @@ def _blocks(pw, tick):
     return n, rest
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def build(pw, tau, k, s, p, v, p_f, v_f, a_f):
     """Write the horizon QP of this tick into ``pw``; return ``(n, m)``.
 
@@ -344,7 +344,7 @@ def build(pw, tau, k, s, p, v, p_f, v_f, a_f):
     return n, m
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def _cholesky(H, L, n):
     """``H = L L'`` (lower); False if ``H`` is not numerically positive definite."""
     for j in range(n):
@@ -365,7 +365,7 @@ def _cholesky(H, L, n):
     return True
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def _lower_inverse(L, Linv, n):
     """``Linv = L^{-1}`` by forward substitution, column by column."""
     for col in range(n):
@@ -379,21 +379,22 @@ def _lower_inverse(L, Linv, n):
             Linv[i, col] = x / L[i, i]
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def _block_ends(pw, n):
-    ends = pw[_OFF_ENDS:_OFF_ENDS + n]
+    """Writes the absolute end tick of every block at ``pw[_OFF_ENDS:]`` (no view returned:
+    the tick's kernels run without reference counting, which cannot return a new view)."""
     total = pw[_TICK_NOW]
     for j in range(n):
         total += pw[_OFF_LEN + j]
-        ends[j] = total
-    return ends
+        pw[_OFF_ENDS + j] = total
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def _remember(pw, n, m, dual):
     """Keep the active rows (positive multipliers) by what they are, not by index: a block
     keeps its absolute end tick from one tick to the next while indices shift."""
-    ends = _block_ends(pw, n)
+    _block_ends(pw, n)
+    ends = pw[_OFF_ENDS:_OFF_ENDS + n]
     count = 0
     for row in range(m):
         if dual[row] > 0.0:
@@ -411,7 +412,7 @@ def _remember(pw, n, m, dual):
     pw[_N_ACTIVE] = count
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def _warm_solve(pw, n, m, Gw, hv, w_nom, w, dual):
     """Try the previous tick's active set: the projection of ``w_nom`` onto its rows held
     as equalities. Accepted only when it is the answer (KKT): every multiplier positive and
@@ -419,7 +420,8 @@ def _warm_solve(pw, n, m, Gw, hv, w_nom, w, dual):
     count = int(pw[_N_ACTIVE])
     if count < 0:
         return False
-    ends = _block_ends(pw, n)
+    _block_ends(pw, n)
+    ends = pw[_OFF_ENDS:_OFF_ENDS + n]
     rows = pw[_OFF_ACT_ROW:_OFF_ACT_ROW + ROWS_MAX]
     k = 0
     for i in range(count):
@@ -493,7 +495,7 @@ def _warm_solve(pw, n, m, Gw, hv, w_nom, w, dual):
     return True
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def solve(pw, tau, k, s, p, v, p_f, v_f, a_f):
     """Build and solve this tick's horizon QP. Returns ``(u_0, status)``.
 
