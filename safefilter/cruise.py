@@ -30,7 +30,11 @@ the set shrinks and the nominal law uses the set's point estimate.
 ``parameter_box()`` is the current box; ``model_falsified`` becomes True when
 no plant of the prior box explains the measurements (within
 ``v_noise_bound``): every tick then returns the fallback with
-``INVALID_INPUT`` until ``reset_model()``. ``reset(v0)`` re-arms and keeps
+``INVALID_INPUT`` until ``reset_model()``; a single sample no plant of the
+set explains is dropped as an outlier (that tick: the fallback,
+``INVALID_INPUT``; counted in ``rejected_samples``) until
+``falsify_after`` of them falsify the model (100 consistent samples after
+one forget it). ``reset(v0)`` re-arms and keeps
 what was learned. The command applied is taken to be the returned ``u``; call
 ``record_applied(u)`` after a tick when the robot applied something else.
 
@@ -67,6 +71,7 @@ from typing import NamedTuple
 import numpy as np
 
 from safefilter.core import cruise_kernel as _ck
+from safefilter.estimation.set_membership import rejected as _sm_rejected
 from safefilter.prediction import horizon as _horizon
 from safefilter.names import BACKENDS, INVALID_INPUT, MODES, OPTIMAL, RELAXED
 from safefilter.params import CruiseParams
@@ -180,6 +185,20 @@ class CruiseFilter:
     def model_falsified(self) -> bool:
         """``adaptive`` mode: True once no plant of the prior box explains the measurements."""
         return bool(_ck.falsified(self._mem))
+
+    @property
+    def rejected_samples(self) -> int:
+        """``adaptive`` mode: samples dropped as outliers (no plant of the set explained them)
+        since the last ``reset_model()``; 0 in the other modes."""
+        if self._mem[_ck.MODE] != _ck.MODE_ADAPTIVE:
+            return 0
+        return _sm_rejected(self._mem[_ck.ESTIMATOR:_ck.ESTIMATOR + _ck.ESTIMATOR_SIZE])
+
+    @property
+    def sample_rejected(self) -> bool:
+        """``adaptive`` mode: True when the last tick dropped its sample as an outlier (and
+        sent the fallback); the model is not falsified (yet)."""
+        return self._mem[_ck.SAMPLE_REJECTED] != 0.0
 
     def reset_model(self) -> None:
         """``adaptive`` mode: forget what was learned, back to the prior box (clears a falsification)."""

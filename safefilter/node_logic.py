@@ -327,6 +327,10 @@ class SafetyLogic:
             if self.filter.model_falsified:
                 return out(fallback, ERROR, "plant model falsified: no plant of the prior box tau_lo..k_hi explains "
                            "the measurements: fallback command (reset_model to learn again)", status, s)
+            if self.filter.sample_rejected:
+                return out(fallback, ERROR, "ego speed inconsistent with every plant of the learned set (an outlier?): "
+                           f"sample dropped, fallback command; {cfg.params.falsify_after} falsify the model",
+                           status, s)
         if status == INVALID_INPUT or not math.isfinite(u):
             return out(fallback, ERROR, "filter rejected the input: fallback command", status, s)
         if not cfg.active:
@@ -354,7 +358,7 @@ class SafetyLogic:
         tau_lo, tau_hi, k_lo, k_hi = self.filter.parameter_box()
         tau_est, k_est = self.filter.model_estimate()
         values.update(tau_lo=tau_lo, tau_hi=tau_hi, k_lo=k_lo, k_hi=k_hi, tau_est=tau_est, k_est=k_est,
-                      model_falsified=self.filter.model_falsified)
+                      model_falsified=self.filter.model_falsified, rejected_samples=self.filter.rejected_samples)
 
     def reset_model(self) -> str:
         """Forget what ``adaptive`` mode learned (back to the prior box; clears a falsification).

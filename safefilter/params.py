@@ -172,6 +172,9 @@ class CruiseParams:
     the rows' second "gain" is ``1/tau`` of each plant; docs/design.md section 4).
     ``v_noise_bound, p_noise_bound``: bounds on the ego's measurement noise; the
     rows hold for the worst measured state within them (docs/design.md section 5).
+    ``falsify_after``: ``adaptive`` mode drops a sample no plant of its set
+    explains (an outlier: the fallback that tick) until that many (each
+    within 100 samples of the last) falsify the model (docs/design.md section 6).
     ``nominal = "predictive"`` plans ``horizon`` inputs held over ``block``
     ticks each, keeping ``c <= -horizon_margin`` (:mod:`safefilter.prediction`).
     """
@@ -202,6 +205,8 @@ class CruiseParams:
                                      description="bound on the ego speed measurement noise (rows hold for the worst case; adaptive: the slab width)")
     p_noise_bound: float = parameter(0.0, unit="m", check="nonnegative",
                                      description="bound on the ego position measurement noise (rows hold for the worst case)")
+    falsify_after: int = parameter(3, check="count",
+                                   description="adaptive: samples no plant of the set explains (each within 100 samples of the last) that falsify the model; the ones before are dropped as outliers (fallback command, INVALID_INPUT, the set kept)")
     horizon: int = parameter(16, check="count", description="predictive nominal: decision variables of the horizon QP (<= 16)")
     block: int = parameter(8, check="count", description="predictive nominal: ticks each decision variable is held (<= 64); lookahead horizon*block*dt")
     horizon_margin: float = parameter(0.02, unit="m", check="nonnegative",

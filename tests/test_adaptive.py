@@ -107,17 +107,46 @@ def test_target_cost_on_the_random_family_against_the_true_optimum():
     assert np.median(robust) > 3.0  # the baseline this improves on
 
 
+@pytest.mark.parametrize("falsify_after", [1, 3])
 @pytest.mark.parametrize("plant", [(0.1, 3.0), (2.0, 1.4)])
-def test_target_plant_outside_the_prior_is_flagged_within_50_ticks(plant):
-    sc = PAPER.replace(params=BASE, tau_hat=plant[0], k_hat=plant[1], v_noise=0.002, p_noise=0.002, seed=1,
-                       front=FrontCar(p0=6.0, v0=0.3))
+def test_target_plant_outside_the_prior_is_flagged_within_50_ticks(plant, falsify_after):
+    sc = PAPER.replace(params=BASE.replace(falsify_after=falsify_after), tau_hat=plant[0], k_hat=plant[1],
+                       v_noise=0.002, p_noise=0.002, seed=1, front=FrontCar(p0=6.0, v0=0.3))
     tr = simulate(sc, mode="adaptive")
     assert tr.falsified
-    first = int(np.flatnonzero(tr.status == INVALID_INPUT)[0])
+    first = int(np.flatnonzero(np.isnan(tr.box[:, 0]))[0])  # the first tick whose rows had no set
     assert first <= 50
     # from then on: the fallback (point of U nearest 0) every tick
     assert np.all(tr.status[first:] == INVALID_INPUT) and np.all(tr.u[first:] == 0.0)
     assert np.all(np.isnan(tr.box[first:]))
+    # before it: falsify_after - 1 samples dropped as outliers (the fallback on those ticks)
+    dropped = np.flatnonzero(tr.status[:first] == INVALID_INPUT)
+    assert len(dropped) == falsify_after - 1 and np.all(tr.u[dropped] == 0.0)
+
+
+def test_one_speed_outlier_is_dropped_and_the_set_kept():
+    """An odometry glitch no plant explains: the fallback on that tick, the set and what was learned
+    kept; with ``falsify_after = 1`` the same glitch latches the model as falsified."""
+    for falsify_after, falsified in ((3, False), (1, True)):
+        f = CruiseFilter(BASE.replace(v_noise_bound=0.0, p_noise_bound=0.0, falsify_after=falsify_after),
+                         mode="adaptive")
+        p, v = run(f, 0.1, 1.4, 0.5, 30)
+        box = f.parameter_box()
+        r = f.step(3.0, p, 1e300, 6.0 + 0.3 * 3.0, 0.3, 0.0)
+        assert (r.u, r.status) == (0.0, INVALID_INPUT)
+        assert f.model_falsified is falsified and f.sample_rejected is not falsified
+        if falsified:
+            continue
+        assert f.parameter_box() == box and f.rejected_samples == 1
+        p, v = zoh_step(p, v, 0.0, 0.1, 0.1, 1.4)
+        r = f.step(3.1, p, v, 6.0 + 0.3 * 3.1, 0.3, 0.0)
+        assert r.status == OPTIMAL and not f.sample_rejected
+        for i in range(32, 60):
+            p, v = zoh_step(p, v, r.u, 0.1, 0.1, 1.4)
+            r = f.step(0.1 * i, p, v, 6.0 + 0.3 * 0.1 * i, 0.3, 0.0)
+            assert r.status != INVALID_INPUT
+        tau_lo, tau_hi, k_lo, k_hi = f.parameter_box()
+        assert tau_lo <= 0.1 <= tau_hi and k_lo <= 1.4 <= k_hi and not f.model_falsified
 
 
 def test_plants_inside_the_prior_are_never_flagged():

@@ -223,3 +223,55 @@ def test_bad_values_change_nothing_and_bad_arguments_raise():
             est.new_state(*args)
     with pytest.raises(ValueError, match="v_noise_bound"):
         est.SetMembership(DT, *PRIOR, v_noise_bound=-0.1)
+
+
+@pytest.mark.parametrize("outlier", [1e300, 50.0, -3.0, 0.9])
+def test_confirm_drops_an_outlier_keeps_the_set_and_the_plant(outlier):
+    """With ``confirm = 3`` a speed no plant of the set explains is dropped: the polygon is
+    restored bit for bit, the sample counted, and learning goes on (the plant stays inside)."""
+    rng = np.random.default_rng(11)
+    tau, k, w = 0.2, 1.1, 0.002
+    v, u, v_next = data(rng, tau, k, 60, w)
+    sm = est.SetMembership(DT, *PRIOR, v_noise_bound=w, confirm=3)
+    for i in range(30):
+        assert sm.update(v[i], u[i], v_next[i])
+    before = sm.vertices, sm.box, sm.estimate, sm.n_samples
+    assert sm.update(v[30], u[30], outlier)  # not falsified
+    assert est.last_rejected(sm.state) and sm.rejected == 1 and not sm.falsified
+    np.testing.assert_array_equal(sm.vertices, before[0])
+    assert (sm.box, sm.estimate, sm.n_samples) == before[1:]
+    for i in range(31, 60):
+        assert sm.update(v[i], u[i], v_next[i]) and not est.last_rejected(sm.state)
+    assert inside(sm.vertices, ab_of(tau, k)) and sm.rejected == 1
+    # without the gate (confirm = 1, the default) the same outlier falsifies at once
+    strict = est.SetMembership(DT, *PRIOR, v_noise_bound=w)
+    strict.update_many(v[:30], u[:30], v_next[:30])
+    assert not strict.update(v[30], u[30], outlier) and strict.falsified
+
+
+def test_confirm_falsifies_on_the_nth_inconsistent_sample_unless_forgotten():
+    """``confirm = 3``: three inconsistent samples falsify, wherever they fall, unless
+    OUTLIER_MEMORY consistent samples came after the last one (then it is forgotten)."""
+    rng = np.random.default_rng(12)
+    w = 0.002
+    memory = est.set_membership.OUTLIER_MEMORY
+    v, u, v_next = data(rng, 0.2, 1.1, 40 + 2 * memory, w)
+    sm = est.SetMembership(DT, *PRIOR, v_noise_bound=w, confirm=3)
+    sm.update_many(v[:40], u[:40], v_next[:40])
+    good = iter(range(40, len(v)))
+
+    def consistent(count):
+        for _ in range(count):
+            i = next(good)
+            assert sm.update(v[i], u[i], v_next[i]) and not est.last_rejected(sm.state)
+
+    assert sm.update(0.3, 0.2, 5.0) and sm.update(0.3, 0.2, 5.0)
+    consistent(memory)  # long enough: both forgotten
+    assert sm.update(0.3, 0.2, 5.0) and sm.update(0.3, 0.2, 5.0) and sm.rejected == 4
+    consistent(memory - 1)  # one short: still remembered
+    assert not sm.update(0.3, 0.2, 5.0)
+    assert sm.falsified and sm.rejected == 5 and all(math.isnan(x) for x in sm.box)
+    sm.reset()
+    assert not sm.falsified and sm.rejected == 0 and sm.box == PRIOR
+    with pytest.raises(ValueError, match="confirm"):
+        est.SetMembership(DT, *PRIOR, confirm=0)

@@ -56,11 +56,16 @@ def test_diagnostics_carry_the_learned_box_that_holds_the_plant_and_shrinks():
 def test_a_plant_outside_the_prior_is_falsified_error_fallback_then_reset_model():
     lg = _adaptive(fallback_command=0.0)
     outs, state = run(lg, (0.1, 3.0), 50)
-    bad = [i for i, o in enumerate(outs) if o.level == ERROR]
-    assert bad, "k = 3 outside k_hi = 2 was never flagged"
-    first = bad[0]
+    flagged = [i for i, o in enumerate(outs) if o.values.get("model_falsified")]
+    assert flagged, "k = 3 outside k_hi = 2 was never flagged"
+    first = flagged[0]
     assert all(outs[i].level == ERROR and outs[i].u == 0.0 for i in range(first, len(outs)))
-    assert "falsified" in outs[first].message and outs[first].values["model_falsified"] is True
+    assert "falsified" in outs[first].message
+    # before it, falsify_after - 1 = 2 inconsistent samples were dropped as outliers, each an ERROR tick
+    # with the fallback, the others the filter's own commands
+    dropped = [i for i in range(first) if outs[i].level == ERROR]
+    assert len(dropped) == 2 and all("sample dropped" in outs[i].message and outs[i].u == 0.0 for i in dropped)
+    assert outs[first - 1].values["rejected_samples"] == 2
     # reset_model: learning starts again from the prior, the commands are the filter's again
     assert "prior box" in lg.reset_model()
     t = 50 * DT_NS
@@ -98,3 +103,27 @@ def test_reset_model_is_a_no_op_outside_adaptive_mode():
     lg = SafetyLogic(NodeConfig.from_values({"mode": "robust", **PRIOR}))
     assert "nothing to reset" in lg.reset_model()
     assert math.isfinite(lg.tick(0).u)
+
+
+def test_one_odometry_outlier_is_dropped_with_the_fallback_and_learning_goes_on():
+    """A single wild speed (an odometry glitch) no plant of the set explains: that tick sends the
+    fallback with ERROR and says why, the set is kept, the next ticks are the filter's again."""
+    plant = (0.1, 1.4)
+    lg = _adaptive(fallback_command=0.0)
+    outs, state = run(lg, plant, 30)
+    box = tuple(outs[-1].values[n] for n in ("tau_lo", "tau_hi", "k_lo", "k_hi"))
+    t = 30 * DT_NS
+    lg.on_ego(state[0], 40.0, t, t)  # 40 m/s from a LIMO
+    lg.on_front(4.0 + 0.2 * t * 1e-9, 0.2, t, t)
+    glitch = lg.tick(t)
+    assert glitch.level == ERROR and glitch.u == 0.0 and "sample dropped" in glitch.message
+    assert glitch.values["rejected_samples"] == 1 and glitch.values["model_falsified"] is False
+    p, v = zoh_step(*state, 0.0, DT, *plant)
+    after, _ = run(lg, plant, 20, t0=t + DT_NS, state=(p, v))
+    assert all(o.level == OK for o in after)
+    assert after[0].values["model_falsified"] is False and after[-1].values["rejected_samples"] == 1
+    learned = tuple(after[-1].values[n] for n in ("tau_lo", "tau_hi", "k_lo", "k_hi"))
+    # learning went on from the kept set: no wider than before the glitch (to the box's outward rounding)
+    assert learned[1] - learned[0] <= (box[1] - box[0]) * (1 + 1e-9) + 1e-15
+    assert learned[3] - learned[2] <= (box[3] - box[2]) * (1 + 1e-9) + 1e-15
+    assert learned[0] <= plant[0] <= learned[1] and learned[2] <= plant[1] <= learned[3]

@@ -51,3 +51,31 @@ def test_a_separate_cache_folder_is_checked_the_same_way(tmp_path):
     mine.write_bytes(b"compiled")
     assert not _numba_cache.drop_stale_cache(root, str(cache)) and mine.exists()
 
+
+
+
+def test_a_module_compiled_through_the_package_decorators_counts(tmp_path):
+    """A module whose kernels use safefilter.core._jit and never name numba itself is compiled
+    too: editing it must empty the cache (the estimator's edits were once missed this way)."""
+    root = _package(tmp_path)
+    (root / "estimation").mkdir()
+    module = root / "estimation" / "set_membership.py"
+    module.write_text("from safefilter.core._jit import kernel\n")
+    _numba_cache.drop_stale_cache(root, None)
+    files = _cached(root)
+    module.write_text("from safefilter.core._jit import kernel\n# edited\n")
+    assert _numba_cache.drop_stale_cache(root, None)
+    assert not any(f.exists() for f in files)
+
+
+def test_the_package_modules_with_kernels_are_in_the_digest():
+    import safefilter
+    from safefilter.core import cruise_kernel, kernels
+    from safefilter.estimation import set_membership
+    from safefilter.prediction import horizon
+
+    root = Path(safefilter.__file__).parent
+    compiled = [p.resolve() for p in _numba_cache.compiled_sources(root)]
+    for module in (set_membership, horizon, kernels, cruise_kernel):
+        assert Path(module.__file__).resolve() in compiled, module.__name__
+    assert (root / "params.py").resolve() not in compiled

@@ -79,13 +79,21 @@ def ensure_writable_cache(package_dir: Path) -> str | None:
     return chosen
 
 
+#: A source is compiled by numba if it names numba or the package's kernel decorators (_jit.py).
+_COMPILED_MARKERS = (b"numba", b"safefilter.core._jit")
+
+
+def compiled_sources(package_root: Path) -> list[Path]:
+    """The numba-compiled source files under ``package_root``, sorted."""
+    return [path for path in sorted(package_root.rglob("*.py"))
+            if any(marker in path.read_bytes() for marker in _COMPILED_MARKERS)]
+
+
 def sources_digest(package_root: Path) -> str:
     """SHA-256 over the path and content of every numba-compiled source file under ``package_root``."""
     digest = hashlib.sha256()
-    for path in sorted(package_root.rglob("*.py")):
-        text = path.read_bytes()
-        if b"numba" in text:
-            digest.update(str(path.relative_to(package_root)).encode() + b"\0" + text)
+    for path in compiled_sources(package_root):
+        digest.update(str(path.relative_to(package_root)).encode() + b"\0" + path.read_bytes())
     return digest.hexdigest()
 
 

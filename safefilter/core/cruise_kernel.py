@@ -37,7 +37,10 @@ measured state (section 5). The answer is the projection of ``u_nom`` onto
 then uses the set's ``(tau, k)`` box for the rows and its point estimate as
 the nominal law's model (certainty equivalence). Once the set is empty the
 model is falsified: every tick returns the fallback with ``INVALID_INPUT``
-until :func:`reset_model`.
+until :func:`reset_model`. A sample that would empty the set is dropped as
+an outlier (that tick: the fallback, ``INVALID_INPUT``, the set kept) until
+``falsify_after`` of them (none forgotten: ``OUTLIER_MEMORY`` consistent
+samples after one forget it) falsify the model.
 
 The nominal law is the PMP unconstrained arc (``open_loop``, ``receding``)
 or the first input of the predictive horizon QP (``predictive``:
@@ -100,7 +103,7 @@ assert set(NOMINALS) == set(_NOMINAL_NAMES), "every nominal of safefilter.names.
 
 #: Slots of the adaptive mode's set-membership state (safefilter.estimation), fixed capacity.
 ESTIMATOR_CAPACITY = _sm.DEFAULT_CAPACITY
-ESTIMATOR_SIZE = _sm.HEADER + 4 * ESTIMATOR_CAPACITY + 2
+ESTIMATOR_SIZE = _sm.state_size(ESTIMATOR_CAPACITY)
 
 #: The ``mem`` layout, in order: ``(name, slots, meaning)``. Configuration is
 #: written once by :func:`make_mem`; state is changed by :func:`arm` and the
@@ -146,6 +149,7 @@ STATE_LAYOUT = (
     ("PREV_V", 1, "adaptive: the speed measured at the last valid tick"),
     ("PREV_U", 1, "adaptive: the command applied after it"),
     ("PREV_VALID", 1, "adaptive: 1.0 when (PREV_V, PREV_U) and this tick's v form a sample"),
+    ("SAMPLE_REJECTED", 1, "adaptive: 1.0 when the last tick dropped its sample as an outlier"),
     ("ESTIMATOR", ESTIMATOR_SIZE, "adaptive: the set-membership state (safefilter.estimation)"),
     ("PMP_S", 1, "open-loop law: the s of the last evaluation (NaN: none; recurrence below)"),
     ("PMP_ES", 1, "exp(-omega*s) at PMP_S"),
@@ -227,7 +231,7 @@ def make_mem(params, mode):
     mem[PMP_GROW_M1] = math.expm1(mem[OMEGA] * params.dt)
     mem[PMP_S] = math.nan
     mem[ESTIMATOR:ESTIMATOR + ESTIMATOR_SIZE] = _sm.new_state(params.dt, params.tau_lo, params.tau_hi, params.k_lo,
-                                                              params.k_hi, ESTIMATOR_CAPACITY)
+                                                              params.k_hi, ESTIMATOR_CAPACITY, params.falsify_after)
     return mem
 
 
@@ -353,9 +357,11 @@ def prepare(mem, work, s, p, v, p_f, v_f, a_f, use_ext, u_ext):
     and writes the rows ``work[0] = g``, ``work[1] = h``.
 
     ``valid`` is False for non-finite measurements, or ones so large that
-    ``c``, ``c'`` or a row overflows; then the state is not touched.
+    ``c``, ``c'`` or a row overflows, and for an adaptive sample dropped as an
+    outlier (``SAMPLE_REJECTED`` set); then the state is not touched.
     Arms implicitly with the measured ``v`` when not armed.
     """
+    mem[SAMPLE_REJECTED] = 0.0
     if not (math.isfinite(s) and math.isfinite(p) and math.isfinite(v) and math.isfinite(p_f)
             and math.isfinite(v_f) and math.isfinite(a_f)):
         return False, 0.0, 0.0, 0.0
@@ -376,9 +382,15 @@ def prepare(mem, work, s, p, v, p_f, v_f, a_f, use_ext, u_ext):
         est = mem[ESTIMATOR:ESTIMATOR + ESTIMATOR_SIZE]
         if _sm.is_empty(est):  # falsified: the fallback until reset_model
             return False, 0.0, 0.0, 0.0
-        # learn from the last hold before using the set (docs/design.md, section 6)
-        if mem[PREV_VALID] != 0.0 and not _sm.update(est, mem[PREV_V], mem[PREV_U], v, w_v):
-            return False, 0.0, 0.0, 0.0
+        # learn from the last hold before using the set (docs/design.md, section 6); a
+        # sample no plant of the set explains is dropped (an outlier) until falsify_after
+        # of them falsify the model: either way this tick sends the fallback
+        if mem[PREV_VALID] != 0.0:
+            if not _sm.update(est, mem[PREV_V], mem[PREV_U], v, w_v):
+                return False, 0.0, 0.0, 0.0
+            if _sm.last_rejected(est):
+                mem[SAMPLE_REJECTED] = 1.0
+                return False, 0.0, 0.0, 0.0
         mem[PREV_V] = v
         mem[PREV_VALID] = 0.0  # until record() gives the command of this tick
         tau_lo, tau_hi, k_lo, k_hi = _sm.parameter_box(est)

@@ -50,7 +50,7 @@ nothing from that sample.
 
 Public API (stable; the compiled functions can be called from other numba code)::
 
-    state = new_state(dt, tau_lo, tau_hi, k_lo, k_hi, capacity=64)   # float64 array
+    state = new_state(dt, tau_lo, tau_hi, k_lo, k_hi, capacity=64, confirm=1)   # float64 array
     update(state, v, u, v_next, w) -> bool      # cut by one sample; False once empty
     update_many(state, v, u, v_next, w) -> bool # arrays, in order
     reset(state)                                # back to the prior (data forgotten)
@@ -59,8 +59,24 @@ Public API (stable; the compiled functions can be called from other numba code):
     estimate(state) -> (tau, k)                 # NaN when empty
     estimate_ab(state) -> (a, b)
     vertices(state) -> (n, 2) array of (a, b)   # a copy, counter-clockwise
-    n_samples(state), skipped(state) -> int
-    SetMembership(dt, tau_lo, tau_hi, k_lo, k_hi, v_noise_bound=0.0)  # the same as an object
+    n_samples(state), skipped(state), rejected(state) -> int
+    last_rejected(state) -> bool                # the last update dropped its sample
+    state_size(capacity=64) -> int              # slots of a state array
+    SetMembership(dt, tau_lo, tau_hi, k_lo, k_hi, v_noise_bound=0.0, confirm=1)  # the same as an object
+
+Outliers. A single wild measurement (an odometry glitch far beyond the
+noise bound) would empty the set and latch the model as falsified. With
+``confirm = N > 1`` a sample that would empty the set is dropped instead
+(the set restored, the sample counted in ``rejected``) and the model is
+falsified by the N-th such sample, unless ``OUTLIER_MEMORY`` (100)
+consistent samples came after the previous one (then the count starts
+again). This only helps against
+outliers no plant of the set explains; an outlier within reach of the set
+still cuts it (it cannot be told from data), and if it cuts the true plant
+away, later samples are inconsistent and falsify the model N samples on.
+A plant outside the prior is flagged later: N inconsistent samples instead
+of one (measured on a plant with tau = 2 outside [0.05, 0.5], N = 3: at
+tick 8-42 instead of 4-18).
 
 Nothing in ``update`` allocates: the state array holds the vertices and a
 scratch list of the same capacity. ``update`` with a non-finite value or a
@@ -81,11 +97,14 @@ from safefilter.estimation.set_membership import (  # noqa: E402 (after the cach
     estimate,
     estimate_ab,
     is_empty,
+    last_rejected,
     n_samples,
     new_state,
     parameter_box,
+    rejected,
     reset,
     skipped,
+    state_size,
     update,
     update_many,
     vertices,
@@ -97,11 +116,14 @@ __all__ = [
     "estimate",
     "estimate_ab",
     "is_empty",
+    "last_rejected",
     "n_samples",
     "new_state",
     "parameter_box",
+    "rejected",
     "reset",
     "skipped",
+    "state_size",
     "update",
     "update_many",
     "vertices",

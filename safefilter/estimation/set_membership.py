@@ -40,15 +40,26 @@ SKIPPED = 14  # cuts skipped for lack of capacity
 BOX = 15  # 4 slots: the (tau, k) box of the polygon, clipped to the prior
 EST_AB = 19  # 2 slots: the point estimate (a, b)
 EST_TAU_K = 21  # 2 slots: the same as (tau, k)
-HEADER = 24
+CONFIRM = 23  # inconsistent samples that falsify the model (1: the first one does)
+REJECT_RUN = 24  # inconsistent samples so far, none OUTLIER_MEMORY consistent ones after the last
+REJECTED = 25  # inconsistent samples dropped since the last reset
+LAST_REJECTED = 26  # 1.0 when the last update dropped its sample
+CONSISTENT_RUN = 27  # consistent samples since the last inconsistent one
+HEADER = 28
+#: Consistent samples after which earlier inconsistent ones are forgotten (10 s at 10 Hz).
+OUTLIER_MEMORY = 100
 
 
-def new_state(dt, tau_lo, tau_hi, k_lo, k_hi, capacity=DEFAULT_CAPACITY) -> np.ndarray:
+def new_state(dt, tau_lo, tau_hi, k_lo, k_hi, capacity=DEFAULT_CAPACITY, confirm=1) -> np.ndarray:
     """A state array holding the prior quadrilateral of the box ``[tau_lo, tau_hi] x [k_lo, k_hi]``.
 
-    ``dt`` [s] is the sample time of the data. Raises ``ValueError`` naming
-    the argument for a non-positive or non-finite value, an empty box or a
-    capacity below 4.
+    ``dt`` [s] is the sample time of the data. ``confirm``: the number of
+    inconsistent samples (no plant of the set explains them) that falsify
+    the model, counted until ``OUTLIER_MEMORY`` consistent samples follow
+    one; the ones before are dropped and the set kept (1: the first
+    inconsistent sample falsifies). Raises ``ValueError`` naming the
+    argument for a non-positive or non-finite value, an empty box, a
+    capacity below 4 or a ``confirm`` below 1.
     """
     values = {"dt": dt, "tau_lo": tau_lo, "tau_hi": tau_hi, "k_lo": k_lo, "k_hi": k_hi}
     for name, value in values.items():
@@ -63,12 +74,20 @@ def new_state(dt, tau_lo, tau_hi, k_lo, k_hi, capacity=DEFAULT_CAPACITY) -> np.n
     capacity = int(capacity)
     if capacity < 4:
         raise ValueError(f"capacity must be >= 4, got {capacity!r}")
-    state = np.zeros(HEADER + 4 * capacity + 2)
+    if isinstance(confirm, bool) or not isinstance(confirm, (int, np.integer)) or confirm < 1:
+        raise ValueError(f"confirm must be an integer >= 1, got {confirm!r}")
+    state = np.zeros(state_size(capacity))
     state[CAPACITY] = capacity
+    state[CONFIRM] = confirm
     state[DT] = dt
     state[PRIOR:PRIOR + 4] = (tau_lo, tau_hi, k_lo, k_hi)
     reset(state)
     return state
+
+
+def state_size(capacity=DEFAULT_CAPACITY) -> int:
+    """Slots of a state array: the header, the vertices and the scratch list."""
+    return HEADER + 4 * capacity + 2
 
 
 @kernel
@@ -99,6 +118,10 @@ def reset(state):
     state[B_MAX] = b_max + db
     for j in range(S_VV, N_SAMPLES + 2):  # LS sums, sample and skip counters
         state[j] = 0.0
+    state[REJECT_RUN] = 0.0
+    state[REJECTED] = 0.0
+    state[LAST_REJECTED] = 0.0
+    state[CONSISTENT_RUN] = 0.0
     _refresh(state)
 
 
@@ -141,6 +164,7 @@ def _cut(state, na, nb, d):
     if m > cap:  # keep the larger polygon: a superset never excludes the plant
         state[SKIPPED] += 1.0
         return False
+    # m == 0 (the set is empty) leaves the vertex list untouched: update() relies on it
     for i in range(m):
         state[A + i] = state[SA + i]
         state[B + i] = state[SB + i]
@@ -189,7 +213,7 @@ def _refresh(state, polygon_changed=True):
     """Recompute the (tau, k) box (when the polygon changed) and the point estimate."""
     n = int(state[N_VERT])
     if n == 0:
-        for j in range(BOX, HEADER):
+        for j in range(BOX, EST_TAU_K + 2):  # box and estimate
             state[j] = math.nan
         return
     cap = int(state[CAPACITY])
@@ -255,14 +279,41 @@ def update(state, v, u, v_next, w):
 
     ``w`` [m/s] bounds the noise of each measured speed. Returns True while
     the set is non-empty. Non-finite values or ``w < 0`` change nothing.
+
+    A sample no plant of the set explains (the cuts would empty it) falsifies
+    the model only as the ``confirm``-th such sample (:func:`new_state`);
+    before that it is dropped: the set is restored, the sample counted
+    (:func:`rejected`) and :func:`last_rejected` is True until the next
+    update. A sample that shrinks the set without emptying it is taken.
     """
     if state[N_VERT] == 0.0:
         return False
+    state[LAST_REJECTED] = 0.0
     if not (math.isfinite(v) and math.isfinite(u) and math.isfinite(v_next) and math.isfinite(w)) or w < 0.0:
         return True
+    n = int(state[N_VERT])
     # v_next - a*v - b*u <= (1 + a)*w   and   v_next - a*v - b*u >= -(1 + a)*w
     changed = _cut(state, -(v + w), -u, w - v_next)
-    changed = _cut(state, v - w, u, v_next + w) or changed
+    shrunk = changed and state[N_VERT] > 0.0  # the vertex list was rewritten
+    if state[N_VERT] > 0.0:
+        changed = _cut(state, v - w, u, v_next + w) or changed
+    if state[N_VERT] == 0.0:
+        state[REJECTED] += 1.0
+        state[REJECT_RUN] += 1.0
+        state[CONSISTENT_RUN] = 0.0
+        state[LAST_REJECTED] = 1.0
+        # A cut that empties the set leaves the vertex list as it was, so when the first cut
+        # did not change it either, the set before this sample is still there. (The second
+        # cut cannot empty what the first one shrank: the first one's new edge lies inside
+        # the slab. Should rounding ever do it, the model is falsified: the safe side.)
+        if state[REJECT_RUN] < state[CONFIRM] and not shrunk:
+            state[N_VERT] = float(n)
+            return True
+        _refresh(state)  # falsified: box and estimate NaN
+        return False
+    state[CONSISTENT_RUN] += 1.0
+    if state[CONSISTENT_RUN] >= OUTLIER_MEMORY:
+        state[REJECT_RUN] = 0.0
     state[S_VV] += v * v
     state[S_VU] += v * u
     state[S_UU] += u * u
@@ -286,6 +337,12 @@ def update_many(state, v, u, v_next, w):
 def is_empty(state):
     """True once no plant of the prior box explains the data: the model is falsified."""
     return state[N_VERT] == 0.0
+
+
+@kernel
+def last_rejected(state):
+    """True when the last :func:`update` dropped its sample as inconsistent (not yet falsified)."""
+    return state[LAST_REJECTED] != 0.0
 
 
 @kernel
@@ -323,20 +380,25 @@ def skipped(state) -> int:
     return int(state[SKIPPED])
 
 
+def rejected(state) -> int:
+    """Inconsistent samples dropped since the last reset (:func:`update`)."""
+    return int(state[REJECTED])
+
+
 class SetMembership:
     """The set of plants ``(tau, k)`` of the prior box consistent with the data, as an object.
 
-    ``SetMembership(dt, tau_lo, tau_hi, k_lo, k_hi, v_noise_bound=0.0)``;
+    ``SetMembership(dt, tau_lo, tau_hi, k_lo, k_hi, v_noise_bound=0.0, confirm=1)``;
     ``update(v, u, v_next)`` (floats) or ``update_many(v, u, v_next)``
     (arrays) cut it; ``box``, ``estimate``, ``falsified``, ``vertices``,
     ``reset()`` read or re-arm it. ``state`` is the underlying array, for
     compiled callers.
     """
 
-    def __init__(self, dt, tau_lo, tau_hi, k_lo, k_hi, v_noise_bound=0.0, capacity=DEFAULT_CAPACITY):
+    def __init__(self, dt, tau_lo, tau_hi, k_lo, k_hi, v_noise_bound=0.0, capacity=DEFAULT_CAPACITY, confirm=1):
         if isinstance(v_noise_bound, bool) or not math.isfinite(float(v_noise_bound)) or v_noise_bound < 0.0:
             raise ValueError(f"v_noise_bound must be finite and >= 0, got {v_noise_bound!r}")
-        self.state = new_state(dt, tau_lo, tau_hi, k_lo, k_hi, capacity)
+        self.state = new_state(dt, tau_lo, tau_hi, k_lo, k_hi, capacity, confirm)
         self.v_noise_bound = float(v_noise_bound)
 
     def update(self, v, u, v_next) -> bool:
@@ -374,3 +436,7 @@ class SetMembership:
     @property
     def skipped(self) -> int:
         return skipped(self.state)
+
+    @property
+    def rejected(self) -> int:
+        return rejected(self.state)
