@@ -29,7 +29,8 @@ safety_filter:
     sampling: "continuous"
     v_noise_bound: 0.0
     p_noise_bound: 0.0
-    falsify_after: 3             # adaptive: outliers that falsify the model
+    falsify_after: 1             # adaptive: inconsistent samples that falsify the model; 3 drops
+                                 # odometry glitches (a wrong plant is flagged later, docs/design.md 6.4)
     horizon: 16                  # nominal "predictive": inputs planned per tick, each held
     block: 8                     # over block ticks (lookahead horizon*block*dt = 12.8 s)
     horizon_margin: 0.02         # m; the plan keeps c <= -horizon_margin

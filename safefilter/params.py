@@ -205,7 +205,7 @@ class CruiseParams:
                                      description="bound on the ego speed measurement noise (rows hold for the worst case; adaptive: the slab width)")
     p_noise_bound: float = parameter(0.0, unit="m", check="nonnegative",
                                      description="bound on the ego position measurement noise (rows hold for the worst case)")
-    falsify_after: int = parameter(3, check="count",
+    falsify_after: int = parameter(1, check="count",
                                    description="adaptive: samples no plant of the set explains (each within 100 samples of the last) that falsify the model; the ones before are dropped as outliers (fallback command, INVALID_INPUT, the set kept)")
     horizon: int = parameter(16, check="count", description="predictive nominal: decision variables of the horizon QP (<= 16)")
     block: int = parameter(8, check="count", description="predictive nominal: ticks each decision variable is held (<= 64); lookahead horizon*block*dt")

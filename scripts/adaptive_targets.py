@@ -17,7 +17,7 @@ import math
 import numpy as np
 
 from safefilter import PAPER, FrontCar, Scenario
-from safefilter.names import INVALID_INPUT, RELAXED
+from safefilter.names import RELAXED
 from safefilter.optimum import true_optimum
 from safefilter.plant import zoh_step
 from safefilter.simulation import simulate
@@ -102,15 +102,19 @@ def cost_family(n: int) -> None:
 
 
 def falsification() -> None:
-    for plant in ((0.1, 3.0), (2.0, 1.4)):
-        delays = []
-        for seed in range(10):
-            sc = PAPER.replace(params=BASE, tau_hat=plant[0], k_hat=plant[1], v_noise=0.002, p_noise=0.002, seed=seed,
-                               front=FrontCar(p0=6.0, v0=0.3))
-            tr = simulate(sc, mode="adaptive")
-            bad = np.flatnonzero(tr.status == INVALID_INPUT)
-            delays.append(int(bad[0]) if bad.size else None)
-        print(f"falsification, plant (tau, k) = {plant}: flagged at tick {delays} (10 seeds)")
+    """The tick from which the rows had no set (the model falsified), with the strict rule
+    (falsify_after = 1) and the default (outliers dropped until 3 inconsistent samples)."""
+    for falsify_after in (1, BASE.falsify_after):
+        for plant in ((0.1, 3.0), (2.0, 1.4)):
+            delays = []
+            for seed in range(10):
+                sc = PAPER.replace(params=BASE.replace(falsify_after=falsify_after), tau_hat=plant[0], k_hat=plant[1],
+                                   v_noise=0.002, p_noise=0.002, seed=seed, front=FrontCar(p0=6.0, v0=0.3))
+                tr = simulate(sc, mode="adaptive")
+                flagged = np.flatnonzero(np.isnan(tr.box[:, 0]))
+                delays.append(int(flagged[0]) if flagged.size else None)
+            print(f"falsification, falsify_after {falsify_after}, plant (tau, k) = {plant}: flagged at tick {delays} "
+                  "(10 seeds)")
 
 
 def main() -> None:

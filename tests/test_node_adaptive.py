@@ -53,19 +53,21 @@ def test_diagnostics_carry_the_learned_box_that_holds_the_plant_and_shrinks():
         (PRIOR["tau_lo"], PRIOR["tau_hi"], PRIOR["k_lo"], PRIOR["k_hi"]))
 
 
-def test_a_plant_outside_the_prior_is_falsified_error_fallback_then_reset_model():
-    lg = _adaptive(fallback_command=0.0)
+@pytest.mark.parametrize("falsify_after", [1, 3])
+def test_a_plant_outside_the_prior_is_falsified_error_fallback_then_reset_model(falsify_after):
+    lg = _adaptive(fallback_command=0.0, falsify_after=falsify_after)
     outs, state = run(lg, (0.1, 3.0), 50)
     flagged = [i for i, o in enumerate(outs) if o.values.get("model_falsified")]
     assert flagged, "k = 3 outside k_hi = 2 was never flagged"
     first = flagged[0]
     assert all(outs[i].level == ERROR and outs[i].u == 0.0 for i in range(first, len(outs)))
     assert "falsified" in outs[first].message
-    # before it, falsify_after - 1 = 2 inconsistent samples were dropped as outliers, each an ERROR tick
+    # before it, falsify_after - 1 inconsistent samples were dropped as outliers, each an ERROR tick
     # with the fallback, the others the filter's own commands
     dropped = [i for i in range(first) if outs[i].level == ERROR]
-    assert len(dropped) == 2 and all("sample dropped" in outs[i].message and outs[i].u == 0.0 for i in dropped)
-    assert outs[first - 1].values["rejected_samples"] == 2
+    assert len(dropped) == falsify_after - 1
+    assert all("sample dropped" in outs[i].message and outs[i].u == 0.0 for i in dropped)
+    assert outs[first].values["rejected_samples"] == falsify_after
     # reset_model: learning starts again from the prior, the commands are the filter's again
     assert "prior box" in lg.reset_model()
     t = 50 * DT_NS
@@ -109,7 +111,7 @@ def test_one_odometry_outlier_is_dropped_with_the_fallback_and_learning_goes_on(
     """A single wild speed (an odometry glitch) no plant of the set explains: that tick sends the
     fallback with ERROR and says why, the set is kept, the next ticks are the filter's again."""
     plant = (0.1, 1.4)
-    lg = _adaptive(fallback_command=0.0)
+    lg = _adaptive(fallback_command=0.0, falsify_after=3)
     outs, state = run(lg, plant, 30)
     box = tuple(outs[-1].values[n] for n in ("tau_lo", "tau_hi", "k_lo", "k_hi"))
     t = 30 * DT_NS

@@ -76,7 +76,7 @@ still cuts it (it cannot be told from data), and if it cuts the true plant
 away, later samples are inconsistent and falsify the model N samples on.
 A plant outside the prior is flagged later: N inconsistent samples instead
 of one (measured on a plant with tau = 2 outside [0.05, 0.5], N = 3: at
-tick 8-42 instead of 4-18).
+tick 8-53 instead of 4-22, 10 seeds).
 
 Nothing in ``update`` allocates: the state array holds the vertices and a
 scratch list of the same capacity. ``update`` with a non-finite value or a
