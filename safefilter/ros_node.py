@@ -33,8 +33,9 @@ clock; ``0`` = every tick), a ``diagnostic_msgs/DiagnosticArray`` on
 ERROR (stale, missing or non-finite input; fallback command); key/values
 ``u, u_nom, c, c_dot, slack, s, armed, gap, ...`` of that tick; in ``adaptive``
 mode also the learned box ``tau_lo, tau_hi, k_lo, k_hi``, the estimate
-``tau_est, k_est`` and ``model_falsified``, ERROR with the fallback once
-falsified). The message objects are built once and refilled.
+``tau_est, k_est``, ``model_falsified`` and ``rejected_samples``, ERROR with
+the fallback once falsified, and for a sample dropped as an outlier when
+``falsify_after > 1``). The message objects are built once and refilled.
 
 Service ``~/reset_model`` (``std_srvs/Trigger``): ``adaptive`` mode forgets
 what it learned and starts again from the prior box (clears a falsification).
