@@ -185,7 +185,9 @@ def test_paper_stack_client_nothing_before_arm_filtered_nominal_fallback_recover
         assert inactive and all(lv == 1 and m == "filter inactive" for _, lv, m, _ in inactive)
         # disarm: silent again
         stack.arm_pub.publish(Bool(data=False))
-        stack.spin(0.5)
+        # from the first diagnostics that report the disarm on (a fixed wait raced a loaded machine)
+        assert stack.spin_until(lambda: stack.diags[-1][3].get("armed") == "False", 5.0)
+        stack.spin(0.2)  # a command already in flight
         n = len(stack.cmds)
         stack.spin(0.8)
         assert len(stack.cmds) == n, "published after the disarm with publish_before_arm false"
