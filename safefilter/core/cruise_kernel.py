@@ -257,7 +257,8 @@ PMP_RESYNC = 64
 def open_loop(mem, s):
     """The open-loop PMP law ``(w, a)`` at ``s`` (:func:`safefilter.pmp.pmp_wa_planned`).
 
-    Its two exponentials cost ~26 ns of a ~80 ns tick. When ``s`` is the last
+    Its exponentials cost ~20 ns of a ~45 ns tick (a compiled loop here; ~26 ns with
+    the recurrence). When ``s`` is the last
     evaluation's plus ``dt`` (to 4 ulps of ``s``, inside ``[0, T]``) they are advanced
     by multiplications (``e_s *= exp(-omega dt)``, ``exp(-omega (T - s)) *= exp(omega dt)``
     and, where ``exp(-omega (T - s)) > 1/2``, ``em = em*exp(omega dt) + expm1(omega dt)``,
