@@ -24,6 +24,8 @@ BACKENDS = ("numba", "osqp")
 #: Constraint rows (``CruiseParams.sampling``): the continuous-time HOCBF
 #: condition at the tick, or rows on the exact zero-order-hold map.
 SAMPLINGS = ("continuous", "exact")
+#: The predictive nominal's constraint at block ends (CruiseParams.horizon_rows, docs/design.md section 2.1).
+HORIZON_ROWS = ("gap", "lead", "rate")
 #: Nominal laws (``CruiseParams.nominal``).
 NOMINAL_VARIANTS = ("open_loop", "receding", "predictive")
 #: Front-car motion profiles (``FrontCar.profile``).

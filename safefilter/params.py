@@ -19,7 +19,7 @@ from __future__ import annotations
 import math
 from dataclasses import MISSING, dataclass, field, fields, replace
 
-from safefilter.names import FRONT_PROFILES, NOMINAL_VARIANTS, SAMPLINGS
+from safefilter.names import FRONT_PROFILES, HORIZON_ROWS, NOMINAL_VARIANTS, SAMPLINGS
 
 __all__ = [
     "PAPER",
@@ -38,7 +38,8 @@ HORIZON_MAX = 16
 BLOCK_MAX = 64
 
 #: The checks a declared parameter can ask for (``parameter(check=...)``).
-CHECKS = ("finite", "positive", "nonnegative", "optional_positive", "choice", "string", "topic", "bool", "count")
+CHECKS = ("finite", "positive", "nonnegative", "optional_positive", "choice", "string", "topic", "bool", "count",
+          "count0")
 
 
 def parameter(default, *, unit: str = "", description: str, check: str, choices: tuple = (),
@@ -47,7 +48,7 @@ def parameter(default, *, unit: str = "", description: str, check: str, choices:
 
     ``unit``: SI unit ("" for none); ``description``: one line for users;
     ``check``: one of :data:`CHECKS` (``optional_positive``: ``None`` or
-    > 0; ``count``: an integer >= 1; ``choice``: one of ``choices``; ``topic``: a non-empty string);
+    > 0; ``count``: an integer >= 1; ``count0``: an integer >= 0; ``choice``: one of ``choices``; ``topic``: a non-empty string);
     ``startup_only``: the node cannot change it at run time (a read-only ROS
     parameter). :func:`validate_fields` applies the checks; the node's
     parameter descriptors, the README's parameter table and the YAML tests
@@ -94,12 +95,13 @@ def _checked(name: str, check: str, choices: tuple, value):
         if not isinstance(value, bool):
             raise ValueError(f"{name} must be true or false, got {value!r}")
         return value
-    if check == "count":
+    if check in ("count", "count0"):
         integral = isinstance(value, int) or isinstance(value, float) and value.is_integer()
         if isinstance(value, bool) or not integral:
             raise ValueError(f"{name} must be an integer, got {value!r}")
-        if value < 1:
-            raise ValueError(f"{name} must be >= 1, got {value!r}")
+        least = 1 if check == "count" else 0
+        if value < least:
+            raise ValueError(f"{name} must be >= {least}, got {value!r}")
         return int(value)
     if check == "optional_positive" and value is None:
         return None
@@ -136,7 +138,7 @@ def markdown_table(specs: dict) -> str:
     lines = ["| parameter | default | unit | allowed | description |", "|---|---|---|---|---|"]
     allowed = {"positive": "> 0", "nonnegative": ">= 0", "finite": "finite", "optional_positive": "> 0, or -1",
                "string": "string", "topic": "topic name", "bool": "true / false",
-               "count": "integer >= 1"}
+               "count": "integer >= 1", "count0": "integer >= 0"}
     for name, spec in specs.items():
         default = spec["default"]
         default = f'"{default}"' if isinstance(default, str) else str(default).lower() if isinstance(default, bool) else default
@@ -211,6 +213,10 @@ class CruiseParams:
     block: int = parameter(8, check="count", description="predictive nominal: ticks each decision variable is held (<= 64); lookahead horizon*block*dt")
     horizon_margin: float = parameter(0.02, unit="m", check="nonnegative",
                                       description="predictive nominal: the plan keeps c <= -horizon_margin, so that the rows (tightened for noise) rarely bind")
+    graded_blocks: int = parameter(0, check="count0",
+                                   description="predictive nominal: 0, every input held block ticks; g > 0, g inputs held 1, 2, 4, .. ticks each, then blocks of block ticks (a power of two), nested in time")
+    horizon_rows: str = parameter("gap", check="choice", choices=HORIZON_ROWS,
+                                  description="predictive nominal: the plan's constraint at block ends: gap (c <= 0, and H = c + xi*tau*(v - v_f) <= 0 at the end) or lead (H <= 0 at every block end)")
 
     def __post_init__(self):
         validate_fields(self)
@@ -220,6 +226,13 @@ class CruiseParams:
             raise ValueError(f"horizon must be <= {HORIZON_MAX}, got {self.horizon!r}")
         if self.block > BLOCK_MAX:
             raise ValueError(f"block must be <= {BLOCK_MAX}, got {self.block!r}")
+        if self.graded_blocks > 0 and self.block > 1:
+            levels = self.block.bit_length() - 1
+            if self.block != 1 << levels:
+                raise ValueError(f"block must be a power of two when graded_blocks > 0, got {self.block!r}")
+            if self.horizon < levels * self.graded_blocks + 1:
+                raise ValueError(f"horizon must be >= {levels * self.graded_blocks + 1} for block={self.block} and "
+                                 f"graded_blocks={self.graded_blocks}, got {self.horizon!r}")
         for name, model in (("tau_lo", self.tau), ("tau_hi", self.tau), ("k_lo", self.k), ("k_hi", self.k)):
             if getattr(self, name) is None:
                 object.__setattr__(self, name, model)

@@ -187,9 +187,7 @@ def make_mem(params, mode):
     mem = np.zeros(MEM_SIZE + (_horizon.WORK_SIZE if predictive else 0))
     if predictive:
         # the plan's constraint c + horizon_margin <= 0 is c <= 0 with delta + horizon_margin
-        mem[MEM_SIZE:] = _horizon.make_work(params.horizon, params.block, params.dt, params.T, params.v_ref,
-                                            params.q, params.r, params.h, params.delta + params.horizon_margin,
-                                            params.xi, params.u_min, params.u_max)
+        mem[MEM_SIZE:] = _horizon.work_for(params)
     mem[TAU] = params.tau
     mem[K] = params.k
     mem[V_REF] = params.v_ref

@@ -41,16 +41,22 @@ class HorizonPlanner:
     ``c <= -params.horizon_margin`` (the QP's ``delta`` is ``delta + horizon_margin``).
     """
 
-    def __init__(self, params: CruiseParams, horizon: int = 16, block: int = 8, warm_start: bool = True):
+    def __init__(self, params: CruiseParams, horizon: int | None = None, block: int | None = None,
+                 warm_start: bool = True, graded_blocks: int | None = None, horizon_rows: str | None = None):
         if not isinstance(params, CruiseParams):
             raise ValueError(f"params must be a CruiseParams, got {type(params).__name__}")
-        for name, value, top in (("horizon", horizon, INPUTS_MAX), ("block", block, BLOCK_MAX)):
-            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or not 1 <= value <= top:
-                raise ValueError(f"{name} must be an integer in 1..{top}, got {value!r}")
-        self.params = params
-        self.work = _hz.make_work(int(horizon), int(block), params.dt, params.T, params.v_ref, params.q, params.r,
-                                  params.h, params.delta + params.horizon_margin, params.xi, params.u_min,
-                                  params.u_max, warm_start=bool(warm_start))
+        for name, value, top in (("horizon", horizon, INPUTS_MAX), ("block", block, BLOCK_MAX),
+                                 ("graded_blocks", graded_blocks, INPUTS_MAX)):
+            least = 0 if name == "graded_blocks" else 1
+            if value is not None and (isinstance(value, bool) or not isinstance(value, (int, np.integer))
+                                      or not least <= value <= top):
+                raise ValueError(f"{name} must be an integer in {least}..{top}, got {value!r}")
+        changes = {name: int(value) for name, value in (("horizon", horizon), ("block", block),
+                                                        ("graded_blocks", graded_blocks)) if value is not None}
+        if horizon_rows is not None:
+            changes["horizon_rows"] = horizon_rows
+        self.params = params.replace(**changes) if changes else params
+        self.work = _hz.work_for(self.params, warm_start=bool(warm_start))
 
     def solve(self, s, p, v, p_f, v_f, a_f, tau=None, k=None) -> tuple[float, int]:
         """Plan from this tick's measurements; ``(u_0, status)`` (``u_0`` NaN unless ``OPTIMAL``).

@@ -88,7 +88,20 @@ _TICK_NOW = 17  # tick index of the last problem
 WARM_HITS = 18  # problems solved from the previous tick's active set (no call to the core)
 _N_ACTIVE = 19  # rows of the remembered active set (-1: none)
 _WARM = 20  # 1.0: try the previous active set first
-_HEADER = 24
+_GRADED = 21  # blocks per finer level of the graded schedule (0: uniform blocks of _BLOCK)
+_LEVELS = 22  # finer levels of the graded schedule: block sizes 1, 2, .., 2^(L-1), then _BLOCK = 2^L
+_ROWS = 23  # ROWS_GAP, ROWS_LEAD or ROWS_RATE: the plan's constraint at block ends
+_RHO = 24  # rate rows: 1 - gamma of the exact rows, gamma = 1 - exp(-alpha1*dt)
+_NOISE_P = 25  # rate rows: xi*p_noise_bound
+_NOISE_V = 26  # rate rows: xi*v_noise_bound
+_HEADER = 32
+
+#: The plan's constraint at block ends (``CruiseParams.horizon_rows``): ``c <= 0`` and the terminal
+#: condition; ``H <= 0``; the exact rows' rate ``H+ <= (1 - gamma)*H`` on the noise-tightened ``H``.
+ROWS_GAP = 0
+ROWS_LEAD = 1
+ROWS_RATE = 2
+ROWS_CODES = {"gap": ROWS_GAP, "lead": ROWS_LEAD, "rate": ROWS_RATE}
 
 # problem arrays (fixed maximal sizes, views of the used part)
 _OFF_LEN = _HEADER  # block lengths [ticks]
@@ -129,14 +142,37 @@ WORK_SIZE = _OFF_IWORK + IWORK_SIZE
 _SERIES_X = 1e-2
 
 
-def make_work(horizon, block, dt, T, v_ref, q, r, h, delta, xi, u_min, u_max, warm_start=True):
-    """The ``pw`` array of a predictive law with ``horizon`` decision variables held over
-    ``block`` ticks each (validated values; see :class:`safefilter.params.CruiseParams`).
-    ``warm_start``: try the previous tick's active set before the core (:func:`solve`)."""
+def graded_levels(horizon, block, graded):
+    """Number ``L`` of finer levels of a graded schedule (``block = 2^L``); ``ValueError`` when
+    ``horizon``, ``block`` and ``graded`` do not make one (``graded = 0``: uniform, ``L = 0``)."""
+    if graded == 0 or block == 1:
+        return 0
+    if block & (block - 1):
+        raise ValueError(f"block must be a power of two with graded blocks (graded_blocks > 0), got {block!r}")
+    levels = block.bit_length() - 1
+    if horizon < levels * graded + 1:
+        raise ValueError(f"horizon must be >= {levels * graded + 1} for block={block} and graded_blocks={graded} "
+                         f"({graded} blocks on each of the {levels} finer levels and one of {block} ticks), "
+                         f"got {horizon!r}")
+    return levels
+
+
+def make_work(horizon, block, dt, T, v_ref, q, r, h, delta, xi, u_min, u_max, warm_start=True, graded=0,
+              rows="gap", gamma=1.0, p_noise=0.0, v_noise=0.0):
+    """The ``pw`` array of a predictive law with ``horizon`` decision variables (validated values;
+    see :class:`safefilter.params.CruiseParams`). ``graded = 0``: every block ``block`` ticks
+    (today's uniform schedule); ``graded = g > 0``: ``g`` blocks on each finer level, of 1, 2, 4, ..
+    ticks, then blocks of ``block`` ticks (a power of two), nested in time (:func:`_blocks`).
+    ``rows``: the constraint at block ends (``"gap"``, ``"lead"``, ``"rate"``; module docstring),
+    ``gamma``, ``p_noise``, ``v_noise``: the exact rows' gain and noise bounds the ``"rate"`` rows
+    anticipate. ``warm_start``: try the previous tick's active set before the core (:func:`solve`)."""
     if not 1 <= horizon <= INPUTS_MAX:
         raise ValueError(f"horizon must be in 1..{INPUTS_MAX}, got {horizon!r}")
     if not 1 <= block <= BLOCK_MAX:
         raise ValueError(f"block must be in 1..{BLOCK_MAX}, got {block!r}")
+    if not 0 <= graded <= INPUTS_MAX:
+        raise ValueError(f"graded_blocks must be in 0..{INPUTS_MAX}, got {graded!r}")
+    levels = graded_levels(horizon, block, graded)
     pw = np.zeros(WORK_SIZE)
     pw[_N] = horizon
     pw[_BLOCK] = block
@@ -153,7 +189,25 @@ def make_work(horizon, block, dt, T, v_ref, q, r, h, delta, xi, u_min, u_max, wa
     pw[_OMEGA] = math.sqrt(q / r)
     pw[_N_ACTIVE] = -1.0
     pw[_WARM] = 1.0 if warm_start else 0.0
+    pw[_GRADED] = graded if levels > 0 else 0
+    pw[_LEVELS] = levels
+    if rows not in ROWS_CODES:
+        raise ValueError(f"horizon_rows must be one of {tuple(ROWS_CODES)}, got {rows!r}")
+    pw[_ROWS] = ROWS_CODES[rows]
+    pw[_RHO] = 1.0 - gamma
+    pw[_NOISE_P] = xi * p_noise
+    pw[_NOISE_V] = xi * v_noise
     return pw
+
+
+def work_for(params, warm_start=True):
+    """:func:`make_work` for a :class:`~safefilter.params.CruiseParams` (the plan keeps
+    ``c <= -horizon_margin``: the QP's ``delta`` is ``delta + horizon_margin``)."""
+    return make_work(params.horizon, params.block, params.dt, params.T, params.v_ref, params.q, params.r, params.h,
+                     params.delta + params.horizon_margin, params.xi, params.u_min, params.u_max,
+                     warm_start=warm_start, graded=params.graded_blocks, rows=params.horizon_rows,
+                     gamma=-math.expm1(-params.alpha1 * params.dt), p_noise=params.p_noise_bound,
+                     v_noise=params.v_noise_bound)
 
 
 @kernel
@@ -215,22 +269,43 @@ def _front(gap, v_f, a_f, t):
 @kernel
 def _blocks(pw, tick):
     """Write the block lengths from tick index ``tick``; return their number and the ticks
-    left after the horizon within ``T`` (-1 past ``T``)."""
+    left after the horizon within ``T`` (-1 past ``T``).
+
+    The block ends are the ticks ``e > tick`` with ``e <= tick + W(level(e))``: level ``l < L``
+    holds the multiples of ``2^l``, window ``W = 2*g*2^l``, level ``L`` the multiples of
+    ``block``, window ``(n - L*g)*block`` (uniform: ``L = 0``, window ``n*block``), each
+    end at the highest level it belongs to. An end stays an end until it is passed (the
+    window only moves forward), so the next tick's ends contain this tick's and the last
+    end never moves back (docs/design.md, section 2.1); there are exactly ``n`` of them
+    (``g`` odd multiples of ``2^l`` in each window of ``2*g`` of them), fewer at ``T``."""
     n_max = int(pw[_N])
     b = int(pw[_BLOCK])
+    g = int(pw[_GRADED])
+    levels = int(pw[_LEVELS])
     n_ticks = int(pw[_TICKS])
     lengths = pw[_OFF_LEN:_OFF_LEN + INPUTS_MAX]
     start = tick
-    boundary = (tick // b + 1) * b
     n = 0
     while n < n_max:
-        end = boundary
+        end = -1
+        for level in range(levels + 1):
+            if level < levels:
+                size = 1 << level
+                window = 2 * g * size
+            else:
+                size = b
+                window = (n_max - levels * g) * b
+            candidate = (start // size + 1) * size
+            if candidate <= tick + window:
+                end = candidate
+                break
+        if end < 0:
+            break
         if tick < n_ticks and end > n_ticks:
             end = n_ticks
         lengths[n] = end - start
         n += 1
         start = end
-        boundary += b
         if tick < n_ticks and start >= n_ticks:
             break
     rest = n_ticks - start if tick < n_ticks else -1
@@ -254,20 +329,23 @@ def build(pw, tau, k, s, p, v, p_f, v_f, a_f):
     delta = pw[_DELTA]
     tick = int(math.floor(max(s, 0.0) / dt + 0.5))
     n, rest = _blocks(pw, tick)
-    m = 3 * n + 1
+    kind = int(pw[_ROWS])
+    nt = n if kind != ROWS_GAP else n + 1  # rows before U: the block ends (and the terminal row)
+    m = nt + 2 * n
     lengths = pw[_OFF_LEN:_OFF_LEN + n]
     coef = pw[_OFF_COEF:_OFF_COEF + INPUTS_MAX * _NCOEF].reshape((INPUTS_MAX, _NCOEF))
-    b = pw[_BLOCK]
-    # the full-length block once, the (at most two) shorter ones on their own
-    full = -1
+    # each distinct block length once (lengths come in runs: uniform, or 1, .., 2, .., 4, ..)
     for j in range(n):
-        if lengths[j] == b and full >= 0:
+        same = -1
+        for i in range(j - 1, -1, -1):
+            if lengths[i] == lengths[j]:
+                same = i
+                break
+        if same >= 0:
             for i in range(_NCOEF):
-                coef[j, i] = coef[full, i]
+                coef[j, i] = coef[same, i]
         else:
             _block_coefficients(coef, j, lengths[j] * dt, tau, k, q, r, v_ref)
-            if lengths[j] == b:
-                full = j
     cv = pw[_OFF_CV:_OFF_CV + n + 1]
     cp = pw[_OFF_CP:_OFF_CP + n + 1]
     sv = pw[_OFF_SV:_OFF_SV + (n + 1) * n].reshape((n + 1, n))
@@ -321,23 +399,44 @@ def build(pw, tau, k, s, p, v, p_f, v_f, a_f):
         f[a] += 2.0 * P * c * sv[n, a]
         for bb in range(n):
             H[a, bb] += 2.0 * P * sv[n, a] * sv[n, bb]
-    # c_j = delta - xi*(pf_j - p_j) <= 0 at block ends:  xi*sp_j.u <= xi*(pf_j - cp_j) - delta
-    for j in range(n):
+    if kind == ROWS_LEAD:
+        # H_j = c_j + xi*tau*(v_j - vf_j) <= 0 at block ends (the last one is the terminal condition)
+        for j in range(n):
+            for a in range(n):
+                G[j, a] = xi * (sp[j + 1, a] + tau * sv[j + 1, a])
+            hv[j] = xi * (pf[j + 1] - cp[j + 1]) - delta - xi * tau * (cv[j + 1] - vf[j + 1])
+    elif kind == ROWS_RATE:
+        # Hn_j = H_j + xi*(w_p + tau*w_v), the H the exact rows see at their worst; along block j
+        # (length L, H linear in time) the rows' Hn(i+1) <= rho*Hn(i) at each tick is, at its
+        # last tick, Hn_{j+1} <= kappa*Hn_j with kappa = rho/(L*(1 - rho) + rho)
+        rho = pw[_RHO]
+        shift = delta + pw[_NOISE_P] + tau * pw[_NOISE_V]
+        prev_const = shift - xi * (pf[0] - cp[0]) + xi * tau * (cv[0] - vf[0])
+        for j in range(n):
+            kappa = rho / (lengths[j] * (1.0 - rho) + rho)
+            const = shift - xi * (pf[j + 1] - cp[j + 1]) + xi * tau * (cv[j + 1] - vf[j + 1])
+            for a in range(n):
+                G[j, a] = xi * (sp[j + 1, a] + tau * sv[j + 1, a]) - kappa * xi * (sp[j, a] + tau * sv[j, a])
+            hv[j] = kappa * prev_const - const
+            prev_const = const
+    else:
+        # c_j = delta - xi*(pf_j - p_j) <= 0 at block ends:  xi*sp_j.u <= xi*(pf_j - cp_j) - delta
+        for j in range(n):
+            for a in range(n):
+                G[j, a] = xi * sp[j + 1, a]
+            hv[j] = xi * (pf[j + 1] - cp[j + 1]) - delta
+        # terminal: c_n + xi*tau*(v_n - vf_n) <= 0
         for a in range(n):
-            G[j, a] = xi * sp[j + 1, a]
-        hv[j] = xi * (pf[j + 1] - cp[j + 1]) - delta
-    # terminal: c_n + xi*tau*(v_n - vf_n) <= 0
-    for a in range(n):
-        G[n, a] = xi * (sp[n, a] + tau * sv[n, a])
-    hv[n] = xi * (pf[n] - cp[n]) - delta - xi * tau * (cv[n] - vf[n])
+            G[n, a] = xi * (sp[n, a] + tau * sv[n, a])
+        hv[n] = xi * (pf[n] - cp[n]) - delta - xi * tau * (cv[n] - vf[n])
     for i in range(n):
         for a in range(n):
-            G[n + 1 + i, a] = 0.0
-            G[2 * n + 1 + i, a] = 0.0
-        G[n + 1 + i, i] = 1.0
-        hv[n + 1 + i] = pw[_U_MAX]
-        G[2 * n + 1 + i, i] = -1.0
-        hv[2 * n + 1 + i] = -pw[_U_MIN]
+            G[nt + i, a] = 0.0
+            G[nt + n + i, a] = 0.0
+        G[nt + i, i] = 1.0
+        hv[nt + i] = pw[_U_MAX]
+        G[nt + n + i, i] = -1.0
+        hv[nt + n + i] = -pw[_U_MIN]
     pw[N_USED] = n
     pw[ROWS_USED] = m
     pw[_TICK_NOW] = tick
@@ -395,17 +494,18 @@ def _remember(pw, n, m, dual):
     keeps its absolute end tick from one tick to the next while indices shift."""
     _block_ends(pw, n)
     ends = pw[_OFF_ENDS:_OFF_ENDS + n]
+    nt = m - 2 * n  # n (lead and rate rows) or n + 1 (gap rows and the terminal row)
     count = 0
     for row in range(m):
         if dual[row] > 0.0:
             if row < n:
                 kind, blk = 0, row
-            elif row == n:
+            elif row < nt:
                 kind, blk = 1, n - 1
-            elif row < 2 * n + 1:
-                kind, blk = 2, row - n - 1
+            elif row < nt + n:
+                kind, blk = 2, row - nt
             else:
-                kind, blk = 3, row - 2 * n - 1
+                kind, blk = 3, row - nt - n
             pw[_OFF_ACT_TYPE + count] = kind
             pw[_OFF_ACT_END + count] = ends[blk]
             count += 1
@@ -422,18 +522,20 @@ def _warm_solve(pw, n, m, Gw, hv, w_nom, w, dual):
         return False
     _block_ends(pw, n)
     ends = pw[_OFF_ENDS:_OFF_ENDS + n]
+    nt = m - 2 * n
     rows = pw[_OFF_ACT_ROW:_OFF_ACT_ROW + ROWS_MAX]
     k = 0
     for i in range(count):
         kind = int(pw[_OFF_ACT_TYPE + i])
         if kind == 1:
-            rows[k] = n
-            k += 1
+            if nt > n:
+                rows[k] = n
+                k += 1
             continue
         end = pw[_OFF_ACT_END + i]
         for j in range(n):
             if ends[j] == end:
-                rows[k] = j if kind == 0 else (n + 1 + j if kind == 2 else 2 * n + 1 + j)
+                rows[k] = j if kind == 0 else (nt + j if kind == 2 else nt + n + j)
                 k += 1
                 break
     if k > n:
