@@ -26,7 +26,7 @@ import sys
 import numpy as np
 
 from safefilter.names import SAMPLINGS
-from safefilter.params import PAPER, FrontCar, Scenario
+from safefilter.params import PAPER, CruiseParams, FrontCar, Scenario, parameter_specs
 
 __all__ = ["main", "paper_runs", "compare_rows", "COMPARE_PARAMS", "compare_scenarios"]
 
@@ -194,7 +194,10 @@ def _cmd_study(args) -> int:
             front_speed=tuple(args.front_speed), front_gap=tuple(args.front_gap), u_min=args.u_min,
             u_max=args.u_max, v0=args.v0, model=None if args.model_is_plant else tuple(args.model), v_noise=args.v_noise, p_noise=args.p_noise,
             modes=args.modes, nominals=args.nominals,
-            params=CruiseParams(sampling=args.sampling, alpha1=args.gains[0], alpha2=args.gains[1]),
+            params=CruiseParams(sampling=args.sampling, alpha1=args.gains[0], alpha2=args.gains[1],
+                                horizon=args.horizon, block=args.block, graded_blocks=args.graded_blocks,
+                                horizon_rows=args.horizon_rows, horizon_margin=args.horizon_margin,
+                                horizon_caution=args.horizon_caution),
         )
         rows = run_study(config, jobs=args.jobs)
     except ValueError as exc:
@@ -268,6 +271,12 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--sampling", choices=SAMPLINGS, default=SAMPLINGS[0], help="the safety rows' sampling")
     p.add_argument("--gains", type=float, nargs=2, default=(0.3, 0.3), metavar=("ALPHA1", "ALPHA2"),
                    help="the rows' gains alpha1, alpha2 [1/s]")
+    predictive = parameter_specs(CruiseParams)
+    for name in ("horizon", "block", "graded_blocks", "horizon_rows", "horizon_margin", "horizon_caution"):
+        spec = predictive[name]
+        kind = {"count": int, "count0": int, "choice": str}.get(spec["check"], float)
+        p.add_argument("--" + name.replace("_", "-"), type=kind, default=spec["default"],
+                       choices=spec["choices"] or None, help=spec["description"] + f" (default {spec['default']})")
     p.add_argument("--modes", nargs="+", default=None, help="modes to run (default: all)")
     p.add_argument("--nominals", nargs="+", default=None, help="nominal variants to run (default: all)")
     p.set_defaults(func=_cmd_study)

@@ -178,7 +178,8 @@ class CruiseParams:
     explains (an outlier: the fallback that tick) until that many (each
     within 100 samples of the last) falsify the model (docs/design.md section 6).
     ``nominal = "predictive"`` plans ``horizon`` inputs held over ``block``
-    ticks each, keeping ``c <= -horizon_margin`` (:mod:`safefilter.prediction`).
+    ticks each (``graded_blocks > 0``: finer blocks first), keeping
+    ``c <= -horizon_margin``, under ``horizon_rows`` (:mod:`safefilter.prediction`).
     """
 
     tau: float = parameter(0.3, unit="s", check="positive", description="model time constant of v' = (k*u - v)/tau")
@@ -215,8 +216,10 @@ class CruiseParams:
                                       description="predictive nominal: the plan keeps c <= -horizon_margin, so that the rows (tightened for noise) rarely bind")
     graded_blocks: int = parameter(0, check="count0",
                                    description="predictive nominal: 0, every input held block ticks; g > 0, g inputs held 1, 2, 4, .. ticks each, then blocks of block ticks (a power of two), nested in time")
+    horizon_caution: float = parameter(0.0, check="nonnegative",
+                                       description="predictive nominal, adaptive mode: weight of the first hold's cost averaged over the learned gain interval (0: certainty equivalence)")
     horizon_rows: str = parameter("gap", check="choice", choices=HORIZON_ROWS,
-                                  description="predictive nominal: the plan's constraint at block ends: gap (c <= 0, and H = c + xi*tau*(v - v_f) <= 0 at the end) or lead (H <= 0 at every block end)")
+                                  description="predictive nominal: the plan's constraint at block ends: gap (c <= 0, and H = c + xi*tau*(v - v_f) <= 0 at the end), lead (H <= 0 at every block end) or rate (the exact rows' own rate H+ <= exp(-alpha1*dt)*H on the noise-tightened H, so the rows do not brake the plan; for sampling exact)")
 
     def __post_init__(self):
         validate_fields(self)

@@ -279,7 +279,10 @@ def config_text(config: StudyConfig) -> str:
     d = asdict(config)
     params = d.pop("params")
     text = ", ".join(f"{k} = {v}" for k, v in d.items())
-    return text + f", sampling = {params['sampling']}, alpha1 = {params['alpha1']}, alpha2 = {params['alpha2']}"
+    predictive = ", ".join(f"{name} = {params[name]}" for name in ("horizon", "block", "graded_blocks", "horizon_rows",
+                                                                   "horizon_margin", "horizon_caution"))
+    return (text + f", sampling = {params['sampling']}, alpha1 = {params['alpha1']}, alpha2 = {params['alpha2']}, "
+            + predictive)
 
 
 def write_outputs(rows: list[dict], out_dir) -> tuple[str, str]:

@@ -452,7 +452,15 @@ def prepare(mem, work, s, p, v, p_f, v_f, a_f, use_ext, u_ext):
             # the plan's first input on the model (adaptive: the estimate); NaN when the
             # horizon problem was not solved (RELAXED or INVALID_INPUT, counted in the
             # work array): the PMP law re-planned from the measured v stands in
-            u_star, _status = _horizon.solve(mem[MEM_SIZE:], tau, k_model, s, p, v, p_f, v_f, a_f)
+            # the rows' largest lag (their binding corner while the ego closes in) and, while
+            # learning, the width of the gain interval (prediction.horizon: the rows, caution)
+            if mode == MODE_ADAPTIVE:
+                tau_rows, k_spread = tau_hi, k_hi - k_lo
+            else:
+                tau_rows, k_spread = mem[VERTEX_TAU], 0.0
+                for j in range(1, m):
+                    tau_rows = max(tau_rows, mem[VERTEX_TAU + j])
+            u_star, _status = _horizon.solve(mem[MEM_SIZE:], tau, k_model, s, p, v, p_f, v_f, a_f, tau_rows, k_spread)
         if math.isnan(u_star):
             sc = _clamp(s, 0.0, T_)
             a0 = pmp_a0(v - mem[V_REF], T_ - sc, mem[OMEGA], mem[R], mem[H])

@@ -1,11 +1,14 @@
 """The predictive nominal law: a receding-horizon version of the paper's Problem 1.
 
-Each tick it plans the next ``horizon`` inputs, each held over ``block``
-ticks, on the controller's model, with ``U``, ``c <= 0`` at the predicted
-samples for the front car extrapolated at its measured speed and
-acceleration, a terminal condition that keeps the problem recursively
-feasible and the PMP law's value function as terminal cost (the QP is in
-the docstring of :mod:`safefilter.prediction.horizon`). The plan's first
+Each tick it plans the next ``horizon`` inputs, held over blocks of ``block``
+ticks (or, with ``graded_blocks``, of 1, 2, 4, .. ticks near the present and
+``block`` ticks later), on the controller's model, with ``U``, a constraint
+at every block end for the front car extrapolated at its measured speed and
+acceleration (``horizon_rows``: ``c <= 0`` and a terminal condition; or the
+lead-compensated ``H <= 0``; or the exact rows' own rate, so that the rows
+do not brake the plan), which keeps the problem recursively feasible, and
+the PMP law's value function as terminal cost (the QP is in the docstring
+of :mod:`safefilter.prediction.horizon`). The plan's first
 input is the nominal command ``u_nom``; the mode's safety rows then project
 it as with the PMP nominal, so the guarantee does not depend on this layer.
 An infeasible horizon problem (the core says ``RELAXED``) falls back to the
@@ -14,7 +17,7 @@ PMP law (re-planned from the measured ``v``) for that tick and is counted.
 ::
 
     from safefilter.prediction import HorizonPlanner
-    planner = HorizonPlanner(params, horizon=16, block=8)
+    planner = HorizonPlanner(params)                         # horizon, block, .. of params
     u0, status = planner.solve(s, p, v, p_f, v_f, a_f)       # the model of params
     planner.plan                                             # the whole plan (after OPTIMAL)
 
@@ -36,9 +39,11 @@ __all__ = ["HorizonPlanner", "INPUTS_MAX", "BLOCK_MAX", "OPTIMAL", "RELAXED", "I
 class HorizonPlanner:
     """The horizon QP of :mod:`safefilter.prediction.horizon` for ``params`` (a :class:`CruiseParams`).
 
-    ``horizon`` decision variables (1..16) held over ``block`` ticks (1..64) each;
-    the lookahead is ``horizon*block*dt`` at most (time-aligned blocks). The plan keeps
-    ``c <= -params.horizon_margin`` (the QP's ``delta`` is ``delta + horizon_margin``).
+    ``horizon`` decision variables (1..16), ``block`` ticks (1..64) each, or with
+    ``graded_blocks = g > 0`` ``g`` blocks of 1, 2, 4, .. ticks then blocks of ``block``;
+    ``horizon``, ``block``, ``graded_blocks``, ``horizon_rows`` default to those of
+    ``params``. The plan keeps ``c <= -params.horizon_margin`` (the QP's ``delta`` is
+    ``delta + horizon_margin``).
     """
 
     def __init__(self, params: CruiseParams, horizon: int | None = None, block: int | None = None,
@@ -58,22 +63,30 @@ class HorizonPlanner:
         self.params = params.replace(**changes) if changes else params
         self.work = _hz.work_for(self.params, warm_start=bool(warm_start))
 
-    def solve(self, s, p, v, p_f, v_f, a_f, tau=None, k=None) -> tuple[float, int]:
+    def solve(self, s, p, v, p_f, v_f, a_f, tau=None, k=None, tau_rows=None, k_spread=0.0) -> tuple[float, int]:
         """Plan from this tick's measurements; ``(u_0, status)`` (``u_0`` NaN unless ``OPTIMAL``).
 
-        ``tau, k`` default to the model of ``params``."""
-        tau = self.params.tau if tau is None else float(tau)
-        k = self.params.k if k is None else float(k)
-        u0, status = _hz.solve(self.work, tau, k, float(s), float(p), float(v), float(p_f), float(v_f), float(a_f))
+        ``tau, k`` default to the model of ``params``. ``tau_rows``: the lag of the ``lead`` and
+        ``rate`` rows (default ``tau``; the filter passes its rows' largest lag);
+        ``k_spread``: the width of the gain interval the first hold's cost is averaged over
+        (``horizon_caution``; the filter passes the adaptive set's, 0 in the fixed modes)."""
+        tau, k, tau_rows = self._model(tau, k, tau_rows)
+        u0, status = _hz.solve(self.work, tau, k, float(s), float(p), float(v), float(p_f), float(v_f), float(a_f),
+                               tau_rows, float(k_spread))
         return float(u0), int(status)
 
-    def build(self, s, p, v, p_f, v_f, a_f, tau=None, k=None):
+    def build(self, s, p, v, p_f, v_f, a_f, tau=None, k=None, tau_rows=None, k_spread=0.0):
         """Only build this tick's QP: copies of ``(H, f, G, h, block lengths)`` of
         ``min 1/2 u'Hu + f'u  s.t.  G u <= h`` (``U`` included as the last ``2n`` rows)."""
+        tau, k, tau_rows = self._model(tau, k, tau_rows)
+        _hz.build(self.work, tau, k, float(s), float(p), float(v), float(p_f), float(v_f), float(a_f), tau_rows,
+                  float(k_spread))
+        return tuple(np.array(x) for x in _hz.problem(self.work))
+
+    def _model(self, tau, k, tau_rows):
         tau = self.params.tau if tau is None else float(tau)
         k = self.params.k if k is None else float(k)
-        _hz.build(self.work, tau, k, float(s), float(p), float(v), float(p_f), float(v_f), float(a_f))
-        return tuple(np.array(x) for x in _hz.problem(self.work))
+        return tau, k, tau if tau_rows is None else float(tau_rows)
 
     @property
     def plan(self) -> np.ndarray:

@@ -5,10 +5,14 @@ at tick index ``t = round(s/dt)`` since arming, on the controller's model
 ``(tau, k)``::
 
     minimise    sum_j  int_{block j} q*(v - v_ref)^2 + r*a^2 dt  +  P(H_rem) * (v_end - v_ref)^2
+                + caution * (k_spread^2/12) * d^2/dk^2 [cost of block 0] / 2     (adaptive, learning)
     over        u_0 .. u_{n-1}            (u_j held over block j, exact ZOH)
     subject to  u_min <= u_j <= u_max
-                c_j = delta - xi*(p_f(t_j) - p_j) <= 0          at the end of every block
-                c_end + xi*tau*(v_end - v_f(t_end)) <= 0         (terminal condition)
+                one of (horizon_rows), at the end e_j of every block j:
+                "gap":  c_j = delta - xi*(p_f(t_j) - p_j) <= 0,  and  H_end <= 0   (terminal condition)
+                "lead": H_j = c_j + xi*tau_r*(v_j - v_f(t_j)) <= 0
+                "rate": Hn_{j+1} <= kappa_j * Hn_j,   Hn = H + xi*(w_p + tau_r*w_v),
+                        kappa_j = rho/(L_j*(1 - rho) + rho),  rho = 1 - gamma = exp(-alpha1*dt)
 
 ``a = (k*u - v)/tau`` is the model's acceleration; the stage cost of a block
 is integrated exactly (the in-hold trajectory is one exponential,
@@ -23,19 +27,38 @@ monotonically. ``P(H)`` is the value function of the PMP law
 ``P(H) = r*omega*(h + r*omega*tanh(omega*H))/(r*omega + h*tanh(omega*H))``,
 the solution of the Riccati equation ``P' = q - P^2/r``, ``P(0) = h``.
 
-Move blocking, aligned in time: the block boundaries are the multiples of
-``block`` ticks since arming, so the first block shrinks by one tick per tick
-and the others keep their place until a new block is appended. The horizon
-ends at the paper's ``T`` (fewer blocks near the end); past ``T`` it slides
-on with ``P = h``.
+The ``rate`` rows are what the exact sampled-data rows (docs/design.md,
+section 4) will demand of the plan: they let ``Hn`` of the plant approach
+0 by at most the factor ``rho`` per tick, on the noise-tightened state. Over
+a block of ``L`` ticks with ``u`` constant (and a constant front) ``H`` is
+linear in time, so the tick-by-tick condition is tightest at the block's
+last tick, which is the row above: a plan that meets it is not braked by
+the rows of its own model. ``tau_r`` (``tau_rows`` of :func:`build`) is
+the rows' largest lag (the adaptive set's ``tau_hi``: the binding corner
+while the ego closes in), the model's ``tau`` by default. ``caution``
+(``CruiseParams.horizon_caution``) averages the first hold's cost over a
+gain uniform on ``k +- k_spread/2`` (``E[k^2] = k^2 + k_spread^2/12``: a
+larger weight on ``u_0^2``), the classic cautious controller while the set
+is wide; later holds are planned on ``k`` (the set will have shrunk).
 
-Recursive feasibility (exact model, no noise, a constant front car): the
-previous plan's tail, with ``u = v_f/k`` on an appended block, is feasible
-for the next tick's problem (docs/design.md, section 2.1, the math of this module, with the proof
-and what the layer does not give).
+Move blocking, aligned in time (:func:`_blocks`): uniform (``graded = 0``),
+the block ends are the multiples of ``block`` ticks since arming, so the
+first block shrinks by one tick per tick and the others keep their place
+until a new block is appended; graded (``graded = g``), ``g`` blocks on each
+level of 1, 2, 4, .. ticks, then blocks of ``block = 2^L`` ticks, each end a
+multiple of its block length, so ends only appear (between old ones, or at
+the far end) and never move. The horizon ends at the paper's ``T`` (fewer
+blocks near the end); past ``T`` it slides on with ``P = h``.
 
-The QP ``min 1/2 u'Hu + f'u, rows`` is dense (``n <= 16``, ``m = 3n + 1 <= 49``:
-the ``n + 1`` rows above and ``U`` as ``2n`` rows) and goes to the projection
+Recursive feasibility (exact model, no noise, a constant front car, ``gap``
+rows with uniform blocks or ``lead``/``rate`` rows with any schedule): the
+previous plan's tail, with ``u = v_f/k`` on appended blocks, is feasible for
+the next tick's problem (docs/design.md, section 2.1, the math of this
+module, with the proof and what the layer does not give).
+
+The QP ``min 1/2 u'Hu + f'u, rows`` is dense (``n <= 16``, ``m = 3n + 1 <= 49``
+with the ``gap`` rows, ``3n`` otherwise: the rows above and ``U`` as ``2n``
+rows) and goes to the projection
 core through the change of variables ``w = L'u``, ``H = L L'``: it becomes
 ``min 1/2 ||w - w_nom||^2`` with ``w_nom = -L^{-1} f`` and rows
 ``(L^{-1} g_i)' w <= h_i`` (:func:`safefilter.core.kernels.project_into`).
@@ -94,6 +117,7 @@ _ROWS = 23  # ROWS_GAP, ROWS_LEAD or ROWS_RATE: the plan's constraint at block e
 _RHO = 24  # rate rows: 1 - gamma of the exact rows, gamma = 1 - exp(-alpha1*dt)
 _NOISE_P = 25  # rate rows: xi*p_noise_bound
 _NOISE_V = 26  # rate rows: xi*v_noise_bound
+_CAUTION = 27  # weight of the first hold's expected cost over the gain interval (0: certainty equivalence)
 _HEADER = 32
 
 #: The plan's constraint at block ends (``CruiseParams.horizon_rows``): ``c <= 0`` and the terminal
@@ -158,7 +182,7 @@ def graded_levels(horizon, block, graded):
 
 
 def make_work(horizon, block, dt, T, v_ref, q, r, h, delta, xi, u_min, u_max, warm_start=True, graded=0,
-              rows="gap", gamma=1.0, p_noise=0.0, v_noise=0.0):
+              rows="gap", gamma=1.0, p_noise=0.0, v_noise=0.0, caution=0.0):
     """The ``pw`` array of a predictive law with ``horizon`` decision variables (validated values;
     see :class:`safefilter.params.CruiseParams`). ``graded = 0``: every block ``block`` ticks
     (today's uniform schedule); ``graded = g > 0``: ``g`` blocks on each finer level, of 1, 2, 4, ..
@@ -197,6 +221,7 @@ def make_work(horizon, block, dt, T, v_ref, q, r, h, delta, xi, u_min, u_max, wa
     pw[_RHO] = 1.0 - gamma
     pw[_NOISE_P] = xi * p_noise
     pw[_NOISE_V] = xi * v_noise
+    pw[_CAUTION] = caution
     return pw
 
 
@@ -207,7 +232,7 @@ def work_for(params, warm_start=True):
                      params.delta + params.horizon_margin, params.xi, params.u_min, params.u_max,
                      warm_start=warm_start, graded=params.graded_blocks, rows=params.horizon_rows,
                      gamma=-math.expm1(-params.alpha1 * params.dt), p_noise=params.p_noise_bound,
-                     v_noise=params.v_noise_bound)
+                     v_noise=params.v_noise_bound, caution=params.horizon_caution)
 
 
 @kernel
@@ -313,7 +338,7 @@ def _blocks(pw, tick):
 
 
 @kernel
-def build(pw, tau, k, s, p, v, p_f, v_f, a_f):
+def build(pw, tau, k, s, p, v, p_f, v_f, a_f, tau_rows=0.0, k_spread=0.0):
     """Write the horizon QP of this tick into ``pw``; return ``(n, m)``.
 
     ``H`` (n x n) at ``_OFF_H``, ``f`` at ``_OFF_F``, rows ``G u <= hv`` (m x n,
@@ -381,6 +406,10 @@ def build(pw, tau, k, s, p, v, p_f, v_f, a_f):
             for bb in range(j):
                 H[a, bb] += 2.0 * m00 * sa * sv[j, bb]
         H[j, j] += 2.0 * m11
+        if j == 0 and k_spread > 0.0:
+            # the first hold's cost averaged over a gain uniform on an interval of width
+            # k_spread around k (M11 is k^2 times a factor): E[k^2] = k^2 + k_spread^2/12
+            H[0, 0] += 2.0 * pw[_CAUTION] * m11 * k_spread * k_spread / (12.0 * k * k)
         f[j] += 2.0 * (m01 * c + m12)
         # the block's exact map
         cv[j + 1] = e * cv[j]
@@ -399,24 +428,26 @@ def build(pw, tau, k, s, p, v, p_f, v_f, a_f):
         f[a] += 2.0 * P * c * sv[n, a]
         for bb in range(n):
             H[a, bb] += 2.0 * P * sv[n, a] * sv[n, bb]
+    # the rows' lag: H of the rows' worst plant (tau_rows), the model's when not given
+    tc = tau_rows if tau_rows > 0.0 else tau
     if kind == ROWS_LEAD:
         # H_j = c_j + xi*tau*(v_j - vf_j) <= 0 at block ends (the last one is the terminal condition)
         for j in range(n):
             for a in range(n):
-                G[j, a] = xi * (sp[j + 1, a] + tau * sv[j + 1, a])
-            hv[j] = xi * (pf[j + 1] - cp[j + 1]) - delta - xi * tau * (cv[j + 1] - vf[j + 1])
+                G[j, a] = xi * (sp[j + 1, a] + tc * sv[j + 1, a])
+            hv[j] = xi * (pf[j + 1] - cp[j + 1]) - delta - xi * tc * (cv[j + 1] - vf[j + 1])
     elif kind == ROWS_RATE:
         # Hn_j = H_j + xi*(w_p + tau*w_v), the H the exact rows see at their worst; along block j
         # (length L, H linear in time) the rows' Hn(i+1) <= rho*Hn(i) at each tick is, at its
         # last tick, Hn_{j+1} <= kappa*Hn_j with kappa = rho/(L*(1 - rho) + rho)
         rho = pw[_RHO]
-        shift = delta + pw[_NOISE_P] + tau * pw[_NOISE_V]
-        prev_const = shift - xi * (pf[0] - cp[0]) + xi * tau * (cv[0] - vf[0])
+        shift = delta + pw[_NOISE_P] + tc * pw[_NOISE_V]
+        prev_const = shift - xi * (pf[0] - cp[0]) + xi * tc * (cv[0] - vf[0])
         for j in range(n):
             kappa = rho / (lengths[j] * (1.0 - rho) + rho)
-            const = shift - xi * (pf[j + 1] - cp[j + 1]) + xi * tau * (cv[j + 1] - vf[j + 1])
+            const = shift - xi * (pf[j + 1] - cp[j + 1]) + xi * tc * (cv[j + 1] - vf[j + 1])
             for a in range(n):
-                G[j, a] = xi * (sp[j + 1, a] + tau * sv[j + 1, a]) - kappa * xi * (sp[j, a] + tau * sv[j, a])
+                G[j, a] = xi * (sp[j + 1, a] + tc * sv[j + 1, a]) - kappa * xi * (sp[j, a] + tc * sv[j, a])
             hv[j] = kappa * prev_const - const
             prev_const = const
     else:
@@ -598,7 +629,7 @@ def _warm_solve(pw, n, m, Gw, hv, w_nom, w, dual):
 
 
 @kernel
-def solve(pw, tau, k, s, p, v, p_f, v_f, a_f):
+def solve(pw, tau, k, s, p, v, p_f, v_f, a_f, tau_rows=0.0, k_spread=0.0):
     """Build and solve this tick's horizon QP. Returns ``(u_0, status)``.
 
     Warm start: the rows active at the previous tick (kept by block, so the shift of the
@@ -614,7 +645,7 @@ def solve(pw, tau, k, s, p, v, p_f, v_f, a_f):
     if not (math.isfinite(tau) and math.isfinite(k) and tau > 0.0 and k > 0.0):
         pw[STATUS] = INVALID_INPUT
         return math.nan, INVALID_INPUT
-    n, m = build(pw, tau, k, s, p, v, p_f, v_f, a_f)
+    n, m = build(pw, tau, k, s, p, v, p_f, v_f, a_f, tau_rows, k_spread)
     H = pw[_OFF_H:_OFF_H + n * n].reshape((n, n))
     L = pw[_OFF_L:_OFF_L + n * n].reshape((n, n))
     Linv = pw[_OFF_LINV:_OFF_LINV + n * n].reshape((n, n))
