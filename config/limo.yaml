@@ -34,6 +34,9 @@ safety_filter:
     horizon: 16                  # nominal "predictive": inputs planned per tick, each held
     block: 8                     # over block ticks (lookahead horizon*block*dt = 12.8 s)
     horizon_margin: 0.02         # m; the plan keeps c <= -horizon_margin
+    graded_blocks: 0             # > 0: that many inputs held 1, 2, 4, .. ticks, then blocks of block ticks
+    horizon_rows: "gap"          # "rate" with sampling "exact": the plan meets the rows' own rate (README)
+    horizon_caution: 0.0         # adaptive: first hold's cost averaged over the learned gain interval
     mode: "paper"
     backend: "numba"
     ego_odom_topic: "/limo_1/odometry/filtered"
