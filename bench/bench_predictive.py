@@ -7,6 +7,10 @@ Groups (ratios inside a group, to the row marked ``baseline``):
   measurements, factors ``H`` and projects; the solvers get the QP already built (``H, f, G, h``).
 - ``pred-tick-py``  : ``CruiseFilter.step`` with ``nominal="predictive"`` (hocbf rows), from Python.
 - ``pred-tick-loop``: the same tick inside a compiled loop (``run_ticks``), per tick, over a closed-loop run.
+
+Each group also has the plan measured best on the random family (README, "The predictive nominal"):
+``graded_blocks=1, block=16, horizon_rows="rate"``, exact rows (gain 30), and in the loop the
+``adaptive`` mode with ``horizon_caution=1`` learning the plant.
 """
 
 from __future__ import annotations
@@ -26,6 +30,8 @@ from safefilter.simulation import simulate
 
 PARAMS = PAPER.params.replace(u_min=0.0, nominal="predictive")
 STATE = (0.3, 0.0, 0.5, 3.0, 0.1, 0.0)  # s, p, v, p_f, v_f, a_f: 2 m gap, closing; some rows active
+RATE = PARAMS.replace(sampling="exact", alpha1=30.0, alpha2=30.0, graded_blocks=1, block=16, horizon_rows="rate",
+                      horizon_margin=0.0, horizon_caution=1.0, tau_lo=0.1, tau_hi=0.3, k_lo=1.2, k_hi=1.4)
 
 
 def _qp():
@@ -46,6 +52,16 @@ def test_ours(benchmark):
     s, p, v, p_f, v_f, a_f = STATE
     run(benchmark, lambda: solve(work, tau, k, s, p, v, p_f, v_f, a_f), group="pred-qp",
         what="prediction.horizon.solve (build + factor + core projection)")
+
+
+def test_ours_rate(benchmark):
+    planner = HorizonPlanner(RATE)
+    solve, work = hz.solve, planner.work
+    tau, k = RATE.tau, RATE.k
+    s, p, v, p_f, v_f, a_f = STATE
+    assert solve(work, tau, k, s, p, v, p_f, v_f, a_f, tau, 0.0)[1] == hz.OPTIMAL
+    run(benchmark, lambda: solve(work, tau, k, s, p, v, p_f, v_f, a_f, tau, 0.0), group="pred-qp",
+        what="prediction.horizon.solve, graded rate plan (build + factor + core projection)")
 
 
 def test_daqp_direct(benchmark):
@@ -98,6 +114,15 @@ def test_tick_python(benchmark):
     run(benchmark, lambda: step(*STATE), group="pred-tick-py", what="CruiseFilter.step (hocbf, predictive)")
 
 
+def test_tick_python_rate(benchmark):
+    f = CruiseFilter(RATE, mode="hocbf")
+    f.reset(v0=0.5)
+    step = f.step
+    r = step(*STATE)
+    assert r.status == 0 and f.horizon_fallbacks == 0
+    run(benchmark, lambda: step(*STATE), group="pred-tick-py", what="CruiseFilter.step (hocbf exact, graded rate plan)")
+
+
 def test_tick_python_pmp(benchmark):
     f = CruiseFilter(PARAMS.replace(nominal="open_loop"), mode="hocbf")
     f.reset(v0=0.5)
@@ -106,10 +131,10 @@ def test_tick_python_pmp(benchmark):
         baseline=True)
 
 
-def _closed_loop(runs):
+def _closed_loop(runs, params=PARAMS, mode="hocbf"):
     """The measurements of a closed-loop predictive run on the paper plant, repeated ``runs`` times."""
-    sc = PAPER.replace(params=PARAMS)
-    tr = simulate(sc, mode="hocbf", params=PARAMS)
+    sc = PAPER.replace(params=params)
+    tr = simulate(sc, mode=mode, params=params)
     n = len(tr.u)
     s = np.tile(tr.t[:n], runs)
     return s, np.tile(tr.p[:n], runs), np.tile(tr.v[:n], runs), np.tile(tr.p_f[:n], runs), \
@@ -126,3 +151,33 @@ def test_tick_compiled_loop(benchmark):
     assert np.all(out_status == 0) and f.horizon_fallbacks == 0
     run(benchmark, lambda: ck.run_ticks(f._mem, f._work, *arrays, out_u, out_status), group="pred-tick-loop",
         rounds=20, iterations=1, warmup=1, what="run_ticks (hocbf, predictive), per tick", per=ticks)
+
+
+def test_tick_compiled_loop_rate(benchmark):
+    f = CruiseFilter(RATE, mode="hocbf")
+    f.reset(v0=0.5)
+    arrays = _closed_loop(20, RATE)
+    ticks = arrays[0].shape[0]
+    out_u, out_status = np.zeros(ticks), np.zeros(ticks, dtype=np.int64)
+    ck.run_ticks(f._mem, f._work, *arrays, out_u, out_status)
+    assert np.all(out_status == 0) and f.horizon_fallbacks == 0
+    run(benchmark, lambda: ck.run_ticks(f._mem, f._work, *arrays, out_u, out_status), group="pred-tick-loop",
+        rounds=20, iterations=1, warmup=1, what="run_ticks (hocbf exact, graded rate plan), per tick", per=ticks)
+
+
+def test_tick_compiled_loop_adaptive_rate(benchmark):
+    """The adaptive tick (learning from the replayed run, one pass: the set is reset each round)."""
+    arrays = _closed_loop(1, RATE, mode="adaptive")
+    ticks = arrays[0].shape[0]
+    out_u, out_status = np.zeros(ticks), np.zeros(ticks, dtype=np.int64)
+    f = CruiseFilter(RATE, mode="adaptive")
+
+    def call():
+        f.reset_model()
+        f.reset(v0=0.5)
+        ck.run_ticks(f._mem, f._work, *arrays, out_u, out_status)
+
+    call()
+    assert not f.model_falsified and f.horizon_fallbacks == 0
+    run(benchmark, call, group="pred-tick-loop", rounds=200, iterations=1, warmup=5,
+        what="run_ticks (adaptive exact, graded rate plan, caution), per tick", per=ticks)
