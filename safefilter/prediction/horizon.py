@@ -185,7 +185,7 @@ def make_work(horizon, block, dt, T, v_ref, q, r, h, delta, xi, u_min, u_max, wa
               rows="gap", gamma=1.0, p_noise=0.0, v_noise=0.0, caution=0.0):
     """The ``pw`` array of a predictive law with ``horizon`` decision variables (validated values;
     see :class:`safefilter.params.CruiseParams`). ``graded = 0``: every block ``block`` ticks
-    (today's uniform schedule); ``graded = g > 0``: ``g`` blocks on each finer level, of 1, 2, 4, ..
+    (the uniform schedule); ``graded = g > 0``: ``g`` blocks on each finer level, of 1, 2, 4, ..
     ticks, then blocks of ``block`` ticks (a power of two), nested in time (:func:`_blocks`).
     ``rows``: the constraint at block ends (``"gap"``, ``"lead"``, ``"rate"``; module docstring),
     ``gamma``, ``p_noise``, ``v_noise``: the exact rows' gain and noise bounds the ``"rate"`` rows
@@ -431,13 +431,13 @@ def build(pw, tau, k, s, p, v, p_f, v_f, a_f, tau_rows=0.0, k_spread=0.0):
     # the rows' lag: H of the rows' worst plant (tau_rows), the model's when not given
     tc = tau_rows if tau_rows > 0.0 else tau
     if kind == ROWS_LEAD:
-        # H_j = c_j + xi*tau*(v_j - vf_j) <= 0 at block ends (the last one is the terminal condition)
+        # H_j = c_j + xi*tau_r*(v_j - vf_j) <= 0 at block ends (the last one is the terminal condition)
         for j in range(n):
             for a in range(n):
                 G[j, a] = xi * (sp[j + 1, a] + tc * sv[j + 1, a])
             hv[j] = xi * (pf[j + 1] - cp[j + 1]) - delta - xi * tc * (cv[j + 1] - vf[j + 1])
     elif kind == ROWS_RATE:
-        # Hn_j = H_j + xi*(w_p + tau*w_v), the H the exact rows see at their worst; along block j
+        # Hn_j = H_j + xi*(w_p + tau_r*w_v), the H the exact rows see at their worst; along block j
         # (length L, H linear in time) the rows' Hn(i+1) <= rho*Hn(i) at each tick is, at its
         # last tick, Hn_{j+1} <= kappa*Hn_j with kappa = rho/(L*(1 - rho) + rho)
         rho = pw[_RHO]
