@@ -79,12 +79,15 @@ def test_limo_sim_logs_and_summarises_non_finite_commands(ros, tmp_path):
     sent = []
 
     def send():
+        # a pattern of period 90 ms against the simulator's 100 ms tick, so the latest command
+        # at a tick drifts through both values (NaN every 2nd message at 20 Hz aliased: every
+        # tick could see the same one)
         msg = Twist()
         while not done.is_set():
-            msg.linear.x = math.nan if len(sent) % 2 == 0 else 0.3
+            msg.linear.x = math.nan if len(sent) % 3 == 0 else 0.3
             pub.publish(msg)
             sent.append(msg.linear.x)
-            done.wait(0.05)
+            done.wait(0.03)
 
     thread = threading.Thread(target=send, daemon=True)
     thread.start()
