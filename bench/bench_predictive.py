@@ -3,7 +3,7 @@
 Groups (ratios inside a group, to the row marked ``baseline``):
 
 - ``pred-qp``       : the horizon QP of one tick (16 inputs, 17 rows + the box ``U``), from Python.
-  Ours is the whole of :func:`safefilter.prediction.horizon.solve`: it *builds* the QP from the
+  Ours is the whole of :func:`safefilter.prediction.solver.solve`: it *builds* the QP from the
   measurements, factors ``H`` and projects; the solvers get the QP already built (``H, f, G, h``).
 - ``pred-tick-py``  : ``CruiseFilter.step`` with ``nominal="predictive"`` (hocbf rows), from Python.
 - ``pred-tick-loop``: the same tick inside a compiled loop (``run_ticks``), per tick, over a closed-loop run.
@@ -24,7 +24,8 @@ from _common import run
 from safefilter import PAPER, CruiseFilter
 from safefilter.core import cruise_kernel as ck
 from safefilter.prediction import HorizonPlanner
-from safefilter.prediction import horizon as hz
+from safefilter.core import OPTIMAL
+from safefilter.prediction import solver
 from safefilter.qp import OSQP_SETTINGS
 from safefilter.simulation import simulate
 
@@ -37,7 +38,7 @@ RATE = PARAMS.replace(sampling="exact", alpha1=30.0, alpha2=30.0, graded_blocks=
 def _qp():
     planner = HorizonPlanner(PARAMS, PARAMS.horizon, PARAMS.block)
     u0, status = planner.solve(*STATE)
-    assert status == hz.OPTIMAL
+    assert status == OPTIMAL
     H, f, G, h, _ = planner.build(*STATE)
     n = H.shape[0]
     # the plan has active rows (else this would be an unconstrained solve)
@@ -47,21 +48,21 @@ def _qp():
 
 def test_ours(benchmark):
     planner, *_ = _qp()
-    solve, work = hz.solve, planner.work
+    solve, work = solver.solve, planner.work
     tau, k = PARAMS.tau, PARAMS.k
     s, p, v, p_f, v_f, a_f = STATE
     run(benchmark, lambda: solve(work, tau, k, s, p, v, p_f, v_f, a_f), group="pred-qp",
-        what="prediction.horizon.solve (build + factor + core projection)")
+        what="prediction.solver.solve (build + factor + core projection)")
 
 
 def test_ours_rate(benchmark):
     planner = HorizonPlanner(RATE)
-    solve, work = hz.solve, planner.work
+    solve, work = solver.solve, planner.work
     tau, k = RATE.tau, RATE.k
     s, p, v, p_f, v_f, a_f = STATE
-    assert solve(work, tau, k, s, p, v, p_f, v_f, a_f, tau, 0.0)[1] == hz.OPTIMAL
+    assert solve(work, tau, k, s, p, v, p_f, v_f, a_f, tau, 0.0)[1] == OPTIMAL
     run(benchmark, lambda: solve(work, tau, k, s, p, v, p_f, v_f, a_f, tau, 0.0), group="pred-qp",
-        what="prediction.horizon.solve, graded rate plan (build + factor + core projection)")
+        what="prediction.solver.solve, graded rate plan (build + factor + core projection)")
 
 
 def test_daqp_direct(benchmark):

@@ -72,7 +72,7 @@ import numpy as np
 
 from safefilter.core import cruise_kernel as _ck
 from safefilter.estimation.set_membership import rejected as _sm_rejected
-from safefilter.prediction import horizon as _horizon
+from safefilter.prediction import work as _horizon_work
 from safefilter.names import BACKENDS, INVALID_INPUT, MODES, OPTIMAL, RELAXED
 from safefilter.params import CruiseParams
 
@@ -157,7 +157,7 @@ class CruiseFilter:
         construction (0 for the other nominal laws)."""
         if self.params.nominal != "predictive":
             return 0
-        return int(self._mem[_ck.MEM_SIZE + _horizon.RELAXED_COUNT])
+        return int(self._mem[_ck.MEM_SIZE + _horizon_work.RELAXED_COUNT])
 
     @property
     def v0(self) -> float:

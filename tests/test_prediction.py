@@ -16,6 +16,7 @@ from safefilter.params import CruiseParams, FrontCar
 from safefilter.plant import front_state, step_cost, zoh_step
 from safefilter.prediction import HorizonPlanner
 from safefilter.prediction import horizon as hz
+from safefilter.prediction import work
 from safefilter.simulation import simulate
 from safefilter.study import StudyConfig, draw_scenario
 
@@ -171,7 +172,7 @@ def test_terminal_condition_is_what_keeps_it_feasible():
 
     def build_without_terminal(pw, *args):
         n, m = real_build(pw, *args)
-        pw[hz._OFF_HV + n] = np.inf
+        pw[work._OFF_HV + n] = np.inf
         return n, m
 
     fallbacks = 0
@@ -184,7 +185,7 @@ def test_terminal_condition_is_what_keeps_it_feasible():
             t = tick * params.dt
             pf, vf, af = front_state(sc.front, t)
             n, m = build_without_terminal(pw, sc.tau_hat, sc.k_hat, t, p, v, pf, vf, af)
-            H, f, G, h, _ = hz.problem(pw)
+            H, f, G, h, _ = work.problem(pw)
             x, status = _osqp_plan(np.array(H), np.array(f), np.array(G), np.array(h))
             if status != "solved":
                 fallbacks += 1

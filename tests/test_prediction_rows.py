@@ -12,6 +12,7 @@ from safefilter.params import CruiseParams
 from safefilter.plant import step_cost, zoh_step
 from safefilter.prediction import HorizonPlanner
 from safefilter.prediction import horizon as hz
+from safefilter.prediction import work
 from safefilter.simulation import simulate
 from safefilter.study import StudyConfig, draw_scenario, run_study, summarise
 
@@ -21,7 +22,7 @@ RATE = CruiseParams(u_min=0.0, u_max=0.4, nominal="predictive", sampling="exact"
 
 def _ends(pw, tick):
     n, _ = hz._blocks(pw, tick)
-    lengths = pw[hz._OFF_LEN:hz._OFF_LEN + n].astype(int)
+    lengths = pw[work._OFF_LEN:work._OFF_LEN + n].astype(int)
     return lengths, tick + np.cumsum(lengths)
 
 
@@ -32,7 +33,7 @@ def test_graded_schedule_is_nested_in_time(horizon, block, graded):
     the last end never moves back, there are exactly ``horizon`` blocks until T, the first 2g
     blocks last one tick and no block is longer than ``block``."""
     params = CruiseParams(horizon=horizon, block=block, graded_blocks=graded)
-    pw = hz.work_for(params)
+    pw = work.work_for(params)
     n_ticks = round(params.T / params.dt)
     previous = None
     for tick in range(0, n_ticks + 80):
@@ -52,10 +53,10 @@ def test_graded_schedule_is_nested_in_time(horizon, block, graded):
 
 def test_graded_schedule_sizes():
     # graded_blocks = 1, block = 16 from tick 0: 1, 1, 2, 4, 8 then 16s to 12.8 s and the rest to T
-    lengths, ends = _ends(hz.work_for(CruiseParams(horizon=16, block=16, graded_blocks=1)), 0)
+    lengths, ends = _ends(work.work_for(CruiseParams(horizon=16, block=16, graded_blocks=1)), 0)
     assert lengths.tolist() == [1, 1, 2, 4, 8] + [16] * 8 + [6] and ends[-1] == 150
     # graded_blocks = 0 is the uniform schedule of before: the multiples of block
-    lengths, ends = _ends(hz.work_for(CruiseParams(horizon=16, block=8)), 3)
+    lengths, ends = _ends(work.work_for(CruiseParams(horizon=16, block=8)), 3)
     assert lengths.tolist() == [5] + [8] * 15 and np.all(ends % 8 == 0)
 
 

@@ -44,7 +44,7 @@ samples after one forget it) falsify the model.
 
 The nominal law is the PMP unconstrained arc (``open_loop``, ``receding``)
 or the first input of the predictive horizon QP (``predictive``:
-:func:`safefilter.prediction.horizon.solve`, its work array at
+:func:`safefilter.prediction.solver.solve`, its work array at
 ``mem[MEM_SIZE:]``; when that problem is not solved, the ``receding`` arc).
 
 ``paper`` reproduces the paper's switching law: the unconstrained arc until
@@ -79,7 +79,8 @@ from safefilter.pmp import _OMEGA_LINEAR, pmp_a0, pmp_plan, pmp_wa_planned, pmp_
 from safefilter.names import MODES as _MODE_NAMES
 from safefilter.names import NOMINAL_VARIANTS as _NOMINAL_NAMES
 from safefilter.names import SAMPLINGS as _SAMPLING_NAMES
-from safefilter.prediction import horizon as _horizon
+from safefilter.prediction import solver as _horizon_solver
+from safefilter.prediction import work as _horizon_work
 
 MODE_PAPER = 0
 MODE_HOCBF = 1
@@ -182,12 +183,12 @@ def make_mem(params, mode):
     """The ``mem`` array for :class:`~safefilter.params.CruiseParams` ``params``, unarmed.
 
     With the predictive nominal, the horizon QP's work array
-    (:func:`safefilter.prediction.horizon.make_work`) follows the state at ``mem[MEM_SIZE:]``."""
+    (:func:`safefilter.prediction.work.make_work`) follows the state at ``mem[MEM_SIZE:]``."""
     predictive = params.nominal == "predictive"
-    mem = np.zeros(MEM_SIZE + (_horizon.WORK_SIZE if predictive else 0))
+    mem = np.zeros(MEM_SIZE + (_horizon_work.WORK_SIZE if predictive else 0))
     if predictive:
         # the plan's constraint c + horizon_margin <= 0 is c <= 0 with delta + horizon_margin
-        mem[MEM_SIZE:] = _horizon.work_for(params)
+        mem[MEM_SIZE:] = _horizon_work.work_for(params)
     mem[TAU] = params.tau
     mem[K] = params.k
     mem[V_REF] = params.v_ref
@@ -460,7 +461,7 @@ def prepare(mem, work, s, p, v, p_f, v_f, a_f, use_ext, u_ext):
                 tau_rows, k_spread = mem[VERTEX_TAU], 0.0
                 for j in range(1, m):
                     tau_rows = max(tau_rows, mem[VERTEX_TAU + j])
-            u_star, _status = _horizon.solve(mem[MEM_SIZE:], tau, k_model, s, p, v, p_f, v_f, a_f, tau_rows, k_spread)
+            u_star, _status = _horizon_solver.solve(mem[MEM_SIZE:], tau, k_model, s, p, v, p_f, v_f, a_f, tau_rows, k_spread)
         if math.isnan(u_star):
             sc = _clamp(s, 0.0, T_)
             a0 = pmp_a0(v - mem[V_REF], T_ - sc, mem[OMEGA], mem[R], mem[H])

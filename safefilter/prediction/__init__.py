@@ -21,7 +21,7 @@ PMP law (re-planned from the measured ``v``) for that tick and is counted.
     u0, status = planner.solve(s, p, v, p_f, v_f, a_f)       # the model of params
     planner.plan                                             # the whole plan (after OPTIMAL)
 
-The compiled functions (:func:`~safefilter.prediction.horizon.solve`) take
+The compiled functions (:func:`~safefilter.prediction.solver.solve`) take
 the model ``(tau, k)`` per call, so an adaptive estimate can replace it.
 """
 
@@ -30,8 +30,11 @@ from __future__ import annotations
 import numpy as np
 
 from safefilter.params import CruiseParams
+from safefilter.core.kernels import INVALID_INPUT, OPTIMAL, RELAXED
 from safefilter.prediction import horizon as _hz
-from safefilter.prediction.horizon import BLOCK_MAX, INPUTS_MAX, INVALID_INPUT, OPTIMAL, RELAXED
+from safefilter.prediction import solver as _solver
+from safefilter.prediction import work as _work
+from safefilter.prediction.work import BLOCK_MAX, INPUTS_MAX
 
 __all__ = ["HorizonPlanner", "INPUTS_MAX", "BLOCK_MAX", "OPTIMAL", "RELAXED", "INVALID_INPUT"]
 
@@ -61,7 +64,7 @@ class HorizonPlanner:
         if horizon_rows is not None:
             changes["horizon_rows"] = horizon_rows
         self.params = params.replace(**changes) if changes else params
-        self.work = _hz.work_for(self.params, warm_start=bool(warm_start))
+        self.work = _work.work_for(self.params, warm_start=bool(warm_start))
 
     def solve(self, s, p, v, p_f, v_f, a_f, tau=None, k=None, tau_rows=None, k_spread=0.0) -> tuple[float, int]:
         """Plan from this tick's measurements; ``(u_0, status)`` (``u_0`` NaN unless ``OPTIMAL``).
@@ -71,7 +74,7 @@ class HorizonPlanner:
         ``k_spread``: the width of the gain interval the first hold's cost is averaged over
         (``horizon_caution``; the filter passes the adaptive set's, 0 in the fixed modes)."""
         tau, k, tau_rows = self._model(tau, k, tau_rows)
-        u0, status = _hz.solve(self.work, tau, k, float(s), float(p), float(v), float(p_f), float(v_f), float(a_f),
+        u0, status = _solver.solve(self.work, tau, k, float(s), float(p), float(v), float(p_f), float(v_f), float(a_f),
                                tau_rows, float(k_spread))
         return float(u0), int(status)
 
@@ -81,7 +84,7 @@ class HorizonPlanner:
         tau, k, tau_rows = self._model(tau, k, tau_rows)
         _hz.build(self.work, tau, k, float(s), float(p), float(v), float(p_f), float(v_f), float(a_f), tau_rows,
                   float(k_spread))
-        return tuple(np.array(x) for x in _hz.problem(self.work))
+        return tuple(np.array(x) for x in _work.problem(self.work))
 
     def _model(self, tau, k, tau_rows):
         tau = self.params.tau if tau is None else float(tau)
@@ -91,14 +94,14 @@ class HorizonPlanner:
     @property
     def plan(self) -> np.ndarray:
         """The last plan (one input per block), a copy."""
-        return np.array(_hz.plan(self.work))
+        return np.array(_work.plan(self.work))
 
     @property
     def warm_hits(self) -> int:
         """Problems solved from the previous tick's active set, without calling the core."""
-        return int(self.work[_hz.WARM_HITS])
+        return int(self.work[_work.WARM_HITS])
 
     @property
     def relaxed_count(self) -> int:
         """Horizon problems that were not solved (``RELAXED`` or ``INVALID_INPUT``) since construction."""
-        return int(self.work[_hz.RELAXED_COUNT])
+        return int(self.work[_work.RELAXED_COUNT])

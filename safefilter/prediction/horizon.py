@@ -61,178 +61,62 @@ with the ``gap`` rows, ``3n`` otherwise: the rows above and ``U`` as ``2n``
 rows) and goes to the projection
 core through the change of variables ``w = L'u``, ``H = L L'``: it becomes
 ``min 1/2 ||w - w_nom||^2`` with ``w_nom = -L^{-1} f`` and rows
-``(L^{-1} g_i)' w <= h_i`` (:func:`safefilter.core.kernels.project_into`).
+``(L^{-1} g_i)' w <= h_i`` (:func:`safefilter.core.kernels.project_into`;
+:mod:`safefilter.prediction.solver`).
 
-Everything lives in one float64 array ``pw`` (:func:`make_work`): the
-configuration in its first slots, then the problem, then the core's work
+This module builds the QP (:func:`build`). Everything lives in one float64
+array ``pw`` (:mod:`safefilter.prediction.work`, :func:`~safefilter.prediction.work.make_work`):
+the configuration in its first slots, then the problem, then the core's work
 arrays, so a tick allocates nothing.
 """
 
 import math
 
-import numpy as np
-
 from safefilter.core._jit import kernel
-from safefilter.core.kernels import (
-    FWORK_SIZE,
-    INVALID_INPUT,
-    IWORK_SIZE,
-    OPTIMAL,
-    RELAXED,
-    project_into,
+from safefilter.prediction.work import (
+    INPUTS_MAX,
+    N_USED,
+    ROWS_GAP,
+    ROWS_LEAD,
+    ROWS_RATE,
+    ROWS_USED,
+    _BLOCK,
+    _CAUTION,
+    _DELTA,
+    _DT,
+    _GRADED,
+    _HW,
+    _LEVELS,
+    _N,
+    _NCOEF,
+    _NOISE_P,
+    _NOISE_V,
+    _OFF_COEF,
+    _OFF_CP,
+    _OFF_CV,
+    _OFF_F,
+    _OFF_G,
+    _OFF_H,
+    _OFF_HV,
+    _OFF_LEN,
+    _OFF_PF,
+    _OFF_SP,
+    _OFF_SV,
+    _OFF_VF,
+    _Q,
+    _R,
+    _RHO,
+    _ROWS,
+    _TICKS,
+    _TICK_NOW,
+    _U_MAX,
+    _U_MIN,
+    _V_REF,
+    _XI,
 )
-
-#: Largest number of decision variables (the projection core's ``N_MAX``).
-INPUTS_MAX = 16
-#: Largest block length [ticks].
-BLOCK_MAX = 64
-ROWS_MAX = 3 * INPUTS_MAX + 1
-
-# configuration
-_N = 0  # decision variables
-_BLOCK = 1  # ticks per block
-_DT = 2
-_TICKS = 3  # round(T/dt): the paper's horizon in ticks
-_V_REF = 4
-_Q = 5
-_R = 6
-_HW = 7  # the terminal weight h of the paper's cost
-_DELTA = 8
-_XI = 9
-_U_MIN = 10
-_U_MAX = 11
-_OMEGA = 12
-# outputs of the last plan
-N_USED = 13  # decision variables of the last problem
-STATUS = 14  # core status of the last problem (OPTIMAL, RELAXED, INVALID_INPUT)
-RELAXED_COUNT = 15  # horizon problems that fell back to the PMP law since make_work / reset_count
-ROWS_USED = 16
-_TICK_NOW = 17  # tick index of the last problem
-WARM_HITS = 18  # problems solved from the previous tick's active set (no call to the core)
-_N_ACTIVE = 19  # rows of the remembered active set (-1: none)
-_WARM = 20  # 1.0: try the previous active set first
-_GRADED = 21  # blocks per finer level of the graded schedule (0: uniform blocks of _BLOCK)
-_LEVELS = 22  # finer levels of the graded schedule: block sizes 1, 2, .., 2^(L-1), then _BLOCK = 2^L
-_ROWS = 23  # ROWS_GAP, ROWS_LEAD or ROWS_RATE: the plan's constraint at block ends
-_RHO = 24  # rate rows: 1 - gamma of the exact rows, gamma = 1 - exp(-alpha1*dt)
-_NOISE_P = 25  # rate rows: xi*p_noise_bound
-_NOISE_V = 26  # rate rows: xi*v_noise_bound
-_CAUTION = 27  # weight of the first hold's expected cost over the gain interval (0: certainty equivalence)
-_HEADER = 32
-
-#: The plan's constraint at block ends (``CruiseParams.horizon_rows``): ``c <= 0`` and the terminal
-#: condition; ``H <= 0``; the exact rows' rate ``H+ <= (1 - gamma)*H`` on the noise-tightened ``H``.
-ROWS_GAP = 0
-ROWS_LEAD = 1
-ROWS_RATE = 2
-ROWS_CODES = {"gap": ROWS_GAP, "lead": ROWS_LEAD, "rate": ROWS_RATE}
-
-# problem arrays (fixed maximal sizes, views of the used part)
-_OFF_LEN = _HEADER  # block lengths [ticks]
-_OFF_COEF = _OFF_LEN + INPUTS_MAX  # per block: e, k(1-e), tau(1-e), k tau (x - (1-e)), M00 M01 M02 M11 M12 M22
-_NCOEF = 10
-_OFF_CV = _OFF_COEF + INPUTS_MAX * _NCOEF  # v at block starts: constant parts (n + 1)
-_OFF_CP = _OFF_CV + INPUTS_MAX + 1
-_OFF_SV = _OFF_CP + INPUTS_MAX + 1  # sensitivities dv_j/du, dp_j/du ((n + 1) x n)
-_OFF_SP = _OFF_SV + (INPUTS_MAX + 1) * INPUTS_MAX
-_OFF_PF = _OFF_SP + (INPUTS_MAX + 1) * INPUTS_MAX  # front gap displacement at block ends (relative)
-_OFF_VF = _OFF_PF + INPUTS_MAX + 1
-_OFF_H = _OFF_VF + INPUTS_MAX + 1  # Hessian, then its Cholesky factor and inverse factor (n x n)
-_OFF_L = _OFF_H + INPUTS_MAX * INPUTS_MAX
-_OFF_LINV = _OFF_L + INPUTS_MAX * INPUTS_MAX
-_OFF_F = _OFF_LINV + INPUTS_MAX * INPUTS_MAX
-_OFF_G = _OFF_F + INPUTS_MAX  # rows in u (m x n), then in w
-_OFF_GW = _OFF_G + ROWS_MAX * INPUTS_MAX
-_OFF_HV = _OFF_GW + ROWS_MAX * INPUTS_MAX
-_OFF_WNOM = _OFF_HV + ROWS_MAX
-_OFF_W = _OFF_WNOM + INPUTS_MAX
-_OFF_U = _OFF_W + INPUTS_MAX  # the plan
-_OFF_LB = _OFF_U + INPUTS_MAX
-_OFF_UB = _OFF_LB + INPUTS_MAX
-_OFF_SLACK = _OFF_UB + INPUTS_MAX
-_OFF_DUAL = _OFF_SLACK + ROWS_MAX
-_OFF_ACT_TYPE = _OFF_DUAL + ROWS_MAX + INPUTS_MAX  # remembered active rows: kind (0 block end, 1 terminal,
-_OFF_ACT_END = _OFF_ACT_TYPE + ROWS_MAX  # 2 upper, 3 lower bound) and the absolute end tick of its block
-_OFF_ACT_ROW = _OFF_ACT_END + ROWS_MAX  # their rows in this tick's problem
-_OFF_GRAM = _OFF_ACT_ROW + ROWS_MAX  # Gram matrix of the active rows, its factor, the multipliers
-_OFF_GRAM_L = _OFF_GRAM + INPUTS_MAX * INPUTS_MAX
-_OFF_LAMBDA = _OFF_GRAM_L + INPUTS_MAX * INPUTS_MAX
-_OFF_ENDS = _OFF_LAMBDA + INPUTS_MAX  # absolute end tick of each block
-_OFF_FWORK = _OFF_ENDS + INPUTS_MAX
-_OFF_IWORK = _OFF_FWORK + FWORK_SIZE
-WORK_SIZE = _OFF_IWORK + IWORK_SIZE
 
 # Below this x = dt/tau the series of x - (1 - exp(-x)) is used (as in safefilter.plant).
 _SERIES_X = 1e-2
-
-
-def graded_levels(horizon, block, graded):
-    """Number ``L`` of finer levels of a graded schedule (``block = 2^L``); ``ValueError`` when
-    ``horizon``, ``block`` and ``graded`` do not make one (``graded = 0``: uniform, ``L = 0``)."""
-    if graded == 0 or block == 1:
-        return 0
-    if block & (block - 1):
-        raise ValueError(f"block must be a power of two with graded blocks (graded_blocks > 0), got {block!r}")
-    levels = block.bit_length() - 1
-    if horizon < levels * graded + 1:
-        raise ValueError(f"horizon must be >= {levels * graded + 1} for block={block} and graded_blocks={graded} "
-                         f"({graded} blocks on each of the {levels} finer levels and one of {block} ticks), "
-                         f"got {horizon!r}")
-    return levels
-
-
-def make_work(horizon, block, dt, T, v_ref, q, r, h, delta, xi, u_min, u_max, warm_start=True, graded=0,
-              rows="gap", gamma=1.0, p_noise=0.0, v_noise=0.0, caution=0.0):
-    """The ``pw`` array of a predictive law with ``horizon`` decision variables (validated values;
-    see :class:`safefilter.params.CruiseParams`). ``graded = 0``: every block ``block`` ticks
-    (the uniform schedule); ``graded = g > 0``: ``g`` blocks on each finer level, of 1, 2, 4, ..
-    ticks, then blocks of ``block`` ticks (a power of two), nested in time (:func:`_blocks`).
-    ``rows``: the constraint at block ends (``"gap"``, ``"lead"``, ``"rate"``; module docstring),
-    ``gamma``, ``p_noise``, ``v_noise``: the exact rows' gain and noise bounds the ``"rate"`` rows
-    anticipate. ``warm_start``: try the previous tick's active set before the core (:func:`solve`)."""
-    if not 1 <= horizon <= INPUTS_MAX:
-        raise ValueError(f"horizon must be in 1..{INPUTS_MAX}, got {horizon!r}")
-    if not 1 <= block <= BLOCK_MAX:
-        raise ValueError(f"block must be in 1..{BLOCK_MAX}, got {block!r}")
-    if not 0 <= graded <= INPUTS_MAX:
-        raise ValueError(f"graded_blocks must be in 0..{INPUTS_MAX}, got {graded!r}")
-    levels = graded_levels(horizon, block, graded)
-    pw = np.zeros(WORK_SIZE)
-    pw[_N] = horizon
-    pw[_BLOCK] = block
-    pw[_DT] = dt
-    pw[_TICKS] = round(T / dt)
-    pw[_V_REF] = v_ref
-    pw[_Q] = q
-    pw[_R] = r
-    pw[_HW] = h
-    pw[_DELTA] = delta
-    pw[_XI] = xi
-    pw[_U_MIN] = u_min
-    pw[_U_MAX] = u_max
-    pw[_OMEGA] = math.sqrt(q / r)
-    pw[_N_ACTIVE] = -1.0
-    pw[_WARM] = 1.0 if warm_start else 0.0
-    pw[_GRADED] = graded if levels > 0 else 0
-    pw[_LEVELS] = levels
-    if rows not in ROWS_CODES:
-        raise ValueError(f"horizon_rows must be one of {tuple(ROWS_CODES)}, got {rows!r}")
-    pw[_ROWS] = ROWS_CODES[rows]
-    pw[_RHO] = 1.0 - gamma
-    pw[_NOISE_P] = xi * p_noise
-    pw[_NOISE_V] = xi * v_noise
-    pw[_CAUTION] = caution
-    return pw
-
-
-def work_for(params, warm_start=True):
-    """:func:`make_work` for a :class:`~safefilter.params.CruiseParams` (the plan keeps
-    ``c <= -horizon_margin``: the QP's ``delta`` is ``delta + horizon_margin``)."""
-    return make_work(params.horizon, params.block, params.dt, params.T, params.v_ref, params.q, params.r, params.h,
-                     params.delta + params.horizon_margin, params.xi, params.u_min, params.u_max,
-                     warm_start=warm_start, graded=params.graded_blocks, rows=params.horizon_rows,
-                     gamma=-math.expm1(-params.alpha1 * params.dt), p_noise=params.p_noise_bound,
-                     v_noise=params.v_noise_bound, caution=params.horizon_caution)
 
 
 @kernel
@@ -472,257 +356,3 @@ def build(pw, tau, k, s, p, v, p_f, v_f, a_f, tau_rows=0.0, k_spread=0.0):
     pw[ROWS_USED] = m
     pw[_TICK_NOW] = tick
     return n, m
-
-
-@kernel
-def _cholesky(H, L, n):
-    """``H = L L'`` (lower); False if ``H`` is not numerically positive definite."""
-    for j in range(n):
-        d = H[j, j]
-        for a in range(j):
-            d -= L[j, a] * L[j, a]
-        if not d > 0.0:
-            return False
-        ljj = math.sqrt(d)
-        L[j, j] = ljj
-        for i in range(j + 1, n):
-            x = H[i, j]
-            for a in range(j):
-                x -= L[i, a] * L[j, a]
-            L[i, j] = x / ljj
-        for i in range(j):
-            L[i, j] = 0.0
-    return True
-
-
-@kernel
-def _lower_inverse(L, Linv, n):
-    """``Linv = L^{-1}`` by forward substitution, column by column."""
-    for col in range(n):
-        for i in range(n):
-            if i < col:
-                Linv[i, col] = 0.0
-                continue
-            x = 1.0 if i == col else 0.0
-            for a in range(col, i):
-                x -= L[i, a] * Linv[a, col]
-            Linv[i, col] = x / L[i, i]
-
-
-@kernel
-def _block_ends(pw, n):
-    """Writes the absolute end tick of every block at ``pw[_OFF_ENDS:]`` (no view returned:
-    the tick's kernels run without reference counting, which cannot return a new view)."""
-    total = pw[_TICK_NOW]
-    for j in range(n):
-        total += pw[_OFF_LEN + j]
-        pw[_OFF_ENDS + j] = total
-
-
-@kernel
-def _remember(pw, n, m, dual):
-    """Keep the active rows (positive multipliers) by what they are, not by index: a block
-    keeps its absolute end tick from one tick to the next while indices shift."""
-    _block_ends(pw, n)
-    ends = pw[_OFF_ENDS:_OFF_ENDS + n]
-    nt = m - 2 * n  # n (lead and rate rows) or n + 1 (gap rows and the terminal row)
-    count = 0
-    for row in range(m):
-        if dual[row] > 0.0:
-            if row < n:
-                kind, blk = 0, row
-            elif row < nt:
-                kind, blk = 1, n - 1
-            elif row < nt + n:
-                kind, blk = 2, row - nt
-            else:
-                kind, blk = 3, row - nt - n
-            pw[_OFF_ACT_TYPE + count] = kind
-            pw[_OFF_ACT_END + count] = ends[blk]
-            count += 1
-    pw[_N_ACTIVE] = count
-
-
-@kernel
-def _warm_solve(pw, n, m, Gw, hv, w_nom, w, dual):
-    """Try the previous tick's active set: the projection of ``w_nom`` onto its rows held
-    as equalities. Accepted only when it is the answer (KKT): every multiplier positive and
-    every row met within the core's contract; otherwise False and the core solves it cold."""
-    count = int(pw[_N_ACTIVE])
-    if count < 0:
-        return False
-    _block_ends(pw, n)
-    ends = pw[_OFF_ENDS:_OFF_ENDS + n]
-    nt = m - 2 * n
-    rows = pw[_OFF_ACT_ROW:_OFF_ACT_ROW + ROWS_MAX]
-    k = 0
-    for i in range(count):
-        kind = int(pw[_OFF_ACT_TYPE + i])
-        if kind == 1:
-            if nt > n:
-                rows[k] = n
-                k += 1
-            continue
-        end = pw[_OFF_ACT_END + i]
-        for j in range(n):
-            if ends[j] == end:
-                rows[k] = j if kind == 0 else (nt + j if kind == 2 else nt + n + j)
-                k += 1
-                break
-    if k > n:
-        return False
-    gram = pw[_OFF_GRAM:_OFF_GRAM + k * k].reshape((k, k))
-    gram_l = pw[_OFF_GRAM_L:_OFF_GRAM_L + k * k].reshape((k, k))
-    lam = pw[_OFF_LAMBDA:_OFF_LAMBDA + k]
-    for a in range(k):
-        ra = int(rows[a])
-        x = -hv[ra]
-        for i in range(n):
-            x += Gw[ra, i] * w_nom[i]
-        lam[a] = x
-        for b in range(a + 1):
-            rb = int(rows[b])
-            y = 0.0
-            for i in range(n):
-                y += Gw[ra, i] * Gw[rb, i]
-            gram[a, b] = y
-            gram[b, a] = y
-    if k > 0:
-        if not _cholesky(gram, gram_l, k):
-            return False
-        # lam = gram^{-1} (G_A w_nom - h_A): forward then backward substitution
-        for a in range(k):
-            x = lam[a]
-            for b in range(a):
-                x -= gram_l[a, b] * lam[b]
-            lam[a] = x / gram_l[a, a]
-        for a in range(k - 1, -1, -1):
-            x = lam[a]
-            for b in range(a + 1, k):
-                x -= gram_l[b, a] * lam[b]
-            lam[a] = x / gram_l[a, a]
-    for i in range(n):
-        w[i] = w_nom[i]
-    for a in range(k):
-        if not lam[a] > 0.0:
-            return False
-        ra = int(rows[a])
-        for i in range(n):
-            w[i] -= lam[a] * Gw[ra, i]
-    w_norm = 0.0
-    for i in range(n):
-        w_norm += w[i] * w[i]
-    w_norm = math.sqrt(w_norm)
-    for row in range(m):
-        r = -hv[row]
-        g_norm = 0.0
-        for i in range(n):
-            r += Gw[row, i] * w[i]
-            g_norm += Gw[row, i] * Gw[row, i]
-        if r > 1e-12 * max(1.0, abs(hv[row]), math.sqrt(g_norm) * w_norm):
-            return False
-    for row in range(m + n):
-        dual[row] = 0.0
-    for a in range(k):
-        dual[int(rows[a])] = lam[a]
-    return True
-
-
-@kernel
-def solve(pw, tau, k, s, p, v, p_f, v_f, a_f, tau_rows=0.0, k_spread=0.0):
-    """Build and solve this tick's horizon QP. Returns ``(u_0, status)``.
-
-    Warm start: the rows active at the previous tick (kept by block, so the shift of the
-    blocks does not lose them) are tried first as equalities; when that point satisfies the
-    KKT conditions (positive multipliers, every row within the core's contract of 1e-12
-    relative) it is the answer and the core is not called; else the core solves it cold.
-
-    ``status`` is the core's: ``OPTIMAL`` (``u_0`` is the plan's first input, the
-    whole plan at ``plan(pw)``), ``RELAXED`` (the horizon problem is infeasible)
-    or ``INVALID_INPUT`` (non-finite data or a Hessian that is not positive
-    definite); on the last two the caller falls back to the PMP law.
-    """
-    if not (math.isfinite(tau) and math.isfinite(k) and tau > 0.0 and k > 0.0):
-        pw[STATUS] = INVALID_INPUT
-        return math.nan, INVALID_INPUT
-    n, m = build(pw, tau, k, s, p, v, p_f, v_f, a_f, tau_rows, k_spread)
-    H = pw[_OFF_H:_OFF_H + n * n].reshape((n, n))
-    L = pw[_OFF_L:_OFF_L + n * n].reshape((n, n))
-    Linv = pw[_OFF_LINV:_OFF_LINV + n * n].reshape((n, n))
-    f = pw[_OFF_F:_OFF_F + n]
-    G = pw[_OFF_G:_OFF_G + m * n].reshape((m, n))
-    Gw = pw[_OFF_GW:_OFF_GW + m * n].reshape((m, n))
-    hv = pw[_OFF_HV:_OFF_HV + m]
-    w_nom = pw[_OFF_WNOM:_OFF_WNOM + n]
-    w = pw[_OFF_W:_OFF_W + n]
-    u = pw[_OFF_U:_OFF_U + n]
-    lb = pw[_OFF_LB:_OFF_LB + n]
-    ub = pw[_OFF_UB:_OFF_UB + n]
-    if not _cholesky(H, L, n):
-        pw[_N_ACTIVE] = -1.0
-        pw[STATUS] = INVALID_INPUT
-        pw[RELAXED_COUNT] += 1.0
-        return math.nan, INVALID_INPUT
-    _lower_inverse(L, Linv, n)
-    for i in range(n):
-        x = 0.0
-        for a in range(i + 1):
-            x -= Linv[i, a] * f[a]
-        w_nom[i] = x
-        lb[i] = -np.inf
-        ub[i] = np.inf
-    # row g.u = g.L^{-T} w = (L^{-1} g).w
-    for row in range(m):
-        for i in range(n):
-            x = 0.0
-            for a in range(i + 1):
-                x += Linv[i, a] * G[row, a]
-            Gw[row, i] = x
-    dual = pw[_OFF_DUAL:_OFF_DUAL + m + n]
-    if pw[_WARM] != 0.0 and _warm_solve(pw, n, m, Gw, hv, w_nom, w, dual):
-        status = OPTIMAL
-        pw[WARM_HITS] += 1.0
-    else:
-        status = project_into(w_nom, lb, ub, Gw, hv, w, pw[_OFF_SLACK:_OFF_SLACK + m], dual,
-                              pw[_OFF_FWORK:_OFF_IWORK], pw[_OFF_IWORK:WORK_SIZE].view(np.int64))
-    pw[STATUS] = status
-    if status != OPTIMAL:
-        pw[_N_ACTIVE] = -1.0
-        pw[RELAXED_COUNT] += 1.0
-        return math.nan, status
-    _remember(pw, n, m, dual)
-    # u = L^{-T} w: back substitution
-    for i in range(n - 1, -1, -1):
-        x = w[i]
-        for a in range(i + 1, n):
-            x -= L[a, i] * u[a]
-        u[i] = x / L[i, i]
-    # U holds to rounding through the change of variables; make it exact
-    for i in range(n):
-        if u[i] < pw[_U_MIN]:
-            u[i] = pw[_U_MIN]
-        if u[i] > pw[_U_MAX]:
-            u[i] = pw[_U_MAX]
-    return u[0], OPTIMAL
-
-
-def problem(pw):
-    """Views of the last problem built in ``pw``: ``(H, f, G, hv, lengths)`` (for tests and tools)."""
-    n = int(pw[N_USED])
-    m = int(pw[ROWS_USED])
-    return (
-        pw[_OFF_H:_OFF_H + n * n].reshape((n, n)),
-        pw[_OFF_F:_OFF_F + n],
-        pw[_OFF_G:_OFF_G + m * n].reshape((m, n)),
-        pw[_OFF_HV:_OFF_HV + m],
-        pw[_OFF_LEN:_OFF_LEN + n],
-    )
-
-
-def plan(pw):
-    """The last solved plan ``u_0 .. u_{n-1}`` (a view; valid after an ``OPTIMAL`` :func:`solve`)."""
-    return pw[_OFF_U:_OFF_U + int(pw[N_USED])]
-
-
-__all__ = ["INPUTS_MAX", "BLOCK_MAX", "WORK_SIZE", "STATUS", "RELAXED_COUNT", "N_USED", "make_work", "build",
-           "solve", "problem", "plan", "terminal_weight", "OPTIMAL", "RELAXED", "INVALID_INPUT"]
