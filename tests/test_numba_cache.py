@@ -72,10 +72,12 @@ def test_the_package_modules_with_kernels_are_in_the_digest():
     import safefilter
     from safefilter.core import cruise_kernel, kernels
     from safefilter.estimation import set_membership
-    from safefilter.prediction import horizon
+    from safefilter.prediction import horizon, work
 
     root = Path(safefilter.__file__).parent
     compiled = [p.resolve() for p in _numba_cache.compiled_sources(root)]
-    for module in (set_membership, horizon, kernels, cruise_kernel):
+    # work.py names no numba: its offsets are constants frozen into the horizon kernels
+    for module in (set_membership, horizon, work, kernels, cruise_kernel):
         assert Path(module.__file__).resolve() in compiled, module.__name__
-    assert (root / "params.py").resolve() not in compiled
+    assert (root / "names.py").resolve() in compiled  # the status codes the kernels return
+    assert (root / "params.py").resolve() not in compiled and (root / "cli.py").resolve() not in compiled

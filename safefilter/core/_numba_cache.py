@@ -79,14 +79,18 @@ def ensure_writable_cache(package_dir: Path) -> str | None:
     return chosen
 
 
-#: A source is compiled by numba if it names numba or the package's kernel decorators (_jit.py).
+#: A source counts as compiled if it names numba or the package's kernel decorators (_jit.py),
+#: or lives in a subpackage of kernels: compiled code also freezes the constants it reads from
+#: other modules (e.g. the offsets of safefilter/prediction/work.py), which name neither.
 _COMPILED_MARKERS = (b"numba", b"safefilter.core._jit")
+_KERNEL_PACKAGES = ("core", "estimation", "prediction")
 
 
 def compiled_sources(package_root: Path) -> list[Path]:
-    """The numba-compiled source files under ``package_root``, sorted."""
+    """The numba-compiled source files under ``package_root`` (and those whose constants kernels read), sorted."""
     return [path for path in sorted(package_root.rglob("*.py"))
-            if any(marker in path.read_bytes() for marker in _COMPILED_MARKERS)]
+            if path.relative_to(package_root).parts[0] in _KERNEL_PACKAGES
+            or any(marker in path.read_bytes() for marker in _COMPILED_MARKERS)]
 
 
 def sources_digest(package_root: Path) -> str:
