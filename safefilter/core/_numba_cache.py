@@ -79,17 +79,18 @@ def ensure_writable_cache(package_dir: Path) -> str | None:
     return chosen
 
 
-#: A source counts as compiled if it names numba or the package's kernel decorators (_jit.py),
+#: A source counts as compiled if it imports numba or the package's kernel decorators (_jit.py),
 #: or lives in a subpackage of kernels: compiled code also freezes the constants it reads from
 #: other modules (e.g. the offsets of safefilter/prediction/work.py), which name neither.
-_COMPILED_MARKERS = (b"numba", b"safefilter.core._jit")
+_COMPILED_MARKERS = (b"from numba", b"import numba", b"safefilter.core._jit")
 _KERNEL_PACKAGES = ("core", "estimation", "prediction")
+_CONSTANT_MODULES = ("names.py",)  # the status codes and mode names the kernels compile in
 
 
 def compiled_sources(package_root: Path) -> list[Path]:
     """The numba-compiled source files under ``package_root`` (and those whose constants kernels read), sorted."""
     return [path for path in sorted(package_root.rglob("*.py"))
-            if path.relative_to(package_root).parts[0] in _KERNEL_PACKAGES
+            if path.relative_to(package_root).parts[0] in _KERNEL_PACKAGES + _CONSTANT_MODULES
             or any(marker in path.read_bytes() for marker in _COMPILED_MARKERS)]
 
 
