@@ -27,7 +27,15 @@ SIZES = ((1, 4), (2, 4), (6, 8), (16, 64))
 INSTANCES = 64
 
 
-@numba.njit(nogil=True)
+# The loops are compiled like the kernels they call (safefilter.core.kernels: no
+# reference counting, _nrt=False): with numba's default, taking the views U[i] .. Hs[i]
+# costs an atomic incref/decref pair each, ~60-110 ns per call measured here, which is
+# the harness and not the projection (a compiled caller such as
+# safefilter/prediction/horizon.py passes its own arrays).
+_harness = numba.njit(nogil=True, _nrt=False)
+
+
+@_harness
 def _loop(repeats, U, LB, UB, Gs, Hs, u, slack, dual, fwork, iwork):
     total = 0
     for _ in range(repeats):
@@ -36,7 +44,7 @@ def _loop(repeats, U, LB, UB, Gs, Hs, u, slack, dual, fwork, iwork):
     return total
 
 
-@numba.njit(nogil=True)
+@_harness
 def _loop_warm(repeats, U, LB, UB, Gs, Hs, u, slack, dual, fwork, iwork):
     total = 0
     for _ in range(repeats):

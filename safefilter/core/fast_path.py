@@ -120,53 +120,33 @@ def _residual(A, b, lb, ub, n, m, p, y):
 
 
 @_inline
-def _row_size(b, lb, ub, n, m, p):
-    """``|b_p|``: the size of the row's right-hand side."""
-    if p < m:
-        return abs(b[p])
-    if p < m + n:
-        return abs(ub[p - m])
-    return abs(lb[p - m - n])
-
-
-@_inline
-def _normal_times(A, n, m, p, M, out, count):
-    """``out[l] = sum_j M[j, l] a_p[j]`` for ``l < count`` (``M`` n x n, stride n)."""
-    if p < m:
-        base = p * n
-        for l in range(count):
-            s = 0.0
-            for j in range(n):
-                s += M[j * n + l] * A[base + j]
-            out[l] = s
-    elif p < m + n:
-        j = p - m
-        for l in range(count):
-            out[l] = M[j * n + l]
-    else:
-        j = p - m - n
-        for l in range(count):
-            out[l] = -M[j * n + l]
-
-
-@_inline
 def _rotation(a, b):
     """``(c, s, r)`` with ``[c s; -s c] @ [a; b] = [r; 0]``: ``sqrt`` (cheaper than ``hypot``)
-    unless the squares underflow."""
+    unless the squares underflow, and one division."""
     r = np.sqrt(a * a + b * b)
     if r < 1e-150:
         r = np.hypot(a, b)
-    return a / r, b / r, r
+    inverse = 1.0 / r
+    return a * inverse, b * inverse, r
 
 
 @_search_kernel
 def _find_active_set(u_nom, lb, ub, n, m, w, act, flag, max_iter):
     """Goldfarb-Idnani from ``u_nom``; returns ``q`` (rows ``act[:q]``, flags
-    set) or ``-1`` when the careful solver is needed."""
+    set) or ``-1`` when the careful solver is needed.
+
+    ``J`` is kept transposed (``Jt``, row ``l`` = column ``l`` of ``J``), so
+    every update and product runs along contiguous rows; a row is added by
+    one Householder reflection of ``Jt[q:]`` (one square root and one
+    division, where a sequence of Givens rotations chains ``n - q`` of each);
+    the diagonal of ``R`` is kept inverted (``r_inverse``) for the dual
+    direction. The search only picks the rows: the answer is computed from
+    them afterwards (:func:`_active_set_point`)."""
     A = w[:m * n]
     b = w[m * n:m * n + m]
+    threshold = w[m * n + 2 * m:m * n + 3 * m]
     off = m * n + 3 * m
-    J = w[off:off + n * n]
+    Jt = w[off:off + n * n]
     R = w[off + n * n:off + 2 * n * n]
     off += 4 * n * n
     y = w[off:off + n]
@@ -174,49 +154,87 @@ def _find_active_set(u_nom, lb, ub, n, m, w, act, flag, max_iter):
     z = w[off + 2 * n:off + 3 * n]
     rv = w[off + 3 * n:off + 4 * n]
     lam = w[off + 4 * n:off + 5 * n]
-    rows = m + 2 * n
+    # the Householder vector and its product with Jt, then 1 / R[k, k]
+    v = w[off + 5 * n:off + 6 * n]
+    wv = w[off + 6 * n:off + 7 * n]
+    r_inverse = w[off + 7 * n:off + 8 * n]
+    ulps = _VIOLATION_ULPS * _EPS
     y0_norm = 0.0
     for j in range(n):
         y[j] = u_nom[j]
         y0_norm += abs(u_nom[j])
         for l in range(n):
-            J[j * n + l] = 0.0
-        J[j * n + j] = 1.0
-    for i in range(rows):
+            Jt[j * n + l] = 0.0
+        Jt[j * n + j] = 1.0
+    for i in range(m):
+        flag[i] = 0
+        threshold[i] = ulps * abs(b[i])
+    for i in range(m, m + 2 * n):
         flag[i] = 0
     q = 0
     for _ in range(max_iter):
         y_scale = y0_norm
         for j in range(n):
             y_scale += abs(y[j])
+        floor = ulps * y_scale
         p = -1
         worst = 0.0
-        for i in range(rows):
+        for i in range(m):
             if flag[i] != 0:
                 continue
-            s = _residual(A, b, lb, ub, n, m, i, y)
-            if s > worst and s > _VIOLATION_ULPS * _EPS * (_row_size(b, lb, ub, n, m, i) + y_scale):
+            s = -b[i]
+            base = i * n
+            for j in range(n):
+                s += A[base + j] * y[j]
+            if s > worst and s > threshold[i] + floor:
                 worst = s
                 p = i
+        for j in range(n):
+            if flag[m + j] == 0:
+                s = y[j] - ub[j]
+                if s > worst and s > ulps * abs(ub[j]) + floor:
+                    worst = s
+                    p = m + j
+            if flag[m + n + j] == 0:
+                s = lb[j] - y[j]
+                if s > worst and s > ulps * abs(lb[j]) + floor:
+                    worst = s
+                    p = m + n + j
         if p < 0:
             return q
         lam_p = 0.0
         for _inner in range(max_iter):
-            _normal_times(A, n, m, p, J, d, n)
+            # d = J' a_p
+            if p < m:
+                base = p * n
+                for l in range(n):
+                    s = 0.0
+                    row = l * n
+                    for j in range(n):
+                        s += Jt[row + j] * A[base + j]
+                    d[l] = s
+            elif p < m + n:
+                for l in range(n):
+                    d[l] = Jt[l * n + p - m]
+            else:
+                for l in range(n):
+                    d[l] = -Jt[l * n + p - m - n]
+            # z = J2 d2 (primal direction), rv = R^-1 d1 (dual direction)
             z_norm_sq = 0.0
-            for l in range(q, n):
-                z_norm_sq += d[l] * d[l]
             for j in range(n):
-                s = 0.0
-                for l in range(q, n):
-                    s += J[j * n + l] * d[l]
-                z[j] = s
+                z[j] = 0.0
+            for l in range(q, n):
+                dl = d[l]
+                z_norm_sq += dl * dl
+                row = l * n
+                for j in range(n):
+                    z[j] += dl * Jt[row + j]
             for k in range(q - 1, -1, -1):
                 s = d[k]
                 for l in range(k + 1, q):
                     s -= R[k * n + l] * rv[l]
-                rv[k] = s / R[k * n + k]
-            dependent = np.sqrt(z_norm_sq) <= _DEPENDENCE_TOL
+                rv[k] = s * r_inverse[k]
+            dependent = z_norm_sq <= _DEPENDENCE_TOL * _DEPENDENCE_TOL
             t_dual = np.inf
             k_drop = -1
             for k in range(q):
@@ -241,19 +259,35 @@ def _find_active_set(u_nom, lb, ub, n, m, w, act, flag, max_iter):
                 lam[k] -= step * rv[k]
             lam_p += step
             if not dependent and t_primal <= t_dual:
-                for l in range(n - 1, q, -1):
-                    if d[l] == 0.0:
-                        continue
-                    c, sn, r = _rotation(d[l - 1], d[l])
-                    d[l - 1] = r
-                    d[l] = 0.0
+                # add p: reflect Jt[q:] so that J' a_p has no component past q
+                tail = 0.0
+                for l in range(q + 1, n):
+                    tail += d[l] * d[l]
+                if tail > 0.0:
+                    sigma = np.sqrt(z_norm_sq)
+                    head = d[q]
+                    alpha = -sigma if head >= 0.0 else sigma
+                    v[q] = head - alpha
+                    for l in range(q + 1, n):
+                        v[l] = d[l]
+                    # H = I - beta v v', v'v = 2 sigma (sigma + |head|)
+                    beta = 1.0 / (sigma * (sigma + abs(head)))
                     for j in range(n):
-                        a1 = J[j * n + l - 1]
-                        a2 = J[j * n + l]
-                        J[j * n + l - 1] = c * a1 + sn * a2
-                        J[j * n + l] = -sn * a1 + c * a2
+                        wv[j] = 0.0
+                    for l in range(q, n):
+                        vl = v[l]
+                        row = l * n
+                        for j in range(n):
+                            wv[j] += vl * Jt[row + j]
+                    for l in range(q, n):
+                        factor = beta * v[l]
+                        row = l * n
+                        for j in range(n):
+                            Jt[row + j] -= factor * wv[j]
+                    d[q] = alpha
                 for k in range(q + 1):
                     R[k * n + q] = d[k]
+                r_inverse[q] = 1.0 / d[q]
                 act[q] = p
                 lam[q] = lam_p
                 flag[p] = 1
@@ -269,20 +303,22 @@ def _find_active_set(u_nom, lb, ub, n, m, w, act, flag, max_iter):
                     R[l * n + k] = R[l * n + k + 1]
             q -= 1
             for k in range(k_drop, q):
-                if R[(k + 1) * n + k] == 0.0:
-                    continue
-                c, sn, _r = _rotation(R[k * n + k], R[(k + 1) * n + k])
-                for l in range(k, q):
-                    a1 = R[k * n + l]
-                    a2 = R[(k + 1) * n + l]
-                    R[k * n + l] = c * a1 + sn * a2
-                    R[(k + 1) * n + l] = -sn * a1 + c * a2
-                R[(k + 1) * n + k] = 0.0
-                for j in range(n):
-                    a1 = J[j * n + k]
-                    a2 = J[j * n + k + 1]
-                    J[j * n + k] = c * a1 + sn * a2
-                    J[j * n + k + 1] = -sn * a1 + c * a2
+                if R[(k + 1) * n + k] != 0.0:
+                    c, sn, _r = _rotation(R[k * n + k], R[(k + 1) * n + k])
+                    for l in range(k, q):
+                        a1 = R[k * n + l]
+                        a2 = R[(k + 1) * n + l]
+                        R[k * n + l] = c * a1 + sn * a2
+                        R[(k + 1) * n + l] = -sn * a1 + c * a2
+                    R[(k + 1) * n + k] = 0.0
+                    row1 = k * n
+                    row2 = (k + 1) * n
+                    for j in range(n):
+                        a1 = Jt[row1 + j]
+                        a2 = Jt[row2 + j]
+                        Jt[row1 + j] = c * a1 + sn * a2
+                        Jt[row2 + j] = -sn * a1 + c * a2
+                r_inverse[k] = 1.0 / R[k * n + k]
         else:
             return -1
     return -1
@@ -306,6 +342,9 @@ def _active_set_point(u_nom, lb, ub, n, m, w, act, q, u, dual):
     c = w[off + 7 * n:off + 8 * n]
     lam = w[off + 8 * n:off + 9 * n]
     v = w[off + 9 * n:off + 10 * n]
+    # 1 / R[k, k]: the three triangular solves below multiply (a division
+    # in each step of their dependency chains measured most of their time)
+    r_inverse = w[off:off + n]
     if q > n:
         return False
     # A_S' = Q' R by modified Gram-Schmidt on the normals in index order
@@ -335,6 +374,7 @@ def _active_set_point(u_nom, lb, ub, n, m, w, act, q, u, dual):
             return False
         R[k * n + k] = r
         inverse = 1.0 / r
+        r_inverse[k] = inverse
         for j in range(n):
             Q[k * n + j] = v[j] * inverse
     # c = R^-T b_S, t = Q y0; y = y0 + Q'(c - t); lam = R^-1 (t - c)
@@ -348,7 +388,7 @@ def _active_set_point(u_nom, lb, ub, n, m, w, act, q, u, dual):
             s = -lb[p - m - n]
         for l in range(k):
             s -= R[l * n + k] * c[l]
-        c[k] = s / R[k * n + k]
+        c[k] = s * r_inverse[k]
         s = 0.0
         for j in range(n):
             s += Q[k * n + j] * u_nom[j]
@@ -365,7 +405,7 @@ def _active_set_point(u_nom, lb, ub, n, m, w, act, q, u, dual):
         s = _residual(A, b, lb, ub, n, m, act[k], y)
         for l in range(k):
             s -= R[l * n + k] * c[l]
-        c[k] = s / R[k * n + k]
+        c[k] = s * r_inverse[k]
     for k in range(q):
         lam[k] += c[k]
         for j in range(n):
@@ -374,7 +414,7 @@ def _active_set_point(u_nom, lb, ub, n, m, w, act, q, u, dual):
         s = lam[k]
         for l in range(k + 1, q):
             s -= R[k * n + l] * lam[l]
-        lam[k] = s / R[k * n + k]
+        lam[k] = s * r_inverse[k]
         if not lam[k] >= 0.0:
             return False
     # clip, then every row and bound to a few ulps of its terms

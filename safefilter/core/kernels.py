@@ -346,6 +346,105 @@ def project_interval(u_nom, lb, ub, g, h, slack):
     return u, status
 
 
+@_kernel_inline
+def _interval_lean(G, h, u_nom, lb, ub, u, slack, dual, m):
+    """The common one-input solve of :func:`project_into` in one pass:
+    :func:`project_interval` followed by :func:`_interval_duals`, with the
+    same answer and multipliers bit for bit, for valid data whose interval
+    is not empty. Returns ``OPTIMAL`` with ``u``, ``slack`` (zero) and
+    ``dual`` written, or ``-1`` (invalid data, a zero row that cannot hold,
+    an empty interval): the caller then runs the general one-input code.
+
+    The tightest row on each side is tracked while the interval is built, by
+    the same rule as :func:`_interval_duals` (smallest unrounded quotient
+    ``h_i / g_i``, first on ties), so no row is divided twice."""
+    x = u_nom[0]
+    low = lb[0]
+    high = ub[0]
+    if not (np.isfinite(x) and not np.isnan(low) and not np.isnan(high)) or low == np.inf or high == -np.inf \
+            or low > high:
+        return -1
+    v = x
+    if v < low:
+        v = low
+    if v > high:
+        v = high
+    feasible = True
+    for i in range(m):
+        gi = G[i, 0]
+        hi_row = h[i]
+        if not np.isfinite(gi) or np.isnan(hi_row) or hi_row == -np.inf:
+            return -1
+        if gi * v > hi_row:
+            feasible = False
+    for i in range(m):
+        slack[i] = 0.0
+        dual[i] = 0.0
+    dual[m] = 0.0
+    if feasible:
+        # u_nom clamped to the box holds every row: it is the answer, and
+        # only a bound can carry a multiplier (u_nom moved iff it was clamped)
+        u[0] = v
+        if x != v:
+            dual[m] = x - v
+        return OPTIMAL
+    lo = low
+    hi = high
+    upper_row = -1
+    upper_quotient = 0.0
+    lower_row = -1
+    lower_quotient = 0.0
+    for i in range(m):
+        gi = G[i, 0]
+        hi_row = h[i]
+        if hi_row == np.inf:
+            continue
+        if gi > 0.0:
+            quotient = hi_row / gi
+            if upper_row < 0 or quotient < upper_quotient:
+                upper_row = i
+                upper_quotient = quotient
+            bound = quotient
+            for _ in range(4):
+                if gi * bound <= hi_row:
+                    break
+                bound = np.nextafter(bound, -np.inf)
+            if bound < hi:
+                hi = bound
+        elif gi < 0.0:
+            quotient = hi_row / gi
+            if lower_row < 0 or quotient > lower_quotient:
+                lower_row = i
+                lower_quotient = quotient
+            bound = quotient
+            for _ in range(4):
+                if gi * bound <= hi_row:
+                    break
+                bound = np.nextafter(bound, np.inf)
+            if bound > lo:
+                lo = bound
+        elif hi_row < 0.0:
+            return -1
+    if lo > hi:
+        return -1
+    v = x
+    if v < lo:
+        v = lo
+    if v > hi:
+        v = hi
+    u[0] = v
+    push = x - v
+    if push == 0.0:
+        return OPTIMAL
+    if (push > 0.0 and v == high) or (push < 0.0 and v == low):
+        dual[m] = push
+        return OPTIMAL
+    row = upper_row if push > 0.0 else lower_row
+    if row >= 0:
+        dual[row] = push / G[row, 0]
+    return OPTIMAL
+
+
 # ---------------------------------------------------------------- n-D path
 
 
@@ -1015,9 +1114,12 @@ def _project(u_nom, lb, ub, G, h, u, slack, dual, fwork, iwork, warm_start):
             or fwork.shape[0] < FWORK_SIZE or iwork.shape[0] < IWORK_SIZE):
         _size_fallback(lb, ub, u, slack, dual)
         return INVALID_INPUT
-    for i in range(m + n):
-        dual[i] = 0.0
     if n == 1:
+        status1 = _interval_lean(G, h, u_nom, lb, ub, u, slack, dual, m)
+        if status1 >= 0:
+            return status1
+        for i in range(m + n):
+            dual[i] = 0.0
         # interval fast path on a contiguous copy of the column of G (the
         # strided view measured slower); project_interval checks the values
         # itself and handles rows that no input can satisfy
@@ -1034,6 +1136,8 @@ def _project(u_nom, lb, ub, G, h, u, slack, dual, fwork, iwork, warm_start):
             _interval_duals(u_nom[0], u0, lb[0], ub[0], g, h, m, dual)
         return status1
 
+    for i in range(m + n):
+        dual[i] = 0.0
     for i in range(m):
         slack[i] = 0.0
     invalid = _bounds_invalid(lb, ub)
