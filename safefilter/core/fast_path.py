@@ -67,6 +67,15 @@ def fast_work_size(n, m):
 
 
 @_inline
+def _at(index):
+    """An index known to be ``>= 0``, typed unsigned: numba wraps negative
+    signed indices, and for a composite index (``i * n + j``) LLVM cannot
+    prove the wrap dead, so it keeps a select per access and turns
+    vectorised row loops into gathers."""
+    return np.uint64(index)
+
+
+@_inline
 def _setup(G, h, n, m, w):
     """Unit-normalised rows ``A`` (m x n, stride n) and ``b`` into ``w``;
     ``False`` if a row needs the careful solver (zero row that cannot hold,
@@ -88,7 +97,7 @@ def _setup(G, h, n, m, w):
                 return False
             # a row that holds for every input: off
             for j in range(n):
-                A[i * n + j] = 0.0
+                A[_at(i * n + j)] = 0.0
             b[i] = np.inf
             norm[i] = 0.0
             continue
@@ -97,7 +106,7 @@ def _setup(G, h, n, m, w):
         row_norm = np.sqrt(total)
         inverse = 1.0 / row_norm
         for j in range(n):
-            A[i * n + j] = G[i, j] * inverse
+            A[_at(i * n + j)] = G[i, j] * inverse
         b[i] = hi * inverse
         if b[i] == -np.inf:
             return False
@@ -112,7 +121,7 @@ def _residual(A, b, lb, ub, n, m, p, y):
         s = -b[p]
         base = p * n
         for j in range(n):
-            s += A[base + j] * y[j]
+            s += A[_at(base + j)] * y[j]
         return s
     if p < m + n:
         return y[p - m] - ub[p - m]
@@ -164,8 +173,8 @@ def _find_active_set(u_nom, lb, ub, n, m, w, act, flag, max_iter):
         y[j] = u_nom[j]
         y0_norm += abs(u_nom[j])
         for l in range(n):
-            Jt[j * n + l] = 0.0
-        Jt[j * n + j] = 1.0
+            Jt[_at(j * n + l)] = 0.0
+        Jt[_at(j * n + j)] = 1.0
     for i in range(m):
         flag[i] = 0
         threshold[i] = ulps * abs(b[i])
@@ -185,7 +194,7 @@ def _find_active_set(u_nom, lb, ub, n, m, w, act, flag, max_iter):
             s = -b[i]
             base = i * n
             for j in range(n):
-                s += A[base + j] * y[j]
+                s += A[_at(base + j)] * y[j]
             if s > worst and s > threshold[i] + floor:
                 worst = s
                 p = i
@@ -211,14 +220,14 @@ def _find_active_set(u_nom, lb, ub, n, m, w, act, flag, max_iter):
                     s = 0.0
                     row = l * n
                     for j in range(n):
-                        s += Jt[row + j] * A[base + j]
+                        s += Jt[_at(row + j)] * A[_at(base + j)]
                     d[l] = s
             elif p < m + n:
                 for l in range(n):
-                    d[l] = Jt[l * n + p - m]
+                    d[l] = Jt[_at(l * n + p - m)]
             else:
                 for l in range(n):
-                    d[l] = -Jt[l * n + p - m - n]
+                    d[l] = -Jt[_at(l * n + p - m - n)]
             # z = J2 d2 (primal direction), rv = R^-1 d1 (dual direction)
             z_norm_sq = 0.0
             for j in range(n):
@@ -228,11 +237,11 @@ def _find_active_set(u_nom, lb, ub, n, m, w, act, flag, max_iter):
                 z_norm_sq += dl * dl
                 row = l * n
                 for j in range(n):
-                    z[j] += dl * Jt[row + j]
+                    z[j] += dl * Jt[_at(row + j)]
             for k in range(q - 1, -1, -1):
                 s = d[k]
                 for l in range(k + 1, q):
-                    s -= R[k * n + l] * rv[l]
+                    s -= R[_at(k * n + l)] * rv[l]
                 rv[k] = s * r_inverse[k]
             dependent = z_norm_sq <= _DEPENDENCE_TOL * _DEPENDENCE_TOL
             t_dual = np.inf
@@ -278,15 +287,15 @@ def _find_active_set(u_nom, lb, ub, n, m, w, act, flag, max_iter):
                         vl = v[l]
                         row = l * n
                         for j in range(n):
-                            wv[j] += vl * Jt[row + j]
+                            wv[j] += vl * Jt[_at(row + j)]
                     for l in range(q, n):
                         factor = beta * v[l]
                         row = l * n
                         for j in range(n):
-                            Jt[row + j] -= factor * wv[j]
+                            Jt[_at(row + j)] -= factor * wv[j]
                     d[q] = alpha
                 for k in range(q + 1):
-                    R[k * n + q] = d[k]
+                    R[_at(k * n + q)] = d[k]
                 r_inverse[q] = 1.0 / d[q]
                 act[q] = p
                 lam[q] = lam_p
@@ -300,25 +309,25 @@ def _find_active_set(u_nom, lb, ub, n, m, w, act, flag, max_iter):
                 act[k] = act[k + 1]
                 lam[k] = lam[k + 1]
                 for l in range(q):
-                    R[l * n + k] = R[l * n + k + 1]
+                    R[_at(l * n + k)] = R[_at(l * n + k + 1)]
             q -= 1
             for k in range(k_drop, q):
-                if R[(k + 1) * n + k] != 0.0:
-                    c, sn, _r = _rotation(R[k * n + k], R[(k + 1) * n + k])
+                if R[_at((k + 1) * n + k)] != 0.0:
+                    c, sn, _r = _rotation(R[_at(k * n + k)], R[_at((k + 1) * n + k)])
                     for l in range(k, q):
-                        a1 = R[k * n + l]
-                        a2 = R[(k + 1) * n + l]
-                        R[k * n + l] = c * a1 + sn * a2
-                        R[(k + 1) * n + l] = -sn * a1 + c * a2
-                    R[(k + 1) * n + k] = 0.0
+                        a1 = R[_at(k * n + l)]
+                        a2 = R[_at((k + 1) * n + l)]
+                        R[_at(k * n + l)] = c * a1 + sn * a2
+                        R[_at((k + 1) * n + l)] = -sn * a1 + c * a2
+                    R[_at((k + 1) * n + k)] = 0.0
                     row1 = k * n
                     row2 = (k + 1) * n
                     for j in range(n):
-                        a1 = Jt[row1 + j]
-                        a2 = Jt[row2 + j]
-                        Jt[row1 + j] = c * a1 + sn * a2
-                        Jt[row2 + j] = -sn * a1 + c * a2
-                r_inverse[k] = 1.0 / R[k * n + k]
+                        a1 = Jt[_at(row1 + j)]
+                        a2 = Jt[_at(row2 + j)]
+                        Jt[_at(row1 + j)] = c * a1 + sn * a2
+                        Jt[_at(row2 + j)] = -sn * a1 + c * a2
+                r_inverse[k] = 1.0 / R[_at(k * n + k)]
         else:
             return -1
     return -1
@@ -354,7 +363,7 @@ def _active_set_point(u_nom, lb, ub, n, m, w, act, q, u, dual):
             v[j] = 0.0
         if p < m:
             for j in range(n):
-                v[j] = A[p * n + j]
+                v[j] = A[_at(p * n + j)]
         elif p < m + n:
             v[p - m] = 1.0
         else:
@@ -362,21 +371,21 @@ def _active_set_point(u_nom, lb, ub, n, m, w, act, q, u, dual):
         for l in range(k):
             s = 0.0
             for j in range(n):
-                s += Q[l * n + j] * v[j]
-            R[l * n + k] = s
+                s += Q[_at(l * n + j)] * v[j]
+            R[_at(l * n + k)] = s
             for j in range(n):
-                v[j] -= s * Q[l * n + j]
+                v[j] -= s * Q[_at(l * n + j)]
         s = 0.0
         for j in range(n):
             s += v[j] * v[j]
         r = np.sqrt(s)
         if not r > _DEPENDENCE_TOL:
             return False
-        R[k * n + k] = r
+        R[_at(k * n + k)] = r
         inverse = 1.0 / r
         r_inverse[k] = inverse
         for j in range(n):
-            Q[k * n + j] = v[j] * inverse
+            Q[_at(k * n + j)] = v[j] * inverse
     # c = R^-T b_S, t = Q y0; y = y0 + Q'(c - t); lam = R^-1 (t - c)
     for k in range(q):
         p = act[k]
@@ -387,11 +396,11 @@ def _active_set_point(u_nom, lb, ub, n, m, w, act, q, u, dual):
         else:
             s = -lb[p - m - n]
         for l in range(k):
-            s -= R[l * n + k] * c[l]
+            s -= R[_at(l * n + k)] * c[l]
         c[k] = s * r_inverse[k]
         s = 0.0
         for j in range(n):
-            s += Q[k * n + j] * u_nom[j]
+            s += Q[_at(k * n + j)] * u_nom[j]
         t[k] = s
     for j in range(n):
         y[j] = u_nom[j]
@@ -399,21 +408,21 @@ def _active_set_point(u_nom, lb, ub, n, m, w, act, q, u, dual):
         delta = c[k] - t[k]
         lam[k] = -delta
         for j in range(n):
-            y[j] += Q[k * n + j] * delta
+            y[j] += Q[_at(k * n + j)] * delta
     # one step of refinement on the active residuals: y -= Q' R^-T r_S
     for k in range(q):
         s = _residual(A, b, lb, ub, n, m, act[k], y)
         for l in range(k):
-            s -= R[l * n + k] * c[l]
+            s -= R[_at(l * n + k)] * c[l]
         c[k] = s * r_inverse[k]
     for k in range(q):
         lam[k] += c[k]
         for j in range(n):
-            y[j] -= Q[k * n + j] * c[k]
+            y[j] -= Q[_at(k * n + j)] * c[k]
     for k in range(q - 1, -1, -1):
         s = lam[k]
         for l in range(k + 1, q):
-            s -= R[k * n + l] * lam[l]
+            s -= R[_at(k * n + l)] * lam[l]
         lam[k] = s * r_inverse[k]
         if not lam[k] >= 0.0:
             return False
@@ -437,7 +446,7 @@ def _active_set_point(u_nom, lb, ub, n, m, w, act, q, u, dual):
             continue
         s = -b[i]
         for j in range(n):
-            s += A[i * n + j] * u[j]
+            s += A[_at(i * n + j)] * u[j]
         if s > _VERIFY_ULPS * _EPS * (abs(b[i]) + u_size + 1.0 / norm[i]):
             return False
     for i in range(m + n):
