@@ -76,6 +76,59 @@ def _at(index):
 
 
 @_inline
+def _dot(x, x_offset, y, y_offset, count):
+    """``sum_j x[x_offset + j] * y[y_offset + j]`` for ``j < count``, in four
+    interleaved partial sums: a fixed order (the same bits on every call),
+    a quarter of the dependency chain of one running sum."""
+    s0 = 0.0
+    s1 = 0.0
+    s2 = 0.0
+    s3 = 0.0
+    j = 0
+    while j + 4 <= count:
+        s0 += x[_at(x_offset + j)] * y[_at(y_offset + j)]
+        s1 += x[_at(x_offset + j + 1)] * y[_at(y_offset + j + 1)]
+        s2 += x[_at(x_offset + j + 2)] * y[_at(y_offset + j + 2)]
+        s3 += x[_at(x_offset + j + 3)] * y[_at(y_offset + j + 3)]
+        j += 4
+    while j < count:
+        s0 += x[_at(x_offset + j)] * y[_at(y_offset + j)]
+        j += 1
+    return (s0 + s1) + (s2 + s3)
+
+
+@_inline
+def _row_sum_of_squares(G, i, count):
+    """``sum_j G[i, j]^2``, in the order of :func:`_dot`."""
+    s0 = 0.0
+    s1 = 0.0
+    s2 = 0.0
+    s3 = 0.0
+    j = 0
+    while j + 4 <= count:
+        s0 += G[i, j] * G[i, j]
+        s1 += G[i, j + 1] * G[i, j + 1]
+        s2 += G[i, j + 2] * G[i, j + 2]
+        s3 += G[i, j + 3] * G[i, j + 3]
+        j += 4
+    while j < count:
+        s0 += G[i, j] * G[i, j]
+        j += 1
+    return (s0 + s1) + (s2 + s3)
+
+
+@_inline
+def _forward_solve(R, r_inverse, n, q, x):
+    """``x[:q] = R[:q, :q]^-T x[:q]`` (``R`` upper triangular, stride ``n``,
+    its diagonal inverted in ``r_inverse``), right-looking."""
+    for k in range(q):
+        x_k = x[k] * r_inverse[k]
+        x[k] = x_k
+        for later in range(k + 1, q):
+            x[later] -= R[_at(k * n + later)] * x_k
+
+
+@_inline
 def _setup(G, h, n, m, w):
     """Unit-normalised rows ``A`` (m x n, stride n) and ``b`` into ``w``;
     ``False`` if a row needs the careful solver (zero row that cannot hold,
@@ -86,23 +139,24 @@ def _setup(G, h, n, m, w):
     norm = w[m * n + m:m * n + 2 * m]
     for i in range(m):
         hi = h[i]
-        largest = 0.0
-        total = 0.0
-        for j in range(n):
-            x = G[i, j]
-            largest = max(largest, abs(x))
-            total += x * x
-        if hi == np.inf or largest <= _TINY_ROW:
-            if hi < 0.0:
-                return False
-            # a row that holds for every input: off
+        total = _row_sum_of_squares(G, i, n)
+        # n * 1e-300 < total < 1e300 implies 1e-150 < max_j |G_ij| < 1e150 (the
+        # test below); only rows outside it pay for the largest coefficient
+        if hi == np.inf or not n * 1e-300 < total < 1e300:
+            largest = 0.0
             for j in range(n):
-                A[_at(i * n + j)] = 0.0
-            b[i] = np.inf
-            norm[i] = 0.0
-            continue
-        if not 1e-150 < largest < 1e150:
-            return False
+                largest = max(largest, abs(G[i, j]))
+            if hi == np.inf or largest <= _TINY_ROW:
+                if hi < 0.0:
+                    return False
+                # a row that holds for every input: off
+                for j in range(n):
+                    A[_at(i * n + j)] = 0.0
+                b[i] = np.inf
+                norm[i] = 0.0
+                continue
+            if not 1e-150 < largest < 1e150:
+                return False
         row_norm = np.sqrt(total)
         inverse = 1.0 / row_norm
         for j in range(n):
@@ -356,52 +410,49 @@ def _active_set_point(u_nom, lb, ub, n, m, w, act, q, u, dual):
     r_inverse = w[off:off + n]
     if q > n:
         return False
-    # A_S' = Q' R by modified Gram-Schmidt on the normals in index order
+    # A_S' = Q' R by modified Gram-Schmidt, right-looking: the normals (in
+    # index order) are copied into the rows of Q and, once row k is
+    # normalised, its component is taken out of every later row. The same
+    # operations in the same order as column-by-column MGS, but the q - k
+    # products of a step are independent of each other instead of chained.
     for k in range(q):
         p = act[k]
         for j in range(n):
-            v[j] = 0.0
+            Q[_at(k * n + j)] = 0.0
         if p < m:
             for j in range(n):
-                v[j] = A[_at(p * n + j)]
+                Q[_at(k * n + j)] = A[_at(p * n + j)]
         elif p < m + n:
-            v[p - m] = 1.0
+            Q[_at(k * n + p - m)] = 1.0
         else:
-            v[p - m - n] = -1.0
-        for l in range(k):
-            s = 0.0
-            for j in range(n):
-                s += Q[_at(l * n + j)] * v[j]
-            R[_at(l * n + k)] = s
-            for j in range(n):
-                v[j] -= s * Q[_at(l * n + j)]
-        s = 0.0
-        for j in range(n):
-            s += v[j] * v[j]
-        r = np.sqrt(s)
+            Q[_at(k * n + p - m - n)] = -1.0
+    for k in range(q):
+        r = np.sqrt(_dot(Q, k * n, Q, k * n, n))
         if not r > _DEPENDENCE_TOL:
             return False
         R[_at(k * n + k)] = r
         inverse = 1.0 / r
         r_inverse[k] = inverse
         for j in range(n):
-            Q[_at(k * n + j)] = v[j] * inverse
-    # c = R^-T b_S, t = Q y0; y = y0 + Q'(c - t); lam = R^-1 (t - c)
+            Q[_at(k * n + j)] *= inverse
+        for later in range(k + 1, q):
+            s = _dot(Q, k * n, Q, later * n, n)
+            R[_at(k * n + later)] = s
+            for j in range(n):
+                Q[_at(later * n + j)] -= s * Q[_at(k * n + j)]
+    # c = R^-T b_S, t = Q y0; y = y0 + Q'(c - t); lam = R^-1 (t - c).
+    # The triangular solves are right-looking too (each solved entry is
+    # taken out of all later right-hand sides at once).
     for k in range(q):
         p = act[k]
         if p < m:
-            s = b[p]
+            c[k] = b[p]
         elif p < m + n:
-            s = ub[p - m]
+            c[k] = ub[p - m]
         else:
-            s = -lb[p - m - n]
-        for l in range(k):
-            s -= R[_at(l * n + k)] * c[l]
-        c[k] = s * r_inverse[k]
-        s = 0.0
-        for j in range(n):
-            s += Q[_at(k * n + j)] * u_nom[j]
-        t[k] = s
+            c[k] = -lb[p - m - n]
+        t[k] = _dot(Q, k * n, u_nom, 0, n)
+    _forward_solve(R, r_inverse, n, q, c)
     for j in range(n):
         y[j] = u_nom[j]
     for k in range(q):
@@ -411,21 +462,19 @@ def _active_set_point(u_nom, lb, ub, n, m, w, act, q, u, dual):
             y[j] += Q[_at(k * n + j)] * delta
     # one step of refinement on the active residuals: y -= Q' R^-T r_S
     for k in range(q):
-        s = _residual(A, b, lb, ub, n, m, act[k], y)
-        for l in range(k):
-            s -= R[_at(l * n + k)] * c[l]
-        c[k] = s * r_inverse[k]
+        c[k] = _residual(A, b, lb, ub, n, m, act[k], y)
+    _forward_solve(R, r_inverse, n, q, c)
     for k in range(q):
         lam[k] += c[k]
         for j in range(n):
             y[j] -= Q[_at(k * n + j)] * c[k]
     for k in range(q - 1, -1, -1):
-        s = lam[k]
-        for l in range(k + 1, q):
-            s -= R[_at(k * n + l)] * lam[l]
-        lam[k] = s * r_inverse[k]
-        if not lam[k] >= 0.0:
+        lam_k = lam[k] * r_inverse[k]
+        lam[k] = lam_k
+        if not lam_k >= 0.0:
             return False
+        for earlier in range(k):
+            lam[earlier] -= R[_at(earlier * n + k)] * lam_k
     # clip, then every row and bound to a few ulps of its terms
     u_size = 0.0
     for j in range(n):
@@ -444,9 +493,7 @@ def _active_set_point(u_nom, lb, ub, n, m, w, act, q, u, dual):
     for i in range(m):
         if norm[i] == 0.0:
             continue
-        s = -b[i]
-        for j in range(n):
-            s += A[_at(i * n + j)] * u[j]
+        s = _dot(A, i * n, u, 0, n) - b[i]
         if s > _VERIFY_ULPS * _EPS * (abs(b[i]) + u_size + 1.0 / norm[i]):
             return False
     for i in range(m + n):
