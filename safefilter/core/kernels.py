@@ -44,7 +44,10 @@ not accept is solved by everything above, as if it had not been tried.
 
 One input (``n == 1``) takes a fast path: interval intersection, and for the
 infeasible case the exact minimiser of the convex piecewise quadratic
-``sum_i (g_i u - h_i)_+^2`` on ``[lb, ub]``.
+``sum_i (g_i u - h_i)_+^2`` on ``[lb, ub]``. Through :func:`project_into` the
+common case (valid data, a non-empty interval) is answered in one pass by
+:func:`_interval_lean`, bit for bit the general one-input code's answer and
+multipliers (tests/test_core_lean.py).
 
 Nothing here allocates per call: the callers pass preallocated work arrays
 (:func:`workspace` makes them). Nothing raises: bad input returns
@@ -1069,9 +1072,29 @@ def _contract_excess(G, h, u):
     return worst
 
 
+@_kernel_inline
+def _sizes_consistent(u_nom, lb, ub, G, h, u, slack, dual, fwork, iwork):
+    """The O(1) size checks of :func:`_project` (see its docstring)."""
+    n = u_nom.shape[0]
+    m = G.shape[0]
+    return not (n < 1 or n > N_MAX or m > M_MAX or lb.shape[0] != n or ub.shape[0] != n or G.shape[1] != n
+                or h.shape[0] != m or u.shape[0] != n or slack.shape[0] != m or dual.shape[0] != m + n
+                or fwork.shape[0] < FWORK_SIZE or iwork.shape[0] < IWORK_SIZE)
+
+
 @_kernel
 def project_into(u_nom, lb, ub, G, h, u, slack, dual, fwork, iwork):
-    """Solve the projection (cold); see :func:`_project`."""
+    """Solve the projection (cold); see :func:`_project`.
+
+    One input is tried here (:func:`_interval_lean`) before the call into
+    :func:`_project`: that call passes the ten arrays again (~70 words),
+    measured as a third of a one-input solve. (Doing the same for the lean
+    ``n > 1`` solve saves ~20 ns but, inlined in every entry point, tripled
+    the first compilation: not done.)"""
+    if u_nom.shape[0] == 1 and _sizes_consistent(u_nom, lb, ub, G, h, u, slack, dual, fwork, iwork):
+        status = _interval_lean(G, h, u_nom, lb, ub, u, slack, dual, G.shape[0])
+        if status >= 0:
+            return status
     return _project(u_nom, lb, ub, G, h, u, slack, dual, fwork, iwork, False)
 
 
@@ -1080,6 +1103,10 @@ def project_warm_into(u_nom, lb, ub, G, h, u, slack, dual, fwork, iwork):
     """:func:`project_into` that first tries the active set of the previous
     call with the same ``iwork`` (``fast_path.warm_project``): the same
     answer, bit for bit, whenever the active set is unique."""
+    if u_nom.shape[0] == 1 and _sizes_consistent(u_nom, lb, ub, G, h, u, slack, dual, fwork, iwork):
+        status = _interval_lean(G, h, u_nom, lb, ub, u, slack, dual, G.shape[0])
+        if status >= 0:
+            return status
     return _project(u_nom, lb, ub, G, h, u, slack, dual, fwork, iwork, True)
 
 
@@ -1109,9 +1136,7 @@ def _project(u_nom, lb, ub, G, h, u, slack, dual, fwork, iwork, warm_start):
     """
     n = u_nom.shape[0]
     m = G.shape[0]
-    if (n < 1 or n > N_MAX or m > M_MAX or lb.shape[0] != n or ub.shape[0] != n or G.shape[1] != n
-            or h.shape[0] != m or u.shape[0] != n or slack.shape[0] != m or dual.shape[0] != m + n
-            or fwork.shape[0] < FWORK_SIZE or iwork.shape[0] < IWORK_SIZE):
+    if not _sizes_consistent(u_nom, lb, ub, G, h, u, slack, dual, fwork, iwork):
         _size_fallback(lb, ub, u, slack, dual)
         return INVALID_INPUT
     if n == 1:
