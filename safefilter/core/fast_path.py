@@ -67,6 +67,68 @@ def fast_work_size(n, m):
 
 
 @_inline
+def _at(index):
+    """An index known to be ``>= 0``, typed unsigned: numba wraps negative
+    signed indices, and for a composite index (``i * n + j``) LLVM cannot
+    prove the wrap dead, so it keeps a select per access and turns
+    vectorised row loops into gathers."""
+    return np.uint64(index)
+
+
+@_inline
+def _dot(x, x_offset, y, y_offset, count):
+    """``sum_j x[x_offset + j] * y[y_offset + j]`` for ``j < count``, in four
+    interleaved partial sums: a fixed order (the same bits on every call),
+    a quarter of the dependency chain of one running sum."""
+    s0 = 0.0
+    s1 = 0.0
+    s2 = 0.0
+    s3 = 0.0
+    j = 0
+    while j + 4 <= count:
+        s0 += x[_at(x_offset + j)] * y[_at(y_offset + j)]
+        s1 += x[_at(x_offset + j + 1)] * y[_at(y_offset + j + 1)]
+        s2 += x[_at(x_offset + j + 2)] * y[_at(y_offset + j + 2)]
+        s3 += x[_at(x_offset + j + 3)] * y[_at(y_offset + j + 3)]
+        j += 4
+    while j < count:
+        s0 += x[_at(x_offset + j)] * y[_at(y_offset + j)]
+        j += 1
+    return (s0 + s1) + (s2 + s3)
+
+
+@_inline
+def _row_sum_of_squares(G, i, count):
+    """``sum_j G[i, j]^2``, in the order of :func:`_dot`."""
+    s0 = 0.0
+    s1 = 0.0
+    s2 = 0.0
+    s3 = 0.0
+    j = 0
+    while j + 4 <= count:
+        s0 += G[i, j] * G[i, j]
+        s1 += G[i, j + 1] * G[i, j + 1]
+        s2 += G[i, j + 2] * G[i, j + 2]
+        s3 += G[i, j + 3] * G[i, j + 3]
+        j += 4
+    while j < count:
+        s0 += G[i, j] * G[i, j]
+        j += 1
+    return (s0 + s1) + (s2 + s3)
+
+
+@_inline
+def _forward_solve(R, r_inverse, n, q, x):
+    """``x[:q] = R[:q, :q]^-T x[:q]`` (``R`` upper triangular, stride ``n``,
+    its diagonal inverted in ``r_inverse``), right-looking."""
+    for k in range(q):
+        x_k = x[k] * r_inverse[k]
+        x[k] = x_k
+        for later in range(k + 1, q):
+            x[later] -= R[_at(k * n + later)] * x_k
+
+
+@_inline
 def _setup(G, h, n, m, w):
     """Unit-normalised rows ``A`` (m x n, stride n) and ``b`` into ``w``;
     ``False`` if a row needs the careful solver (zero row that cannot hold,
@@ -77,27 +139,28 @@ def _setup(G, h, n, m, w):
     norm = w[m * n + m:m * n + 2 * m]
     for i in range(m):
         hi = h[i]
-        largest = 0.0
-        total = 0.0
-        for j in range(n):
-            x = G[i, j]
-            largest = max(largest, abs(x))
-            total += x * x
-        if hi == np.inf or largest <= _TINY_ROW:
-            if hi < 0.0:
-                return False
-            # a row that holds for every input: off
+        total = _row_sum_of_squares(G, i, n)
+        # n * 1e-300 < total < 1e300 implies 1e-150 < max_j |G_ij| < 1e150 (the
+        # test below); only rows outside it pay for the largest coefficient
+        if hi == np.inf or not n * 1e-300 < total < 1e300:
+            largest = 0.0
             for j in range(n):
-                A[i * n + j] = 0.0
-            b[i] = np.inf
-            norm[i] = 0.0
-            continue
-        if not 1e-150 < largest < 1e150:
-            return False
+                largest = max(largest, abs(G[i, j]))
+            if hi == np.inf or largest <= _TINY_ROW:
+                if hi < 0.0:
+                    return False
+                # a row that holds for every input: off
+                for j in range(n):
+                    A[_at(i * n + j)] = 0.0
+                b[i] = np.inf
+                norm[i] = 0.0
+                continue
+            if not 1e-150 < largest < 1e150:
+                return False
         row_norm = np.sqrt(total)
         inverse = 1.0 / row_norm
         for j in range(n):
-            A[i * n + j] = G[i, j] * inverse
+            A[_at(i * n + j)] = G[i, j] * inverse
         b[i] = hi * inverse
         if b[i] == -np.inf:
             return False
@@ -112,7 +175,7 @@ def _residual(A, b, lb, ub, n, m, p, y):
         s = -b[p]
         base = p * n
         for j in range(n):
-            s += A[base + j] * y[j]
+            s += A[_at(base + j)] * y[j]
         return s
     if p < m + n:
         return y[p - m] - ub[p - m]
@@ -120,53 +183,33 @@ def _residual(A, b, lb, ub, n, m, p, y):
 
 
 @_inline
-def _row_size(b, lb, ub, n, m, p):
-    """``|b_p|``: the size of the row's right-hand side."""
-    if p < m:
-        return abs(b[p])
-    if p < m + n:
-        return abs(ub[p - m])
-    return abs(lb[p - m - n])
-
-
-@_inline
-def _normal_times(A, n, m, p, M, out, count):
-    """``out[l] = sum_j M[j, l] a_p[j]`` for ``l < count`` (``M`` n x n, stride n)."""
-    if p < m:
-        base = p * n
-        for l in range(count):
-            s = 0.0
-            for j in range(n):
-                s += M[j * n + l] * A[base + j]
-            out[l] = s
-    elif p < m + n:
-        j = p - m
-        for l in range(count):
-            out[l] = M[j * n + l]
-    else:
-        j = p - m - n
-        for l in range(count):
-            out[l] = -M[j * n + l]
-
-
-@_inline
 def _rotation(a, b):
     """``(c, s, r)`` with ``[c s; -s c] @ [a; b] = [r; 0]``: ``sqrt`` (cheaper than ``hypot``)
-    unless the squares underflow."""
+    unless the squares underflow, and one division."""
     r = np.sqrt(a * a + b * b)
     if r < 1e-150:
         r = np.hypot(a, b)
-    return a / r, b / r, r
+    inverse = 1.0 / r
+    return a * inverse, b * inverse, r
 
 
 @_search_kernel
 def _find_active_set(u_nom, lb, ub, n, m, w, act, flag, max_iter):
     """Goldfarb-Idnani from ``u_nom``; returns ``q`` (rows ``act[:q]``, flags
-    set) or ``-1`` when the careful solver is needed."""
+    set) or ``-1`` when the careful solver is needed.
+
+    ``J`` is kept transposed (``Jt``, row ``l`` = column ``l`` of ``J``), so
+    every update and product runs along contiguous rows; a row is added by
+    one Householder reflection of ``Jt[q:]`` (one square root and one
+    division, where a sequence of Givens rotations chains ``n - q`` of each);
+    the diagonal of ``R`` is kept inverted (``r_inverse``) for the dual
+    direction. The search only picks the rows: the answer is computed from
+    them afterwards (:func:`_active_set_point`)."""
     A = w[:m * n]
     b = w[m * n:m * n + m]
+    threshold = w[m * n + 2 * m:m * n + 3 * m]
     off = m * n + 3 * m
-    J = w[off:off + n * n]
+    Jt = w[off:off + n * n]
     R = w[off + n * n:off + 2 * n * n]
     off += 4 * n * n
     y = w[off:off + n]
@@ -174,49 +217,87 @@ def _find_active_set(u_nom, lb, ub, n, m, w, act, flag, max_iter):
     z = w[off + 2 * n:off + 3 * n]
     rv = w[off + 3 * n:off + 4 * n]
     lam = w[off + 4 * n:off + 5 * n]
-    rows = m + 2 * n
+    # the Householder vector and its product with Jt, then 1 / R[k, k]
+    v = w[off + 5 * n:off + 6 * n]
+    wv = w[off + 6 * n:off + 7 * n]
+    r_inverse = w[off + 7 * n:off + 8 * n]
+    ulps = _VIOLATION_ULPS * _EPS
     y0_norm = 0.0
     for j in range(n):
         y[j] = u_nom[j]
         y0_norm += abs(u_nom[j])
         for l in range(n):
-            J[j * n + l] = 0.0
-        J[j * n + j] = 1.0
-    for i in range(rows):
+            Jt[_at(j * n + l)] = 0.0
+        Jt[_at(j * n + j)] = 1.0
+    for i in range(m):
+        flag[i] = 0
+        threshold[i] = ulps * abs(b[i])
+    for i in range(m, m + 2 * n):
         flag[i] = 0
     q = 0
     for _ in range(max_iter):
         y_scale = y0_norm
         for j in range(n):
             y_scale += abs(y[j])
+        floor = ulps * y_scale
         p = -1
         worst = 0.0
-        for i in range(rows):
+        for i in range(m):
             if flag[i] != 0:
                 continue
-            s = _residual(A, b, lb, ub, n, m, i, y)
-            if s > worst and s > _VIOLATION_ULPS * _EPS * (_row_size(b, lb, ub, n, m, i) + y_scale):
+            s = -b[i]
+            base = i * n
+            for j in range(n):
+                s += A[_at(base + j)] * y[j]
+            if s > worst and s > threshold[i] + floor:
                 worst = s
                 p = i
+        for j in range(n):
+            if flag[m + j] == 0:
+                s = y[j] - ub[j]
+                if s > worst and s > ulps * abs(ub[j]) + floor:
+                    worst = s
+                    p = m + j
+            if flag[m + n + j] == 0:
+                s = lb[j] - y[j]
+                if s > worst and s > ulps * abs(lb[j]) + floor:
+                    worst = s
+                    p = m + n + j
         if p < 0:
             return q
         lam_p = 0.0
         for _inner in range(max_iter):
-            _normal_times(A, n, m, p, J, d, n)
+            # d = J' a_p
+            if p < m:
+                base = p * n
+                for l in range(n):
+                    s = 0.0
+                    row = l * n
+                    for j in range(n):
+                        s += Jt[_at(row + j)] * A[_at(base + j)]
+                    d[l] = s
+            elif p < m + n:
+                for l in range(n):
+                    d[l] = Jt[_at(l * n + p - m)]
+            else:
+                for l in range(n):
+                    d[l] = -Jt[_at(l * n + p - m - n)]
+            # z = J2 d2 (primal direction), rv = R^-1 d1 (dual direction)
             z_norm_sq = 0.0
-            for l in range(q, n):
-                z_norm_sq += d[l] * d[l]
             for j in range(n):
-                s = 0.0
-                for l in range(q, n):
-                    s += J[j * n + l] * d[l]
-                z[j] = s
+                z[j] = 0.0
+            for l in range(q, n):
+                dl = d[l]
+                z_norm_sq += dl * dl
+                row = l * n
+                for j in range(n):
+                    z[j] += dl * Jt[_at(row + j)]
             for k in range(q - 1, -1, -1):
                 s = d[k]
                 for l in range(k + 1, q):
-                    s -= R[k * n + l] * rv[l]
-                rv[k] = s / R[k * n + k]
-            dependent = np.sqrt(z_norm_sq) <= _DEPENDENCE_TOL
+                    s -= R[_at(k * n + l)] * rv[l]
+                rv[k] = s * r_inverse[k]
+            dependent = z_norm_sq <= _DEPENDENCE_TOL * _DEPENDENCE_TOL
             t_dual = np.inf
             k_drop = -1
             for k in range(q):
@@ -241,19 +322,35 @@ def _find_active_set(u_nom, lb, ub, n, m, w, act, flag, max_iter):
                 lam[k] -= step * rv[k]
             lam_p += step
             if not dependent and t_primal <= t_dual:
-                for l in range(n - 1, q, -1):
-                    if d[l] == 0.0:
-                        continue
-                    c, sn, r = _rotation(d[l - 1], d[l])
-                    d[l - 1] = r
-                    d[l] = 0.0
+                # add p: reflect Jt[q:] so that J' a_p has no component past q
+                tail = 0.0
+                for l in range(q + 1, n):
+                    tail += d[l] * d[l]
+                if tail > 0.0:
+                    sigma = np.sqrt(z_norm_sq)
+                    head = d[q]
+                    alpha = -sigma if head >= 0.0 else sigma
+                    v[q] = head - alpha
+                    for l in range(q + 1, n):
+                        v[l] = d[l]
+                    # H = I - beta v v', v'v = 2 sigma (sigma + |head|)
+                    beta = 1.0 / (sigma * (sigma + abs(head)))
                     for j in range(n):
-                        a1 = J[j * n + l - 1]
-                        a2 = J[j * n + l]
-                        J[j * n + l - 1] = c * a1 + sn * a2
-                        J[j * n + l] = -sn * a1 + c * a2
+                        wv[j] = 0.0
+                    for l in range(q, n):
+                        vl = v[l]
+                        row = l * n
+                        for j in range(n):
+                            wv[j] += vl * Jt[_at(row + j)]
+                    for l in range(q, n):
+                        factor = beta * v[l]
+                        row = l * n
+                        for j in range(n):
+                            Jt[_at(row + j)] -= factor * wv[j]
+                    d[q] = alpha
                 for k in range(q + 1):
-                    R[k * n + q] = d[k]
+                    R[_at(k * n + q)] = d[k]
+                r_inverse[q] = 1.0 / d[q]
                 act[q] = p
                 lam[q] = lam_p
                 flag[p] = 1
@@ -266,23 +363,25 @@ def _find_active_set(u_nom, lb, ub, n, m, w, act, flag, max_iter):
                 act[k] = act[k + 1]
                 lam[k] = lam[k + 1]
                 for l in range(q):
-                    R[l * n + k] = R[l * n + k + 1]
+                    R[_at(l * n + k)] = R[_at(l * n + k + 1)]
             q -= 1
             for k in range(k_drop, q):
-                if R[(k + 1) * n + k] == 0.0:
-                    continue
-                c, sn, _r = _rotation(R[k * n + k], R[(k + 1) * n + k])
-                for l in range(k, q):
-                    a1 = R[k * n + l]
-                    a2 = R[(k + 1) * n + l]
-                    R[k * n + l] = c * a1 + sn * a2
-                    R[(k + 1) * n + l] = -sn * a1 + c * a2
-                R[(k + 1) * n + k] = 0.0
-                for j in range(n):
-                    a1 = J[j * n + k]
-                    a2 = J[j * n + k + 1]
-                    J[j * n + k] = c * a1 + sn * a2
-                    J[j * n + k + 1] = -sn * a1 + c * a2
+                if R[_at((k + 1) * n + k)] != 0.0:
+                    c, sn, _r = _rotation(R[_at(k * n + k)], R[_at((k + 1) * n + k)])
+                    for l in range(k, q):
+                        a1 = R[_at(k * n + l)]
+                        a2 = R[_at((k + 1) * n + l)]
+                        R[_at(k * n + l)] = c * a1 + sn * a2
+                        R[_at((k + 1) * n + l)] = -sn * a1 + c * a2
+                    R[_at((k + 1) * n + k)] = 0.0
+                    row1 = k * n
+                    row2 = (k + 1) * n
+                    for j in range(n):
+                        a1 = Jt[_at(row1 + j)]
+                        a2 = Jt[_at(row2 + j)]
+                        Jt[_at(row1 + j)] = c * a1 + sn * a2
+                        Jt[_at(row2 + j)] = -sn * a1 + c * a2
+                r_inverse[k] = 1.0 / R[_at(k * n + k)]
         else:
             return -1
     return -1
@@ -306,77 +405,76 @@ def _active_set_point(u_nom, lb, ub, n, m, w, act, q, u, dual):
     c = w[off + 7 * n:off + 8 * n]
     lam = w[off + 8 * n:off + 9 * n]
     v = w[off + 9 * n:off + 10 * n]
+    # 1 / R[k, k]: the three triangular solves below multiply (a division
+    # in each step of their dependency chains measured most of their time)
+    r_inverse = w[off:off + n]
     if q > n:
         return False
-    # A_S' = Q' R by modified Gram-Schmidt on the normals in index order
+    # A_S' = Q' R by modified Gram-Schmidt, right-looking: the normals (in
+    # index order) are copied into the rows of Q and, once row k is
+    # normalised, its component is taken out of every later row. The same
+    # operations in the same order as column-by-column MGS, but the q - k
+    # products of a step are independent of each other instead of chained.
     for k in range(q):
         p = act[k]
         for j in range(n):
-            v[j] = 0.0
+            Q[_at(k * n + j)] = 0.0
         if p < m:
             for j in range(n):
-                v[j] = A[p * n + j]
+                Q[_at(k * n + j)] = A[_at(p * n + j)]
         elif p < m + n:
-            v[p - m] = 1.0
+            Q[_at(k * n + p - m)] = 1.0
         else:
-            v[p - m - n] = -1.0
-        for l in range(k):
-            s = 0.0
-            for j in range(n):
-                s += Q[l * n + j] * v[j]
-            R[l * n + k] = s
-            for j in range(n):
-                v[j] -= s * Q[l * n + j]
-        s = 0.0
-        for j in range(n):
-            s += v[j] * v[j]
-        r = np.sqrt(s)
+            Q[_at(k * n + p - m - n)] = -1.0
+    for k in range(q):
+        r = np.sqrt(_dot(Q, k * n, Q, k * n, n))
         if not r > _DEPENDENCE_TOL:
             return False
-        R[k * n + k] = r
+        R[_at(k * n + k)] = r
         inverse = 1.0 / r
+        r_inverse[k] = inverse
         for j in range(n):
-            Q[k * n + j] = v[j] * inverse
-    # c = R^-T b_S, t = Q y0; y = y0 + Q'(c - t); lam = R^-1 (t - c)
+            Q[_at(k * n + j)] *= inverse
+        for later in range(k + 1, q):
+            s = _dot(Q, k * n, Q, later * n, n)
+            R[_at(k * n + later)] = s
+            for j in range(n):
+                Q[_at(later * n + j)] -= s * Q[_at(k * n + j)]
+    # c = R^-T b_S, t = Q y0; y = y0 + Q'(c - t); lam = R^-1 (t - c).
+    # The triangular solves are right-looking too (each solved entry is
+    # taken out of all later right-hand sides at once).
     for k in range(q):
         p = act[k]
         if p < m:
-            s = b[p]
+            c[k] = b[p]
         elif p < m + n:
-            s = ub[p - m]
+            c[k] = ub[p - m]
         else:
-            s = -lb[p - m - n]
-        for l in range(k):
-            s -= R[l * n + k] * c[l]
-        c[k] = s / R[k * n + k]
-        s = 0.0
-        for j in range(n):
-            s += Q[k * n + j] * u_nom[j]
-        t[k] = s
+            c[k] = -lb[p - m - n]
+        t[k] = _dot(Q, k * n, u_nom, 0, n)
+    _forward_solve(R, r_inverse, n, q, c)
     for j in range(n):
         y[j] = u_nom[j]
     for k in range(q):
         delta = c[k] - t[k]
         lam[k] = -delta
         for j in range(n):
-            y[j] += Q[k * n + j] * delta
+            y[j] += Q[_at(k * n + j)] * delta
     # one step of refinement on the active residuals: y -= Q' R^-T r_S
     for k in range(q):
-        s = _residual(A, b, lb, ub, n, m, act[k], y)
-        for l in range(k):
-            s -= R[l * n + k] * c[l]
-        c[k] = s / R[k * n + k]
+        c[k] = _residual(A, b, lb, ub, n, m, act[k], y)
+    _forward_solve(R, r_inverse, n, q, c)
     for k in range(q):
         lam[k] += c[k]
         for j in range(n):
-            y[j] -= Q[k * n + j] * c[k]
+            y[j] -= Q[_at(k * n + j)] * c[k]
     for k in range(q - 1, -1, -1):
-        s = lam[k]
-        for l in range(k + 1, q):
-            s -= R[k * n + l] * lam[l]
-        lam[k] = s / R[k * n + k]
-        if not lam[k] >= 0.0:
+        lam_k = lam[k] * r_inverse[k]
+        lam[k] = lam_k
+        if not lam_k >= 0.0:
             return False
+        for earlier in range(k):
+            lam[earlier] -= R[_at(earlier * n + k)] * lam_k
     # clip, then every row and bound to a few ulps of its terms
     u_size = 0.0
     for j in range(n):
@@ -395,9 +493,7 @@ def _active_set_point(u_nom, lb, ub, n, m, w, act, q, u, dual):
     for i in range(m):
         if norm[i] == 0.0:
             continue
-        s = -b[i]
-        for j in range(n):
-            s += A[i * n + j] * u[j]
+        s = _dot(A, i * n, u, 0, n) - b[i]
         if s > _VERIFY_ULPS * _EPS * (abs(b[i]) + u_size + 1.0 / norm[i]):
             return False
     for i in range(m + n):

@@ -44,7 +44,10 @@ not accept is solved by everything above, as if it had not been tried.
 
 One input (``n == 1``) takes a fast path: interval intersection, and for the
 infeasible case the exact minimiser of the convex piecewise quadratic
-``sum_i (g_i u - h_i)_+^2`` on ``[lb, ub]``.
+``sum_i (g_i u - h_i)_+^2`` on ``[lb, ub]``. Through :func:`project_into` the
+common case (valid data, a non-empty interval) is answered in one pass by
+:func:`_interval_lean`, bit for bit the general one-input code's answer and
+multipliers (tests/test_core_lean.py).
 
 Nothing here allocates per call: the callers pass preallocated work arrays
 (:func:`workspace` makes them). Nothing raises: bad input returns
@@ -344,6 +347,105 @@ def project_interval(u_nom, lb, ub, g, h, slack):
                 excess = g[i] * u - h[i]
                 slack[i] = excess if excess > 0.0 else 0.0
     return u, status
+
+
+@_kernel_inline
+def _interval_lean(G, h, u_nom, lb, ub, u, slack, dual, m):
+    """The common one-input solve of :func:`project_into` in one pass:
+    :func:`project_interval` followed by :func:`_interval_duals`, with the
+    same answer and multipliers bit for bit, for valid data whose interval
+    is not empty. Returns ``OPTIMAL`` with ``u``, ``slack`` (zero) and
+    ``dual`` written, or ``-1`` (invalid data, a zero row that cannot hold,
+    an empty interval): the caller then runs the general one-input code.
+
+    The tightest row on each side is tracked while the interval is built, by
+    the same rule as :func:`_interval_duals` (smallest unrounded quotient
+    ``h_i / g_i``, first on ties), so no row is divided twice."""
+    x = u_nom[0]
+    low = lb[0]
+    high = ub[0]
+    if not (np.isfinite(x) and not np.isnan(low) and not np.isnan(high)) or low == np.inf or high == -np.inf \
+            or low > high:
+        return -1
+    v = x
+    if v < low:
+        v = low
+    if v > high:
+        v = high
+    feasible = True
+    for i in range(m):
+        gi = G[i, 0]
+        hi_row = h[i]
+        if not np.isfinite(gi) or np.isnan(hi_row) or hi_row == -np.inf:
+            return -1
+        if gi * v > hi_row:
+            feasible = False
+    for i in range(m):
+        slack[i] = 0.0
+        dual[i] = 0.0
+    dual[m] = 0.0
+    if feasible:
+        # u_nom clamped to the box holds every row: it is the answer, and
+        # only a bound can carry a multiplier (u_nom moved iff it was clamped)
+        u[0] = v
+        if x != v:
+            dual[m] = x - v
+        return OPTIMAL
+    lo = low
+    hi = high
+    upper_row = -1
+    upper_quotient = 0.0
+    lower_row = -1
+    lower_quotient = 0.0
+    for i in range(m):
+        gi = G[i, 0]
+        hi_row = h[i]
+        if hi_row == np.inf:
+            continue
+        if gi > 0.0:
+            quotient = hi_row / gi
+            if upper_row < 0 or quotient < upper_quotient:
+                upper_row = i
+                upper_quotient = quotient
+            bound = quotient
+            for _ in range(4):
+                if gi * bound <= hi_row:
+                    break
+                bound = np.nextafter(bound, -np.inf)
+            if bound < hi:
+                hi = bound
+        elif gi < 0.0:
+            quotient = hi_row / gi
+            if lower_row < 0 or quotient > lower_quotient:
+                lower_row = i
+                lower_quotient = quotient
+            bound = quotient
+            for _ in range(4):
+                if gi * bound <= hi_row:
+                    break
+                bound = np.nextafter(bound, np.inf)
+            if bound > lo:
+                lo = bound
+        elif hi_row < 0.0:
+            return -1
+    if lo > hi:
+        return -1
+    v = x
+    if v < lo:
+        v = lo
+    if v > hi:
+        v = hi
+    u[0] = v
+    push = x - v
+    if push == 0.0:
+        return OPTIMAL
+    if (push > 0.0 and v == high) or (push < 0.0 and v == low):
+        dual[m] = push
+        return OPTIMAL
+    row = upper_row if push > 0.0 else lower_row
+    if row >= 0:
+        dual[row] = push / G[row, 0]
+    return OPTIMAL
 
 
 # ---------------------------------------------------------------- n-D path
@@ -970,9 +1072,29 @@ def _contract_excess(G, h, u):
     return worst
 
 
+@_kernel_inline
+def _sizes_consistent(u_nom, lb, ub, G, h, u, slack, dual, fwork, iwork):
+    """The O(1) size checks of :func:`_project` (see its docstring)."""
+    n = u_nom.shape[0]
+    m = G.shape[0]
+    return not (n < 1 or n > N_MAX or m > M_MAX or lb.shape[0] != n or ub.shape[0] != n or G.shape[1] != n
+                or h.shape[0] != m or u.shape[0] != n or slack.shape[0] != m or dual.shape[0] != m + n
+                or fwork.shape[0] < FWORK_SIZE or iwork.shape[0] < IWORK_SIZE)
+
+
 @_kernel
 def project_into(u_nom, lb, ub, G, h, u, slack, dual, fwork, iwork):
-    """Solve the projection (cold); see :func:`_project`."""
+    """Solve the projection (cold); see :func:`_project`.
+
+    One input is tried here (:func:`_interval_lean`) before the call into
+    :func:`_project`: that call passes the ten arrays again (~70 words),
+    measured as a third of a one-input solve. (Doing the same for the lean
+    ``n > 1`` solve saves ~20 ns but, inlined in every entry point, tripled
+    the first compilation: not done.)"""
+    if u_nom.shape[0] == 1 and _sizes_consistent(u_nom, lb, ub, G, h, u, slack, dual, fwork, iwork):
+        status = _interval_lean(G, h, u_nom, lb, ub, u, slack, dual, G.shape[0])
+        if status >= 0:
+            return status
     return _project(u_nom, lb, ub, G, h, u, slack, dual, fwork, iwork, False)
 
 
@@ -981,6 +1103,10 @@ def project_warm_into(u_nom, lb, ub, G, h, u, slack, dual, fwork, iwork):
     """:func:`project_into` that first tries the active set of the previous
     call with the same ``iwork`` (``fast_path.warm_project``): the same
     answer, bit for bit, whenever the active set is unique."""
+    if u_nom.shape[0] == 1 and _sizes_consistent(u_nom, lb, ub, G, h, u, slack, dual, fwork, iwork):
+        status = _interval_lean(G, h, u_nom, lb, ub, u, slack, dual, G.shape[0])
+        if status >= 0:
+            return status
     return _project(u_nom, lb, ub, G, h, u, slack, dual, fwork, iwork, True)
 
 
@@ -1010,14 +1136,15 @@ def _project(u_nom, lb, ub, G, h, u, slack, dual, fwork, iwork, warm_start):
     """
     n = u_nom.shape[0]
     m = G.shape[0]
-    if (n < 1 or n > N_MAX or m > M_MAX or lb.shape[0] != n or ub.shape[0] != n or G.shape[1] != n
-            or h.shape[0] != m or u.shape[0] != n or slack.shape[0] != m or dual.shape[0] != m + n
-            or fwork.shape[0] < FWORK_SIZE or iwork.shape[0] < IWORK_SIZE):
+    if not _sizes_consistent(u_nom, lb, ub, G, h, u, slack, dual, fwork, iwork):
         _size_fallback(lb, ub, u, slack, dual)
         return INVALID_INPUT
-    for i in range(m + n):
-        dual[i] = 0.0
     if n == 1:
+        status1 = _interval_lean(G, h, u_nom, lb, ub, u, slack, dual, m)
+        if status1 >= 0:
+            return status1
+        for i in range(m + n):
+            dual[i] = 0.0
         # interval fast path on a contiguous copy of the column of G (the
         # strided view measured slower); project_interval checks the values
         # itself and handles rows that no input can satisfy
@@ -1034,6 +1161,8 @@ def _project(u_nom, lb, ub, G, h, u, slack, dual, fwork, iwork, warm_start):
             _interval_duals(u_nom[0], u0, lb[0], ub[0], g, h, m, dual)
         return status1
 
+    for i in range(m + n):
+        dual[i] = 0.0
     for i in range(m):
         slack[i] = 0.0
     invalid = _bounds_invalid(lb, ub)
