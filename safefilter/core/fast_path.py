@@ -41,13 +41,15 @@ Accepting the check implies the contract of ``OPTIMAL``: a residual below
 import numpy as np
 from numba import njit
 
-_kernel = njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
+from safefilter.core import _jit
+from safefilter.core._jit import kernel as _kernel
+
 # helpers called per row or per step: inlined in numba's IR (a call with array
 # arguments is not inlined by LLVM across numba functions, and costs ~10 ns)
-_inline = njit(cache=True, nogil=True, inline="always", error_model="numpy", _nrt=False)
+_inline = _jit.kernel_inline
 # The search for the active set may reassociate sums (measured ~12% faster at
 # 6 x 8): it only picks the rows; the answer is computed from them without.
-_search_kernel = njit(cache=True, nogil=True, error_model="numpy", _nrt=False, fastmath={"reassoc", "contract"})
+_search_kernel = njit(**_jit.OPTIONS, fastmath={"reassoc", "contract"})
 
 _EPS = 2.220446049250313e-16
 # the careful solver's values (kernels.py): selection while iterating, final check
@@ -404,7 +406,6 @@ def _active_set_point(u_nom, lb, ub, n, m, w, act, q, u, dual):
     t = w[off + 6 * n:off + 7 * n]
     c = w[off + 7 * n:off + 8 * n]
     lam = w[off + 8 * n:off + 9 * n]
-    v = w[off + 9 * n:off + 10 * n]
     # 1 / R[k, k]: the three triangular solves below multiply (a division
     # in each step of their dependency chains measured most of their time)
     r_inverse = w[off:off + n]

@@ -55,21 +55,13 @@ Nothing here allocates per call: the callers pass preallocated work arrays
 """
 
 import numpy as np
-from numba import njit
 
+# Every kernel: compiled and cached, the GIL released, no zero-division check, no reference
+# counting (why: safefilter/core/_jit.py)
+from safefilter.core._jit import kernel as _kernel
+from safefilter.core._jit import kernel_inline as _kernel_inline
 from safefilter.core.fast_path import fast_project, warm_project
 from safefilter.names import INVALID_INPUT, OPTIMAL, RELAXED
-
-# Every kernel: compiled once and cached, the GIL released; divisions without
-# Python's zero check (error_model="numpy": a zero divisor gives inf/NaN,
-# which the code guards against where it can occur); and no reference
-# counting (numba's _nrt=False): the kernels only read and write arrays
-# their caller owns, never allocate, keep or return one, so the counting is
-# pure cost -- an incref/decref pair per array argument and per view, ~200 ns
-# of a 1-input solve measured here. A kernel that allocates does not compile
-# under _nrt=False, so this cannot silently leak.
-_kernel = njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
-_kernel_inline = njit(cache=True, nogil=True, inline="always", error_model="numpy", _nrt=False)
 
 N_MAX = 16
 M_MAX = 64
