@@ -53,7 +53,7 @@ the nominal law holds its value at ``T``). ``step`` before ``reset`` arms the
 filter implicitly with the measured ``v`` as ``v(0)`` (the safety rows do not
 depend on the plan, so the filter is safe from its first tick).
 
-Backends: ``numba`` runs the whole tick in one compiled call (~0.9 us from
+Backends: ``numba`` runs the whole tick in one compiled call (~0.75 us from
 Python); ``osqp`` computes the same rows and solves the projection with the
 persistent OSQP workspace of :class:`safefilter.qp.OsqpProjector` (a
 cross-check, ~100 us per tick measured here); it may also report
