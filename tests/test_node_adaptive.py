@@ -129,3 +129,38 @@ def test_one_odometry_outlier_is_dropped_with_the_fallback_and_learning_goes_on(
     assert learned[1] - learned[0] <= (box[1] - box[0]) * (1 + 1e-9) + 1e-15
     assert learned[3] - learned[2] <= (box[3] - box[2]) * (1 + 1e-9) + 1e-15
     assert learned[0] <= plant[0] <= learned[1] and learned[2] <= plant[1] <= learned[3]
+
+
+@pytest.mark.parametrize("plant", [(0.1, 1.4), (0.45, 0.9), (0.06, 1.95)])
+def test_the_shipped_adaptive_config_learns_and_keeps_the_gap(plant):
+    """config/limo_adaptive.yaml as the node reads it: a plant inside its prior box, odometry noise
+    within its bounds; every tick the filter's own command (OK), the true gap kept at every tick
+    and inside every hold, the plant inside the learned box, the plan solved every tick."""
+    from pathlib import Path
+
+    import numpy as np
+    import yaml
+
+    path = Path(__file__).resolve().parents[1] / "config" / "limo_adaptive.yaml"
+    values = yaml.safe_load(path.read_text())["safety_filter"]["ros__parameters"]
+    lg = SafetyLogic(NodeConfig.from_values(values))
+    params = lg.config.params
+    assert (lg.config.mode, params.sampling, params.nominal) == ("adaptive", "exact", "predictive")
+    lg.request_arm(True)
+    rng = np.random.default_rng(3)
+    p, v, v_f, p_f0 = 0.0, 0.5, 0.2, 4.0
+    sigma = np.arange(1, 20) / 20 * DT
+    for i in range(150):
+        t = i * DT_NS
+        p_f = p_f0 + v_f * (t * 1e-9)
+        assert params.delta - params.xi * (p_f - p) <= 1e-9, (i, p_f - p)
+        lg.on_ego(p + rng.uniform(-0.002, 0.002), v + rng.uniform(-0.002, 0.002), t, t)
+        lg.on_front(p_f, v_f, t, t)
+        out = lg.tick(t)
+        assert out.level == OK, (i, out.message)
+        inside, _ = zoh_step(p, v, out.u, sigma, *plant)
+        assert np.all(params.delta - params.xi * (p_f + v_f * sigma - inside) <= 1e-9), i
+        p, v = zoh_step(p, v, out.u, DT, *plant)
+    last = out.values
+    assert last["tau_lo"] <= plant[0] <= last["tau_hi"] and last["k_lo"] <= plant[1] <= last["k_hi"]
+    assert last["horizon_fallbacks"] == 0 and last["rejected_samples"] == 0
