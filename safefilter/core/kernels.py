@@ -184,6 +184,20 @@ def _bounds_invalid(lb, ub):
 # ---------------------------------------------------------------- 1-D path
 
 
+@_kernel_inline
+def _row_bound(g_i, h_i, quotient):
+    """The end ``h_i/g_i`` of the row ``g_i*u <= h_i`` (``quotient``, rounded), stepped inwards
+    (down for an upper bound, ``g_i > 0``; up for a lower bound) until the row holds in
+    floating point at it: a few ulps at most."""
+    bound = quotient
+    direction = -np.inf if g_i > 0.0 else np.inf
+    for _ in range(4):
+        if g_i * bound <= h_i:
+            break
+        bound = np.nextafter(bound, direction)
+    return bound
+
+
 @_kernel
 def _violation_slope(u, g, h, m):
     """Half the derivative of ``sum_i (g_i u - h_i)_+^2``."""
@@ -253,20 +267,11 @@ def project_interval(u_nom, lb, ub, g, h, slack):
         if hi_row == np.inf:
             continue
         if gi > 0.0:
-            bound = hi_row / gi
-            # the quotient is rounded: step inwards until the row holds in floating point
-            for _ in range(4):
-                if gi * bound <= hi_row:
-                    break
-                bound = np.nextafter(bound, -np.inf)
+            bound = _row_bound(gi, hi_row, hi_row / gi)
             if bound < hi:
                 hi = bound
         elif gi < 0.0:
-            bound = hi_row / gi
-            for _ in range(4):
-                if gi * bound <= hi_row:
-                    break
-                bound = np.nextafter(bound, np.inf)
+            bound = _row_bound(gi, hi_row, hi_row / gi)
             if bound > lo:
                 lo = bound
         elif hi_row < 0.0:
@@ -399,11 +404,7 @@ def _interval_lean(G, h, u_nom, lb, ub, u, slack, dual, m):
             if upper_row < 0 or quotient < upper_quotient:
                 upper_row = i
                 upper_quotient = quotient
-            bound = quotient
-            for _ in range(4):
-                if gi * bound <= hi_row:
-                    break
-                bound = np.nextafter(bound, -np.inf)
+            bound = _row_bound(gi, hi_row, quotient)
             if bound < hi:
                 hi = bound
         elif gi < 0.0:
@@ -411,11 +412,7 @@ def _interval_lean(G, h, u_nom, lb, ub, u, slack, dual, m):
             if lower_row < 0 or quotient > lower_quotient:
                 lower_row = i
                 lower_quotient = quotient
-            bound = quotient
-            for _ in range(4):
-                if gi * bound <= hi_row:
-                    break
-                bound = np.nextafter(bound, np.inf)
+            bound = _row_bound(gi, hi_row, quotient)
             if bound > lo:
                 lo = bound
         elif hi_row < 0.0:
