@@ -18,6 +18,7 @@ from __future__ import annotations
 import daqp
 import numpy as np
 import osqp
+import pytest
 import scipy.sparse as sp
 
 from _common import run
@@ -106,22 +107,15 @@ def test_osqp_workspace(benchmark):
         what="OSQP workspace update+solve (project settings)")
 
 
-def test_tick_python(benchmark):
-    f = CruiseFilter(PARAMS, mode="hocbf")
+@pytest.mark.parametrize("plan", ["uniform", "graded rate"])
+def test_tick_python(benchmark, plan):
+    params, label = (PARAMS, "hocbf, predictive") if plan == "uniform" else (RATE, "hocbf exact, graded rate plan")
+    f = CruiseFilter(params, mode="hocbf")
     f.reset(v0=0.5)
     step = f.step
     r = step(*STATE)
     assert r.status == 0 and f.horizon_fallbacks == 0
-    run(benchmark, lambda: step(*STATE), group="pred-tick-py", what="CruiseFilter.step (hocbf, predictive)")
-
-
-def test_tick_python_rate(benchmark):
-    f = CruiseFilter(RATE, mode="hocbf")
-    f.reset(v0=0.5)
-    step = f.step
-    r = step(*STATE)
-    assert r.status == 0 and f.horizon_fallbacks == 0
-    run(benchmark, lambda: step(*STATE), group="pred-tick-py", what="CruiseFilter.step (hocbf exact, graded rate plan)")
+    run(benchmark, lambda: step(*STATE), group="pred-tick-py", what=f"CruiseFilter.step ({label})")
 
 
 def test_tick_python_pmp(benchmark):
