@@ -34,7 +34,7 @@ import osqp
 import scipy.sparse as sp
 
 from safefilter.core import INVALID_INPUT, OPTIMAL, RELAXED, _check_problem, check_sizes
-from safefilter.core.kernels import fallback_point
+from safefilter.core.fallback import fallback_point
 # INACCURATE: OSQP stopped without meeting the tolerance, or its point violates
 # a row by more than 1e-9 relative: do not trust the rows.
 from safefilter.names import INACCURATE

@@ -20,7 +20,7 @@ from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
 from safefilter.core import INVALID_INPUT, M_MAX, N_MAX, OPTIMAL, RELAXED, Projector, project, project_interval
-from safefilter.core import _numba_cache, fast_path, kernels
+from safefilter.core import _numba_cache, dual_active_set, fast_path, kernels
 from safefilter.core.kernels import FWORK_SIZE, IWORK_SIZE, project_into, workspace
 from tests.core_cases import (
     DEGENERATE_FAMILIES,
@@ -408,11 +408,11 @@ def test_verified_rejects_a_violated_row():
     b = np.array([1.0, 0.5])
     norm = np.ones(2)
     on_row = np.array([0.6, 0.8, 0.0])
-    assert kernels._verified(A, b, norm, 2, 2, on_row) == kernels._GI_OK
+    assert dual_active_set._verified(A, b, norm, 2, 2, on_row) == dual_active_set._GI_OK
     off_row = on_row * (1.0 + 1e-9)
-    assert kernels._verified(A, b, norm, 2, 2, off_row) == kernels._GI_INFEASIBLE
+    assert dual_active_set._verified(A, b, norm, 2, 2, off_row) == dual_active_set._GI_INFEASIBLE
     # the active row too: the third coordinate breaks row 1
-    assert kernels._verified(A, b, norm, 2, 3, np.array([0.0, 0.0, 0.5 + 1e-9])) == kernels._GI_INFEASIBLE
+    assert dual_active_set._verified(A, b, norm, 2, 3, np.array([0.0, 0.0, 0.5 + 1e-9])) == dual_active_set._GI_INFEASIBLE
 
 
 def test_paper_numbers_one_input():

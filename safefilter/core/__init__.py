@@ -45,11 +45,17 @@ from safefilter.core import _numba_cache
 
 _numba_cache.ensure_writable_cache(Path(__file__).parent)
 
-from safefilter.core.kernels import (  # noqa: E402 (after the cache set-up)
+from safefilter.core.interval import project_interval  # noqa: E402 (after the cache set-up)
+from safefilter.core.kernels import (  # noqa: E402
     INVALID_INPUT,
     M_MAX,
     N_MAX,
     OPTIMAL,
+    RELAXED,
+    project_into,
+    workspace,
+)
+from safefilter.core.packed import (  # noqa: E402
     PACKED_DUAL,
     PACKED_G,
     PACKED_H,
@@ -58,15 +64,11 @@ from safefilter.core.kernels import (  # noqa: E402 (after the cache set-up)
     PACKED_U,
     PACKED_U_NOM,
     PACKED_UB,
-    RELAXED,
     packed_workspace,
-    project_interval,
-    project_into,
     project_bound,
     project_bound_warm,
     project_packed,
     project_packed_warm,
-    workspace,
 )
 
 from safefilter.names import STATUS_NAMES  # noqa: E402

@@ -30,7 +30,7 @@ which makes ``c <= 0`` hold at and between samples for the plant ``j``
 (affine in ``(tau, k)`` for fixed ``u``: its worst case over a box is a
 vertex). With noise bounds ``w_v, w_p`` every row is tightened to the worst
 measured state (section 5). The answer is the projection of ``u_nom`` onto
-``{u in U : rows}`` (:func:`safefilter.core.kernels.project_interval`).
+``{u in U : rows}`` (:func:`safefilter.core.interval.project_interval`).
 
 ``adaptive`` (section 6) first cuts its set-membership polygon
 (:mod:`safefilter.estimation`) with the last hold, ``(v_prev, u_prev, v)``,
@@ -72,7 +72,8 @@ from numba import njit, types
 
 from safefilter.core import _jit
 from safefilter.core._jit import kernel, kernel_inline
-from safefilter.core.kernels import INVALID_INPUT, OPTIMAL, RELAXED, project_interval
+from safefilter.core.interval import project_interval
+from safefilter.names import INVALID_INPUT, OPTIMAL, RELAXED
 from safefilter.estimation import set_membership as _sm
 from safefilter.pmp import _OMEGA_LINEAR, pmp_a0, pmp_plan, pmp_wa_planned, pmp_wa_terms
 

@@ -43,6 +43,8 @@ from numba import njit
 
 from safefilter.core import _jit
 from safefilter.core._jit import kernel as _kernel
+# the careful solver's values: selection while iterating, final check
+from safefilter.core._tolerances import _DEPENDENCE_TOL, _EPS, _RATIO_TOL, _TINY_ROW, _VERIFY_ULPS, _VIOLATION_ULPS
 
 # helpers called per row or per step: inlined in numba's IR (a call with array
 # arguments is not inlined by LLVM across numba functions, and costs ~10 ns)
@@ -51,13 +53,6 @@ _inline = _jit.kernel_inline
 # 6 x 8): it only picks the rows; the answer is computed from them without.
 _search_kernel = njit(**_jit.OPTIONS, fastmath={"reassoc", "contract"})
 
-_EPS = 2.220446049250313e-16
-# the careful solver's values (kernels.py): selection while iterating, final check
-_VIOLATION_ULPS = 8.0
-_VERIFY_ULPS = 64.0
-_DEPENDENCE_TOL = 1e-12
-_RATIO_TOL = 1e-13
-_TINY_ROW = 1e-290
 
 # Float work layout (offsets in units of n or m, the actual sizes): the
 # caller hands a slice of at least fast_work_size(n, m) floats.
