@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Latency benchmarks pinned to two CPUs. Writes bench/results/<stamp>.json (pytest-benchmark, raw
 # timings included), bench/results/accuracy.json, bench/results/compiled.md (compiled-code
-# projection vs daqp's C time) and bench/results/<stamp>.md (the table), and copies the table to
+# projection vs daqp's C time), bench/results/iterations.md (iterations of a cold solve)
+# and bench/results/<stamp>.md (the table), and copies the table to
 # latest.md. Only the markdown is kept in git (.gitignore: bench/results/*.json).
 # Usage: bench/run.sh [extra pytest args, e.g. -k core]
 set -euo pipefail
@@ -22,7 +23,9 @@ taskset -c "$CPUS" "$PY" -m pytest "$HERE" -o python_files='bench_*.py' -o testp
   --benchmark-columns=median,mean,max,rounds --benchmark-sort=name -W ignore "$@"
 taskset -c "$CPUS" "$PY" "$HERE/accuracy.py" "$OUT/accuracy.json" 300 >/dev/null
 (cd "$HERE" && taskset -c "$CPUS" "$PY" compiled.py "$OUT/compiled.md" >/dev/null)
-{ "$PY" "$HERE/report.py" "$OUT/$STAMP.json" --accuracy "$OUT/accuracy.json"; echo; cat "$OUT/compiled.md"; } | tee "$OUT/$STAMP.md"
+(cd "$HERE" && taskset -c "$CPUS" "$PY" iterations.py "$OUT/iterations.md" >/dev/null)
+{ "$PY" "$HERE/report.py" "$OUT/$STAMP.json" --accuracy "$OUT/accuracy.json"; echo; cat "$OUT/compiled.md";
+  echo; cat "$OUT/iterations.md"; } | tee "$OUT/$STAMP.md"
 cp "$OUT/$STAMP.json" "$OUT/latest.json"
 cp "$OUT/$STAMP.md" "$OUT/latest.md"
 echo "wrote $OUT/$STAMP.json and $OUT/$STAMP.md" >&2
