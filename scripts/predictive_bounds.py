@@ -1,0 +1,179 @@
+"""What limits the predictive nominal's cost on the random family (issue 11): bounds by oracles.
+
+Runs the study's family (``safefilter.study``: ``adaptive`` mode, ``sampling="exact"``, noise
+2 mm and 2 mm/s, the settings measured best: graded blocks 1, block 16, ``rate`` rows, margin 0,
+caution 1, ``alpha1 = 30``) and, on the same plants and noise, closed loops that are told part
+of what the controller cannot know:
+
+- ``known from tick m``: ticks ``< m`` are the adaptive filter as shipped; from tick ``m`` on a
+  second filter ticks instead, in ``hocbf`` mode with the exact rows and the predictive plan on
+  the true plant (its rows are the plant's own, the plan's model and rows' lag the plant's);
+  ``m = 0`` is the plant known throughout, ``m = 1`` a controller that knows the plant after one
+  sample, large ``m`` the price of what is still unknown near the end of the run;
+- ``first input forced``: tick 0 sends a fixed ``u_0`` (then the adaptive filter as shipped), for
+  a grid of ``u_0``; the best of the grid per plant is the oracle first move;
+- ``--floors``: the optimum of Problem 1 on the plant (no noise) with a condition at the end of
+  the horizon, over ``J*`` (which has none and ends on the line still closing in): ``H_N <= 0``
+  (``J*_H``: what the exact rows' invariant asks; the interior ``H <= 0`` costs nothing more on this
+  family, docs/design.md, section 2.1), or ``c <= 0`` at the samples of 15 s of full braking
+  (``u = u_min``) appended to the horizon (``J*_B``: the ego can still stop closing in, the
+  largest invariant any filter can keep; at the samples only, so a slight underestimate).
+
+Each configuration prints the median and 90th percentile of ``J_act/J*`` over all runs, the
+per-seed ranges, and the largest ``c`` at the samples and at 19 points inside every hold (the
+plant's exact in-hold trajectory), so a bound is also checked for violations. Only real code
+runs (:class:`safefilter.cruise.CruiseFilter`, :func:`safefilter.optimum.true_optimum`)::
+
+    python scripts/predictive_bounds.py --seeds 0 1 2 3 4 5 6 7 8 9 --known-from 0 1 2 130 149 --first-grid --floors
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+
+import numpy as np
+import osqp
+import scipy.sparse as sp
+
+from safefilter.cruise import CruiseFilter
+from safefilter.optimum import true_optimum
+from safefilter.params import CruiseParams
+from safefilter.plant import front_trajectory, step_cost, step_cost_matrix, zoh_matrices, zoh_step
+from safefilter.simulation import front_state, rollout
+from safefilter.study import StudyConfig, draw_scenario
+
+BEST = dict(sampling="exact", alpha1=30.0, alpha2=30.0, nominal="predictive", graded_blocks=1, block=16,
+            horizon_rows="rate", horizon_margin=0.0, horizon_caution=1.0)
+HOLD_POINTS = 19
+
+
+def run(scenario, params, known_from=None, first_input=None):
+    """One closed loop; returns ``(J_act, largest c at samples and inside holds)``."""
+    dt, n = params.dt, int(round(params.T / params.dt))
+    tau, k = scenario.tau_hat, scenario.k_hat
+    adaptive = CruiseFilter(params, mode="adaptive")
+    adaptive.reset(v0=scenario.v0)
+    known = None
+    if known_from is not None:
+        known = CruiseFilter(params.replace(tau=tau, k=k), mode="hocbf")
+        known.reset(v0=scenario.v0)
+    rng = np.random.default_rng(scenario.seed)  # the noise of safefilter.simulation.simulate
+    n_p = rng.uniform(-1.0, 1.0, n + 1) * scenario.p_noise
+    n_v = rng.uniform(-1.0, 1.0, n + 1) * scenario.v_noise
+    inside = np.arange(1, HOLD_POINTS + 1) / (HOLD_POINTS + 1) * dt
+    p, v, cost, worst = scenario.p0, scenario.v0, 0.0, -math.inf
+    for i in range(n):
+        p_f, v_f, a_f = front_state(scenario.front, i * dt)
+        meas = (i * dt, p + n_p[i], v + n_v[i], p_f, v_f, a_f)
+        if known is not None and i >= known_from:
+            u = known.step(*meas).u
+        elif i == 0 and first_input is not None:
+            u = adaptive.filter_command(first_input, *meas[1:]).u
+        else:
+            u = adaptive.step(*meas).u
+        p_in = p + k * u * inside - tau * np.expm1(-inside / tau) * (v - k * u)
+        gap_in = p_f + v_f * inside + 0.5 * a_f * inside**2 - p_in
+        worst = max(worst, params.delta - params.xi * (p_f - p), float(np.max(params.delta - params.xi * gap_in)))
+        cost += step_cost(v, u, dt, tau, k, params.q, params.r, params.v_ref)
+        p, v = zoh_step(p, v, u, dt, tau, k)
+    p_f, _, _ = front_state(scenario.front, n * dt)
+    worst = max(worst, params.delta - params.xi * (p_f - p))
+    return cost + params.h * (v - params.v_ref) ** 2, worst
+
+
+def floor_cost(scenario, params, terminal, braking_ticks=150):
+    """The plant's optimum over the run (dense QP in the inputs, OSQP) with ``terminal``: ``None``,
+    ``"H"`` (``H_N <= 0``) or ``"brake"`` (``c <= 0`` at the samples of ``braking_ticks`` of ``u_min``
+    after the horizon); its exact cost (:func:`safefilter.simulation.rollout`)."""
+    n, tau, k, xi = int(round(params.T / params.dt)), scenario.tau_hat, scenario.k_hat, params.xi
+    A, B = zoh_matrices(params.dt, tau, k)
+    M = step_cost_matrix(params.dt, tau, k, params.q, params.r, params.v_ref)
+    total = n + braking_ticks
+    p_f, v_f, _ = front_trajectory(scenario.front, np.arange(total + 1) * params.dt)
+    free = np.zeros((total + 1, 2))  # x_i = free_i + gain_i @ u
+    gain = np.zeros((total + 1, 2, n))
+    free[0] = (scenario.p0, scenario.v0)
+    for i in range(total):
+        free[i + 1] = A @ free[i] + (0.0 if i < n else B * params.u_min)
+        gain[i + 1] = A @ gain[i]
+        if i < n:
+            gain[i + 1][:, i] += B
+    P, q = np.zeros((n, n)), np.zeros(n)
+    for i in range(n):  # stage cost z'Mz, z = (v_i, u_i, 1)
+        Z = np.zeros((3, n))
+        Z[0], Z[1, i] = gain[i, 1], 1.0
+        z0 = np.array([free[i, 1], 0.0, 1.0])
+        P += 2.0 * Z.T @ M @ Z
+        q += 2.0 * Z.T @ M @ z0
+    P += 2.0 * params.h * np.outer(gain[n, 1], gain[n, 1])
+    q += 2.0 * params.h * (free[n, 1] - params.v_ref) * gain[n, 1]
+    last = n if terminal != "brake" else total
+    rows = [xi * gain[i, 0] for i in range(1, last + 1)]
+    upper = [xi * (p_f[i] - free[i, 0]) - params.delta for i in range(1, last + 1)]
+    if terminal == "H":
+        rows.append(xi * (gain[n, 0] + tau * gain[n, 1]))
+        upper.append(xi * (p_f[n] - free[n, 0]) - params.delta - xi * tau * (free[n, 1] - v_f[n]))
+    G = np.vstack(rows + [np.eye(n)])
+    lower = np.concatenate([np.full(len(rows), -np.inf), np.full(n, params.u_min)])
+    upper = np.concatenate([upper, np.full(n, params.u_max)])
+    solver = osqp.OSQP()
+    solver.setup(sp.triu(sp.csc_matrix(P), format="csc"), q, sp.csc_matrix(G), lower, upper, eps_abs=1e-9,
+                 eps_rel=1e-9, polishing=True, max_iter=200_000, verbose=False)
+    result = solver.solve(raise_error=False)
+    if result.info.status_val != osqp.SolverStatus.OSQP_SOLVED:
+        raise RuntimeError(f"floor QP ({terminal}) not solved: {result.info.status}")
+    return rollout(scenario, np.clip(result.x, params.u_min, params.u_max), params)[2]
+
+
+def summary(label, ratios, worst):
+    ratios = {s: np.asarray(r) for s, r in ratios.items()}
+    everything = np.concatenate(list(ratios.values()))
+    med = [np.median(r) for r in ratios.values()]
+    p90 = [np.percentile(r, 90) for r in ratios.values()]
+    checked = "" if math.isnan(worst) else f"; largest c {worst:+.4f}"
+    print(f"{label}: {np.median(everything):.4f} / {np.percentile(everything, 90):.4f}; per seed median "
+          f"{min(med):.3f}-{max(med):.3f}, p90 {min(p90):.3f}-{max(p90):.3f} (<= 1.15 on {sum(x <= 1.15 for x in p90)}"
+          f"/{len(p90)}){checked}", flush=True)
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    ap.add_argument("--plants", type=int, default=60)
+    ap.add_argument("--known-from", type=int, nargs="*", default=[0, 1])
+    ap.add_argument("--first-grid", action="store_true", help="forced first inputs 0.16..0.40 and the per-plant best")
+    ap.add_argument("--floors", action="store_true", help="J*_H/J* and J*_B/J* (plant known, no noise)")
+    args = ap.parse_args(argv)
+    params = CruiseParams().replace(**BEST)
+    cases = [("as shipped", {})] + [(f"known from tick {m}", dict(known_from=m)) for m in args.known_from]
+    grid = np.round(np.arange(0.16, 0.401, 0.02), 2) if args.first_grid else []
+    cases += [(f"first input forced to {u:.2f}", dict(first_input=float(u))) for u in grid]
+    ratios = {label: {} for label, _ in cases}
+    floors = {"J*_H (H_N <= 0)": {}, "J*_B (full braking keeps c <= 0)": {}} if args.floors else {}
+    worst = {label: -math.inf for label, _ in cases}
+    for seed in args.seeds:
+        config = StudyConfig(plants=args.plants, seed=seed, v_noise=0.002, p_noise=0.002, modes=("adaptive",),
+                             nominals=("predictive",), params=params)
+        for i in range(args.plants):
+            scenario = draw_scenario(config, i)
+            cp = config.controller_params("predictive")
+            j_star = true_optimum(scenario).J
+            for label, kw in cases:
+                J, c = run(scenario, cp, **kw)
+                ratios[label].setdefault(seed, []).append(J / j_star)
+                worst[label] = max(worst[label], c)
+            for label, terminal in zip(floors, ("H", "brake")):
+                floors[label].setdefault(seed, []).append(floor_cost(scenario, cp, terminal) / j_star)
+    for label, _ in cases:
+        summary(label, ratios[label], worst[label])
+    if args.first_grid:
+        best = {s: np.minimum.reduce([np.asarray(ratios[label][s]) for label, _ in cases if label.startswith("first")]
+                                     + [np.asarray(ratios["as shipped"][s])]) for s in args.seeds}
+        summary("oracle first input (best of the grid and the plan's, per plant)", best, math.nan)
+    for label, values in floors.items():
+        summary(label, values, math.nan)
+
+
+if __name__ == "__main__":
+    main()
