@@ -12,6 +12,12 @@ of what the controller cannot know:
   sample, large ``m`` the price of what is still unknown near the end of the run;
 - ``first input forced``: tick 0 sends a fixed ``u_0`` (then the adaptive filter as shipped), for
   a grid of ``u_0``; the best of the grid per plant is the oracle first move;
+- ``--python-tick``: the adaptive tick re-done in Python (the set of
+  :mod:`safefilter.estimation`, the plan of :mod:`safefilter.prediction`, the exact rows' bound),
+  first with the rows on the set's box (it reproduces ``as shipped``), then with the rows' bound
+  taken over the polygon's image at 64 points per edge (an experiment, not a valid row:
+  docs/design.md, section 6.1), and with a dither of +-0.01 on the plan's input every other tick
+  over ticks 10-39 (excitation, to learn ``tau``);
 - ``--floors``: the optimum of Problem 1 on the plant (no noise) with a condition at the end of
   the horizon, over ``J*`` (which has none and ends on the line still closing in): ``H_N <= 0``
   (``J*_H``: what the exact rows' invariant asks; the interior ``H <= 0`` costs nothing more on this
@@ -37,7 +43,9 @@ import osqp
 import scipy.sparse as sp
 
 from safefilter.cruise import CruiseFilter
+from safefilter.estimation.set_membership import SetMembership
 from safefilter.optimum import true_optimum
+from safefilter.prediction import HorizonPlanner
 from safefilter.params import CruiseParams
 from safefilter.plant import front_trajectory, step_cost, step_cost_matrix, zoh_matrices, zoh_step
 from safefilter.simulation import front_state, rollout
@@ -79,6 +87,65 @@ def run(scenario, params, known_from=None, first_input=None):
         p, v = zoh_step(p, v, u, dt, tau, k)
     p_f, _, _ = front_state(scenario.front, n * dt)
     worst = max(worst, params.delta - params.xi * (p_f - p))
+    return cost + params.h * (v - params.v_ref) ** 2, worst
+
+
+def _polygon_bound(sm, base, slope, xi, dt, points=64):
+    """min over the polygon's image (sampled along its edges) of the exact rows' bound on ``u``."""
+    vertices = sm.vertices
+    s = np.linspace(0.0, 1.0, points, endpoint=False)[:, None]
+    ab = np.concatenate([vertices[i] + s * (vertices[(i + 1) % len(vertices)] - vertices[i])
+                         for i in range(len(vertices))])
+    tau_lo, tau_hi, k_lo, k_hi = sm.box
+    tau = np.clip(-dt / np.log(ab[:, 0]), tau_lo, tau_hi)
+    k = np.clip(ab[:, 1] / (1.0 - ab[:, 0]), k_lo, k_hi)
+    return float(np.min((base + tau * slope) / (xi * k)))
+
+
+def run_python(scenario, params, rows="box", dither=0.0):
+    """The adaptive tick (exact rows, predictive plan) in Python, with the rows' bound on the set's box
+    (``rows="box"``, the compiled tick's) or over the polygon (``"polygon"``), and a dither of
+    ``+-dither`` on the plan's input over ticks 10-39; returns ``(J_act, largest c)`` as :func:`run`."""
+    dt, n, xi = params.dt, int(round(params.T / params.dt)), params.xi
+    tau, k = scenario.tau_hat, scenario.k_hat
+    sm = SetMembership(dt, params.tau_lo, params.tau_hi, params.k_lo, params.k_hi, params.v_noise_bound)
+    planner = HorizonPlanner(params)
+    gamma_dt = -math.expm1(-params.alpha1 * dt) / dt
+    rng = np.random.default_rng(scenario.seed)
+    n_p = rng.uniform(-1.0, 1.0, n + 1) * scenario.p_noise
+    n_v = rng.uniform(-1.0, 1.0, n + 1) * scenario.v_noise
+    inside = np.arange(1, HOLD_POINTS + 1) / (HOLD_POINTS + 1) * dt
+    p, v, cost, worst, previous = scenario.p0, scenario.v0, 0.0, -math.inf, None
+    for i in range(n):
+        p_f, v_f, a_f = front_state(scenario.front, i * dt)
+        p_m, v_m = p + n_p[i], v + n_v[i]
+        if previous is not None and not sm.update(previous[0], previous[1], v_m):
+            raise RuntimeError("the plant left the set")
+        tau_lo, tau_hi, k_lo, k_hi = sm.box
+        tau_e, k_e = sm.estimate
+        u_nom, status = planner.solve(i * dt, p_m, v_m, p_f, v_f, a_f, tau=tau_e, k=k_e, tau_rows=tau_hi,
+                                      k_spread=k_hi - k_lo)
+        if status != 0:
+            raise RuntimeError("horizon problem not solved")
+        if 10 <= i < 40:
+            u_nom += dither if i % 2 == 0 else -dither
+        u_nom = min(max(u_nom, params.u_min), params.u_max)
+        c = params.delta - xi * (p_f - p_m)
+        base = xi * v_f + xi * min(a_f, 0.0) * 0.5 * dt - gamma_dt * (c + xi * params.p_noise_bound)
+        slope = xi * (a_f - gamma_dt * (v_m + params.v_noise_bound - v_f))
+        if rows == "box":
+            bound = min((base + t * slope) / (xi * kk) for t in (tau_lo, tau_hi) for kk in (k_lo, k_hi))
+        else:
+            bound = _polygon_bound(sm, base, slope, xi, dt)
+        u = max(min(u_nom, bound), params.u_min)
+        previous = (v_m, u)
+        p_in = p + k * u * inside - tau * np.expm1(-inside / tau) * (v - k * u)
+        gap_in = p_f + v_f * inside + 0.5 * a_f * inside**2 - p_in
+        worst = max(worst, params.delta - xi * (p_f - p), float(np.max(params.delta - xi * gap_in)))
+        cost += step_cost(v, u, dt, tau, k, params.q, params.r, params.v_ref)
+        p, v = zoh_step(p, v, u, dt, tau, k)
+    p_f, _, _ = front_state(scenario.front, n * dt)
+    worst = max(worst, params.delta - xi * (p_f - p))
     return cost + params.h * (v - params.v_ref) ** 2, worst
 
 
@@ -143,12 +210,17 @@ def main(argv=None):
     ap.add_argument("--plants", type=int, default=60)
     ap.add_argument("--known-from", type=int, nargs="*", default=[0, 1])
     ap.add_argument("--first-grid", action="store_true", help="forced first inputs 0.16..0.40 and the per-plant best")
+    ap.add_argument("--python-tick", action="store_true", help="the tick in Python: box rows, polygon rows, dither")
     ap.add_argument("--floors", action="store_true", help="J*_H/J* and J*_B/J* (plant known, no noise)")
     args = ap.parse_args(argv)
     params = CruiseParams().replace(**BEST)
     cases = [("as shipped", {})] + [(f"known from tick {m}", dict(known_from=m)) for m in args.known_from]
     grid = np.round(np.arange(0.16, 0.401, 0.02), 2) if args.first_grid else []
     cases += [(f"first input forced to {u:.2f}", dict(first_input=float(u))) for u in grid]
+    if args.python_tick:
+        cases += [("python tick, rows on the box", dict(python=dict(rows="box"))),
+                  ("python tick, rows over the polygon (sampled)", dict(python=dict(rows="polygon"))),
+                  ("python tick, dither +-0.01 over ticks 10-39", dict(python=dict(rows="box", dither=0.01)))]
     ratios = {label: {} for label, _ in cases}
     floors = {"J*_H (H_N <= 0)": {}, "J*_B (full braking keeps c <= 0)": {}} if args.floors else {}
     worst = {label: -math.inf for label, _ in cases}
@@ -160,7 +232,7 @@ def main(argv=None):
             cp = config.controller_params("predictive")
             j_star = true_optimum(scenario).J
             for label, kw in cases:
-                J, c = run(scenario, cp, **kw)
+                J, c = run_python(scenario, cp, **kw["python"]) if "python" in kw else run(scenario, cp, **kw)
                 ratios[label].setdefault(seed, []).append(J / j_star)
                 worst[label] = max(worst[label], c)
             for label, terminal in zip(floors, ("H", "brake")):
