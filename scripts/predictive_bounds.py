@@ -11,7 +11,10 @@ of what the controller cannot know:
   ``m = 0`` is the plant known throughout, ``m = 1`` a controller that knows the plant after one
   sample, large ``m`` the price of what is still unknown near the end of the run;
 - ``first input forced``: tick 0 sends a fixed ``u_0`` (then the adaptive filter as shipped), for
-  a grid of ``u_0``; the best of the grid per plant is the oracle first move;
+  a grid of ``u_0``; the best of the grid per plant is the oracle first move; with
+  ``--first-grid-known`` also each forced ``u_0`` followed by the plant known from tick 1, and
+  the best ``u_0`` per class of front car (4 x 4 quantile classes of ``(v_f, p_f - p)``, chosen on
+  the runs it is scored on: an optimistic bound for a first input chosen without the plant);
 - ``--python-tick``: the adaptive tick re-done in Python (the set of
   :mod:`safefilter.estimation`, the plan of :mod:`safefilter.prediction`, the exact rows' bound),
   first with the rows on the set's box (it reproduces ``as shipped``), then with the rows' bound
@@ -210,6 +213,8 @@ def main(argv=None):
     ap.add_argument("--plants", type=int, default=60)
     ap.add_argument("--known-from", type=int, nargs="*", default=[0, 1])
     ap.add_argument("--first-grid", action="store_true", help="forced first inputs 0.16..0.40 and the per-plant best")
+    ap.add_argument("--first-grid-known", action="store_true",
+                    help="forced first inputs then the plant known from tick 1, and the best per class of front")
     ap.add_argument("--python-tick", action="store_true", help="the tick in Python: box rows, polygon rows, dither")
     ap.add_argument("--floors", action="store_true", help="J*_H/J* and J*_B/J* (plant known, no noise)")
     args = ap.parse_args(argv)
@@ -217,6 +222,12 @@ def main(argv=None):
     cases = [("as shipped", {})] + [(f"known from tick {m}", dict(known_from=m)) for m in args.known_from]
     grid = np.round(np.arange(0.16, 0.401, 0.02), 2) if args.first_grid else []
     cases += [(f"first input forced to {u:.2f}", dict(first_input=float(u))) for u in grid]
+    if args.first_grid_known:
+        grid_known = np.round(np.arange(0.20, 0.401, 0.02), 2)
+        cases += [(f"first input {u:.2f}, then the plant known", dict(first_input=float(u), known_from=1))
+                  for u in grid_known]
+        cases += [("plan's first input, then the plant known", dict(known_from=1))]
+    fronts = {}
     if args.python_tick:
         cases += [("python tick, rows on the box", dict(python=dict(rows="box"))),
                   ("python tick, rows over the polygon (sampled)", dict(python=dict(rows="polygon"))),
@@ -229,6 +240,7 @@ def main(argv=None):
                              nominals=("predictive",), params=params)
         for i in range(args.plants):
             scenario = draw_scenario(config, i)
+            fronts.setdefault(seed, []).append((scenario.front.v0, scenario.front.p0))
             cp = config.controller_params("predictive")
             j_star = true_optimum(scenario).J
             for label, kw in cases:
@@ -243,6 +255,22 @@ def main(argv=None):
         best = {s: np.minimum.reduce([np.asarray(ratios[label][s]) for label, _ in cases if label.startswith("first")]
                                      + [np.asarray(ratios["as shipped"][s])]) for s in args.seeds}
         summary("oracle first input (best of the grid and the plan's, per plant)", best, math.nan)
+    if args.first_grid_known:
+        labels = [label for label, _ in cases if label.endswith("then the plant known")]
+        table = np.column_stack([np.concatenate([ratios[label][s] for s in args.seeds]) for label in labels])
+        v_f, gap = np.array([f for s in args.seeds for f in fronts[s]]).T
+        classes = [np.clip(np.searchsorted(np.quantile(x, [0.25, 0.5, 0.75]), x, side="right"), 0, 3)
+                   for x in (v_f, gap)]
+        chosen = np.empty(len(v_f))
+        for a in range(4):
+            for b in range(4):
+                mine = (classes[0] == a) & (classes[1] == b)
+                if not mine.any():
+                    continue
+                chosen[mine] = table[mine][:, np.median(table[mine], axis=0).argmin()]
+        offsets = np.cumsum([0] + [len(fronts[s]) for s in args.seeds])
+        summary("best first input per class of front (in-sample), then the plant known",
+                {s: chosen[offsets[j]:offsets[j + 1]] for j, s in enumerate(args.seeds)}, math.nan)
     for label, values in floors.items():
         summary(label, values, math.nan)
 
