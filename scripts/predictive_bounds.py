@@ -20,7 +20,9 @@ of what the controller cannot know:
   first with the rows on the set's box (it reproduces ``as shipped``), then with the rows' bound
   taken over the polygon's image at 64 points per edge (an experiment, not a valid row:
   docs/design.md, section 6.1), and with a dither of +-0.01 on the plan's input every other tick
-  over ticks 10-39 (excitation, to learn ``tau``);
+  over ticks 10-39 (excitation, to learn ``tau``), and with the plant's ``tau`` in the rows, the
+  plan's rows' lag, or both, from tick 130 on;
+- ``--first-model``: the first input planned on other prior models and caution weights;
 - ``--floors``: the optimum of Problem 1 on the plant (no noise) with a condition at the end of
   the horizon, over ``J*`` (which has none and ends on the line still closing in): ``H_N <= 0``
   (``J*_H``: what the exact rows' invariant asks; the interior ``H <= 0`` costs nothing more on this
@@ -105,10 +107,28 @@ def _polygon_bound(sm, base, slope, xi, dt, points=64):
     return float(np.min((base + tau * slope) / (xi * k)))
 
 
-def run_python(scenario, params, rows="box", dither=0.0):
+def first_planned(scenario, params, tau0, k0, caution):
+    """The plan's first input at tick 0 on the model ``(tau0, k0)`` with ``horizon_caution = caution``
+    (the rows' lag and gain spread of the prior, as the filter passes them)."""
+    planner = HorizonPlanner(params.replace(horizon_caution=caution))
+    p_f, v_f, a_f = front_state(scenario.front, 0.0)
+    rng = np.random.default_rng(scenario.seed)  # tick 0's measurement, as in run()
+    n = int(round(params.T / params.dt))
+    n_p = rng.uniform(-1.0, 1.0, n + 1) * scenario.p_noise
+    n_v = rng.uniform(-1.0, 1.0, n + 1) * scenario.v_noise
+    u0, status = planner.solve(0.0, scenario.p0 + n_p[0], scenario.v0 + n_v[0], p_f, v_f, a_f, tau=tau0, k=k0,
+                               tau_rows=params.tau_hi, k_spread=params.k_hi - params.k_lo)
+    if status != 0:
+        raise RuntimeError("horizon problem not solved at tick 0")
+    return u0
+
+
+def run_python(scenario, params, rows="box", dither=0.0, told_from=None, told=()):
     """The adaptive tick (exact rows, predictive plan) in Python, with the rows' bound on the set's box
     (``rows="box"``, the compiled tick's) or over the polygon (``"polygon"``), and a dither of
-    ``+-dither`` on the plan's input over ticks 10-39; returns ``(J_act, largest c)`` as :func:`run`."""
+    ``+-dither`` on the plan's input over ticks 10-39; from tick ``told_from`` on, the plant's ``tau``
+    replaces the set's ``tau_hi`` in what ``told`` names: ``"rows"`` (the rows' bound on the plant's
+    own row) and ``"tau_r"`` (the plan's rows' lag). Returns ``(J_act, largest c)`` as :func:`run`."""
     dt, n, xi = params.dt, int(round(params.T / params.dt)), params.xi
     tau, k = scenario.tau_hat, scenario.k_hat
     sm = SetMembership(dt, params.tau_lo, params.tau_hi, params.k_lo, params.k_hi, params.v_noise_bound)
@@ -126,8 +146,9 @@ def run_python(scenario, params, rows="box", dither=0.0):
             raise RuntimeError("the plant left the set")
         tau_lo, tau_hi, k_lo, k_hi = sm.box
         tau_e, k_e = sm.estimate
-        u_nom, status = planner.solve(i * dt, p_m, v_m, p_f, v_f, a_f, tau=tau_e, k=k_e, tau_rows=tau_hi,
-                                      k_spread=k_hi - k_lo)
+        told_now = told if told_from is not None and i >= told_from else ()
+        u_nom, status = planner.solve(i * dt, p_m, v_m, p_f, v_f, a_f, tau=tau_e, k=k_e,
+                                      tau_rows=tau if "tau_r" in told_now else tau_hi, k_spread=k_hi - k_lo)
         if status != 0:
             raise RuntimeError("horizon problem not solved")
         if 10 <= i < 40:
@@ -136,7 +157,9 @@ def run_python(scenario, params, rows="box", dither=0.0):
         c = params.delta - xi * (p_f - p_m)
         base = xi * v_f + xi * min(a_f, 0.0) * 0.5 * dt - gamma_dt * (c + xi * params.p_noise_bound)
         slope = xi * (a_f - gamma_dt * (v_m + params.v_noise_bound - v_f))
-        if rows == "box":
+        if "rows" in told_now:
+            bound = (base + tau * slope) / (xi * k)
+        elif rows == "box":
             bound = min((base + t * slope) / (xi * kk) for t in (tau_lo, tau_hi) for kk in (k_lo, k_hi))
         else:
             bound = _polygon_bound(sm, base, slope, xi, dt)
@@ -215,6 +238,8 @@ def main(argv=None):
     ap.add_argument("--first-grid", action="store_true", help="forced first inputs 0.16..0.40 and the per-plant best")
     ap.add_argument("--first-grid-known", action="store_true",
                     help="forced first inputs then the plant known from tick 1, and the best per class of front")
+    ap.add_argument("--first-model", action="store_true",
+                    help="the first input planned on other prior models and caution weights")
     ap.add_argument("--python-tick", action="store_true", help="the tick in Python: box rows, polygon rows, dither")
     ap.add_argument("--floors", action="store_true", help="J*_H/J* and J*_B/J* (plant known, no noise)")
     args = ap.parse_args(argv)
@@ -232,6 +257,14 @@ def main(argv=None):
         cases += [("python tick, rows on the box", dict(python=dict(rows="box"))),
                   ("python tick, rows over the polygon (sampled)", dict(python=dict(rows="polygon"))),
                   ("python tick, dither +-0.01 over ticks 10-39", dict(python=dict(rows="box", dither=0.01)))]
+        cases += [(f"python tick, the plant's tau from tick 130 for {' and '.join(told)}",
+                   dict(python=dict(told_from=130, told=told))) for told in (("rows",), ("tau_r",), ("rows", "tau_r"))]
+    if args.first_model:
+        cases += [(f"first input planned on ({tau0}, {k0}), caution {caution}",
+                   dict(first_plan=(tau0, k0, caution)))
+                  for tau0, k0, caution in ((0.135, 1.5, 1.0), (0.135, 1.6, 1.0), (0.135, 1.7, 1.0), (0.275, 1.4, 1.0),
+                                            (0.275, 1.5, 1.0), (0.135, 1.4, 0.0), (0.135, 1.4, 2.0),
+                                            (0.135, 1.4, 4.0), (0.135, 1.4, 8.0))]
     ratios = {label: {} for label, _ in cases}
     floors = {"J*_H (H_N <= 0)": {}, "J*_B (full braking keeps c <= 0)": {}} if args.floors else {}
     worst = {label: -math.inf for label, _ in cases}
@@ -244,7 +277,12 @@ def main(argv=None):
             cp = config.controller_params("predictive")
             j_star = true_optimum(scenario).J
             for label, kw in cases:
-                J, c = run_python(scenario, cp, **kw["python"]) if "python" in kw else run(scenario, cp, **kw)
+                if "python" in kw:
+                    J, c = run_python(scenario, cp, **kw["python"])
+                elif "first_plan" in kw:
+                    J, c = run(scenario, cp, first_input=first_planned(scenario, cp, *kw["first_plan"]))
+                else:
+                    J, c = run(scenario, cp, **kw)
                 ratios[label].setdefault(seed, []).append(J / j_star)
                 worst[label] = max(worst[label], c)
             for label, terminal in zip(floors, ("H", "brake")):
