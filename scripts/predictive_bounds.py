@@ -23,6 +23,11 @@ of what the controller cannot know:
   over ticks 10-39 (excitation, to learn ``tau``), and with the plant's ``tau`` in the rows, the
   plan's rows' lag, or both, from tick 130 on;
 - ``--first-model``: the first input planned on other prior models and caution weights;
+- ``--braking-prototype``: a PROTOTYPE of rows for the braking invariant (docs/design.md,
+  section 4.7), in Python, for fronts that do not brake (``a_f = 0``): each tick the largest
+  ``u`` such that, for every plant of the set's box, holding ``u`` for one tick and then ``u_min``
+  for good keeps ``c <= 0`` (:func:`braking_bound`, by bisection), with the plan's ``rate`` rows on
+  the lag ``tau_hi*f(v)/(v - v_f)`` (the chord of the braking overshoot ``f``), plant learnt or known;
 - ``--floors``: the optimum of Problem 1 on the plant (no noise) with a condition at the end of
   the horizon, over ``J*`` (which has none and ends on the line still closing in): ``H_N <= 0``
   (``J*_H``: what the exact rows' invariant asks; the interior ``H <= 0`` costs nothing more on this
@@ -175,6 +180,90 @@ def run_python(scenario, params, rows="box", dither=0.0, told_from=None, told=()
     return cost + params.h * (v - params.v_ref) ** 2, worst
 
 
+def _overshoot(v, v_f, ku_b):
+    """``f`` with ``tau*xi*f`` the rise of ``c`` while the speed falls from ``v > v_f`` towards
+    ``ku_b < v_f`` (its largest value, where the speed passes ``v_f``)."""
+    return (v - v_f) - (v_f - ku_b) * math.log((v - ku_b) / (v_f - ku_b))
+
+
+def braking_excess(u, c, v, v_f, box, params):
+    """An upper bound, over every plant of ``box = (tau_lo, tau_hi, k_lo, k_hi)``, of the largest ``c``
+    along "hold ``u`` for one tick, then ``u_min`` for good" from ``(c, v)`` (the worst measured state),
+    the front at a constant ``v_f`` (docs/design.md, section 4.7). Non-decreasing in ``u``."""
+    tau_lo, tau_hi, k_lo, k_hi = box
+    dt, xi, u_b = params.dt, params.xi, params.u_min
+    corners = [(t, k, math.exp(-dt / t)) for t in (tau_lo, tau_hi) for k in (k_lo, k_hi)]
+    # the hold's end: c and v, each bilinear in (k, a function of tau monotone in tau): largest at a corner
+    c_end = max(c + xi * (k * u * dt + t * (1.0 - e) * (v - k * u) - v_f * dt) for t, k, e in corners)
+    v_end = max(k * u + (v - k * u) * e for t, k, e in corners)
+    worst = max(c, c_end)  # the hold's ends
+    for t, k, e in corners:  # a peak inside the hold, where the speed passes v_f
+        if v > v_f > k * u and t * math.log((v - k * u) / (v_f - k * u)) < dt:
+            worst = max(worst, c + xi * t * _overshoot(v, v_f, k * u))
+    if v_end > v_f:  # then u_min: the overshoot grows with c, v, tau and k (through k*u_min >= 0)
+        if k_hi * u_b >= v_f:
+            return math.inf
+        worst = max(worst, c_end + xi * tau_hi * _overshoot(v_end, v_f, k_hi * u_b))
+    return worst
+
+
+def braking_bound(c, v, v_f, box, params, iterations=60):
+    """The largest ``u`` in ``U`` with :func:`braking_excess` ``<= 0`` (``u_min`` when none: the backup
+    itself, safe from any state of the invariant)."""
+    excess = lambda u: braking_excess(u, c, v, v_f, box, params)  # noqa: E731
+    if excess(params.u_max) <= 0.0:
+        return params.u_max
+    if excess(params.u_min) > 0.0:
+        return params.u_min
+    lo, hi = params.u_min, params.u_max
+    for _ in range(iterations):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if excess(mid) <= 0.0 else (lo, mid)
+    return lo
+
+
+def run_braking(scenario, params, known=False):
+    """The PROTOTYPE braking rows (:func:`braking_bound`) with the predictive plan (``rate`` rows on the
+    chord lag), on the learnt set (``known``: the plant's degenerate box); ``(J_act, largest c)``."""
+    dt, n, xi = params.dt, int(round(params.T / params.dt)), params.xi
+    tau, k = scenario.tau_hat, scenario.k_hat
+    sm = SetMembership(dt, params.tau_lo, params.tau_hi, params.k_lo, params.k_hi, params.v_noise_bound)
+    planner = HorizonPlanner(params)
+    rng = np.random.default_rng(scenario.seed)
+    n_p = rng.uniform(-1.0, 1.0, n + 1) * scenario.p_noise
+    n_v = rng.uniform(-1.0, 1.0, n + 1) * scenario.v_noise
+    inside = np.arange(1, HOLD_POINTS + 1) / (HOLD_POINTS + 1) * dt
+    p, v, cost, worst, previous = scenario.p0, scenario.v0, 0.0, -math.inf, None
+    for i in range(n):
+        p_f, v_f, a_f = front_state(scenario.front, i * dt)
+        if a_f != 0.0:
+            raise ValueError("the braking prototype is for fronts at a constant speed")
+        p_m, v_m = p + n_p[i], v + n_v[i]
+        if previous is not None and not sm.update(previous[0], previous[1], v_m):
+            raise RuntimeError("the plant left the set")
+        box = (tau, tau, k, k) if known else sm.box
+        tau_e, k_e = (tau, k) if known else sm.estimate
+        v_worst = v_m + params.v_noise_bound
+        # the plan's lead: the chord of f from v_f to the worst speed now (f is convex, f(v_f) = 0)
+        lag = (box[1] * _overshoot(v_worst, v_f, box[3] * params.u_min) / (v_worst - v_f)
+               if v_worst > v_f and box[3] * params.u_min < v_f else 1e-3 * box[1])
+        u_nom, status = planner.solve(i * dt, p_m, v_m, p_f, v_f, a_f, tau=tau_e, k=k_e, tau_rows=lag,
+                                      k_spread=box[3] - box[2])
+        if status != 0:
+            raise RuntimeError("horizon problem not solved")
+        u_nom = min(max(u_nom, params.u_min), params.u_max)
+        c_worst = params.delta - xi * (p_f - p_m) + xi * params.p_noise_bound
+        u = max(min(u_nom, braking_bound(c_worst, v_worst, v_f, box, params)), params.u_min)
+        previous = (v_m, u)
+        p_in = p + k * u * inside - tau * np.expm1(-inside / tau) * (v - k * u)
+        worst = max(worst, params.delta - xi * (p_f - p), float(np.max(params.delta - xi * (p_f + v_f * inside - p_in))))
+        cost += step_cost(v, u, dt, tau, k, params.q, params.r, params.v_ref)
+        p, v = zoh_step(p, v, u, dt, tau, k)
+    p_f, _, _ = front_state(scenario.front, n * dt)
+    worst = max(worst, params.delta - xi * (p_f - p))
+    return cost + params.h * (v - params.v_ref) ** 2, worst
+
+
 def floor_cost(scenario, params, terminal, braking_ticks=150):
     """The plant's optimum over the run (dense QP in the inputs, OSQP) with ``terminal``: ``None``,
     ``"H"`` (``H_N <= 0``) or ``"brake"`` (``c <= 0`` at the samples of ``braking_ticks`` of ``u_min``
@@ -241,6 +330,8 @@ def main(argv=None):
     ap.add_argument("--first-model", action="store_true",
                     help="the first input planned on other prior models and caution weights")
     ap.add_argument("--python-tick", action="store_true", help="the tick in Python: box rows, polygon rows, dither")
+    ap.add_argument("--braking-prototype", action="store_true",
+                    help="PROTOTYPE rows for the braking invariant (Python, constant fronts), learnt and known")
     ap.add_argument("--floors", action="store_true", help="J*_H/J* and J*_B/J* (plant known, no noise)")
     args = ap.parse_args(argv)
     params = CruiseParams().replace(**BEST)
@@ -253,6 +344,9 @@ def main(argv=None):
                   for u in grid_known]
         cases += [("plan's first input, then the plant known", dict(known_from=1))]
     fronts = {}
+    if args.braking_prototype:
+        cases += [("PROTOTYPE braking rows, plant learnt", dict(braking=dict(known=False))),
+                  ("PROTOTYPE braking rows, plant known", dict(braking=dict(known=True)))]
     if args.python_tick:
         cases += [("python tick, rows on the box", dict(python=dict(rows="box"))),
                   ("python tick, rows over the polygon (sampled)", dict(python=dict(rows="polygon"))),
@@ -277,7 +371,9 @@ def main(argv=None):
             cp = config.controller_params("predictive")
             j_star = true_optimum(scenario).J
             for label, kw in cases:
-                if "python" in kw:
+                if "braking" in kw:
+                    J, c = run_braking(scenario, cp, **kw["braking"])
+                elif "python" in kw:
                     J, c = run_python(scenario, cp, **kw["python"])
                 elif "first_plan" in kw:
                     J, c = run(scenario, cp, first_input=first_planned(scenario, cp, *kw["first_plan"]))
