@@ -37,10 +37,15 @@ of what the controller cannot know:
 
 Each configuration prints the median and 90th percentile of ``J_act/J*`` over all runs, the
 per-seed ranges, and the largest ``c`` at the samples and at 19 points inside every hold (the
-plant's exact in-hold trajectory), so a bound is also checked for violations. Only real code
-runs (:class:`safefilter.cruise.CruiseFilter`, :func:`safefilter.optimum.true_optimum`)::
+plant's exact in-hold trajectory), so a bound is also checked for violations. The oracles of
+``--known-from``, ``--first-grid*`` and ``--first-model`` run the shipped filter
+(:class:`safefilter.cruise.CruiseFilter`); ``--python-tick`` and ``--braking-prototype`` are
+Python (``tests/test_predictive_bounds.py`` holds the first to the compiled tick and the
+prototype's bound to a grid of plants); ``J*`` is :func:`safefilter.optimum.true_optimum`'s.
+About 15 minutes for everything on 10 seeds (one core)::
 
-    python scripts/predictive_bounds.py --seeds 0 1 2 3 4 5 6 7 8 9 --known-from 0 1 2 130 149 --first-grid --floors
+    python scripts/predictive_bounds.py --seeds 0 1 2 3 4 5 6 7 8 9 --known-from 0 1 2 130 149 --first-grid \
+        --first-grid-known --first-model --python-tick --braking-prototype --floors
 """
 
 from __future__ import annotations
