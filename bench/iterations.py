@@ -14,7 +14,9 @@ current point) or drops one whose multiplier reached zero. On the instances of
 - daqp's iterations (``info["iterations"]``, additions and drops alike);
 
 and times the cold solve of each (the core: ``project_into`` in a compiled loop; daqp: its C
-timer), giving the time per iteration of each. Medians over the 64 instances; a markdown table.
+timer), giving the time per iteration of each, next to a textbook Goldfarb-Idnani without
+safeguards in numba (``plain_gi.py``, its answers checked against the core's to 1e-9). Medians
+over the 64 instances; a markdown table.
 Why it matters: a cold target ``T`` for a size needs ``T / iterations`` per step, and every step
 reads at least the ``(m + 2n) x n`` numbers of the scan.
 """
@@ -22,12 +24,15 @@ reads at least the ``(m + 2n) x n`` numbers of the scan.
 from __future__ import annotations
 
 import sys
+import time
 
 import daqp
 import numpy as np
 
 from _common import instance
-from compiled import INSTANCES, core_time, daqp_times
+import plain_gi
+from compiled import INSTANCES, _stacked, core_time, daqp_times
+from safefilter.core import project
 from safefilter.core import fast_path
 from safefilter.core.kernels import _IOFF_ACT, _IOFF_FLAG, _IOFF_ROWMAP, _OFF_A, _OFF_J, workspace
 
@@ -58,6 +63,23 @@ def daqp_iterations(u_nom, lb, ub, G, h):
     return info["iterations"]
 
 
+def plain_time(n, m, repeats):
+    """Median time per solve of :mod:`plain_gi` over the 64 instances (its answers checked first)."""
+    arrays, problems = _stacked(n, m)
+    work = plain_gi.work_arrays(n, m)
+    for problem in problems:
+        assert plain_gi.solve(*problem, *work) >= 0
+        assert np.max(np.abs(work[0] - project(*problem)[0])) < 1e-9
+    plain_gi.loop(1, *arrays, *work)
+    inner = max(1, int(2e4 / (n * m + 4)))
+    samples = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        plain_gi.loop(inner, *arrays, *work)
+        samples.append((time.perf_counter() - start) / (inner * INSTANCES))
+    return float(np.median(samples))
+
+
 def _fmt(seconds):
     return f"{seconds * 1e9:.0f} ns" if seconds < 1e-6 else f"{seconds * 1e6:.2f} us"
 
@@ -70,8 +92,9 @@ def main(argv=None):
         "### Work of a cold solve: iterations, and time per iteration (medians over 64 instances)",
         "",
         "| n x m | rows scanned per step | active at the answer | core additions + drops | daqp iterations "
-        "| core cold | daqp cold (C) | core per iteration | daqp per iteration |",
-        "|---|---:|---:|---:|---:|---:|---:|---:|---:|",
+        "| core cold | daqp cold (C) | textbook GI (numba, no safeguards) | core per iteration "
+        "| daqp per iteration |",
+        "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
     for n, m in SIZES:
         counts = np.array([core_counts(*instance(n, m, seed=100 + i)) for i in range(INSTANCES)])
@@ -79,10 +102,12 @@ def main(argv=None):
         core_its = counts[:, 0] + counts[:, 1]
         core = core_time(n, m, repeats)
         cold, _warm = daqp_times(n, m, repeats)
+        plain = plain_time(n, m, repeats)
         lines.append(
             f"| {n} x {m} | {m + 2 * n} | {np.median(counts[:, 2]):.0f} "
             f"| {np.median(counts[:, 0]):.0f} + {np.median(counts[:, 1]):.0f} | {np.median(daqp_its):.0f} "
-            f"| {_fmt(core)} | {_fmt(cold)} | {_fmt(core / np.median(core_its))} | {_fmt(cold / np.median(daqp_its))} |")
+            f"| {_fmt(core)} | {_fmt(cold)} | {_fmt(plain)} | {_fmt(core / np.median(core_its))} "
+            f"| {_fmt(cold / np.median(daqp_its))} |")
     text = "\n".join(lines) + "\n"
     open(out, "w").write(text)
     print(text)
