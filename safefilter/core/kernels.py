@@ -42,6 +42,13 @@ recomputed from the active set and checked (multipliers >= 0, every row and
 bound within 64 ulps of its terms, which implies the contract); what it does
 not accept is solved by everything above, as if it had not been tried.
 
+Two inputs (``n == 2``) are tried first by :mod:`safefilter.core.planar` from every
+entry (:func:`project_into`, :func:`project_warm_into`, the packed and bound ones of
+:mod:`safefilter.core.packed`): the same method written out for the plane (at most two
+active lines, 2x2 algebra, no square root while searching), the answer computed from
+the active set in the lean pass's arithmetic (so its bits) and checked; what it
+declines goes through everything here (docs/design.md, section 9).
+
 One input (``n == 1``) takes a fast path: interval intersection, and for the
 infeasible case the exact minimiser of the convex piecewise quadratic
 ``sum_i (g_i u - h_i)_+^2`` on ``[lb, ub]``. Through :func:`project_into` the
@@ -81,6 +88,7 @@ from safefilter.core.dual_active_set import (
 from safefilter.core.fallback import _bounds_invalid, _size_fallback, fallback_point
 from safefilter.core.fast_path import fast_project, warm_project
 from safefilter.core.interval import _interval_duals, _interval_lean, project_interval
+from safefilter.core.planar import planar_solve
 from safefilter.names import INVALID_INPUT, OPTIMAL, RELAXED
 
 # The relaxed (lifted) problem has n + m variables and m + 2n rows.
@@ -253,17 +261,34 @@ def _sizes_consistent(u_nom, lb, ub, G, h, u, slack, dual, fwork, iwork):
                 or fwork.shape[0] < FWORK_SIZE or iwork.shape[0] < IWORK_SIZE)
 
 
+@_kernel_inline
+def _planar(u_nom, lb, ub, G, h, u, slack, dual, iwork):
+    """The two-input solve (:mod:`safefilter.core.planar`: one compiled function shared by
+    the entries, called with the inputs as scalars; inlined, it would compile once per
+    entry): its status, ``u`` written if ``>= 0``; ``-1``: the general code decides."""
+    status, v0, v1 = planar_solve(u_nom[0], u_nom[1], lb[0], lb[1], ub[0], ub[1], G, h, slack, dual,
+                                  iwork[_IOFF_WARM:IWORK_SIZE])
+    if status >= 0:
+        u[0] = v0
+        u[1] = v1
+    return status
+
+
 @_kernel
 def project_into(u_nom, lb, ub, G, h, u, slack, dual, fwork, iwork):
     """Solve the projection (cold); see :func:`_project`.
 
-    One input is tried here (:func:`_interval_lean`) before the call into
+    One input (:func:`_interval_lean`) and two (:func:`_planar`) are tried here before the call into
     :func:`_project`: that call passes the ten arrays again (~70 words),
     measured as a third of a one-input solve. (Doing the same for the lean
     ``n > 1`` solve saves ~20 ns but, inlined in every entry point, tripled
     the first compilation: not done.)"""
-    if u_nom.shape[0] == 1 and _sizes_consistent(u_nom, lb, ub, G, h, u, slack, dual, fwork, iwork):
-        status = _interval_lean(G, h, u_nom, lb, ub, u, slack, dual, G.shape[0])
+    n = u_nom.shape[0]
+    if n <= 2 and _sizes_consistent(u_nom, lb, ub, G, h, u, slack, dual, fwork, iwork):
+        if n == 1:
+            status = _interval_lean(G, h, u_nom, lb, ub, u, slack, dual, G.shape[0])
+        else:
+            status = _planar(u_nom, lb, ub, G, h, u, slack, dual, iwork)
         if status >= 0:
             return status
     return _project(u_nom, lb, ub, G, h, u, slack, dual, fwork, iwork, False)
@@ -274,8 +299,12 @@ def project_warm_into(u_nom, lb, ub, G, h, u, slack, dual, fwork, iwork):
     """:func:`project_into` that first tries the active set of the previous
     call with the same ``iwork`` (``fast_path.warm_project``): the same
     answer, bit for bit, whenever the active set is unique."""
-    if u_nom.shape[0] == 1 and _sizes_consistent(u_nom, lb, ub, G, h, u, slack, dual, fwork, iwork):
-        status = _interval_lean(G, h, u_nom, lb, ub, u, slack, dual, G.shape[0])
+    n = u_nom.shape[0]
+    if n <= 2 and _sizes_consistent(u_nom, lb, ub, G, h, u, slack, dual, fwork, iwork):
+        if n == 1:
+            status = _interval_lean(G, h, u_nom, lb, ub, u, slack, dual, G.shape[0])
+        else:
+            status = _planar(u_nom, lb, ub, G, h, u, slack, dual, iwork)
         if status >= 0:
             return status
     return _project(u_nom, lb, ub, G, h, u, slack, dual, fwork, iwork, True)

@@ -8,7 +8,7 @@ import numpy as np
 
 from safefilter.core._jit import kernel as _kernel
 from safefilter.core._tolerances import M_MAX, N_MAX
-from safefilter.core.kernels import FWORK_SIZE, IWORK_SIZE, _project, _size_fallback
+from safefilter.core.kernels import FWORK_SIZE, IWORK_SIZE, _planar, _project, _size_fallback, _sizes_consistent
 from safefilter.names import INVALID_INPUT
 
 # Packed work array of project_packed: the outputs, then the float and the
@@ -104,7 +104,10 @@ def _project_packed(u_nom, lb, ub, G, h, work, warm_start):
     if u_nom.shape[0] != n or G.shape[0] != m:
         _size_fallback(lb, ub, u, slack, dual)
         return INVALID_INPUT
-    return _project(
-        u_nom, lb, ub, G, h, u, slack, dual, work[PACKED_FWORK:PACKED_IWORK],
-        work[PACKED_IWORK:PACKED_SHAPE].view(np.int64), warm_start,
-    )
+    fwork = work[PACKED_FWORK:PACKED_IWORK]
+    iwork = work[PACKED_IWORK:PACKED_SHAPE].view(np.int64)
+    if n == 2 and _sizes_consistent(u_nom, lb, ub, G, h, u, slack, dual, fwork, iwork):
+        status = _planar(u_nom, lb, ub, G, h, u, slack, dual, iwork)
+        if status >= 0:
+            return status
+    return _project(u_nom, lb, ub, G, h, u, slack, dual, fwork, iwork, warm_start)
