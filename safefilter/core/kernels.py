@@ -88,7 +88,7 @@ from safefilter.core.dual_active_set import (
 from safefilter.core.fallback import _bounds_invalid, _size_fallback, fallback_point
 from safefilter.core.fast_path import fast_project, warm_project
 from safefilter.core.interval import _interval_duals, _interval_lean, project_interval
-from safefilter.core.planar import planar_solve
+from safefilter.core.planar import planar_solve, planar_solve_inlined
 from safefilter.names import INVALID_INPUT, OPTIMAL, RELAXED
 
 # The relaxed (lifted) problem has n + m variables and m + 2n rows.
@@ -264,8 +264,9 @@ def _sizes_consistent(u_nom, lb, ub, G, h, u, slack, dual, fwork, iwork):
 @_kernel_inline
 def _planar(u_nom, lb, ub, G, h, u, slack, dual, iwork):
     """The two-input solve (:mod:`safefilter.core.planar`: one compiled function shared by
-    the entries, called with the inputs as scalars; inlined, it would compile once per
-    entry): its status, ``u`` written if ``>= 0``; ``-1``: the general code decides."""
+    the entries other than :func:`project_into`, called with the inputs as scalars; inlined
+    in all of them, it measured +20 s of first compilation): its status, ``u`` written if
+    ``>= 0``; ``-1``: the general code decides."""
     status, v0, v1 = planar_solve(u_nom[0], u_nom[1], lb[0], lb[1], ub[0], ub[1], G, h, slack, dual,
                                   iwork[_IOFF_WARM:IWORK_SIZE])
     if status >= 0:
@@ -278,17 +279,22 @@ def _planar(u_nom, lb, ub, G, h, u, slack, dual, iwork):
 def project_into(u_nom, lb, ub, G, h, u, slack, dual, fwork, iwork):
     """Solve the projection (cold); see :func:`_project`.
 
-    One input (:func:`_interval_lean`) and two (:func:`_planar`) are tried here before the call into
-    :func:`_project`: that call passes the ten arrays again (~70 words),
-    measured as a third of a one-input solve. (Doing the same for the lean
-    ``n > 1`` solve saves ~20 ns but, inlined in every entry point, tripled
+    One input (:func:`_interval_lean`) and two (``planar_solve``, inlined here: the entry
+    compiled callers use; 116-118 ns against 120-121 ns for the call at 2x4, +4 s of first
+    compilation) are tried here before the call into :func:`_project`: that call passes the
+    ten arrays again (~70 words), measured as a third of a one-input solve. (Doing the same
+    for the lean ``n > 1`` solve saves ~20 ns but, inlined in every entry point, tripled
     the first compilation: not done.)"""
     n = u_nom.shape[0]
     if n <= 2 and _sizes_consistent(u_nom, lb, ub, G, h, u, slack, dual, fwork, iwork):
         if n == 1:
             status = _interval_lean(G, h, u_nom, lb, ub, u, slack, dual, G.shape[0])
         else:
-            status = _planar(u_nom, lb, ub, G, h, u, slack, dual, iwork)
+            status, v0, v1 = planar_solve_inlined(u_nom[0], u_nom[1], lb[0], lb[1], ub[0], ub[1], G, h, slack,
+                                                  dual, iwork[_IOFF_WARM:IWORK_SIZE])
+            if status >= 0:
+                u[0] = v0
+                u[1] = v1
         if status >= 0:
             return status
     return _project(u_nom, lb, ub, G, h, u, slack, dual, fwork, iwork, False)

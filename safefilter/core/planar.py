@@ -47,6 +47,7 @@ per active row.
 
 import numpy as np
 
+from safefilter.core import _jit
 from safefilter.core._jit import kernel as _kernel
 from safefilter.core._jit import kernel_inline as _inline
 # the lean pass's values: which rows count as violated while searching, the check of the
@@ -427,3 +428,9 @@ def planar_project(u_nom, lb, ub, G, h, u, slack, dual, warm):
         u[0] = v0
         u[1] = v1
     return status
+
+
+# The same solve inlined into its caller (numba IR): for project_into alone, the entry
+# compiled callers use, where the call measured 10-20 ns of a ~120 ns solve; the other
+# entries call the shared function (inlined everywhere, first compilation +20 s).
+planar_solve_inlined = _jit.kernel_inline(planar_solve.py_func)
