@@ -27,6 +27,7 @@ safety_filter:
     k_lo: -1.0
     k_hi: -1.0
     sampling: "continuous"
+    invariant: "lag"             # "braking" with sampling "exact": the braking invariant (docs/design.md 4.7)
     v_noise_bound: 0.0
     p_noise_bound: 0.0
     falsify_after: 1             # adaptive: inconsistent samples that falsify the model; 3 drops

@@ -160,6 +160,21 @@ class CruiseFilter:
         return int(self._mem[_ck.MEM_SIZE + _horizon_work.RELAXED_COUNT])
 
     @property
+    def braking_fallbacks(self) -> int:
+        """``invariant="braking"``: valid ticks whose rows were the lag rows of ``invariant="lag"``
+        because an assumption of the braking invariant failed at that tick (a braking front,
+        ``k*u_min >= v_f`` for a plant of the box, values too large to evaluate), since
+        construction (0 otherwise; docs/design.md, section 4.7)."""
+        return int(self._mem[_ck.BRAKING_FALLBACKS])
+
+    @property
+    def braking_row(self) -> str:
+        """``invariant="braking"``: the last valid tick's row: ``"bound"`` (the braking bound),
+        ``"backup"`` (not even ``u_min`` shown to stay in the invariant: ``u_min``, ``RELAXED``
+        with the excess [m] as slack) or ``"lag"`` (the fallback to the lag rows)."""
+        return {_ck.BRAKING_BOUND: "bound", _ck.BRAKING_BACKUP: "backup"}.get(int(self._mem[_ck.BRAKING_LAST]), "lag")
+
+    @property
     def v0(self) -> float:
         """``v(0)`` of the open-loop plan (NaN before arming)."""
         return float(self._mem[_ck.W0] + self.params.v_ref) if self.armed else math.nan

@@ -24,6 +24,9 @@ BACKENDS = ("numba", "osqp")
 #: Constraint rows (``CruiseParams.sampling``): the continuous-time HOCBF
 #: condition at the tick, or rows on the exact zero-order-hold map.
 SAMPLINGS = ("continuous", "exact")
+#: The invariant the exact rows keep (``CruiseParams.invariant``, docs/design.md sections 4 and 4.7): the lag's
+#: ``H = c + tau*xi*(v - v_f) <= 0``, or the states from which holding ``u_min`` keeps ``c <= 0``.
+INVARIANTS = ("lag", "braking")
 #: The predictive nominal's constraint at block ends (CruiseParams.horizon_rows, docs/design.md section 2.1).
 HORIZON_ROWS = ("gap", "lead", "rate")
 #: Nominal laws (``CruiseParams.nominal``).

@@ -19,7 +19,7 @@ from __future__ import annotations
 import math
 from dataclasses import MISSING, dataclass, field, fields, replace
 
-from safefilter.names import FRONT_PROFILES, HORIZON_ROWS, NOMINAL_VARIANTS, SAMPLINGS
+from safefilter.names import FRONT_PROFILES, HORIZON_ROWS, INVARIANTS, NOMINAL_VARIANTS, SAMPLINGS
 
 __all__ = [
     "PAPER",
@@ -172,6 +172,10 @@ class CruiseParams:
     exact zero-order-hold map, safe at and between samples for every plant of
     the box; gain ``gamma = 1 - exp(-alpha1*dt)``; ``alpha2`` is not used,
     the rows' second "gain" is ``1/tau`` of each plant; docs/design.md section 4).
+    ``invariant``: with ``sampling="exact"``, ``"lag"`` keeps ``H <= 0`` (section 4),
+    ``"braking"`` the larger set from which holding ``u_min`` keeps ``c <= 0`` against a
+    front that keeps its speed for good (section 4.7; it falls back to the ``"lag"``
+    rows for a tick where that cannot be shown, e.g. a braking front).
     ``v_noise_bound, p_noise_bound``: bounds on the ego's measurement noise; the
     rows hold for the worst measured state within them (docs/design.md section 5).
     ``falsify_after``: ``adaptive`` mode drops a sample no plant of its set
@@ -204,6 +208,8 @@ class CruiseParams:
     k_hi: float | None = parameter(None, check="optional_positive", description="robust box: largest plant k (None / -1: the model's)")
     sampling: str = parameter("continuous", check="choice", choices=SAMPLINGS,
                               description="rows: continuous (the HOCBF condition at the tick) or exact (safe at and between samples under the zero-order hold, docs/design.md section 4)")
+    invariant: str = parameter("lag", check="choice", choices=INVARIANTS,
+                               description="exact rows: the invariant kept: lag (H = c + tau*xi*(v - v_f) <= 0, docs/design.md section 4) or braking (holding u_min keeps c <= 0 against a front that keeps its speed for good, section 4.7; sampling exact only)")
     v_noise_bound: float = parameter(0.0, unit="m/s", check="nonnegative",
                                      description="bound on the ego speed measurement noise (rows hold for the worst case; adaptive: the slab width)")
     p_noise_bound: float = parameter(0.0, unit="m", check="nonnegative",
@@ -225,6 +231,8 @@ class CruiseParams:
         validate_fields(self)
         if self.u_min > self.u_max:
             raise ValueError(f"u_min must be <= u_max, got u_min={self.u_min!r} > u_max={self.u_max!r}")
+        if self.invariant == "braking" and self.sampling != "exact":
+            raise ValueError(f"invariant 'braking' needs sampling='exact', got sampling={self.sampling!r}")
         if self.horizon > HORIZON_MAX:
             raise ValueError(f"horizon must be <= {HORIZON_MAX}, got {self.horizon!r}")
         if self.block > BLOCK_MAX:

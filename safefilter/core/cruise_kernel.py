@@ -77,6 +77,8 @@ from safefilter.names import INVALID_INPUT, OPTIMAL, RELAXED
 from safefilter.estimation import set_membership as _sm
 from safefilter.pmp import _OMEGA_LINEAR, pmp_a0, pmp_plan, pmp_wa_planned, pmp_wa_terms
 
+from safefilter.core import braking as _braking
+from safefilter.names import INVARIANTS as _INVARIANT_NAMES
 from safefilter.names import MODES as _MODE_NAMES
 from safefilter.names import NOMINAL_VARIANTS as _NOMINAL_NAMES
 from safefilter.names import SAMPLINGS as _SAMPLING_NAMES
@@ -95,6 +97,19 @@ SAMPLING_CONTINUOUS = 0
 SAMPLING_EXACT = 1
 SAMPLINGS = {"continuous": SAMPLING_CONTINUOUS, "exact": SAMPLING_EXACT}
 assert set(SAMPLINGS) == set(_SAMPLING_NAMES), "every sampling of safefilter.names.SAMPLINGS needs a code"
+
+INVARIANT_LAG = 0
+INVARIANT_BRAKING = 1
+#: The compiled code of each invariant of :data:`safefilter.names.INVARIANTS`.
+INVARIANTS = {"lag": INVARIANT_LAG, "braking": INVARIANT_BRAKING}
+assert set(INVARIANTS) == set(_INVARIANT_NAMES), "every invariant of safefilter.names.INVARIANTS needs a code"
+
+#: ``BRAKING_LAST``: the braking row's bound (``safefilter.core.braking.BOUND_OK``), the backup
+#: ``u_min`` (``BOUND_BACKUP``: not even ``u_min`` shown in the invariant), or the lag rows
+#: (an assumption of docs/design.md section 4.7 failed at that tick).
+BRAKING_BOUND = _braking.BOUND_OK
+BRAKING_BACKUP = _braking.BOUND_BACKUP
+BRAKING_LAG_ROWS = -1
 
 NOMINAL_OPEN_LOOP = 0
 NOMINAL_RECEDING = 1
@@ -143,6 +158,7 @@ CONFIG_LAYOUT = (
     ("PMP_DECAY", 1, "exp(-omega*dt): e_s = exp(-omega*s) one tick on"),
     ("PMP_GROW", 1, "exp(omega*dt): 1 + em one tick on, em = expm1(-omega*(T - s))"),
     ("PMP_GROW_M1", 1, "expm1(omega*dt)"),
+    ("INVARIANT", 1, "exact rows: INVARIANT_LAG or INVARIANT_BRAKING"),
 )
 STATE_LAYOUT = (
     ("ARMED", 1, "1.0 once armed"),
@@ -158,6 +174,8 @@ STATE_LAYOUT = (
     ("PMP_EM", 1, "expm1(-omega*(T - s)) at PMP_S"),
     ("PMP_EFAR", 1, "exp(-omega*(T - s)) at PMP_S"),
     ("PMP_STEPS", 1, "recurrence steps since the last exact evaluation"),
+    ("BRAKING_LAST", 1, "invariant braking: the last valid tick's row: a BRAKING_* code"),
+    ("BRAKING_FALLBACKS", 1, "invariant braking: valid ticks that used the lag rows (an assumption failed)"),
 )
 
 
@@ -230,6 +248,8 @@ def make_mem(params, mode):
     mem[PMP_GROW] = math.exp(mem[OMEGA] * params.dt)
     mem[PMP_GROW_M1] = math.expm1(mem[OMEGA] * params.dt)
     mem[PMP_S] = math.nan
+    mem[INVARIANT] = INVARIANTS[params.invariant]
+    mem[BRAKING_LAST] = BRAKING_LAG_ROWS
     mem[ESTIMATOR:ESTIMATOR + ESTIMATOR_SIZE] = _sm.new_state(params.dt, params.tau_lo, params.tau_hi, params.k_lo,
                                                               params.k_hi, ESTIMATOR_CAPACITY, params.falsify_after)
     return mem
@@ -399,13 +419,36 @@ def prepare(mem, work, s, p, v, p_f, v_f, a_f, use_ext, u_ext):
         inv_k = 1.0 / k_model
     # one expression for all modes, so a degenerate box reproduces hocbf bit for bit
     base = xi * a_f - mem[K1] * c_dot - mem[K0] * c
+    braking = BRAKING_LAG_ROWS  # the row used: a BRAKING_* code
+    lag_rows = 0.0  # the braking row's chord lag for the plan's rows (> 0 when that row is used)
     if mode == MODE_PAPER:
         # the tangency row the constrained arc solves (c'' = 0 at v = v_f)
         work[0, 0] = mem[ROW_G]
         work[1, 0] = mem[ROW_V] * v_f + xi * a_f
-    elif mem[SAMPLING] == SAMPLING_EXACT:
+    elif mem[SAMPLING] == SAMPLING_EXACT and mem[INVARIANT] == INVARIANT_BRAKING:
+        # the braking invariant (docs/design.md, section 4.7): one bound u <= u_bar for every
+        # plant of the box from the worst measured state, written in each of the m rows
+        if mode != MODE_ADAPTIVE:
+            tau_lo, tau_hi = mem[VERTEX_TAU], mem[VERTEX_TAU + 3]
+            k_lo, k_hi = mem[VERTEX_K], mem[VERTEX_K + 3]
+        u_b = mem[U_MIN]
+        w_b = max(k_lo * u_b, k_hi * u_b)
+        c_worst = c + xi * w_p
+        v_worst = v + w_v
+        if (_braking.assumptions_hold(v_f, a_f, w_b) and math.isfinite(c_worst) and math.isfinite(v_worst)
+                and tau_lo > 0.0 and tau_hi >= tau_lo and k_hi >= k_lo):
+            u_bar, code = _braking.bound(c_worst, v_worst, v_f, tau_lo, tau_hi, k_lo, k_hi, mem[DT], xi, u_b,
+                                         mem[U_MAX])
+            if code != _braking.BOUND_NOT_FINITE and math.isfinite(u_bar):
+                braking = code
+                lag_rows = _braking.chord_lag(v_worst, v_f, tau_hi, w_b)
+                for j in range(m):
+                    work[0, j] = 1.0
+                    work[1, j] = u_bar
+    if mem[SAMPLING] == SAMPLING_EXACT and mode != MODE_PAPER and braking == BRAKING_LAG_ROWS:
         # H = c + tau*xi*(v - v_f) over one hold (docs/design.md, section 4):
         # g*u <= xi*(v_f + tau*a_f) + xi*min(a_f, 0)*dt/2 - (gamma/dt)*H_worst
+        # (also the braking invariant's fallback, for a tick where its assumptions fail)
         gamma_dt = mem[GAMMA_DT]
         base = xi * v_f + xi * min(a_f, 0.0) * 0.5 * mem[DT] - gamma_dt * (c + xi * w_p)
         slope = xi * (a_f - gamma_dt * (v + w_v - v_f))
@@ -418,7 +461,7 @@ def prepare(mem, work, s, p, v, p_f, v_f, a_f, use_ext, u_ext):
                 k_j = mem[VERTEX_K + j]
             work[0, j] = xi * k_j
             work[1, j] = base + tau_j * slope
-    else:
+    elif mode != MODE_PAPER and mem[SAMPLING] != SAMPLING_EXACT:
         for j in range(m):
             if mode == MODE_ADAPTIVE:
                 tau_j = tau_lo if j < 2 else tau_hi
@@ -439,6 +482,10 @@ def prepare(mem, work, s, p, v, p_f, v_f, a_f, use_ext, u_ext):
     for j in range(m):
         if not math.isfinite(work[1, j]):
             return False, 0.0, 0.0, 0.0
+    if mem[SAMPLING] == SAMPLING_EXACT and mem[INVARIANT] == INVARIANT_BRAKING and mode != MODE_PAPER:
+        mem[BRAKING_LAST] = braking
+        if braking == BRAKING_LAG_ROWS:
+            mem[BRAKING_FALLBACKS] += 1.0
     if mem[ARMED] == 0.0:
         arm(mem, v)
     T_ = mem[T]
@@ -462,6 +509,8 @@ def prepare(mem, work, s, p, v, p_f, v_f, a_f, use_ext, u_ext):
                 tau_rows, k_spread = mem[VERTEX_TAU], 0.0
                 for j in range(1, m):
                     tau_rows = max(tau_rows, mem[VERTEX_TAU + j])
+            if lag_rows > 0.0:  # the braking row: the plan's rows on its chord lag (docs/design.md 4.7)
+                tau_rows = lag_rows
             u_star, _status = _horizon_solver.solve(mem[MEM_SIZE:], tau, k_model, s, p, v, p_f, v_f, a_f, tau_rows, k_spread)
         if math.isnan(u_star):
             sc = _clamp(s, 0.0, T_)
