@@ -197,7 +197,7 @@ def _cmd_study(args) -> int:
             params=CruiseParams(sampling=args.sampling, alpha1=args.gains[0], alpha2=args.gains[1],
                                 horizon=args.horizon, block=args.block, graded_blocks=args.graded_blocks,
                                 horizon_rows=args.horizon_rows, horizon_margin=args.horizon_margin,
-                                horizon_caution=args.horizon_caution),
+                                horizon_caution=args.horizon_caution, invariant=args.invariant),
         )
         rows = run_study(config, jobs=args.jobs)
     except ValueError as exc:
@@ -206,10 +206,10 @@ def _cmd_study(args) -> int:
     csv_path, png_path = write_outputs(rows, args.out)
     print(f"study: {config_text(config)}")
     print(f"{'law':24s} {'median J/J*':>12s} {'90th pct':>9s} {'largest c [m]':>14s} {'runs c>0':>9s} "
-          f"{'RELAXED ticks':>14s} {'horizon fallbacks':>18s}")
+          f"{'RELAXED ticks':>14s} {'horizon fallbacks':>18s} {'braking fallbacks':>18s}")
     for law, s in summarise(rows).items():
         print(f"{law:24s} {s['median']:12.3f} {s['p90']:9.3f} {s['max_c']:+14.4f} "
-              f"{s['runs_violating']:>4d}/{s['runs']:<4d} {s['relaxed_ticks']:14d} {s['horizon_fallbacks']:18d}")
+              f"{s['runs_violating']:>4d}/{s['runs']:<4d} {s['relaxed_ticks']:14d} {s['horizon_fallbacks']:18d} {s['braking_fallbacks']:18d}")
     print(f"wrote {csv_path}, {png_path}")
     return 0
 
@@ -272,7 +272,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--gains", type=float, nargs=2, default=(0.3, 0.3), metavar=("ALPHA1", "ALPHA2"),
                    help="the rows' gains alpha1, alpha2 [1/s]")
     predictive = parameter_specs(CruiseParams)
-    for name in ("horizon", "block", "graded_blocks", "horizon_rows", "horizon_margin", "horizon_caution"):
+    for name in ("invariant", "horizon", "block", "graded_blocks", "horizon_rows", "horizon_margin",
+                 "horizon_caution"):
         spec = predictive[name]
         kind = {"count": int, "count0": int, "choice": str}.get(spec["check"], float)
         p.add_argument("--" + name.replace("_", "-"), type=kind, default=spec["default"],

@@ -321,6 +321,8 @@ class SafetyLogic:
         values.update(u_nom=float(res.u_nom), c=float(res.c), c_dot=float(res.c_dot), slack=slack, status=status)
         # nominal "predictive": horizon problems that fell back to the PMP law so far
         values["horizon_fallbacks"] = int(getattr(self.filter, "horizon_fallbacks", 0))
+        # invariant "braking": ticks whose rows fell back to the lag rows (a braking front, ...)
+        values["braking_fallbacks"] = int(getattr(self.filter, "braking_fallbacks", 0))
         adaptive = cfg.mode == "adaptive"
         if adaptive:
             self._learning_values(values)

@@ -68,6 +68,8 @@ class Trajectory:
     params: CruiseParams = field(repr=False)
     #: ``nominal="predictive"``: ticks whose horizon QP fell back to the PMP law.
     horizon_fallbacks: int = 0
+    #: ``invariant="braking"``: ticks whose rows fell back to the lag rows (docs/design.md 4.7).
+    braking_fallbacks: int = 0
 
     @property
     def max_c(self) -> float:
@@ -198,6 +200,7 @@ def simulate(
         plant=(tau_hat, k_hat),
         params=cp,
         horizon_fallbacks=filt.horizon_fallbacks,
+        braking_fallbacks=filt.braking_fallbacks,
     )
 
 

@@ -42,7 +42,7 @@ __all__ = ["StudyConfig", "draw_scenario", "study_laws", "run_plant", "run_study
 
 #: One row per (run, law) of ``study.csv``.
 CSV_COLUMNS = ("seed", "plant", "tau_hat", "k_hat", "front_v", "front_p0", "v_noise", "p_noise", "noise_seed", "law",
-               "mode", "nominal", "max_c", "n_c_pos", "n_relaxed", "horizon_fallbacks", "J_act", "J_star", "J_ratio", "optimum_feasible")
+               "mode", "nominal", "max_c", "n_c_pos", "n_relaxed", "horizon_fallbacks", "braking_fallbacks", "J_act", "J_star", "J_ratio", "optimum_feasible")
 
 
 def _modes() -> tuple[str, ...]:
@@ -191,7 +191,8 @@ def run_plant(config: StudyConfig, i: int) -> list[dict]:
             front_p0=sc.front.p0, v_noise=config.v_noise, p_noise=config.p_noise,
             noise_seed=-1 if getattr(sc, "seed", None) is None else int(sc.seed), law=law, mode=mode,
             nominal=nominal, max_c=tr.max_c, n_c_pos=tr.n_violations,
-            n_relaxed=int(np.count_nonzero(tr.status == RELAXED)), horizon_fallbacks=tr.horizon_fallbacks, J_act=tr.J_act, J_star=star.J,
+            n_relaxed=int(np.count_nonzero(tr.status == RELAXED)), horizon_fallbacks=tr.horizon_fallbacks,
+            braking_fallbacks=tr.braking_fallbacks, J_act=tr.J_act, J_star=star.J,
             J_ratio=tr.J_act / star.J if star.J > 0.0 else math.nan, optimum_feasible=bool(star.feasible),
         ))
     return rows
@@ -221,7 +222,8 @@ def run_study(config: StudyConfig, jobs: int = 1) -> list[dict]:
 
 def summarise(rows: list[dict]) -> dict[str, dict]:
     """Per law (in first-seen order): ``median``, ``p90`` of ``J_act/J*``, the largest ``max_c``, the
-    number of runs with ``c > 0`` at a sample, the RELAXED ticks in all, and the number of runs."""
+    number of runs with ``c > 0`` at a sample, the RELAXED ticks, horizon and braking fallbacks in all,
+    and the number of runs."""
     out = {}
     for law in dict.fromkeys(r["law"] for r in rows):
         mine = [r for r in rows if r["law"] == law]
@@ -235,6 +237,7 @@ def summarise(rows: list[dict]) -> dict[str, dict]:
             runs_violating=sum(r["max_c"] > 0.0 for r in mine),
             relaxed_ticks=sum(r["n_relaxed"] for r in mine),
             horizon_fallbacks=sum(r["horizon_fallbacks"] for r in mine),
+            braking_fallbacks=sum(r["braking_fallbacks"] for r in mine),
         )
     return out
 
@@ -281,7 +284,7 @@ def config_text(config: StudyConfig) -> str:
     text = ", ".join(f"{k} = {v}" for k, v in d.items())
     predictive = ", ".join(f"{name} = {params[name]}" for name in ("horizon", "block", "graded_blocks", "horizon_rows",
                                                                    "horizon_margin", "horizon_caution"))
-    return (text + f", sampling = {params['sampling']}, alpha1 = {params['alpha1']}, alpha2 = {params['alpha2']}, "
+    return (text + f", sampling = {params['sampling']}, invariant = {params['invariant']}, alpha1 = {params['alpha1']}, alpha2 = {params['alpha2']}, "
             + predictive)
 
 
