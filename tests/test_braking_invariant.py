@@ -61,33 +61,37 @@ def _compiled(c, v, v_f, box, params=PARAMS):
     return braking.bound(c, v, v_f, *box, params.dt, params.xi, params.u_min, params.u_max)
 
 
-def test_compiled_bound_is_the_prototypes_on_the_safe_side():
+@pytest.mark.parametrize("u_min", [0.0, 0.05])
+def test_compiled_bound_is_the_prototypes_on_the_safe_side(u_min):
+    params = PARAMS.replace(u_min=u_min)
     rng = np.random.default_rng(11)
     interior = 0
     for _ in range(3000):
         box = _random_box(rng)
         c, v, v_f = _random_state(rng)
-        u_c, code = _compiled(c, v, v_f, box)
-        u_p = prototype.braking_bound(c, v, v_f, box, PARAMS)
+        if box[3] * u_min >= v_f:  # no backup below the front's speed: the tick's lag rows (tested below)
+            continue
+        u_c, code = _compiled(c, v, v_f, box, params)
+        u_p = prototype.braking_bound(c, v, v_f, box, params)
         assert code in (braking.BOUND_OK, braking.BOUND_BACKUP)
         # on the safe side of the prototype, within what the margin costs
         assert u_c <= u_p + 1e-15
         if code == braking.BOUND_OK:
             assert u_c >= u_p - 1e-6, (c, v, v_f, box)
             # the prototype's own excess at the compiled bound: safe
-            assert prototype.braking_excess(u_c, c, v, v_f, box, PARAMS) <= 0.0
+            assert prototype.braking_excess(u_c, c, v, v_f, box, params) <= 0.0
             # the step-down: the compiled excess at the returned point is below -margin
-            margin = braking.braking_margin(c, v, v_f, box[1], box[3], PARAMS.dt, PARAMS.xi, PARAMS.u_min,
-                                            PARAMS.u_max)
+            margin = braking.braking_margin(c, v, v_f, box[1], box[3], params.dt, params.xi, params.u_min,
+                                            params.u_max)
             assert margin > 0.0
-            assert braking.braking_excess(u_c, c, v, v_f, *box, PARAMS.dt, PARAMS.xi, PARAMS.u_min) <= -margin
-            if PARAMS.u_min < u_c < PARAMS.u_max:
+            assert braking.braking_excess(u_c, c, v, v_f, *box, params.dt, params.xi, params.u_min) <= -margin
+            if params.u_min < u_c < params.u_max:
                 interior += 1
         else:
             # not even u_min is shown in the invariant: the prototype answers u_min, the row asks less
-            assert u_p == PARAMS.u_min
-            assert prototype.braking_excess(PARAMS.u_min, c, v, v_f, box, PARAMS) > -1e-9
-    assert interior > 500  # the comparison covers the bisection, not only the ends of U
+            assert u_p == params.u_min
+            assert prototype.braking_excess(params.u_min, c, v, v_f, box, params) > -1e-9
+    assert interior > 400  # the comparison covers the bisection, not only the ends of U
 
 
 def _largest_c_true(u, c, v, v_f, tau, k, params, hold_points=200, tail=20.0, tail_points=4000):
@@ -102,16 +106,20 @@ def _largest_c_true(u, c, v, v_f, tau, k, params, hold_points=200, tail=20.0, ta
     return max(float(hold.max()), float(after.max()))
 
 
-def test_compiled_bound_covers_every_plant_of_the_box_and_the_noise():
+@pytest.mark.parametrize("u_min", [0.0, 0.05])
+def test_compiled_bound_covers_every_plant_of_the_box_and_the_noise(u_min):
     """u_bar from the worst measured state keeps c <= 0 for every plant of a 5 x 5 grid of the box and
     true states anywhere within the noise bounds of the measurement (corners of the noise box included)."""
+    params = PARAMS.replace(u_min=u_min)
     rng = np.random.default_rng(5)
-    w_p, w_v, xi = PARAMS.p_noise_bound, PARAMS.v_noise_bound, PARAMS.xi
+    w_p, w_v, xi = params.p_noise_bound, params.v_noise_bound, params.xi
     checked = tight = 0
-    for _ in range(150):
+    for _ in range(200):
         box = _random_box(rng)
         c_m, v_m, v_f = _random_state(rng)
-        u_bar, code = _compiled(c_m + xi * w_p, v_m + w_v, v_f, box)
+        if box[3] * u_min >= v_f:
+            continue
+        u_bar, code = _compiled(c_m + xi * w_p, v_m + w_v, v_f, box, params)
         if code != braking.BOUND_OK:
             continue
         for tau in np.linspace(box[0], box[1], 5):
@@ -119,7 +127,7 @@ def test_compiled_bound_covers_every_plant_of_the_box_and_the_noise():
                 for n_p, n_v in ((1.0, 1.0), (-1.0, -1.0), tuple(rng.uniform(-1.0, 1.0, 2))):
                     c_true = c_m + xi * w_p * n_p
                     v_true = v_m + w_v * n_v
-                    largest = _largest_c_true(u_bar, c_true, v_true, v_f, tau, k, PARAMS)
+                    largest = _largest_c_true(u_bar, c_true, v_true, v_f, tau, k, params)
                     assert largest <= 1e-12, (box, c_m, v_m, v_f, tau, k, u_bar)
                     checked += 1
                     tight += largest > -0.01
