@@ -28,6 +28,8 @@ of what the controller cannot know:
   ``u`` such that, for every plant of the set's box, holding ``u`` for one tick and then ``u_min``
   for good keeps ``c <= 0`` (:func:`braking_bound`, by bisection), with the plan's ``rate`` rows on
   the lag ``tau_hi*f(v)/(v - v_f)`` (the chord of the braking overshoot ``f``), plant learnt or known;
+- ``--braking``: the shipped filter with ``invariant="braking"`` (the compiled rows of section 4.7,
+  :mod:`safefilter.core.braking`), next to the prototype's;
 - ``--floors``: the optimum of Problem 1 on the plant (no noise) with a condition at the end of
   the horizon, over ``J*`` (which has none and ends on the line still closing in): ``H_N <= 0``
   (``J*_H``: what the exact rows' invariant asks; the interior ``H <= 0`` costs nothing more on this
@@ -337,6 +339,8 @@ def main(argv=None):
     ap.add_argument("--python-tick", action="store_true", help="the tick in Python: box rows, polygon rows, dither")
     ap.add_argument("--braking-prototype", action="store_true",
                     help="PROTOTYPE rows for the braking invariant (Python, constant fronts), learnt and known")
+    ap.add_argument("--braking", action="store_true",
+                    help="the shipped filter with invariant='braking' (compiled braking rows)")
     ap.add_argument("--floors", action="store_true", help="J*_H/J* and J*_B/J* (plant known, no noise)")
     args = ap.parse_args(argv)
     params = CruiseParams().replace(**BEST)
@@ -352,6 +356,8 @@ def main(argv=None):
     if args.braking_prototype:
         cases += [("PROTOTYPE braking rows, plant learnt", dict(braking=dict(known=False))),
                   ("PROTOTYPE braking rows, plant known", dict(braking=dict(known=True)))]
+    if args.braking:
+        cases += [("invariant='braking' (compiled), plant learnt", dict(invariant="braking"))]
     if args.python_tick:
         cases += [("python tick, rows on the box", dict(python=dict(rows="box"))),
                   ("python tick, rows over the polygon (sampled)", dict(python=dict(rows="polygon"))),
@@ -378,6 +384,8 @@ def main(argv=None):
             for label, kw in cases:
                 if "braking" in kw:
                     J, c = run_braking(scenario, cp, **kw["braking"])
+                elif "invariant" in kw:
+                    J, c = run(scenario, cp.replace(invariant=kw["invariant"]))
                 elif "python" in kw:
                     J, c = run_python(scenario, cp, **kw["python"])
                 elif "first_plan" in kw:
