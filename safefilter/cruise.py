@@ -19,7 +19,10 @@ in ``robust`` mode; one row per vertex of the box of the plants consistent
 with the measurements so far in ``adaptive`` mode; the paper's switching law
 in ``paper`` mode. ``CruiseParams.sampling="exact"`` replaces the
 continuous-time condition by rows on the exact zero-order-hold map that keep
-``c <= 0`` at and between samples for every plant of the box. The rows are in
+``c <= 0`` at and between samples for every plant of the box; with
+``invariant="braking"`` they keep the larger set from which holding
+``u_min`` keeps ``c <= 0`` against a front that keeps its speed
+(``braking_fallbacks`` counts the ticks that used the lag rows instead). The rows are in
 :mod:`safefilter.core.cruise_kernel`, the math and its proofs in
 docs/design.md.
 

@@ -25,10 +25,11 @@ rng = np.random.default_rng(0)
 out = {}
 for mode, nominal in [(mode, "open_loop") for mode in MODES] + [("hocbf", n) for n in NOMINAL_VARIANTS[1:]] \
         + [("adaptive", "predictive")]:
-    for sampling in SAMPLINGS:
+    # the exact rows with either invariant (docs/design.md, sections 4.3 and 4.7)
+    for sampling, invariant in [(sampling, "lag") for sampling in SAMPLINGS] + [("exact", "braking")]:
         # a closed-loop run on a plant of the box, so that the adaptive mode learns every tick
         # (a synthetic trajectory would falsify it and time the fallback)
-        f = CruiseFilter(params.replace(sampling=sampling, nominal=nominal), mode=mode)
+        f = CruiseFilter(params.replace(sampling=sampling, nominal=nominal, invariant=invariant), mode=mode)
         f.reset(0.5)
         mem0 = f._mem.copy()
         n = 5000
@@ -51,7 +52,7 @@ for mode, nominal in [(mode, "open_loop") for mode in MODES] + [("hocbf", n) for
             ck.run_ticks(f._mem, f._work, *arrays, out_u, out_status)
             counts.append(rtsys.get_allocation_stats().alloc - before)
             assert not np.any(out_status == 2), (mode, sampling)  # learning, not falsified
-        out[f"{mode}/{sampling}/{nominal}"] = counts
+        out[f"{mode}/{sampling}/{invariant}/{nominal}"] = counts
 print(json.dumps(out))
 """
 
@@ -62,6 +63,7 @@ def test_run_ticks_allocates_per_call_never_per_tick():
     assert done.returncode == 0, done.stderr
     counts = json.loads(done.stdout.strip().splitlines()[-1])
     assert counts, "no mode measured"
+    assert "adaptive/exact/braking/predictive" in counts
     for what, (short, long) in counts.items():
         # only the arguments' boxing per call: the same for 10 ticks as for 5000
         assert short == long, (what, short, long)

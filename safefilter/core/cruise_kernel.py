@@ -28,7 +28,13 @@ bilinear in ``(k, 1/tau)``, so its largest value over a box is at a vertex.
 
 which makes ``c <= 0`` hold at and between samples for the plant ``j``
 (affine in ``(tau, k)`` for fixed ``u``: its worst case over a box is a
-vertex). With noise bounds ``w_v, w_p`` every row is tightened to the worst
+vertex). With ``invariant="braking"`` (section 4.7) the exact rows are
+instead one bound ``u <= u_bar`` (:mod:`safefilter.core.braking`, written in
+each of the ``m`` rows): "``u`` for one hold, then ``u_min`` for good" keeps
+``c <= 0`` for every plant of the box against a front that keeps its speed;
+a tick where that cannot be shown (a braking front, ``k*u_min >= v_f``,
+overflow) uses the lag rows above and is counted (``BRAKING_FALLBACKS``).
+With noise bounds ``w_v, w_p`` every row is tightened to the worst
 measured state (section 5). The answer is the projection of ``u_nom`` onto
 ``{u in U : rows}`` (:func:`safefilter.core.interval.project_interval`).
 
