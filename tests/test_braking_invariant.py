@@ -333,3 +333,33 @@ def test_a_front_braking_mid_run_counts_fallbacks_and_keeps_finite_answers():
     braking_ticks = int(round((0.25 / 0.2) / PARAMS.dt))
     stopped_ticks = int(round(PARAMS.T / PARAMS.dt)) - int(round(4.0 / PARAMS.dt)) - braking_ticks
     assert filt.braking_fallbacks >= braking_ticks + stopped_ticks - 2
+
+
+@pytest.mark.parametrize("plant", [0, 1, 2, 3])
+def test_compiled_loop_is_the_prototypes(plant):
+    """The shipped filter with ``invariant="braking"`` runs the prototype's closed loop (its bound and
+    the plan's rows on the chord lag, scripts/predictive_bounds.py ``run_braking``) to rounding: the
+    bisection's margin and resolution move ``u`` by < 1e-6, so the costs agree to 1e-7 relative."""
+    config = StudyConfig(plants=4, seed=0, v_noise=0.002, p_noise=0.002, modes=("adaptive",),
+                         nominals=("predictive",), params=CruiseParams().replace(**prototype.BEST))
+    scenario = draw_scenario(config, plant)
+    params = config.controller_params("predictive")
+    J_proto, c_proto = prototype.run_braking(scenario, params)
+    J_compiled, c_compiled = prototype.run(scenario, params.replace(invariant="braking"))
+    J_lag, _ = prototype.run(scenario, params)
+    assert J_compiled == pytest.approx(J_proto, rel=1e-7)
+    assert c_compiled == pytest.approx(c_proto, abs=1e-8)
+    assert c_compiled <= 0.0
+    assert abs(J_lag - J_proto) > 1e-4 * J_proto  # the lag rows' loop is another one (not vacuous)
+
+
+def test_osqp_backend_solves_the_same_braking_row():
+    states = [(0.0, 0.45, 1.1, 0.2, 0.0), (0.0, 0.3, 1.05, 0.25, 0.0), (0.0, 0.6, 1.0, 0.1, 0.0),
+              (0.0, 0.5, 4.0, 0.1, 0.0)]
+    for mode in ("adaptive", "robust", "hocbf"):
+        for state in states:
+            ours, theirs = CruiseFilter(PARAMS, mode=mode), CruiseFilter(PARAMS, mode=mode, backend="osqp")
+            a, b = ours.filter_command(PARAMS.u_max, *state), theirs.filter_command(PARAMS.u_max, *state)
+            assert a.status == b.status
+            assert b.u == pytest.approx(a.u, abs=1e-7)
+            assert ours.braking_row == theirs.braking_row
