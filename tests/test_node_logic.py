@@ -320,3 +320,22 @@ def test_predictive_nominal_from_the_parameters_and_its_fallbacks_in_the_diagnos
         assert out.values["horizon_fallbacks"] == (1 if i >= 3 else 0)
         if i < 3:  # a plan, not the PMP law (which asks for more here)
             assert out.values["u_nom"] < pmp_ref.step(i * 0.1, 0.1 * i, 0.5, 0.1 * i + gap, 0.1, 0.0).u_nom
+
+
+# --------------------------------------------------------------------------- braking invariant
+def test_braking_invariant_from_the_parameters_and_its_fallbacks_in_the_diagnostics():
+    """``invariant: braking`` (with ``sampling: exact``) reaches the filter: the node's commands are a
+    CruiseFilter's with the same parameters, and ticks that used the lag rows are counted (here the
+    paper's U: k*u_min = 0.12 >= v_f = 0.1 for the first ticks, then a front at 0.2 m/s)."""
+    lg = _logic(sampling="exact", invariant="braking", alpha1=30.0, mode="hocbf")
+    assert lg.config.params.invariant == "braking"
+    ref = CruiseFilter(PAPER.params.replace(sampling="exact", invariant="braking", alpha1=30.0), mode="hocbf")
+    ref.reset(v0=0.5)
+    lg.request_arm(True)
+    for i in range(6):
+        v_f = 0.1 if i < 3 else 0.2
+        _feed(lg, i * DT_NS, p=0.1 * i, v=0.5, p_f=0.1 * i + 1.3, v_f=v_f)
+        out = lg.tick(i * DT_NS)
+        r = ref.step(i * 0.1, 0.1 * i, 0.5, 0.1 * i + 1.3, v_f, 0.0)
+        assert out.u == r.u
+        assert out.values["braking_fallbacks"] == min(i + 1, 3) == ref.braking_fallbacks
