@@ -12,7 +12,10 @@ passes ``c + xi*w_p``, ``v + w_v``: every ``c(t)`` grows with ``c`` and ``v``).
 ends and in-hold peaks at the four corners, the tail's overshoot from the
 corners' largest end state with ``tau_hi`` and the largest ``k*u_b``); it is
 non-decreasing in ``u``, so :func:`bound` bisects for the largest ``u`` with
-``excess(u) <= -margin`` (a fixed number of steps, no allocation). The point it
+``excess(u) <= -margin`` (a fixed number of steps, no allocation). The tick
+splits it: :func:`screen` (the ends of ``U``, before the nominal law) and,
+when neither end decides, :func:`refine` up to ``u_nom`` (after it: one
+evaluation when ``u_nom`` is shown safe, the common case with the plan). The point it
 returns is one at which the excess was *evaluated* below ``-margin``, so the
 bound is on the safe side of its own rounding (:func:`margin` says why the
 margin covers it). When even ``u_min`` is not shown safe it returns
@@ -30,9 +33,9 @@ import math
 
 from safefilter.core._jit import kernel, kernel_inline
 
-#: Bisection steps: the bound's resolution is ``(u_max - u_min)*2**-BISECTION_STEPS``
-#: (4e-13 m/s for ``U = [0, 0.4]``), below the margin's effect on ``u_bar``.
-BISECTION_STEPS = 40
+#: Bisection steps: the bound's resolution is ``(u_cap - u_min)*2**-BISECTION_STEPS``
+#: (1e-10 m/s for ``U = [0, 0.4]``), about the margin's effect on ``u_bar``.
+BISECTION_STEPS = 32
 #: Relative size of the margin (:func:`margin`).
 MARGIN_RELATIVE = 1e-10
 
@@ -40,6 +43,7 @@ MARGIN_RELATIVE = 1e-10
 BOUND_OK = 0  #: ``u_bar >= u_min``: the excess at ``u_bar`` was evaluated <= -margin
 BOUND_BACKUP = 1  #: not even ``u_min`` shown safe: ``u_bar = u_min - excess(u_min)``
 BOUND_NOT_FINITE = 2  #: the excess is not finite: the caller falls back to the lag rows
+BOUND_BISECT = 3  #: :func:`screen`: ``u_min`` shown safe, ``u_max`` not: :func:`refine` finds ``u_bar``
 
 
 @kernel_inline
@@ -119,37 +123,72 @@ def excess(u, c, v, v_f, tau_lo, tau_hi, k_lo, k_hi, e_lo, e_hi, m_lo, m_hi, dt,
     return worst
 
 
-@kernel
-def bound(c, v, v_f, tau_lo, tau_hi, k_lo, k_hi, dt, xi, u_min, u_max):
-    """The braking row's ``u_bar`` from the worst measured state ``(c, v)`` and the box:
-    ``(u_bar, code)``, ``code`` one of ``BOUND_*`` (module docstring). The caller has
-    checked :func:`assumptions_hold`. A compiled call of its own (not inlined into the tick:
-    its ~40 evaluations dwarf the call)."""
+@kernel_inline
+def _constants(v, c, v_f, tau_lo, tau_hi, k_lo, k_hi, dt, xi, u_min, u_max):
+    """``(w_b, e_lo, e_hi, m_lo, m_hi, limit)`` of a tick (``limit = -margin``)."""
     w_b = max(k_lo * u_min, k_hi * u_min)
     e_lo = math.exp(-dt / tau_lo)
     e_hi = math.exp(-dt / tau_hi)
     m_lo = -math.expm1(-dt / tau_lo)
     m_hi = -math.expm1(-dt / tau_hi)
     limit = -margin(c, v, v_f, tau_hi, k_hi, dt, xi, u_min, u_max)
+    return w_b, e_lo, e_hi, m_lo, m_hi, limit
+
+
+@kernel
+def screen(c, v, v_f, tau_lo, tau_hi, k_lo, k_hi, dt, xi, u_min, u_max):
+    """The ends of ``U`` (two evaluations): ``(code, u_bar)``. ``BOUND_OK`` with ``u_bar = u_max``
+    when ``u_max`` is shown safe; ``BOUND_BACKUP`` with ``u_bar = u_min - max(excess(u_min), 0)``
+    when not even ``u_min`` is; ``BOUND_NOT_FINITE``; else ``BOUND_BISECT`` (``u_bar`` is then
+    :func:`refine`'s). The caller has checked :func:`assumptions_hold`."""
+    w_b, e_lo, e_hi, m_lo, m_hi, limit = _constants(v, c, v_f, tau_lo, tau_hi, k_lo, k_hi, dt, xi, u_min, u_max)
     top = excess(u_max, c, v, v_f, tau_lo, tau_hi, k_lo, k_hi, e_lo, e_hi, m_lo, m_hi, dt, xi, w_b)
     if not math.isfinite(top):
-        return u_min, BOUND_NOT_FINITE
+        return BOUND_NOT_FINITE, u_min
     if top <= limit:
-        return u_max, BOUND_OK
+        return BOUND_OK, u_max
     bottom = excess(u_min, c, v, v_f, tau_lo, tau_hi, k_lo, k_hi, e_lo, e_hi, m_lo, m_hi, dt, xi, w_b)
     if not math.isfinite(bottom):
-        return u_min, BOUND_NOT_FINITE
+        return BOUND_NOT_FINITE, u_min
     if bottom > limit:
-        return u_min - max(bottom, 0.0), BOUND_BACKUP
-    # invariant: excess(lo) <= limit (evaluated), excess(hi) > limit; lo is returned
-    lo, hi = u_min, u_max
+        return BOUND_BACKUP, u_min - max(bottom, 0.0)
+    return BOUND_BISECT, u_min
+
+
+@kernel
+def refine(c, v, v_f, tau_lo, tau_hi, k_lo, k_hi, dt, xi, u_min, u_max, u_cap):
+    """After :func:`screen` said ``BOUND_BISECT`` (``u_min`` shown safe, ``u_max`` not): a bound
+    ``u_bar >= min(u_cap, the largest safe u)`` at which the excess was evaluated ``<= -margin``:
+    ``u_cap`` itself when it is shown safe (the tick passes ``u_nom``: the projection's answer is
+    then ``u_nom``, as with the largest bound, in one evaluation), else the bisection on
+    ``[u_min, u_cap]``, ``BISECTION_STEPS`` steps keeping ``excess(lo) <= -margin``, ``lo``
+    returned. A compiled call of its own (not inlined into the tick: its ~33 evaluations dwarf
+    the call)."""
+    w_b, e_lo, e_hi, m_lo, m_hi, limit = _constants(v, c, v_f, tau_lo, tau_hi, k_lo, k_hi, dt, xi, u_min, u_max)
+    if u_cap > u_min and excess(u_cap, c, v, v_f, tau_lo, tau_hi, k_lo, k_hi, e_lo, e_hi, m_lo, m_hi, dt, xi,
+                                w_b) <= limit:
+        return u_cap
+    # invariant: excess(lo) <= limit (evaluated; lo = u_min by screen()), excess(hi) > limit
+    lo, hi = u_min, u_cap
     for _ in range(BISECTION_STEPS):
         mid = 0.5 * (lo + hi)
         if excess(mid, c, v, v_f, tau_lo, tau_hi, k_lo, k_hi, e_lo, e_hi, m_lo, m_hi, dt, xi, w_b) <= limit:
             lo = mid
         else:
             hi = mid
-    return lo, BOUND_OK
+    return lo
+
+
+@kernel
+def bound(c, v, v_f, tau_lo, tau_hi, k_lo, k_hi, dt, xi, u_min, u_max):
+    """The largest ``u_bar`` of the braking row over ``U`` from the worst measured state ``(c, v)``
+    and the box: ``(u_bar, code)``, ``code`` one of ``BOUND_OK``, ``BOUND_BACKUP``,
+    ``BOUND_NOT_FINITE`` (:func:`screen`, then :func:`refine` on all of ``U``; the tick refines
+    only up to ``u_nom``)."""
+    code, u_bar = screen(c, v, v_f, tau_lo, tau_hi, k_lo, k_hi, dt, xi, u_min, u_max)
+    if code == BOUND_BISECT:
+        return refine(c, v, v_f, tau_lo, tau_hi, k_lo, k_hi, dt, xi, u_min, u_max, u_max), BOUND_OK
+    return u_bar, code
 
 
 @kernel_inline

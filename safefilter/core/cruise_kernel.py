@@ -426,6 +426,8 @@ def prepare(mem, work, s, p, v, p_f, v_f, a_f, use_ext, u_ext):
     # one expression for all modes, so a degenerate box reproduces hocbf bit for bit
     base = xi * a_f - mem[K1] * c_dot - mem[K0] * c
     braking = BRAKING_LAG_ROWS  # the row used: a BRAKING_* code
+    refine = False  # the braking row's bound is refined up to u_nom once it is known
+    c_worst = v_worst = 0.0
     lag_rows = 0.0  # the braking row's chord lag for the plan's rows (> 0 when that row is used)
     if mode == MODE_PAPER:
         # the tangency row the constrained arc solves (c'' = 0 at v = v_f)
@@ -443,14 +445,16 @@ def prepare(mem, work, s, p, v, p_f, v_f, a_f, use_ext, u_ext):
         v_worst = v + w_v
         if (_braking.assumptions_hold(v_f, a_f, w_b) and math.isfinite(c_worst) and math.isfinite(v_worst)
                 and tau_lo > 0.0 and tau_hi >= tau_lo and k_hi >= k_lo):
-            u_bar, code = _braking.bound(c_worst, v_worst, v_f, tau_lo, tau_hi, k_lo, k_hi, mem[DT], xi, u_b,
-                                         mem[U_MAX])
+            # the ends of U now; a bisection, if needed, once u_nom is known (below)
+            code, u_bar = _braking.screen(c_worst, v_worst, v_f, tau_lo, tau_hi, k_lo, k_hi, mem[DT], xi, u_b,
+                                          mem[U_MAX])
             if code != _braking.BOUND_NOT_FINITE and math.isfinite(u_bar):
-                braking = code
+                braking = BRAKING_BOUND if code == _braking.BOUND_BISECT else code
+                refine = code == _braking.BOUND_BISECT
                 lag_rows = _braking.chord_lag(v_worst, v_f, tau_hi, w_b)
                 for j in range(m):
                     work[0, j] = 1.0
-                    work[1, j] = u_bar
+                    work[1, j] = u_bar  # u_min while a refinement is pending: finite, replaced below
     if mem[SAMPLING] == SAMPLING_EXACT and mode != MODE_PAPER and braking == BRAKING_LAG_ROWS:
         # H = c + tau*xi*(v - v_f) over one hold (docs/design.md, section 4):
         # g*u <= xi*(v_f + tau*a_f) + xi*min(a_f, 0)*dt/2 - (gamma/dt)*H_worst
@@ -526,6 +530,12 @@ def prepare(mem, work, s, p, v, p_f, v_f, a_f, use_ext, u_ext):
     if math.isnan(u_star):
         u_star = mem[FALLBACK]
     u_nom = _clamp(u_star, mem[U_MIN], mem[U_MAX])
+    if refine:
+        # the braking row between u_min (shown safe) and u_nom: u_nom itself when it is shown safe
+        u_bar = _braking.refine(c_worst, v_worst, v_f, tau_lo, tau_hi, k_lo, k_hi, mem[DT], xi, mem[U_MIN],
+                                mem[U_MAX], u_nom)
+        for j in range(m):
+            work[1, j] = u_bar
     return True, u_nom, c, c_dot
 
 
