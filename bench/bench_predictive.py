@@ -160,28 +160,13 @@ def test_tick_compiled_loop_rate(benchmark):
         rounds=20, iterations=1, warmup=1, what="run_ticks (hocbf exact, graded rate plan), per tick", per=ticks)
 
 
-def test_tick_compiled_loop_adaptive_rate(benchmark):
-    """The adaptive tick (learning from the replayed run, one pass: the set is reset each round)."""
-    arrays = _closed_loop(1, RATE, mode="adaptive")
-    ticks = arrays[0].shape[0]
-    out_u, out_status = np.zeros(ticks), np.zeros(ticks, dtype=np.int64)
-    f = CruiseFilter(RATE, mode="adaptive")
-
-    def call():
-        f.reset_model()
-        f.reset(v0=0.5)
-        ck.run_ticks(f._mem, f._work, *arrays, out_u, out_status)
-
-    call()
-    assert not f.model_falsified and f.horizon_fallbacks == 0
-    run(benchmark, call, group="pred-tick-loop", rounds=200, iterations=1, warmup=5,
-        what="run_ticks (adaptive exact, graded rate plan, caution), per tick", per=ticks)
-
-
-def test_tick_compiled_loop_adaptive_braking(benchmark):
-    """The same adaptive tick with ``invariant="braking"`` (docs/design.md 4.7): the braking row's
-    bisection (40 evaluations of up to 5 logarithms) in place of the lag rows, the plan on the chord lag."""
-    params = RATE.replace(invariant="braking")
+@pytest.mark.parametrize("invariant", ["lag", "braking"])
+def test_tick_compiled_loop_adaptive_rate(benchmark, invariant):
+    """The adaptive tick (learning from the replayed run, one pass: the set is reset each round),
+    with the lag rows and with ``invariant="braking"`` (docs/design.md 4.7: the braking row's
+    bisection, up to 35 evaluations (2 ends, u_nom, 32 steps) of up to 5 logarithms, in place of the lag rows, the plan on
+    the chord lag)."""
+    params = RATE.replace(invariant=invariant)
     arrays = _closed_loop(1, params, mode="adaptive")
     ticks = arrays[0].shape[0]
     out_u, out_status = np.zeros(ticks), np.zeros(ticks, dtype=np.int64)
@@ -194,5 +179,6 @@ def test_tick_compiled_loop_adaptive_braking(benchmark):
 
     call()
     assert not f.model_falsified and f.horizon_fallbacks == 0 and f.braking_fallbacks == 0
+    label = ", braking invariant" if invariant == "braking" else ""
     run(benchmark, call, group="pred-tick-loop", rounds=200, iterations=1, warmup=5,
-        what="run_ticks (adaptive exact, braking invariant, graded rate plan, caution), per tick", per=ticks)
+        what=f"run_ticks (adaptive exact{label}, graded rate plan, caution), per tick", per=ticks)

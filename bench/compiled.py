@@ -106,17 +106,22 @@ def _stacked(n, m):
     return [np.ascontiguousarray(np.stack([p[j] for p in problems])) for j in range(5)], problems
 
 
-def core_time(n, m, repeats):
-    arrays, _ = _stacked(n, m)
-    out = (np.empty(n), np.empty(m), np.empty(m + n), *workspace())
-    _loop(1, *arrays, *out)
-    inner = max(1, int(2e4 / (n * m + 4)))  # ~ms per sample
+def loop_time(loop, arrays, work, n, m, repeats):
+    """Median time per solve of ``loop(inner, *arrays, *work)`` over the stacked instances
+    (compiled first; ``inner`` sized for ~ms per sample)."""
+    loop(1, *arrays, *work)
+    inner = max(1, int(2e4 / (n * m + 4)))
     samples = []
     for _ in range(repeats):
         start = time.perf_counter()
-        _loop(inner, *arrays, *out)
+        loop(inner, *arrays, *work)
         samples.append((time.perf_counter() - start) / (inner * INSTANCES))
     return float(np.median(samples))
+
+
+def core_time(n, m, repeats):
+    arrays, _ = _stacked(n, m)
+    return loop_time(_loop, arrays, (np.empty(n), np.empty(m), np.empty(m + n), *workspace()), n, m, repeats)
 
 
 def daqp_times(n, m, repeats):

@@ -24,14 +24,13 @@ reads at least the ``(m + 2n) x n`` numbers of the scan.
 from __future__ import annotations
 
 import sys
-import time
 
 import daqp
 import numpy as np
 
 from _common import instance
 import plain_gi
-from compiled import INSTANCES, _stacked, core_time, daqp_times
+from compiled import INSTANCES, _fmt, _stacked, core_time, daqp_times, loop_time
 from safefilter.core import project
 from safefilter.core import fast_path
 from safefilter.core.kernels import _IOFF_ACT, _IOFF_FLAG, _IOFF_ROWMAP, _OFF_A, _OFF_J, workspace
@@ -70,18 +69,7 @@ def plain_time(n, m, repeats):
     for problem in problems:
         assert plain_gi.solve(*problem, *work) >= 0
         assert np.max(np.abs(work[0] - project(*problem)[0])) < 1e-9
-    plain_gi.loop(1, *arrays, *work)
-    inner = max(1, int(2e4 / (n * m + 4)))
-    samples = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        plain_gi.loop(inner, *arrays, *work)
-        samples.append((time.perf_counter() - start) / (inner * INSTANCES))
-    return float(np.median(samples))
-
-
-def _fmt(seconds):
-    return f"{seconds * 1e9:.0f} ns" if seconds < 1e-6 else f"{seconds * 1e6:.2f} us"
+    return loop_time(plain_gi.loop, arrays, work, n, m, repeats)
 
 
 def main(argv=None):
