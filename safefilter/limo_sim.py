@@ -92,7 +92,7 @@ from std_msgs.msg import Bool
 
 from safefilter.names import DEFAULT_TOPICS
 from safefilter.params import PAPER, FrontCar
-from safefilter.ros_node import ARM_QOS
+from safefilter.ros_node import ARM_QOS, InterruptWatch, shutdown_rclpy
 from safefilter.plant import front_state, zoh_step
 
 __all__ = ["LimoSim", "main"]
@@ -413,6 +413,7 @@ class LimoSim(Node):
 def main(argv=None) -> int:
     """Entry point (``safefilter limo-sim --ros-args -p lockstep:=true ...``)."""
     args = list(sys.argv[1:] if argv is None else argv)
+    watch = InterruptWatch()  # a SIGINT inside rclpy's take_message: see ros_node.InterruptWatch
     rclpy.init(args=["limo_sim", *args])
     node = None
     rc = 0
@@ -426,12 +427,15 @@ def main(argv=None) -> int:
     except ValueError as exc:
         print(f"limo-sim: bad parameter: {exc}", file=sys.stderr)
         rc = 2
+    except RuntimeError:
+        if not watch.interrupted:
+            raise
     finally:
+        watch.restore()
         if node is not None:
             node.write_log()
             node.destroy_node()
-        if rclpy.ok():
-            rclpy.shutdown()
+        shutdown_rclpy()
     return rc
 
 

@@ -64,8 +64,10 @@ workspace, ``ros2 run safefilter safety_filter --ros-args --params-file config/l
 from __future__ import annotations
 
 import math
+import signal
 import struct
 import sys
+import threading
 
 import numpy as np
 
@@ -75,6 +77,7 @@ from geometry_msgs.msg import Twist, TwistStamped
 from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.clock import ClockChange, JumpThreshold
 from rclpy.duration import Duration
 from rclpy.node import Node
@@ -402,11 +405,56 @@ class SafetyFilterNode(Node):
             self.recorder = None
 
 
+class InterruptWatch:
+    """Whether Ctrl-C (SIGINT) arrived while spinning.
+
+    A SIGINT that lands while rclpy converts a taken message to Python (``take_message``)
+    surfaces as pybind11's ``RuntimeError: Unable to convert call argument '0' to Python
+    object`` instead of ``KeyboardInterrupt`` (seen once in CI: the node exited 1 on a clean
+    stop). The entry points treat a ``RuntimeError`` after a SIGINT as the interrupt it is.
+    Installed before ``rclpy.init``, so rclpy's own handler (which wakes the executor) still
+    runs first and chains to this one, which records and raises ``KeyboardInterrupt`` as
+    Python's default does. Off the main thread (no handler can be set there), or when SIGINT is
+    ignored, it records nothing."""
+
+    def __init__(self):
+        self.interrupted = False
+        self._previous = None
+        # only over a Python handler (Python's default raises KeyboardInterrupt); an ignored
+        # SIGINT (a process started in the background) stays ignored
+        if threading.current_thread() is threading.main_thread() and callable(signal.getsignal(signal.SIGINT)):
+            self._previous = signal.getsignal(signal.SIGINT)
+            signal.signal(signal.SIGINT, self._handler)
+
+    def _handler(self, signum, frame):
+        self.interrupted = True
+        self._previous(signum, frame)
+        raise KeyboardInterrupt  # if the previous handler returned
+
+    def restore(self):
+        if self._previous is not None:
+            signal.signal(signal.SIGINT, self._previous)
+            self._previous = None
+
+
+def shutdown_rclpy():
+    """Shut the default context down unless it already is. rclpy's own SIGINT handling shuts it
+    down from a thread of its own, so it can happen between ``rclpy.ok()`` and
+    ``rclpy.shutdown()`` (``RCLError: rcl_shutdown already called``, seen in a test of
+    :class:`InterruptWatch`): that one error means the work is done."""
+    try:
+        rclpy.try_shutdown()
+    except _rclpy.RCLError as exc:
+        if "already called" not in str(exc):
+            raise
+
+
 def run_node(make_node, args, executor_kind=None, on_ready=None) -> int:
     """Init rclpy with ``args``, build ``make_node()``, spin it on ``executor_kind``
     (default: the node's ``config.executor``) until Ctrl-C, and clean up
     (``node.close()`` if it has one). A ``ValueError`` from the node's
     parameters ends it with exit code 2 and the message."""
+    watch = InterruptWatch()
     rclpy.init(args=["safety_filter", *args])
     node = None
     try:
@@ -422,13 +470,16 @@ def run_node(make_node, args, executor_kind=None, on_ready=None) -> int:
     except ValueError as exc:
         print(f"safety_filter: bad parameter: {exc}", file=sys.stderr)
         return 2
+    except RuntimeError:
+        if not watch.interrupted:
+            raise
     finally:
+        watch.restore()
         if node is not None:
             if hasattr(node, "close"):
                 node.close()
             node.destroy_node()
-        if rclpy.ok():
-            rclpy.shutdown()
+        shutdown_rclpy()
     return 0
 
 
