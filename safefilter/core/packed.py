@@ -7,6 +7,7 @@ fixed offsets of one array. The solve is :func:`safefilter.core.kernels._project
 import numpy as np
 
 from safefilter.core._jit import kernel as _kernel
+from safefilter.core._jit import kernel_inline as _kernel_inline
 from safefilter.core._tolerances import M_MAX, N_MAX
 from safefilter.core.kernels import FWORK_SIZE, IWORK_SIZE, _planar, _project, _size_fallback, _sizes_consistent
 from safefilter.names import INVALID_INPUT
@@ -64,16 +65,27 @@ def project_bound_warm(work):
     return _project_bound(work, True)
 
 
+@_kernel_inline
+def _recorded_size(work, needed):
+    """``(n, m)`` recorded in ``work`` (:func:`packed_workspace`), or ``(0, 0)`` when ``work`` is
+    shorter than ``needed`` or the record is out of range (the caller answers ``INVALID_INPUT``
+    without touching memory outside the array)."""
+    if work.shape[0] < needed:
+        return 0, 0
+    n = int(work[PACKED_SHAPE])
+    m = int(work[PACKED_SHAPE + 1])
+    if n < 1 or n > N_MAX or m < 0 or m > M_MAX:
+        return 0, 0
+    return n, m
+
+
 @_kernel
 def _project_bound(work, warm_start):
     """:func:`project_packed` on the problem stored in ``work`` itself (from
     :func:`packed_workspace` with ``bound=True``; offsets ``PACKED_U_NOM`` ..
     ``PACKED_G``): one array argument, the least unboxing a call from Python can cost."""
-    if work.shape[0] < PACKED_BOUND_SIZE:
-        return INVALID_INPUT
-    n = int(work[PACKED_SHAPE])
-    m = int(work[PACKED_SHAPE + 1])
-    if n < 1 or n > N_MAX or m < 0 or m > M_MAX:
+    n, m = _recorded_size(work, PACKED_BOUND_SIZE)
+    if n == 0:
         return INVALID_INPUT
     G = work[PACKED_G:PACKED_G + m * n].reshape((m, n))
     return _project_packed(work[PACKED_U_NOM:PACKED_U_NOM + n], work[PACKED_LB:PACKED_LB + n],
@@ -92,11 +104,8 @@ def _project_packed(u_nom, lb, ub, G, h, work, warm_start):
     ``INVALID_INPUT`` (outputs as in :func:`_size_fallback`, at the size of
     ``work``) without touching memory outside the arrays.
     """
-    if work.shape[0] < PACKED_SIZE:
-        return INVALID_INPUT
-    n = int(work[PACKED_SHAPE])
-    m = int(work[PACKED_SHAPE + 1])
-    if n < 1 or n > N_MAX or m < 0 or m > M_MAX:
+    n, m = _recorded_size(work, PACKED_SIZE)
+    if n == 0:
         return INVALID_INPUT
     u = work[PACKED_U:PACKED_U + n]
     slack = work[PACKED_SLACK:PACKED_SLACK + m]
