@@ -425,6 +425,8 @@ def prepare(mem, work, s, p, v, p_f, v_f, a_f, use_ext, u_ext):
         inv_k = 1.0 / k_model
     # one expression for all modes, so a degenerate box reproduces hocbf bit for bit
     base = xi * a_f - mem[K1] * c_dot - mem[K0] * c
+    # the braking invariant's row (docs/design.md, section 4.7) is tried on this tick
+    braking_invariant = mode != MODE_PAPER and mem[SAMPLING] == SAMPLING_EXACT and mem[INVARIANT] == INVARIANT_BRAKING
     braking = BRAKING_LAG_ROWS  # the row used: a BRAKING_* code
     refine = False  # the braking row's bound is refined up to u_nom once it is known
     c_worst = v_worst = 0.0
@@ -433,7 +435,7 @@ def prepare(mem, work, s, p, v, p_f, v_f, a_f, use_ext, u_ext):
         # the tangency row the constrained arc solves (c'' = 0 at v = v_f)
         work[0, 0] = mem[ROW_G]
         work[1, 0] = mem[ROW_V] * v_f + xi * a_f
-    elif mem[SAMPLING] == SAMPLING_EXACT and mem[INVARIANT] == INVARIANT_BRAKING:
+    elif braking_invariant:
         # the braking invariant (docs/design.md, section 4.7): one bound u <= u_bar for every
         # plant of the box from the worst measured state, written in each of the m rows
         if mode != MODE_ADAPTIVE:
@@ -492,7 +494,7 @@ def prepare(mem, work, s, p, v, p_f, v_f, a_f, use_ext, u_ext):
     for j in range(m):
         if not math.isfinite(work[1, j]):
             return False, 0.0, 0.0, 0.0
-    if mem[SAMPLING] == SAMPLING_EXACT and mem[INVARIANT] == INVARIANT_BRAKING and mode != MODE_PAPER:
+    if braking_invariant:
         mem[BRAKING_LAST] = braking
         if braking == BRAKING_LAG_ROWS:
             mem[BRAKING_FALLBACKS] += 1.0
