@@ -22,7 +22,7 @@ import pytest
 
 from _common import run
 from safefilter import PAPER, CruiseFilter
-from safefilter.core import cruise_kernel as ck
+from safefilter.cruise import tick as ck
 
 TICKS = 200_000
 PARAMS = PAPER.params.replace(tau_lo=0.05, tau_hi=0.5, k_lo=0.8, k_hi=2.0, u_min=0.0, u_max=0.4,

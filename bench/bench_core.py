@@ -22,7 +22,7 @@ from qpsolvers import solve_qp
 from _common import instance, instance_1d, run
 from safefilter import PAPER, CruiseFilter
 from safefilter.core import Projector, project_interval
-from safefilter.core import cruise_kernel as ck
+from safefilter.cruise import tick as ck
 from safefilter.qp import OSQP_SETTINGS
 
 SHAPES = {"proj-1d": instance_1d, "proj-2x4": lambda: instance(2, 4, seed=2), "proj-6x8": lambda: instance(6, 8, seed=3)}

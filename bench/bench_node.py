@@ -23,7 +23,7 @@ Compared in the same run, each in its own process and ``ROS_DOMAIN_ID``, in two 
   the baseline; ``filter-ego``: ``SafetyFilterNode`` with ``publish_on: ego``.
 
 each spun by ``SingleThreadedExecutor`` and by ``rclpy.experimental.EventsExecutor``
-(driven by ``spin_once``, :func:`safefilter.ros_node.spin`). The filter runs at
+(driven by ``spin_once``, :func:`safefilter.ros.node.spin`). The filter runs at
 its default ``diagnostics_period`` (1 s: ``/diagnostics`` on changes and once a second).
 """
 
@@ -47,7 +47,7 @@ from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rosgraph_msgs.msg import Clock  # noqa: E402
 from std_msgs.msg import Bool  # noqa: E402
 
-from safefilter.ros_node import ARM_QOS  # noqa: E402
+from safefilter.ros.node import ARM_QOS  # noqa: E402
 
 HERE = Path(__file__).parent
 EGO, FRONT, CMD, ARM = "/limo_1/odometry/filtered", "/limo_2/odometry/filtered", "/limo_1/cmd_vel", "/limo_1/safety_filter/arm"

@@ -30,7 +30,7 @@ def ctx():
 def _filter_node(ctx, **params):
     from rclpy.parameter import Parameter
 
-    from safefilter.ros_node import SafetyFilterNode
+    from safefilter.ros.node import SafetyFilterNode
 
     node = SafetyFilterNode(context=ctx, parameter_overrides=[Parameter(k, value=v) for k, v in params.items()])
     now = node._now_ns()

@@ -3,7 +3,7 @@
 Groups (ratios inside a group, to the row marked ``baseline``):
 
 - ``pred-qp``       : the horizon QP of one tick (16 inputs, 17 rows + the box ``U``), from Python.
-  Ours is the whole of :func:`safefilter.prediction.solver.solve`: it *builds* the QP from the
+  Ours is the whole of :func:`safefilter.cruise.prediction.solver.solve`: it *builds* the QP from the
   measurements, factors ``H`` and projects; the solvers get the QP already built (``H, f, G, h``).
 - ``pred-tick-py``  : ``CruiseFilter.step`` with ``nominal="predictive"`` (hocbf rows), from Python.
 - ``pred-tick-loop``: the same tick inside a compiled loop (``run_ticks``), per tick, over a closed-loop run.
@@ -23,12 +23,12 @@ import scipy.sparse as sp
 
 from _common import run
 from safefilter import PAPER, CruiseFilter
-from safefilter.core import cruise_kernel as ck
-from safefilter.prediction import HorizonPlanner
+from safefilter.cruise import tick as ck
+from safefilter.cruise.prediction import HorizonPlanner
 from safefilter.core import OPTIMAL
-from safefilter.prediction import solver
+from safefilter.cruise.prediction import solver
 from safefilter.qp import OSQP_SETTINGS
-from safefilter.simulation import simulate
+from safefilter.tools.simulation import simulate
 
 PARAMS = PAPER.params.replace(u_min=0.0, nominal="predictive")
 STATE = (0.3, 0.0, 0.5, 3.0, 0.1, 0.0)  # s, p, v, p_f, v_f, a_f: 2 m gap, closing; some rows active

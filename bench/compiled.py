@@ -31,7 +31,7 @@ INSTANCES = 64
 # reference counting, _nrt=False): with numba's default, taking the views U[i] .. Hs[i]
 # costs an atomic incref/decref pair each, ~60-110 ns per call measured here, which is
 # the harness and not the projection (a compiled caller such as
-# safefilter/prediction/horizon.py passes its own arrays).
+# safefilter/cruise/prediction/horizon.py passes its own arrays).
 _harness = numba.njit(nogil=True, _nrt=False)
 
 

@@ -3,7 +3,7 @@
     python bench/e2e_nodes.py filter single|events --ros-args -p use_sim_time:=true ...
     python bench/e2e_nodes.py relay  single|events --ros-args -p publish_on:=timer|odom ...
 
-``filter``: :class:`safefilter.ros_node.SafetyFilterNode`, unchanged (its own
+``filter``: :class:`safefilter.ros.node.SafetyFilterNode`, unchanged (its own
 parameters, e.g. ``publish_on:=timer|ego``). ``relay``: a node with the same topics that
 forwards the ego odometry's ``twist.twist.linear.x`` as ``cmd_vel`` without
 filtering, either on receipt (``publish_on:=odom``) or, like the filter, on a
@@ -11,7 +11,7 @@ filtering, either on receipt (``publish_on:=odom``) or, like the filter, on a
 It subscribes the front odometry and the arm topic as the filter does
 (storing / ignoring them), so both receive the same traffic; it
 deserialises its odometry the idiomatic way (typed subscriptions), the
-filter reads the raw CDR bytes (:func:`safefilter.ros_node.odom_fields`).
+filter reads the raw CDR bytes (:func:`safefilter.ros.node.odom_fields`).
 """
 
 from __future__ import annotations
@@ -23,7 +23,7 @@ from nav_msgs.msg import Odometry
 from rclpy.node import Node
 from std_msgs.msg import Bool
 
-from safefilter.ros_node import ARM_QOS_VOLATILE
+from safefilter.ros.node import ARM_QOS_VOLATILE
 
 
 class RelayNode(Node):
@@ -65,7 +65,8 @@ class RelayNode(Node):
 
 
 def main(argv=None) -> int:
-    from safefilter.ros_node import SafetyFilterNode, run_node
+    from safefilter.ros.node import SafetyFilterNode
+    from safefilter.ros.runtime import run_node
 
     argv = list(sys.argv[1:] if argv is None else argv)
     which, kind, ros = argv[0], argv[1], argv[2:]

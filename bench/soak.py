@@ -59,7 +59,7 @@ def main(argv=None) -> int:
     ap.add_argument("--dt", type=float, default=0.1)
     ap.add_argument("--every", type=float, default=1.0, help="RSS sample period [wall s]")
     ap.add_argument("--out", type=Path, default=ROOT / "out" / "soak")
-    ap.add_argument("--sim-script", default="", help="run this file as the emulator instead of -m safefilter.limo_sim")
+    ap.add_argument("--sim-script", default="", help="run this file as the emulator instead of -m safefilter.ros.limo_sim")
     ap.add_argument("--node-param", action="append", default=[], help="name:=value for the node")
     args = ap.parse_args(argv)
     args.out.mkdir(parents=True, exist_ok=True)
@@ -71,8 +71,8 @@ def main(argv=None) -> int:
         node_args += ["-p", p]
     sim_params = {"lockstep": True, "real_time_factor": 0.0, "duration": args.ticks * args.dt, "log_path": "",
                   "lockstep_timeout": 0.5}
-    sim_cmd = [PY, args.sim_script] if args.sim_script else [PY, "-m", "safefilter.limo_sim"]
-    node = _start([PY, "-m", "safefilter.ros_node", *node_args], env, args.out / "node.log")
+    sim_cmd = [PY, args.sim_script] if args.sim_script else [PY, "-m", "safefilter.ros.limo_sim"]
+    node = _start([PY, "-m", "safefilter.ros.node", *node_args], env, args.out / "node.log")
     sim = None
     samples = []
     try:

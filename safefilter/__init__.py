@@ -1,7 +1,7 @@
 """safefilter: an exact, real-time QP safety filter for robots.
 
 Data path, one tick: measurement -> state (and, in ``adaptive`` mode, the
-set of plants consistent with the measurements, ``safefilter.estimation``)
+set of plants consistent with the measurements, ``safefilter.cruise.estimation``)
 -> nominal law (PMP, closed form) -> constraint rows (on ``c = delta -
 xi*(p_f - p)``) -> projection (``safefilter.core``, exact active-set, numba)
 -> command. The math and the guarantees: docs/design.md.
@@ -13,17 +13,17 @@ Public names::
 
 from importlib import import_module
 
-from safefilter.params import PAPER, CruiseParams, FrontCar, Scenario
+from safefilter.cruise.params import PAPER, CruiseParams, FrontCar, Scenario
 
 __version__ = "0.1.0"
 
 # Heavier modules (numba kernels, OSQP) load on first use, so that
 # `import safefilter` stays cheap for the CLI and the ROS node's start-up.
 _LAZY = {
-    "CruiseFilter": "safefilter.cruise",
-    "StepResult": "safefilter.cruise",
-    "simulate": "safefilter.simulation",
-    "Trajectory": "safefilter.simulation",
+    "CruiseFilter": "safefilter.cruise.filter",
+    "StepResult": "safefilter.cruise.filter",
+    "simulate": "safefilter.tools.simulation",
+    "Trajectory": "safefilter.tools.simulation",
 }
 
 __all__ = ["PAPER", "CruiseParams", "FrontCar", "Scenario", *_LAZY]

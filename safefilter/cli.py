@@ -6,11 +6,11 @@
              ``paper.csv``, ``control_inputs.png`` and ``positions.png``.
 ``compare``  the paper law vs ``hocbf`` vs ``robust`` on the paper scenario and
              on feasible variants, against the true optimum ``J*``
-             (:mod:`safefilter.optimum`). Writes ``compare.csv`` and ``compare.md``.
+             (:mod:`safefilter.tools.optimum`). Writes ``compare.csv`` and ``compare.md``.
 ``study``    every law on random plants against each one's ``J*``
-             (:mod:`safefilter.study`). Writes ``study.csv`` and ``study.png``.
+             (:mod:`safefilter.tools.study`). Writes ``study.csv`` and ``study.png``.
 ``identify`` the ego plant ``(tau, k)`` from a bag or a ``limo-sim`` log
-             (:mod:`safefilter.identify`): writes ``identified.yaml`` and
+             (:mod:`safefilter.tools.identify`): writes ``identified.yaml`` and
              ``identification.png``.
 ``node``, ``limo-sim``, ``plot``  the ROS 2 tools; their own flags pass through.
 """
@@ -26,7 +26,8 @@ import sys
 import numpy as np
 
 from safefilter.names import SAMPLINGS
-from safefilter.params import PAPER, CruiseParams, FrontCar, Scenario, parameter_specs
+from safefilter.cruise.params import PAPER, CruiseParams, FrontCar, Scenario
+from safefilter.parameters import parameter_specs
 
 __all__ = ["main", "paper_runs", "compare_rows", "COMPARE_PARAMS", "compare_scenarios"]
 
@@ -45,7 +46,7 @@ _CSV_COLUMNS = ("t", "u_opt", "u_mb", "p_opt", "p_mb", "p_front", "c_opt", "c_mb
 
 def paper_runs(scenario: Scenario = PAPER):
     """The paper's two closed-loop runs: ``(traj_opt, traj_mb)`` in ``paper`` mode."""
-    from safefilter.simulation import simulate
+    from safefilter.tools.simulation import simulate
 
     return (
         simulate(scenario, mode="paper", controller=CONTROLLER_OPT),
@@ -67,9 +68,9 @@ def _write_paper_csv(path, opt, mb):
 
 
 def _cmd_paper(args) -> int:
-    from safefilter import figures
+    from safefilter.tools import figures
     from safefilter.core import RELAXED
-    from safefilter.optimum import true_optimum
+    from safefilter.tools.optimum import true_optimum
 
     os.makedirs(args.out, exist_ok=True)
     opt, mb = paper_runs(PAPER)
@@ -98,7 +99,7 @@ def _cmd_paper(args) -> int:
     print(f"  true optimum over the horizon (OSQP {star.status}): {verdict}, J* = {star.J:.4f}, "
           f"largest c = {star.max_violation:+.2e} m")
     # the same numbers through our filter: the model (0.3, 1.2) and a box that holds the plant
-    from safefilter.simulation import simulate
+    from safefilter.tools.simulation import simulate
 
     ours = simulate(PAPER, mode="robust", controller=CONTROLLER_MB, params=cp.replace(**COMPARE_PARAMS))
     print(f"  safefilter robust (model {CONTROLLER_MB}, box tau in [{COMPARE_PARAMS['tau_lo']}, "
@@ -126,8 +127,8 @@ def compare_scenarios() -> list[tuple[str, Scenario]]:
 def compare_rows(scenarios=None, backend: str = "numba") -> list[dict]:
     """One row per (scenario, law): largest c, samples with c > 0, RELAXED ticks, J_act, J*, J_act/J*."""
     from safefilter.core import RELAXED
-    from safefilter.optimum import true_optimum
-    from safefilter.simulation import simulate
+    from safefilter.tools.optimum import true_optimum
+    from safefilter.tools.simulation import simulate
 
     rows = []
     for name, sc in scenarios or compare_scenarios():
@@ -185,8 +186,8 @@ def _cmd_compare(args) -> int:
 
 
 def _cmd_study(args) -> int:
-    from safefilter.params import CruiseParams
-    from safefilter.study import StudyConfig, config_text, run_study, summarise, write_outputs
+    from safefilter.cruise.params import CruiseParams
+    from safefilter.tools.study import StudyConfig, config_text, run_study, summarise, write_outputs
 
     try:
         config = StudyConfig(
@@ -215,10 +216,10 @@ def _cmd_study(args) -> int:
 
 
 _DELEGATED = {
-    "node": ("safefilter.ros_node", "main", "the ROS 2 safety_filter node"),
-    "limo-sim": ("safefilter.limo_sim", "main", "the ROS 2 LIMO plant and front-car emulator"),
-    "plot": ("safefilter.bag", "plot_main", "the paper's figures from a rosbag"),
-    "identify": ("safefilter.identify", "main", "the plant (tau, k) from a rosbag or a limo-sim log"),
+    "node": ("safefilter.ros.node", "main", "the ROS 2 safety_filter node"),
+    "limo-sim": ("safefilter.ros.limo_sim", "main", "the ROS 2 LIMO plant and front-car emulator"),
+    "plot": ("safefilter.ros.bag", "plot_main", "the paper's figures from a rosbag"),
+    "identify": ("safefilter.tools.identify", "main", "the plant (tau, k) from a rosbag or a limo-sim log"),
 }
 
 

@@ -11,7 +11,7 @@ written for OSQP as ``min 1/2 u'Iu - u_nom'u`` s.t. ``l <= A u <= u_bar`` with
 Settings, and why: OSQP is a first-order (ADMM) method; at its default
 ``eps_abs = eps_rel = 1e-3`` it returns points that violate rows by up
 to ~5e-3 (5.3e-3 on the 300 instances of ``bench/accuracy.py``;
-``tests/test_qp.py`` checks > 1e-4), which a safety filter may not do. We set ``eps_abs = eps_rel = 1e-9`` and turn on polishing (a KKT solve on
+``tests/core/test_qp.py`` checks > 1e-4), which a safety filter may not do. We set ``eps_abs = eps_rel = 1e-9`` and turn on polishing (a KKT solve on
 the guessed active set, which lands on the exact vertex when it succeeds),
 ``adaptive_rho_interval = 25`` (the default adapts rho on a wall-clock
 fraction of the set-up time, which makes runs non-reproducible), and

@@ -83,7 +83,7 @@ def plant_run(tau, k, dt, n, *, v0=0.0, noise=0.0, seed=0, commands=None):
     every 5-20 ticks, which excites both the lag and the gain). Measured speeds carry
     uniform noise in ``[-noise, noise]``. ``u`` has ``n`` entries, the speeds ``n + 1``.
     """
-    from safefilter.plant import zoh_step
+    from safefilter.cruise.plant import zoh_step
 
     rng = np.random.default_rng(seed)
     if commands is None:

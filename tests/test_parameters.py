@@ -10,10 +10,11 @@ import pytest
 import yaml
 
 from safefilter import names
-from safefilter.core import cruise_kernel as ck
-from safefilter.cruise import CruiseFilter
-from safefilter.node_config import NodeConfig, node_parameter_specs
-from safefilter.params import PAPER, CHECKS, CruiseParams, markdown_table, parameter_specs
+from safefilter.cruise import tick as ck
+from safefilter.cruise.filter import CruiseFilter
+from safefilter.ros.config import NodeConfig, node_parameter_specs
+from safefilter.cruise.params import PAPER, CruiseParams
+from safefilter.parameters import CHECKS, markdown_table, parameter_specs
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "scripts"))
@@ -43,10 +44,10 @@ def test_validation_comes_from_the_declaration():
 
 def test_shared_names_have_one_home():
     import safefilter.cruise
-    import safefilter.node_logic
-    import safefilter.simulation
+    import safefilter.ros.logic
+    import safefilter.tools.simulation
 
-    for module in (safefilter.cruise, safefilter.simulation, safefilter.node_logic):
+    for module in (safefilter.cruise, safefilter.tools.simulation, safefilter.ros.logic):
         assert not hasattr(module, "MODES") or module.MODES is names.MODES
     assert set(ck.MODES) == set(names.MODES)
     assert parameter_specs(NodeConfig)["mode"]["choices"] == names.MODES

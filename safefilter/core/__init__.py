@@ -37,16 +37,11 @@ a loop (no allocation per call); the kernels themselves are in
 from __future__ import annotations
 
 import threading
-from pathlib import Path
 
 import numpy as np
 
-from safefilter.core import _numba_cache
-
-_numba_cache.ensure_writable_cache(Path(__file__).parent)
-
-from safefilter.core.interval import project_interval  # noqa: E402 (after the cache set-up)
-from safefilter.core.kernels import (  # noqa: E402
+from safefilter.core.interval import project_interval
+from safefilter.core.kernels import (
     INVALID_INPUT,
     M_MAX,
     N_MAX,
@@ -55,7 +50,7 @@ from safefilter.core.kernels import (  # noqa: E402
     project_into,
     workspace,
 )
-from safefilter.core.packed import (  # noqa: E402
+from safefilter.core.packed import (
     PACKED_DUAL,
     PACKED_G,
     PACKED_H,
@@ -71,7 +66,7 @@ from safefilter.core.packed import (  # noqa: E402
     project_packed_warm,
 )
 
-from safefilter.names import STATUS_NAMES  # noqa: E402
+from safefilter.names import STATUS_NAMES
 
 __all__ = [
     "OPTIMAL",

@@ -8,8 +8,8 @@ The method and the stages that call it are described in
 
 import numpy as np
 
-from safefilter.core._jit import kernel as _kernel
-from safefilter.core._jit import kernel_inline as _kernel_inline
+from safefilter._numba import kernel as _kernel
+from safefilter._numba import kernel_inline as _kernel_inline
 from safefilter.core._tolerances import _DEPENDENCE_TOL, _EPS, _RATIO_TOL, _TINY_ROW, _VERIFY_ULPS, _VIOLATION_ULPS
 
 _GI_OK = 0

@@ -4,7 +4,7 @@ interface, clamped into the box)."""
 
 import numpy as np
 
-from safefilter.core._jit import kernel as _kernel
+from safefilter._numba import kernel as _kernel
 
 
 @_kernel

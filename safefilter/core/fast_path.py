@@ -41,8 +41,8 @@ Accepting the check implies the contract of ``OPTIMAL``: a residual below
 import numpy as np
 from numba import njit
 
-from safefilter.core import _jit
-from safefilter.core._jit import kernel as _kernel
+from safefilter import _numba as _jit
+from safefilter._numba import kernel as _kernel
 # the careful solver's values: selection while iterating, final check
 from safefilter.core._tolerances import _DEPENDENCE_TOL, _EPS, _RATIO_TOL, _TINY_ROW, _VERIFY_ULPS, _VIOLATION_ULPS
 

@@ -10,13 +10,13 @@ or infeasible: then the exact minimiser of the convex piecewise quadratic
 ``sum_i (g_i u - h_i)_+^2`` on ``[lb, ub]`` (``RELAXED``).
 :func:`project_interval` is the general code; :func:`_interval_lean` answers
 the common case (valid data, a non-empty interval) in one pass, bit for bit
-the same (tests/test_core_lean.py).
+the same (tests/core/test_core_lean.py).
 """
 
 import numpy as np
 
-from safefilter.core._jit import kernel as _kernel
-from safefilter.core._jit import kernel_inline as _kernel_inline
+from safefilter._numba import kernel as _kernel
+from safefilter._numba import kernel_inline as _kernel_inline
 from safefilter.core._tolerances import CONTRACT
 from safefilter.core.fallback import _nearest_to_zero
 from safefilter.names import INVALID_INPUT, OPTIMAL, RELAXED

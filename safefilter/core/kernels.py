@@ -54,7 +54,7 @@ infeasible case the exact minimiser of the convex piecewise quadratic
 ``sum_i (g_i u - h_i)_+^2`` on ``[lb, ub]``. Through :func:`project_into` the
 common case (valid data, a non-empty interval) is answered in one pass by
 :func:`_interval_lean`, bit for bit the general one-input code's answer and
-multipliers (tests/test_core_lean.py).
+multipliers (tests/core/test_core_lean.py).
 
 Where the pieces are: this module holds the entry points (:func:`project_into`,
 :func:`project_warm_into`), the stages above and the status rule;
@@ -73,9 +73,9 @@ Nothing here allocates per call: the callers pass preallocated work arrays
 import numpy as np
 
 # Every kernel: compiled and cached, the GIL released, no zero-division check, no reference
-# counting (why: safefilter/core/_jit.py)
-from safefilter.core._jit import kernel as _kernel
-from safefilter.core._jit import kernel_inline as _kernel_inline
+# counting (why: safefilter/_numba/__init__.py)
+from safefilter._numba import kernel as _kernel
+from safefilter._numba import kernel_inline as _kernel_inline
 from safefilter.core._tolerances import _HALF_CONTRACT, _TINY_ROW, CONTRACT, M_MAX, N_MAX
 from safefilter.core.dual_active_set import (
     _GI_INFEASIBLE,
@@ -103,7 +103,7 @@ _RELAX_EPS = 1e-10
 # weight of the distance multiplied by _PROXIMAL_SHRINK: down to 1e-20, below
 # which the lifted problem is too ill-conditioned to gain (measured: at 1e-22
 # a 2 x 64 instance came out 5e-11 worse). With these, rows whose coefficients
-# differ by up to 1e4 either way end exact (tests/test_core.py); 1e6 apart, 4%
+# differ by up to 1e4 either way end exact (tests/core/test_core.py); 1e6 apart, 4%
 # of random instances leave a satisfiable row violated by ~1e-5 relative.
 _PROXIMAL_PASSES = 6
 _PROXIMAL_SHRINK = 1e-2

@@ -6,8 +6,8 @@ fixed offsets of one array. The solve is :func:`safefilter.core.kernels._project
 
 import numpy as np
 
-from safefilter.core._jit import kernel as _kernel
-from safefilter.core._jit import kernel_inline as _kernel_inline
+from safefilter._numba import kernel as _kernel
+from safefilter._numba import kernel_inline as _kernel_inline
 from safefilter.core._tolerances import M_MAX, N_MAX
 from safefilter.core.kernels import FWORK_SIZE, IWORK_SIZE, _planar, _project, _size_fallback, _sizes_consistent
 from safefilter.names import INVALID_INPUT

@@ -47,9 +47,9 @@ per active row.
 
 import numpy as np
 
-from safefilter.core import _jit
-from safefilter.core._jit import kernel as _kernel
-from safefilter.core._jit import kernel_inline as _inline
+from safefilter import _numba as _jit
+from safefilter._numba import kernel as _kernel
+from safefilter._numba import kernel_inline as _inline
 # the lean pass's values: which rows count as violated while searching, the check of the
 # bounds and the square-root floor of Gram-Schmidt
 from safefilter.core._tolerances import _DEPENDENCE_TOL, _EPS, _VERIFY_ULPS, _VIOLATION_ULPS

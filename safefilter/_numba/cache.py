@@ -1,0 +1,137 @@
+"""Where numba keeps the compiled kernels (``cache=True``).
+
+numba caches next to the source (``__pycache__``) and, when that folder is
+not writable, in the user's cache folder. On a robot the package is often
+installed read-only (a system or apt prefix) and the service user may have
+no writable home; numba then refuses to compile a cached function at import
+("no locator available"). So before the kernels are imported we check the
+package folder, and if it is not writable and the user has not chosen
+``NUMBA_CACHE_DIR`` we point numba at the first writable place of:
+``$XDG_CACHE_HOME/safefilter/numba``, ``~/.cache/safefilter/numba``, the
+system temporary folder (per user).
+
+numba's cache checks only the file a function is defined in, but the cruise
+tick inlines kernels of other files (the projection, the PMP law, the
+estimator, the horizon QP): an edited ``kernels.py`` would leave the cached
+tick stale. :func:`drop_stale_cache` therefore keeps a digest of every
+numba-compiled source file of the package next to the cache and empties the
+package's cache when it changed (a developer's edit; a pip upgrade rewrites
+every file and numba notices by itself).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import tempfile
+from pathlib import Path
+
+#: The ``safefilter`` package folder.
+PACKAGE_ROOT = Path(__file__).resolve().parents[1]
+_STAMP = "safefilter-numba-sources.sha256"
+_checked = False
+
+
+def _writable(folder: Path) -> bool:
+    """Can we create files in ``folder`` (creating it if needed)?
+
+    Tried for real rather than with ``os.access``: root passes ``os.access``
+    on read-only mounts, and the folder may not exist yet.
+    """
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryFile(dir=folder):
+            pass
+        return True
+    except OSError:
+        return False
+
+
+def candidate_dirs() -> list[Path]:
+    places = []
+    xdg = os.environ.get("XDG_CACHE_HOME")
+    if xdg:
+        places.append(Path(xdg) / "safefilter" / "numba")
+    home = os.environ.get("HOME") or os.path.expanduser("~")
+    if home and home != "~":
+        places.append(Path(home) / ".cache" / "safefilter" / "numba")
+    uid = os.getuid() if hasattr(os, "getuid") else "user"
+    places.append(Path(tempfile.gettempdir()) / f"safefilter-numba-{uid}")
+    return places
+
+
+def ensure_writable_cache(package_dir: Path) -> str | None:
+    """Make sure numba can write its cache; returns the folder chosen, or
+    ``None`` when numba's own default (next to the source) works or the user
+    set ``NUMBA_CACHE_DIR``."""
+    import numba
+
+    chosen = None
+    if not (os.environ.get("NUMBA_CACHE_DIR") or numba.config.CACHE_DIR) and not _writable(package_dir / "__pycache__"):
+        for place in candidate_dirs():
+            if _writable(place):
+                numba.config.CACHE_DIR = chosen = str(place)
+                break
+    global _checked
+    if not _checked:
+        _checked = True
+        drop_stale_cache(PACKAGE_ROOT, numba.config.CACHE_DIR or None)
+    return chosen
+
+
+#: A source counts as compiled if it imports numba or the package's kernel decorators
+#: (safefilter._numba), or lives in a subpackage (``core``, ``cruise``, ...) that has one:
+#: compiled code also freezes the constants it reads from other modules of its problem (e.g. the
+#: offsets of safefilter/cruise/prediction/work.py), which name neither.
+_COMPILED_MARKERS = (b"from numba", b"import numba", b"from safefilter._numba import", b"from safefilter import _numba")
+_CONSTANT_MODULES = ("names.py",)  # the status codes and mode names the kernels compile in
+
+
+def _has_marker(path: Path) -> bool:
+    return any(marker in path.read_bytes() for marker in _COMPILED_MARKERS)
+
+
+def compiled_sources(package_root: Path) -> list[Path]:
+    """The numba-compiled source files under ``package_root`` (and those whose constants kernels read), sorted."""
+    paths = sorted(package_root.rglob("*.py"))
+
+    def top(path):
+        return path.relative_to(package_root).parts[0]
+
+    kernel_packages = {top(path) for path in paths if len(path.relative_to(package_root).parts) > 1
+                       and top(path) != "_numba" and _has_marker(path)}
+    return [path for path in paths if top(path) in kernel_packages or top(path) in _CONSTANT_MODULES
+            or _has_marker(path)]
+
+
+def sources_digest(package_root: Path) -> str:
+    """SHA-256 over the path and content of every numba-compiled source file under ``package_root``."""
+    digest = hashlib.sha256()
+    for path in compiled_sources(package_root):
+        digest.update(str(path.relative_to(package_root)).encode() + b"\0" + path.read_bytes())
+    return digest.hexdigest()
+
+
+def drop_stale_cache(package_root: Path, cache_dir: str | None) -> bool:
+    """Empty the package's numba cache when a compiled source changed since it was written.
+
+    The cache is ``__pycache__/*.nbi|*.nbc`` under ``package_root`` or, with
+    ``cache_dir``, the files under it whose path names the package. Returns
+    whether anything was dropped; never raises (a read-only install is left as it is)."""
+    try:
+        digest = sources_digest(package_root)
+        if cache_dir:
+            stamp = Path(cache_dir) / _STAMP
+            files = [p for p in Path(cache_dir).rglob("*.nb[ic]") if package_root.name in str(p.parent)]
+        else:
+            stamp = package_root / "__pycache__" / _STAMP
+            files = list(package_root.rglob("__pycache__/*.nb[ic]"))
+        if stamp.is_file() and stamp.read_text().strip() == digest:
+            return False
+        for path in files:
+            path.unlink(missing_ok=True)
+        stamp.parent.mkdir(parents=True, exist_ok=True)
+        stamp.write_text(digest + "\n")
+        return bool(files)
+    except OSError:
+        return False

@@ -1,0 +1,28 @@
+"""The cruise problem: an ego robot follows a front robot and keeps ``c = delta - xi*(p_f - p) <= 0``.
+
+In data-flow order: :mod:`~safefilter.cruise.params` (what the controller knows),
+:mod:`~safefilter.cruise.plant` (the first-order plant and the front car),
+:mod:`~safefilter.cruise.estimation` (the set of plants consistent with the data),
+:mod:`~safefilter.cruise.pmp` (the closed-form nominal law),
+:mod:`~safefilter.cruise.prediction` (the predictive plan), :mod:`~safefilter.cruise.braking`
+(the braking invariant's row), :mod:`~safefilter.cruise.tick` (the compiled tick) and
+:mod:`~safefilter.cruise.filter` (:class:`CruiseFilter`, the Python face of the tick).
+It uses the projection of :mod:`safefilter.core`; docs/cruise.md and docs/architecture.md.
+"""
+
+from importlib import import_module
+
+from safefilter.cruise.params import PAPER, CruiseParams, FrontCar, Scenario
+
+# the filter loads the compiled tick: on first use, so that the parameters import cheaply
+_LAZY = {"CruiseFilter": "safefilter.cruise.filter", "StepResult": "safefilter.cruise.filter"}
+
+__all__ = ["PAPER", "CruiseParams", "FrontCar", "Scenario", *_LAZY]
+
+
+def __getattr__(name):
+    if name in _LAZY:
+        value = getattr(import_module(_LAZY[name]), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module 'safefilter.cruise' has no attribute {name!r}")

@@ -1,0 +1,283 @@
+"""The cruise-control safety filter.
+
+::
+
+    from safefilter import CruiseFilter, PAPER
+    f = CruiseFilter(PAPER.params, mode="hocbf", backend="numba")
+    f.reset(v0=0.5)                        # arm: s = 0 from here
+    r = f.step(s, p, v, p_f, v_f, a_f)     # StepResult(u, u_nom, status, c, c_dot, slack)
+
+Per tick the filter computes the nominal command ``u_nom`` (the PMP
+unconstrained arc of :mod:`safefilter.cruise.pmp`, or with ``nominal="predictive"``
+the first input of a horizon QP, :mod:`safefilter.cruise.prediction`; clamped to
+``U = [u_min, u_max]``) and returns the closest admissible command that keeps the HOCBF condition
+
+    c'' + k1*c' + k0*c <= 0,   c = delta - xi*(p_f - p),   k1 = alpha1 + alpha2,  k0 = alpha1*alpha2
+
+under the model ``v' = (k*u - v)/tau``; one row per vertex of the plant box
+in ``robust`` mode; one row per vertex of the box of the plants consistent
+with the measurements so far in ``adaptive`` mode; the paper's switching law
+in ``paper`` mode. ``CruiseParams.sampling="exact"`` replaces the
+continuous-time condition by rows on the exact zero-order-hold map that keep
+``c <= 0`` at and between samples for every plant of the box; with
+``invariant="braking"`` they keep the larger set from which holding
+``u_min`` keeps ``c <= 0`` against a front that keeps its speed
+(``braking_fallbacks`` counts the ticks that used the lag rows instead). The rows are in
+:mod:`safefilter.cruise.tick`, the math and its proofs in
+docs/design.md.
+
+``adaptive`` mode (docs/design.md, section 6) learns: each tick it cuts the
+set of plants ``(tau, k)`` of the prior box ``tau_lo..k_hi`` with the last
+hold (the measured speeds and the command applied), so the rows tighten as
+the set shrinks and the nominal law uses the set's point estimate.
+``parameter_box()`` is the current box; ``model_falsified`` becomes True when
+no plant of the prior box explains the measurements (within
+``v_noise_bound``): every tick then returns the fallback with
+``INVALID_INPUT`` until ``reset_model()``; a single sample no plant of the
+set explains is dropped as an outlier (that tick: the fallback,
+``INVALID_INPUT``; counted in ``rejected_samples``) until
+``falsify_after`` of them falsify the model (100 consistent samples after
+one forget it). ``reset(v0)`` re-arms and keeps
+what was learned. The command applied is taken to be the returned ``u``; call
+``record_applied(u)`` after a tick when the robot applied something else.
+
+Status codes (``safefilter.core``): ``OPTIMAL`` (0) the exact projection;
+``RELAXED`` (1) no admissible command satisfies the rows (e.g. the paper's
+numbers: ``k_hat*u_min = 0.14 > v_f = 0.1``), the least-violating one is
+returned and ``slack`` is the largest violation; ``INVALID_INPUT`` (2) a
+non-finite measurement: ``u`` is the point of ``U`` nearest zero (a stop
+when admissible, else ``u_min``, the command that closes the gap least),
+``c = c_dot = slack = 0``, and the filter's state (arming time plan, paper
+latch) is kept, so the next valid tick continues normally. ``step`` never
+raises and never returns NaN.
+
+``s`` is the time [s] since arming; it is clipped to ``[0, T]`` (past ``T``
+the nominal law holds its value at ``T``). ``step`` before ``reset`` arms the
+filter implicitly with the measured ``v`` as ``v(0)`` (the safety rows do not
+depend on the plan, so the filter is safe from its first tick).
+
+Backends: ``numba`` runs the whole tick in one compiled call (~0.75 us from
+Python); ``osqp`` computes the same rows and solves the projection with the
+persistent OSQP workspace of :class:`safefilter.qp.OsqpProjector` (a
+cross-check, ~100 us per tick measured here); it may also report
+``safefilter.qp.INACCURATE`` (3) when OSQP's point misses a row by more than
+1e-9 relative (``u`` is then OSQP's point clipped to ``U``: do not trust the
+rows). ``paper`` mode has no QP and runs the compiled tick under both backends.
+"""
+
+from __future__ import annotations
+
+import math
+import numbers
+from typing import NamedTuple
+
+import numpy as np
+
+from safefilter.cruise import tick as _ck
+from safefilter.cruise.estimation.set_membership import rejected as _sm_rejected
+from safefilter.cruise.prediction import work as _horizon_work
+from safefilter.names import BACKENDS, INVALID_INPUT, MODES, OPTIMAL, RELAXED
+from safefilter.cruise.params import CruiseParams
+
+__all__ = ["BACKENDS", "MODES", "CruiseFilter", "StepResult", "OPTIMAL", "RELAXED", "INVALID_INPUT"]
+
+
+class StepResult(NamedTuple):
+    """One tick of the filter.
+
+    ``u`` [m/s]: the safe command. ``u_nom``: the nominal command (clamped to ``U``).
+    ``status``: ``OPTIMAL``, ``RELAXED`` or ``INVALID_INPUT``.
+    ``c`` [m]: ``delta - xi*(p_f - p)`` (safe iff ``<= 0``); ``c_dot = xi*(v - v_f)``.
+    ``slack``: the largest row violation ``max_j (g_j*u - h_j)_+`` (0 when all rows hold).
+    """
+
+    u: float
+    u_nom: float
+    status: int
+    c: float
+    c_dot: float
+    slack: float
+
+
+_make = StepResult._make
+
+
+def _all_real(*values) -> bool:
+    """Whether every value is a real number (Python or numpy), i.e. a valid argument type."""
+    return all(isinstance(x, numbers.Real) for x in values)
+
+
+class CruiseFilter:
+    """Safety filter for the ego robot following a front robot.
+
+    ``params``: a :class:`~safefilter.cruise.params.CruiseParams` (the controller's
+    model, cost, constraint, ``U``, HOCBF gains, nominal variant and robust box).
+    ``mode``: ``"hocbf"`` (default), ``"robust"``, ``"adaptive"`` or ``"paper"``.
+    ``backend``: ``"numba"`` (default) or ``"osqp"``.
+    """
+
+    def __init__(self, params: CruiseParams, mode: str = "hocbf", backend: str = "numba"):
+        if not isinstance(params, CruiseParams):
+            raise ValueError(f"params must be a CruiseParams, got {type(params).__name__}")
+        if mode not in MODES:
+            raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
+        if backend not in BACKENDS:
+            raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
+        self.params = params
+        self.mode = mode
+        self.backend = backend
+        code = _ck.MODES[mode]
+        m = _ck.rows_of(code)
+        self._mem = _ck.make_mem(params, code)
+        self._work = np.zeros((3, m))
+        self._tick = _ck.tick
+        self._tick_command = _ck.tick_command
+        self._qp = None
+        if backend == "osqp" and mode != "paper":
+            from safefilter.qp import OsqpProjector
+
+            self._qp = OsqpProjector(1, m)
+            self._u_nom = np.zeros(1)
+            self._lb = np.full(1, params.u_min)
+            self._ub = np.full(1, params.u_max)
+            self._G = self._work[0].reshape(m, 1)  # a view: prepare() writes the rows in place
+            self._h = self._work[1]
+
+    @property
+    def armed(self) -> bool:
+        """True once ``reset`` (or a first ``step``) has armed the filter."""
+        return self._mem[_ck.ARMED] != 0.0
+
+    @property
+    def latched(self) -> bool:
+        """``paper`` mode: True once ``c >= 0`` has been seen since arming."""
+        return self._mem[_ck.LATCHED] != 0.0
+
+    @property
+    def horizon_fallbacks(self) -> int:
+        """``nominal="predictive"``: ticks whose horizon QP was not solved (``RELAXED``,
+        or ``INVALID_INPUT`` for a degenerate model) and used the PMP law instead, since
+        construction (0 for the other nominal laws)."""
+        if self.params.nominal != "predictive":
+            return 0
+        return int(self._mem[_ck.MEM_SIZE + _horizon_work.RELAXED_COUNT])
+
+    @property
+    def braking_fallbacks(self) -> int:
+        """``invariant="braking"``: valid ticks whose rows were the lag rows of ``invariant="lag"``
+        because an assumption of the braking invariant failed at that tick (a braking front,
+        ``k*u_min >= v_f`` for a plant of the box, values too large to evaluate), since
+        construction (0 otherwise; docs/design.md, section 4.7)."""
+        return int(self._mem[_ck.BRAKING_FALLBACKS])
+
+    @property
+    def braking_row(self) -> str:
+        """``invariant="braking"``: the last valid tick's row: ``"bound"`` (the braking bound),
+        ``"backup"`` (not even ``u_min`` shown to stay in the invariant: ``u_min``, ``RELAXED``
+        with the excess [m] as slack) or ``"lag"`` (the fallback to the lag rows)."""
+        return {_ck.BRAKING_BOUND: "bound", _ck.BRAKING_BACKUP: "backup"}.get(int(self._mem[_ck.BRAKING_LAST]), "lag")
+
+    @property
+    def v0(self) -> float:
+        """``v(0)`` of the open-loop plan (NaN before arming)."""
+        return float(self._mem[_ck.W0] + self.params.v_ref) if self.armed else math.nan
+
+    def reset(self, v0: float) -> None:
+        """Arm at ``s = 0``: plan the open-loop law from ``v0`` [m/s]; clear the paper latch."""
+        v0 = float(v0)
+        if not math.isfinite(v0):
+            raise ValueError(f"v0 must be finite, got {v0!r}")
+        _ck.arm(self._mem, v0)
+
+    def parameter_box(self) -> tuple[float, float, float, float]:
+        """``(tau_lo, tau_hi, k_lo, k_hi)`` of the plants the rows are safe for: in
+        ``adaptive`` mode the box of the current set (NaN once falsified), in
+        ``robust`` mode the configured box, otherwise the model (a degenerate box)."""
+        return tuple(float(x) for x in _ck.model_box(self._mem))
+
+    def model_estimate(self) -> tuple[float, float]:
+        """``(tau, k)`` the nominal law uses: the point estimate in ``adaptive`` mode, else the model."""
+        return tuple(float(x) for x in _ck.model_estimate(self._mem))
+
+    @property
+    def model_falsified(self) -> bool:
+        """``adaptive`` mode: True once no plant of the prior box explains the measurements."""
+        return bool(_ck.falsified(self._mem))
+
+    @property
+    def rejected_samples(self) -> int:
+        """``adaptive`` mode: samples dropped as outliers (no plant of the set explained them)
+        since the last ``reset_model()``; 0 in the other modes."""
+        if self._mem[_ck.MODE] != _ck.MODE_ADAPTIVE:
+            return 0
+        return _sm_rejected(self._mem[_ck.ESTIMATOR:_ck.ESTIMATOR + _ck.ESTIMATOR_SIZE])
+
+    @property
+    def sample_rejected(self) -> bool:
+        """``adaptive`` mode: True when the last tick dropped its sample as an outlier (and
+        sent the fallback); the model is not falsified (yet)."""
+        return self._mem[_ck.SAMPLE_REJECTED] != 0.0
+
+    def reset_model(self) -> None:
+        """``adaptive`` mode: forget what was learned, back to the prior box (clears a falsification)."""
+        _ck.reset_model(self._mem)
+
+    def record_applied(self, u: float) -> None:
+        """The command actually applied over the hold after the last tick, when it was not
+        the returned ``u`` (``adaptive`` mode learns from it). Non-finite: the sample is dropped."""
+        u = float(u)
+        if math.isfinite(u):
+            _ck.record(self._mem, u)
+        else:
+            self._mem[_ck.PREV_VALID] = 0.0
+
+    def step(self, s, p, v, p_f, v_f, a_f) -> StepResult:
+        """One tick: time ``s`` [s] since arming, ego ``p`` [m], ``v`` [m/s],
+        front ``p_f`` [m], ``v_f`` [m/s], ``a_f`` [m/s^2]. Never raises on values."""
+        if self._qp is None:
+            try:
+                return _make(self._tick(self._mem, self._work, s, p, v, p_f, v_f, a_f))
+            except TypeError:
+                # the compiled signature refuses a non-number (None, a string): the same answer
+                # as NaN; with numbers only, the TypeError is a bug and must not be hidden
+                if _all_real(s, p, v, p_f, v_f, a_f):
+                    raise
+                return self._invalid()
+        return self._step_osqp(s, p, v, p_f, v_f, a_f, False, 0.0)
+
+    def filter_command(self, u_cmd, p, v, p_f, v_f, a_f) -> StepResult:
+        """Filter an external nominal command ``u_cmd`` (clamped to ``U``) instead of the PMP law."""
+        if self._qp is None:
+            try:
+                return _make(self._tick_command(self._mem, self._work, u_cmd, p, v, p_f, v_f, a_f))
+            except TypeError:
+                if _all_real(u_cmd, p, v, p_f, v_f, a_f):
+                    raise
+                return self._invalid()
+        return self._step_osqp(0.0, p, v, p_f, v_f, a_f, True, u_cmd)
+
+    def _invalid(self) -> StepResult:
+        fb = float(self._mem[_ck.FALLBACK])
+        return StepResult(fb, fb, INVALID_INPUT, 0.0, 0.0, 0.0)
+
+    def _step_osqp(self, s, p, v, p_f, v_f, a_f, use_ext, u_ext):
+        raw = (s, p, v, p_f, v_f, a_f, u_ext)
+        try:
+            # strings are not measurements (the numba backend rejects them too)
+            args = tuple(math.nan if isinstance(x, (str, bytes)) else float(x) for x in raw)
+        except (TypeError, ValueError):
+            args = (math.nan,) * 7
+        valid, u_nom, c, c_dot = _ck.prepare(self._mem, self._work, *args[:6], use_ext, args[6])
+        fb = float(self._mem[_ck.FALLBACK])
+        if not valid:
+            self._mem[_ck.PREV_VALID] = 0.0
+            return StepResult(fb, fb, INVALID_INPUT, 0.0, 0.0, 0.0)
+        self._u_nom[0] = u_nom
+        u, status, slack = self._qp.solve(self._u_nom, self._lb, self._ub, self._G, self._h)
+        u = float(np.asarray(u).reshape(-1)[0])
+        if status == INVALID_INPUT or not math.isfinite(u):
+            self._mem[_ck.PREV_VALID] = 0.0
+            return StepResult(fb, fb, INVALID_INPUT, 0.0, 0.0, 0.0)
+        _ck.record(self._mem, u)
+        worst = float(np.max(slack)) if np.size(slack) else 0.0
+        return StepResult(u, u_nom, int(status), c, c_dot, max(worst, 0.0))

@@ -1,0 +1,356 @@
+"""Recording the ``safety_filter`` node's inputs and outputs to rosbag2 (MCAP), reading them back, plotting.
+
+:class:`BagRecorder` (used by the node when ``record_path`` is set) writes the
+ego and front odometry (``nav_msgs/msg/Odometry``), the commands
+(``geometry_msgs/msg/Twist``) and the diagnostics
+(``diagnostic_msgs/msg/DiagnosticArray``) as received/published, CDR
+serialised by rclpy, each stamped with the node clock (sim time under
+``use_sim_time``) into a rosbag2 bag (format version 9, MCAP storage) written
+with ``rosbags`` (``ros2 bag`` is not needed). The message definitions come
+from the ``rosbags`` typestore for ROS 2 Jazzy, so ``ros2 bag info/play`` and
+Foxglove read the bag.
+
+:func:`read_bag` returns the run as numpy arrays, from any rosbag2 bag (MCAP or
+sqlite3, e.g. one of ``ros2 bag record``): the topics are given or found in the
+bag by type and content (:func:`select_topics`: the DiagnosticArray topic holding
+the node's ``safety_filter`` status, the odometry and command topics matching
+what it reported, the default names). ``safefilter plot BAG --out DIR``
+(:func:`plot_main`) draws the paper's figures from it and says which topics it used.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+from typing import NamedTuple
+
+import numpy as np
+
+from safefilter.names import DEFAULT_TOPICS, DIAGNOSTIC_NAME
+
+__all__ = ["BagRecorder", "read_bag", "read_topics", "select_topics", "bag_topics", "bag_start_ns", "Topic", "BagPlot", "plot_bag", "plot_main", "TYPES"]
+
+TYPES = {
+    "odom": "nav_msgs/msg/Odometry",
+    "cmd": "geometry_msgs/msg/Twist",
+    "cmd_stamped": "geometry_msgs/msg/TwistStamped",
+    "diag": "diagnostic_msgs/msg/DiagnosticArray",
+}
+
+
+def _typestore():
+    from rosbags.typesys import Stores, get_typestore
+
+    return get_typestore(Stores.ROS2_JAZZY)
+
+
+class BagRecorder:
+    """An open rosbag2 MCAP bag at ``path`` (which must not exist yet) with the node's four topics."""
+
+    def __init__(self, path, *, ego_topic, front_topic, cmd_topic, diagnostics_topic="/diagnostics", cmd_stamped=False):
+        from rclpy.serialization import serialize_message
+        from rosbags.rosbag2 import StoragePlugin, Writer
+
+        path = Path(path)
+        if path.exists():
+            raise ValueError(f"record_path {str(path)!r} exists already (a bag is never overwritten)")
+        self._serialize = serialize_message
+        store = _typestore()
+        self._writer = Writer(path, version=9, storage_plugin=StoragePlugin.MCAP)
+        self._writer.open()
+        self._conns = {}
+        for topic, kind in ((ego_topic, "odom"), (front_topic, "odom"), (cmd_topic, "cmd_stamped" if cmd_stamped else "cmd"), (diagnostics_topic, "diag")):
+            if topic not in self._conns:
+                self._conns[topic] = self._writer.add_connection(topic, TYPES[kind], typestore=store)
+        self.path = path
+
+    def write(self, topic: str, msg, stamp_ns: int):
+        """Serialise an rclpy message and append it with timestamp ``stamp_ns``."""
+        if self._writer is None:
+            return
+        self._writer.write(self._conns[topic], int(stamp_ns), self._serialize(msg))
+
+    def write_raw(self, topic: str, data: bytes, stamp_ns: int):
+        """Append an already CDR-serialised message (a raw subscription's bytes)."""
+        if self._writer is None:
+            return
+        self._writer.write(self._conns[topic], int(stamp_ns), bytes(data))
+
+    def close(self):
+        if self._writer is not None:
+            self._writer.close()
+            self._writer = None
+
+
+def _diag_values(msg) -> dict:
+    out = {}
+    for st in msg.status:
+        if st.name != DIAGNOSTIC_NAME:
+            continue
+        out["level"] = int(st.level)
+        out["message"] = st.message
+        for kv in st.values:
+            out[kv.key] = kv.value
+    return out
+
+
+def _float(text) -> float:
+    try:
+        return float(text)
+    except (TypeError, ValueError):
+        return math.nan
+
+
+def bag_topics(path) -> dict:
+    """``{topic: message type}`` of the bag at ``path`` (MCAP or sqlite3)."""
+    from rosbags.rosbag2 import Reader
+
+    with Reader(Path(path)) as reader:
+        return {c.topic: c.msgtype for c in reader.connections}
+
+
+def bag_start_ns(path) -> int:
+    """The time stamp [ns] of the bag's first message (what ``ros2 bag info`` shows as its start)."""
+    from rosbags.rosbag2 import Reader
+
+    with Reader(Path(path)) as reader:
+        return int(reader.start_time)
+
+
+def read_topics(path, kinds: dict) -> dict:
+    """The messages of some topics as arrays, in one pass: ``kinds`` maps topic -> ``odom|cmd|diag``.
+
+    ``odom``: ``t`` (bag time stamp, s), ``p``, ``v``, ``stamp`` (header, s); ``cmd``: ``t``, ``u``
+    (``linear.x``); both also ``t_ns`` (and ``stamp_ns``) in integer nanoseconds, for differences
+    of epoch times without the 0.2 us rounding of float seconds (``cmd_stamped``, a
+    ``TwistStamped``, gives the same as ``cmd``); ``diag``: ``t`` and ``values`` (one dict per
+    message holding a ``safety_filter`` status, see :func:`_diag_values`). A topic absent from
+    the bag gives empty arrays.
+    """
+    from rosbags.rosbag2 import Reader
+
+    store = _typestore()
+    rows = {topic: [] for topic in kinds}
+    with Reader(Path(path)) as reader:
+        conns = [c for c in reader.connections if c.topic in kinds]
+        for conn, ts, raw in reader.messages(connections=conns):
+            msg = store.deserialize_cdr(raw, conn.msgtype)
+            t = ts * 1e-9
+            kind = kinds[conn.topic]
+            if kind == "odom":
+                stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+                rows[conn.topic].append((ts, stamp, msg.pose.pose.position.x, msg.twist.twist.linear.x))
+            elif kind in ("cmd", "cmd_stamped"):
+                rows[conn.topic].append((ts, (msg.twist if kind == "cmd_stamped" else msg).linear.x))
+            else:
+                d = _diag_values(msg)
+                if d:
+                    rows[conn.topic].append((t, d))
+    out = {}
+    for topic, kind in kinds.items():
+        if kind == "odom":
+            t_ns = np.array([r[0] for r in rows[topic]], dtype=np.int64)
+            stamp_ns = np.array([r[1] for r in rows[topic]], dtype=np.int64)
+            pv = np.array([r[2:] for r in rows[topic]], dtype=float).reshape(-1, 2)
+            out[topic] = {"t": t_ns * 1e-9, "p": pv[:, 0], "v": pv[:, 1], "stamp": stamp_ns * 1e-9,
+                          "t_ns": t_ns, "stamp_ns": stamp_ns}
+        elif kind in ("cmd", "cmd_stamped"):
+            t_ns = np.array([r[0] for r in rows[topic]], dtype=np.int64)
+            u = np.array([r[1] for r in rows[topic]], dtype=float)
+            out[topic] = {"t": t_ns * 1e-9, "u": u, "t_ns": t_ns}
+        else:
+            out[topic] = {"t": np.array([t for t, _ in rows[topic]], dtype=float),
+                          "values": [d for _, d in rows[topic]]}
+    return out
+
+
+@dataclass(frozen=True)
+class Topic:
+    """A topic chosen for a role, and why (printed, so a user sees which data were used)."""
+
+    name: str
+    reason: str
+    kind: str = ""  #: how :func:`read_topics` reads it: odom, cmd, cmd_stamped or diag
+
+
+def _match_fraction(diag_values, value_key, stamp_key, odom) -> float:
+    """Share of the diagnostics whose ``(stamp, value)`` is a message of ``odom`` (the node's record of its input)."""
+    pairs = set(zip(np.round(odom["stamp"], 9).tolist(), odom["p"].tolist()))
+    hits = total = 0
+    for d in diag_values:
+        p, stamp = _float(d.get(value_key)), _float(d.get(stamp_key))
+        if not (math.isfinite(p) and math.isfinite(stamp)) or stamp <= 0.0:
+            continue
+        total += 1
+        hits += (round(stamp, 9), p) in pairs
+    return hits / total if total else 0.0
+
+
+def select_topics(path, *, ego=None, front=None, cmd=None, diagnostics=None, need=()) -> dict:
+    """Which topic of the bag plays each role (``ego``, ``front``, ``cmd``, ``diagnostics``).
+
+    A topic given by name must exist with the role's type. Otherwise, in this order: the
+    ``safety_filter`` node's own diagnostics (the DiagnosticArray topic holding its status;
+    the odometry topics whose ``(header stamp, x)`` match the ``ego_stamp, p`` /
+    ``front_stamp, p_f`` it reported; the Twist or TwistStamped topic carrying its ``u``), the node's default
+    name, the only topic of the type. Returns ``{role: Topic}`` for the roles found; a role
+    in ``need`` that is not found raises ``ValueError`` listing the candidates.
+    """
+
+    types = bag_topics(path)
+    # the message types a role accepts, and how each is read (the node records Twist or TwistStamped)
+    accepted = {"odom": (TYPES["odom"],), "cmd": (TYPES["cmd"], TYPES["cmd_stamped"]), "diag": (TYPES["diag"],)}
+    read_as = {TYPES["odom"]: "odom", TYPES["cmd"]: "cmd", TYPES["cmd_stamped"]: "cmd_stamped", TYPES["diag"]: "diag"}
+    roles = {"ego": ("odom", ego, "ego_odom_topic", "--ego-topic"),
+             "front": ("odom", front, "front_odom_topic", "--front-topic"),
+             "cmd": ("cmd", cmd, "cmd_vel_topic", "--cmd-topic"),
+             "diagnostics": ("diag", diagnostics, "diagnostics_topic", "--diagnostics-topic")}
+    chosen = {}
+    for role, (kind, name, _, option) in roles.items():
+        if name is not None:
+            if name not in types:
+                raise ValueError(f"{role} topic {name!r} ({option}) is not in the bag; it has {sorted(types)}")
+            if types[name] not in accepted[kind]:
+                raise ValueError(f"{role} topic {name!r} is a {types[name]}, not a {' or a '.join(accepted[kind])}")
+            chosen[role] = Topic(name, "given")
+    candidates = {kind: sorted(t for t, ty in types.items() if ty in accepted[kind]) for kind in accepted}
+    kinds = {t: read_as[types[t]] for ts in candidates.values() for t in ts}
+    data = read_topics(path, kinds) if kinds else {}
+
+    if "diagnostics" not in chosen:
+        with_status = [t for t in candidates["diag"] if data[t]["values"]]
+        if with_status:
+            best = max(with_status, key=lambda t: (t == DEFAULT_TOPICS["diagnostics_topic"], len(data[t]["values"])))
+            chosen["diagnostics"] = Topic(best, "holds the safety_filter status")
+    diag = data[chosen["diagnostics"].name]["values"] if "diagnostics" in chosen else []
+
+    taken = {t.name for t in chosen.values()}
+    for role, value_key, stamp_key in (("ego", "p", "ego_stamp"), ("front", "p_f", "front_stamp")):
+        if role in chosen or not diag:
+            continue
+        scores = {t: _match_fraction(diag, value_key, stamp_key, data[t]) for t in candidates["odom"] if t not in taken}
+        if scores and max(scores.values()) > 0.5:
+            best = max(scores, key=scores.get)
+            chosen[role] = Topic(best, f"matches the safety_filter's reported {value_key} on "
+                                       f"{100 * scores[best]:.0f}% of its ticks")
+            taken.add(best)
+    if "cmd" not in chosen and diag:
+        reported = {u for u in (_float(d.get("u")) for d in diag) if math.isfinite(u)}
+        scores = {}
+        for t in candidates["cmd"]:
+            u = data[t]["u"]
+            scores[t] = float(np.mean([x in reported for x in u.tolist()])) if u.size else 0.0
+        if scores and max(scores.values()) > 0.5:
+            best = max(scores, key=scores.get)
+            chosen["cmd"] = Topic(best, f"carries the safety_filter's u ({100 * scores[best]:.0f}% of its messages)")
+    for role, (kind, _, default_key, option) in roles.items():
+        if role in chosen:
+            continue
+        if role == "diagnostics":  # only a topic holding the node's status is of use
+            if role in need:
+                raise ValueError(f"no diagnostics topic holds a safety_filter status (the bag's {TYPES['diag']} "
+                                 f"topics are {candidates[kind]}); name one with {option}")
+            continue
+        default = DEFAULT_TOPICS[default_key]
+        free = [t for t in candidates[kind] if t not in {c.name for c in chosen.values()}]
+        if default in free:
+            chosen[role] = Topic(default, "the node's default name")
+        elif len(free) == 1 and role != "front" and not (role == "ego" and "front" in need):
+            chosen[role] = Topic(free[0], f"the only {' or '.join(accepted[kind])} topic")
+        elif role in need:
+            raise ValueError(f"no {role} topic found: the bag's {' or '.join(accepted[kind])} topics are "
+                             f"{candidates[kind]}; "
+                             f"name one with {option}")
+    for role, topic in chosen.items():
+        chosen[role] = Topic(topic.name, topic.reason, read_as[types[topic.name]])
+    return chosen
+
+
+def read_bag(path, *, ego_topic=None, front_topic=None, cmd_topic=None, diagnostics_topic=None,
+             need=()) -> dict:
+    """The recorded run as arrays (times in seconds of the node clock).
+
+    Keys: ``ego_t, ego_p, ego_v, ego_stamp``; ``front_t, front_p, front_v, front_stamp``;
+    ``cmd_t, cmd_u``; ``diag_t, level, message, armed, s, u, u_nom, c, c_dot, slack, gap``;
+    ``topics``: ``{role: Topic}`` as chosen by :func:`select_topics` (topics not given are
+    taken from the bag); a role not found has empty arrays unless it is in ``need``.
+    """
+    topics = select_topics(path, ego=ego_topic, front=front_topic, cmd=cmd_topic, diagnostics=diagnostics_topic,
+                           need=need)
+    data = read_topics(path, {t.name: t.kind for t in topics.values()})
+    empty_odom = {k: np.zeros(0) for k in ("t", "p", "v", "stamp")}
+    out = {}
+    for role in ("ego", "front"):
+        src = data[topics[role].name] if role in topics else empty_odom
+        for k in ("t", "p", "v", "stamp"):
+            out[f"{role}_{k}"] = src[k]
+    cmd = data[topics["cmd"].name] if "cmd" in topics else {"t": np.zeros(0), "u": np.zeros(0)}
+    out["cmd_t"], out["cmd_u"] = cmd["t"], cmd["u"]
+    diag = data[topics["diagnostics"].name] if "diagnostics" in topics else {"t": np.zeros(0), "values": []}
+    values = diag["values"]
+    out["diag_t"] = diag["t"]
+    out["level"] = np.array([d.get("level", -1) for d in values], dtype=int)
+    out["message"] = [d.get("message", "") for d in values]
+    out["armed"] = np.array([d.get("armed") == "True" for d in values], dtype=bool)
+    for key in ("s", "u", "u_nom", "c", "c_dot", "slack", "gap", "p", "v", "p_f", "v_f", "a_f", "ego_stamp", "front_stamp"):
+        out[key] = np.array([_float(d.get(key)) for d in values], dtype=float)
+    out["topics"] = topics
+    return out
+
+
+class BagPlot(NamedTuple):
+    """What :func:`plot_bag` wrote and from which topics."""
+
+    paths: list
+    topics: dict
+
+
+def plot_bag(path, out_dir, *, diagnostics_topic=None) -> BagPlot:
+    """Draw ``control_inputs.png`` and ``positions.png`` (the paper's Fig. 1a/2 layout) from a bag.
+
+    Everything drawn comes from the node's diagnostics (its record of each tick: ``s``,
+    ``u``, ``u_nom``, ``p``, ``p_f``), over the armed ticks, with time since arming on the
+    axis. The diagnostics topic is the one holding the ``safety_filter`` status unless
+    given (:func:`select_topics`).
+    """
+    from safefilter.tools.figures import inputs_figure, positions_figure
+
+    run = read_bag(path, diagnostics_topic=diagnostics_topic, need=("diagnostics",))
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    armed = run["armed"]
+    if not armed.any():
+        raise ValueError(f"bag {str(path)!r} holds no armed tick on {run['topics']['diagnostics'].name} "
+                         f"(nothing to plot)")
+    s = run["s"][armed]
+    inputs = inputs_figure(s, (("u (published)", run["u"][armed]), ("u_nom", run["u_nom"][armed])),
+                           out_dir / "control_inputs.png", title="Control inputs (recorded; t since arming)")
+    positions = positions_figure(s, (("p (ego)", run["p"][armed]),), out_dir / "positions.png",
+                                 p_front=run["p_f"][armed], title="Positions (recorded; t since arming)")
+    return BagPlot([Path(inputs), Path(positions)], run["topics"])
+
+
+def plot_main(argv=None) -> int:
+    """``safefilter plot BAG [--diagnostics-topic T] --out DIR``."""
+    ap = argparse.ArgumentParser(prog="safefilter plot", description="Draw the paper's figures from a recorded bag.")
+    ap.add_argument("bag", help="rosbag2 directory written by the node (record_path), MCAP or sqlite3")
+    ap.add_argument("--out", default="out", help="output directory (default: out)")
+    ap.add_argument("--diagnostics-topic", help="the node's diagnostics topic (default: the DiagnosticArray topic "
+                                                "holding the safety_filter status)")
+    args = ap.parse_args(argv)
+    try:
+        result = plot_bag(args.bag, args.out, diagnostics_topic=args.diagnostics_topic)
+    except (ValueError, FileNotFoundError) as exc:
+        print(f"safefilter plot: {exc}", file=sys.stderr)
+        return 2
+    except Exception as exc:  # rosbags reader errors (not a bag, corrupt)
+        print(f"safefilter plot: cannot read {args.bag!r}: {type(exc).__name__}: {exc}", file=sys.stderr)
+        return 2
+    for role, topic in result.topics.items():
+        print(f"{role}: {topic.name} ({topic.reason})")
+    for p in result.paths:
+        print(p)
+    return 0

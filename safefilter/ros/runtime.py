@@ -1,0 +1,121 @@
+"""What both ROS executables (the safety filter node and ``limo-sim``) share: the arm topic's
+QoS, the executor and its spin loop, and a start-up/shutdown that exits 0 on a clean Ctrl-C."""
+
+from __future__ import annotations
+
+import signal
+import sys
+import threading
+
+import rclpy
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+
+__all__ = ["ARM_QOS", "ARM_QOS_VOLATILE", "InterruptWatch", "make_executor", "run_node", "shutdown_rclpy", "spin"]
+
+#: A latched arm: what ``limo-sim`` publishes, and the node's subscription with ``arm_transient_local``.
+ARM_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+#: The node's arm subscription by default: reliable + volatile matches volatile publishers (ROS 2's
+#: default QoS, the paper's stack) and transient-local ones; a transient-local subscription would
+#: not match a volatile publisher at all ("offering incompatible QoS").
+ARM_QOS_VOLATILE = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
+
+
+def make_executor(kind: str):
+    """``"single_threaded"``: ``SingleThreadedExecutor``; ``"events"``: ``rclpy.experimental.EventsExecutor``."""
+    if kind == "events":
+        from rclpy.experimental import EventsExecutor
+
+        return EventsExecutor()
+    return SingleThreadedExecutor()
+
+
+def spin(executor, kind: str):
+    """Spin until shutdown. ``EventsExecutor.spin()`` delivers no callback with the Jazzy PyPI wheels
+    used here (rclpy 7.1.x: it busy-loops at 100% CPU holding the GIL, see bench/README.md) while its
+    ``spin_once`` works, so the events executor is driven by ``spin_once``."""
+    if kind == "events":
+        ctx = executor.context
+        while ctx.ok():
+            executor.spin_once(timeout_sec=0.1)
+    else:
+        executor.spin()
+
+
+class InterruptWatch:
+    """Whether Ctrl-C (SIGINT) arrived while spinning.
+
+    A SIGINT that lands while rclpy converts a taken message to Python (``take_message``)
+    surfaces as pybind11's ``RuntimeError: Unable to convert call argument '0' to Python
+    object`` instead of ``KeyboardInterrupt`` (seen once in CI: the node exited 1 on a clean
+    stop). The entry points treat a ``RuntimeError`` after a SIGINT as the interrupt it is.
+    Installed before ``rclpy.init``, so rclpy's own handler (which wakes the executor) still
+    runs first and chains to this one, which records and raises ``KeyboardInterrupt`` as
+    Python's default does. Off the main thread (no handler can be set there), or when SIGINT is
+    ignored, it records nothing."""
+
+    def __init__(self):
+        self.interrupted = False
+        self._previous = None
+        # only over a Python handler (Python's default raises KeyboardInterrupt); an ignored
+        # SIGINT (a process started in the background) stays ignored
+        if threading.current_thread() is threading.main_thread() and callable(signal.getsignal(signal.SIGINT)):
+            self._previous = signal.getsignal(signal.SIGINT)
+            signal.signal(signal.SIGINT, self._handler)
+
+    def _handler(self, signum, frame):
+        self.interrupted = True
+        self._previous(signum, frame)
+        raise KeyboardInterrupt  # if the previous handler returned
+
+    def restore(self):
+        if self._previous is not None:
+            signal.signal(signal.SIGINT, self._previous)
+            self._previous = None
+
+
+def shutdown_rclpy():
+    """Shut the default context down unless it already is. rclpy's own SIGINT handling shuts it
+    down from a thread of its own, so it can happen between ``rclpy.ok()`` and
+    ``rclpy.shutdown()`` (``RCLError: rcl_shutdown already called``, seen in a test of
+    :class:`InterruptWatch`): that one error means the work is done."""
+    try:
+        rclpy.try_shutdown()
+    except _rclpy.RCLError as exc:
+        if "already called" not in str(exc):
+            raise
+
+
+def run_node(make_node, args, executor_kind=None, on_ready=None) -> int:
+    """Init rclpy with ``args``, build ``make_node()``, spin it on ``executor_kind``
+    (default: the node's ``config.executor``) until Ctrl-C, and clean up
+    (``node.close()`` if it has one). A ``ValueError`` from the node's
+    parameters ends it with exit code 2 and the message."""
+    watch = InterruptWatch()
+    rclpy.init(args=["safety_filter", *args])
+    node = None
+    try:
+        node = make_node()
+        kind = executor_kind or node.config.executor
+        executor = make_executor(kind)
+        executor.add_node(node)
+        if on_ready is not None:
+            on_ready()
+        spin(executor, kind)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except ValueError as exc:
+        print(f"safety_filter: bad parameter: {exc}", file=sys.stderr)
+        return 2
+    except RuntimeError:
+        if not watch.interrupted:
+            raise
+    finally:
+        watch.restore()
+        if node is not None:
+            if hasattr(node, "close"):
+                node.close()
+            node.destroy_node()
+        shutdown_rclpy()
+    return 0

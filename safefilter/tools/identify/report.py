@@ -1,0 +1,150 @@
+"""What ``safefilter identify`` prints and writes, and its command line (see :mod:`safefilter.tools.identify`)."""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+from pathlib import Path
+
+from safefilter.tools.identify.data import DEFAULT_PRIOR, IdentificationError, Run, load_run
+from safefilter.tools.identify.fit import Identification, identify
+
+
+def _box_for_params(ident: Identification):
+    """The robust box written to the parameters: set membership when a noise bound was given, else the 95% intervals."""
+    if ident.box is not None:
+        return ident.box, f"set-membership box for noise bound {ident.noise_bound:g} m/s"
+    return (*ident.tau_ci, *ident.k_ci), "95% intervals of the least-squares fit (no --noise-bound given)"
+
+
+def write_params_yaml(ident: Identification, path, source: str = "") -> Path:
+    """``safety_filter: ros__parameters: {tau, k, tau_lo, tau_hi, k_lo, k_hi}`` (``--params-file`` form).
+
+    ``tau, k``: the least-squares estimate, clipped into the box (the robust rows and the
+    nominal model then describe the same set of plants).
+    """
+    (tau_lo, tau_hi, k_lo, k_hi), what = _box_for_params(ident)
+    tau = min(max(ident.tau, tau_lo), tau_hi)
+    k = min(max(ident.k, k_lo), k_hi)
+    lines = [
+        "# Written by `safefilter identify`: the ego plant identified from",
+        f"#   {source}" if source else "#   (a recorded run)",
+        f"# {ident.n} ticks of dt = {ident.dt:g} s. tau, k: least squares; tau_lo..k_hi: {what}.",
+        "# Use: safefilter node --ros-args --params-file config/limo.yaml --params-file THIS -p mode:=robust",
+        "safety_filter:",
+        "  ros__parameters:",
+    ]
+    for name, value in (("tau", tau), ("k", k), ("tau_lo", tau_lo), ("tau_hi", tau_hi), ("k_lo", k_lo),
+                        ("k_hi", k_hi)):
+        lines.append(f"    {name}: {float(value)!r}")
+    path = Path(path)
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+def plot_identification(run: Run, ident: Identification, path) -> Path:
+    """Measured ``v_{k+1}`` vs the one-step prediction ``a v_k + b u_k``, and the residuals."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    x, u, y, t = run.triples()
+    pred = ident.predict(x, u)
+    fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(7.0, 5.6), sharex=True, layout="constrained")
+    t1 = t + run.dt
+    ax1.plot(t1, y, ".", ms=3, label=r"measured $v_{k+1}$")
+    ax1.plot(t1, pred, "-", lw=1.0, label=rf"predicted $a v_k + b u_k$ ($\tau$ = {ident.tau:.4g} s, k = {ident.k:.4g})")
+    ax1.step(t, u, where="post", lw=0.8, color="0.5", label=r"command $u_k$")
+    ax1.set_ylabel("speed [m/s]")
+    ax1.set_title(f"One-step prediction, {ident.n} ticks of {run.dt:g} s")
+    ax1.legend(loc="best", fontsize=8)
+    ax1.grid(alpha=0.3)
+    ax2.plot(t1, y - pred, ".", ms=3, label="residual")
+    if ident.noise_bound is not None:
+        slab = (1.0 + ident.a) * ident.noise_bound
+        for s in (slab, -slab):
+            ax2.axhline(s, color="r", lw=0.8, ls=":")
+        ax2.plot([], [], color="r", lw=0.8, ls=":", label=rf"$\pm(1 + a)W$, W = {ident.noise_bound:g} m/s")
+    ax2.set_xlabel("t [s]")
+    ax2.set_ylabel("residual [m/s]")
+    ax2.legend(loc="best", fontsize=8)
+    ax2.grid(alpha=0.3)
+    path = Path(path)
+    try:
+        fig.savefig(path, dpi=120)
+    finally:
+        plt.close(fig)
+    return path
+
+
+def _fmt_ci(ci) -> str:
+    return f"[{ci[0]:.6g}, {ci[1]:.6g}]"
+
+
+def report(run: Run, ident: Identification) -> str:
+    lines = [f"input: {run.source}"]
+    if run.notes:
+        lines.append("  " + "; ".join(run.notes))
+    lines += [
+        f"{ident.n} triples (v_k, u_k, v_k+1) at dt = {ident.dt:g} s",
+        f"least squares: a = {ident.a:.6g} {_fmt_ci(ident.a_ci)}, b = {ident.b:.6g} {_fmt_ci(ident.b_ci)}, "
+        f"residual std {ident.residual_std:.3g} m/s, largest |residual| {ident.max_abs_residual:.3g} m/s",
+        f"  tau = {ident.tau:.6g} s, 95% interval {_fmt_ci(ident.tau_ci)}",
+        f"  k   = {ident.k:.6g}, 95% interval {_fmt_ci(ident.k_ci)}",
+    ]
+    if ident.box is not None:
+        tl, th, kl, kh = ident.box
+        lines.append(f"set membership (noise bound {ident.noise_bound:g} m/s, prior tau in "
+                     f"[{ident.prior[0]:g}, {ident.prior[1]:g}], k in [{ident.prior[2]:g}, {ident.prior[3]:g}]): "
+                     f"tau in [{tl:.6g}, {th:.6g}] s, k in [{kl:.6g}, {kh:.6g}]")
+        at_prior = [name for name, val, p in zip(("tau_lo", "tau_hi", "k_lo", "k_hi"), ident.box, ident.prior)
+                    if math.isclose(val, p, rel_tol=1e-9)]
+        if at_prior:
+            lines.append(f"  {', '.join(at_prior)} only bounded by the prior (the data do not limit them)")
+        if ident.skipped:
+            lines.append(f"  {ident.skipped} sample(s) not used by the polygon (vertex capacity): the box is larger")
+    return "\n".join(lines)
+
+
+def main(argv=None) -> int:
+    """``safefilter identify PATH [--ego-topic T --cmd-topic T --dt DT --noise-bound W] --out DIR``."""
+    ap = argparse.ArgumentParser(
+        prog="safefilter identify",
+        description="Identify the ego plant (tau, k) from a rosbag2 bag or a limo-sim .npz log.")
+    ap.add_argument("path", help="rosbag2 bag directory (MCAP or sqlite3) or limo-sim .npz log")
+    ap.add_argument("--out", required=True, help="output directory (created): identified.yaml, identification.png")
+    ap.add_argument("--ego-topic", help="ego odometry topic (nav_msgs/msg/Odometry); default: from the bag")
+    ap.add_argument("--cmd-topic", help="command topic (geometry_msgs/msg/Twist); default: from the bag")
+    ap.add_argument("--dt", type=float, help="tick [s]; default: the median command interval")
+    ap.add_argument("--noise-bound", type=float, help="bound W [m/s] on the odometry speed's error: set-membership box")
+    ap.add_argument("--prior", type=float, nargs=4, metavar=("TAU_LO", "TAU_HI", "K_LO", "K_HI"),
+                    default=DEFAULT_PRIOR, help="prior box of the set-membership estimate (default: %(default)s)")
+    ap.add_argument("--start", type=float,
+                    help="use ticks from this time on [s from the start of the bag; scenario time of a .npz]")
+    ap.add_argument("--end", type=float, help="use ticks up to this time [s, as --start]")
+    ap.add_argument("--time", choices=("auto", "stamp", "receipt"), default="auto",
+                    help="odometry time base for bags (default: auto)")
+    args = ap.parse_args(argv)
+    try:
+        run = load_run(args.path, ego_topic=args.ego_topic, cmd_topic=args.cmd_topic, dt=args.dt,
+                       time_base=args.time)
+        run = run.window(args.start, args.end)
+        ident = identify(run, noise_bound=args.noise_bound, prior=tuple(args.prior))
+    except IdentificationError as exc:
+        print(f"safefilter identify: {exc}", file=sys.stderr)
+        return 2
+    except ImportError as exc:
+        print(f"safefilter identify: reading a bag needs rosbags (pip install -e '.[ros]'): {exc}", file=sys.stderr)
+        return 2
+    except Exception as exc:  # rosbags reader errors (not a bag, corrupt)
+        print(f"safefilter identify: cannot read {args.path!r}: {type(exc).__name__}: {exc}", file=sys.stderr)
+        return 2
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    print(report(run, ident))
+    yaml_path = write_params_yaml(ident, out / "identified.yaml", source=run.source)
+    png = plot_identification(run, ident, out / "identification.png")
+    print(f"wrote {yaml_path}, {png}")
+    return 0

@@ -1,0 +1,205 @@
+"""The true optimum: the paper's Problem 1 on the true plant, solved over the whole horizon.
+
+The closed-loop laws are judged against the best any sampled controller
+could do with full knowledge of the plant ``(tau_hat, k_hat)`` and of the
+front car's future. Discretised exactly at ``dt`` (zero-order hold, the same
+input class as the filter), with ``x_i = [p_i, v_i]`` at ``t_i = i*dt``:
+
+    minimise    sum_{i<N} [v_i, u_i, 1] M [v_i, u_i, 1]^T + h*(v_N - v_ref)^2
+    subject to  x_{i+1} = A x_i + B u_i,         x_0 = [p0, v0]
+                u_min <= u_i <= u_max,           i = 0 .. N-1
+                xi*p_i <= xi*p_f(t_i) - delta    (c(x_i) <= 0), i = 1 .. N
+
+where ``(A, B)`` is the exact ZOH (:func:`safefilter.cruise.plant.zoh_matrices`)
+and ``M`` the exact stage cost over one hold
+(:func:`safefilter.cruise.plant.step_cost_matrix`), so the objective *is* ``J_act``.
+It is one sparse QP (states and inputs as variables), solved by OSQP at
+``eps = 1e-9`` with polishing. The constraint is imposed at the samples,
+as :func:`safefilter.tools.simulation.simulate` measures it.
+
+If OSQP certifies the problem primal infeasible (e.g. a front car slower than
+``k_hat*u_min`` over a long enough horizon), the least-violation optimum is
+returned instead, in two phases: (1) the least row violations ``s*``
+(minimise ``sum_i s_i^2`` subject to ``c(x_i) <= s_i``, ``s >= 0``; solved in
+closed form, see :func:`_least_violation`); (2) minimise the cost with the
+rows fixed at ``c(x_i) <= s*_i + 1e-9``. This is
+the definition of ``RELAXED`` in ``safefilter.core``, over the horizon.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import osqp
+import scipy.sparse as sp
+
+from safefilter.cruise.params import CruiseParams, Scenario
+from safefilter.cruise.plant import front_trajectory, step_cost_matrix, zoh_matrices
+from safefilter.tools.simulation import controller_params, rollout
+
+__all__ = ["Optimum", "true_optimum"]
+
+_SETTINGS = dict(
+    eps_abs=1e-9,
+    eps_rel=1e-9,
+    eps_prim_inf=1e-7,
+    eps_dual_inf=1e-7,
+    polishing=True,
+    polish_refine_iter=10,
+    max_iter=200_000,
+    verbose=False,
+)
+# Row slack given to phase 2 on top of phase 1's least violation, so that its
+# feasible set is not empty by a solver rounding.
+_PHASE2_MARGIN = 1e-9
+
+
+@dataclass
+class Optimum:
+    """The horizon optimum. Arrays as in :class:`~safefilter.tools.simulation.Trajectory`:
+    ``t, p, v, p_f, c`` of length ``N + 1``, ``u`` of length ``N``.
+
+    ``feasible``: OSQP solved the hard problem (``c(x_i) <= 0`` for all ``i``);
+    otherwise the fields hold the least-violation optimum. ``J``: the exact
+    plant cost of ``u`` (re-integrated by :func:`~safefilter.tools.simulation.rollout`).
+    ``status``: OSQP's status of the hard problem; ``max_violation = max(c)``.
+    """
+
+    feasible: bool
+    J: float
+    t: np.ndarray
+    p: np.ndarray
+    v: np.ndarray
+    p_f: np.ndarray
+    c: np.ndarray
+    u: np.ndarray
+    status: str
+    max_violation: float
+
+
+def _solve(P, q, A, lo, hi, eps=None):
+    settings = dict(_SETTINGS) if eps is None else dict(_SETTINGS, eps_abs=eps, eps_rel=eps)
+    prob = osqp.OSQP()
+    prob.setup(sp.triu(P, format="csc"), q, sp.csc_matrix(A), lo, hi, **settings)
+    res = prob.solve(raise_error=False)  # statuses are checked by the caller
+    return res, res.info.status_val
+
+
+def true_optimum(scenario: Scenario, params: CruiseParams | None = None) -> Optimum:
+    """Solve Problem 1 on ``scenario``'s plant (module docstring). ``params`` defaults to
+    ``scenario.params`` (its ``tau, k`` are not used: this controller knows the plant)."""
+    cp = controller_params(scenario, None, params)
+    n = int(round(cp.T / cp.dt))
+    if n < 1:
+        raise ValueError(f"T must be at least one sample time dt={cp.dt!r}, got T={cp.T!r}")
+    A_d, B_d = zoh_matrices(cp.dt, scenario.tau_hat, scenario.k_hat)
+    M = step_cost_matrix(cp.dt, scenario.tau_hat, scenario.k_hat, cp.q, cp.r, cp.v_ref)
+    t = np.arange(n + 1) * cp.dt
+    p_f, _, _ = front_trajectory(scenario.front, t)
+    x0 = np.array([scenario.p0, scenario.v0])
+
+    # z = [u_0 .. u_{n-1}, p_1, v_1, .., p_n, v_n]
+    nz = 3 * n
+    iu = np.arange(n)
+    ip = n + 2 * np.arange(n)  # p_{i+1}
+    iv = ip + 1  # v_{i+1}
+
+    # Objective 1/2 z'Pz + q'z: stage i couples (v_i, u_i); v_0 is data.
+    rows, cols, vals = [], [], []
+    qvec = np.zeros(nz)
+
+    def add(i, j, val):
+        rows.append(i)
+        cols.append(j)
+        vals.append(val)
+
+    for i in range(n):
+        add(iu[i], iu[i], 2.0 * M[1, 1])
+        qvec[iu[i]] += 2.0 * M[1, 2]
+        if i == 0:
+            qvec[iu[0]] += 2.0 * M[0, 1] * x0[1]
+        else:
+            vi = iv[i - 1]
+            add(vi, vi, 2.0 * M[0, 0])
+            add(vi, iu[i], 2.0 * M[0, 1])
+            add(iu[i], vi, 2.0 * M[0, 1])
+            qvec[vi] += 2.0 * M[0, 2]
+    add(iv[n - 1], iv[n - 1], 2.0 * cp.h)
+    qvec[iv[n - 1]] += -2.0 * cp.h * cp.v_ref
+    P = sp.coo_matrix((vals, (rows, cols)), shape=(nz, nz)).tocsc()
+
+    # Dynamics: x_{i+1} - A x_i - B u_i = 0 (2n rows).
+    eq = sp.lil_matrix((2 * n, nz))
+    eq_rhs = np.zeros(2 * n)
+    for i in range(n):
+        for r in range(2):
+            row = 2 * i + r
+            eq[row, n + 2 * i + r] = 1.0
+            eq[row, iu[i]] = -B_d[r]
+            if i == 0:
+                eq_rhs[row] = A_d[r] @ x0
+            else:
+                eq[row, n + 2 * (i - 1)] = -A_d[r, 0]
+                eq[row, n + 2 * (i - 1) + 1] = -A_d[r, 1]
+    # Safety rows xi*p_i <= xi*p_f(t_i) - delta, i = 1..n, and the input box.
+    safe = sp.csr_matrix((np.full(n, cp.xi), (np.arange(n), ip)), shape=(n, nz))
+    safe_hi = cp.xi * p_f[1:] - cp.delta
+    box = sp.csr_matrix((np.ones(n), (np.arange(n), iu)), shape=(n, nz))
+    A_all = sp.vstack([eq.tocsr(), safe, box])
+    lo = np.concatenate([eq_rhs, np.full(n, -np.inf), np.full(n, cp.u_min)])
+    hi = np.concatenate([eq_rhs, safe_hi, np.full(n, cp.u_max)])
+
+    res, status = _solve(P, qvec, A_all, lo, hi)
+    status_name = osqp.SolverStatus(status).name
+    c0 = cp.delta - cp.xi * (p_f[0] - x0[0])
+    feasible = status == osqp.SolverStatus.OSQP_SOLVED and c0 <= 0.0
+    if feasible:
+        u = res.x[:n]
+    elif status in (
+        osqp.SolverStatus.OSQP_PRIMAL_INFEASIBLE,
+        osqp.SolverStatus.OSQP_PRIMAL_INFEASIBLE_INACCURATE,
+    ) or c0 > 0.0:
+        u = _least_violation(scenario, P, qvec, eq.tocsr(), eq_rhs, safe, safe_hi, box, cp, n, p_f)
+    else:
+        raise RuntimeError(f"OSQP did not solve the horizon QP: status {status_name}")
+    u = np.clip(u, cp.u_min, cp.u_max)  # OSQP meets the box only to eps; the rollout must not leave U
+    p, v, J = rollout(scenario, u, cp)
+    c = cp.delta - cp.xi * (p_f - p)
+    return Optimum(
+        feasible=bool(feasible),
+        J=J,
+        t=t,
+        p=p,
+        v=v,
+        p_f=p_f,
+        c=c,
+        u=u,
+        status=status_name,
+        max_violation=float(np.max(c)),
+    )
+
+
+def _least_violation(scenario, P, qvec, eq, eq_rhs, safe, safe_hi, box, cp, n, p_f):
+    """Phase 1 in closed form, then phase 2 (min cost with ``c <= s* + margin``) by OSQP.
+
+    Phase 1 needs no solver: ``A`` and ``B`` are entrywise nonnegative
+    (``e = exp(-dt/tau_hat)`` in ``(0, 1)``, ``k_hat > 0``), so every ``p_i`` is
+    nondecreasing in every ``u_j`` and ``u = u_min`` minimises each row's
+    violation at once; ``s* = (c(x(u_min)))_+`` is the exact least violation
+    for any monotone measure (sum of squares, maximum).
+    """
+    p_min, _, _ = rollout(scenario, np.full(n, cp.u_min), cp)
+    s_star = np.maximum(cp.xi * p_min[1:] - safe_hi, 0.0)
+    A2 = sp.vstack([eq, safe, box])
+    lo2 = np.concatenate([eq_rhs, np.full(n, -np.inf), np.full(n, cp.u_min)])
+    hi2 = np.concatenate([eq_rhs, safe_hi + s_star + _PHASE2_MARGIN, np.full(n, cp.u_max)])
+    # Rows pinned at s* make this QP degenerate (they force u = u_min on a
+    # stretch); OSQP may stall at 1e-9 there, so one looser attempt follows.
+    for eps in (None, 1e-8):
+        res2, st2 = _solve(P, qvec, A2, lo2, hi2, eps)
+        if st2 == osqp.SolverStatus.OSQP_SOLVED:
+            break
+    if st2 != osqp.SolverStatus.OSQP_SOLVED:
+        raise RuntimeError(f"OSQP failed on the fixed-violation phase: {osqp.SolverStatus(st2).name}")
+    return res2.x[:n]

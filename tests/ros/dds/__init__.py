@@ -1,0 +1,1 @@
+"""Tests of the node over real DDS on loopback (rclpy, a private domain)."""
