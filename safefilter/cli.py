@@ -218,7 +218,7 @@ def _cmd_study(args) -> int:
 _DELEGATED = {
     "node": ("safefilter.ros.node", "main", "the ROS 2 safety_filter node"),
     "limo-sim": ("safefilter.ros.limo_sim", "main", "the ROS 2 LIMO plant and front-car emulator"),
-    "plot": ("safefilter.ros.bag", "plot_main", "the paper's figures from a rosbag"),
+    "plot": ("safefilter.tools.plot", "plot_main", "the paper's figures from a rosbag"),
     "identify": ("safefilter.tools.identify", "main", "the plant (tau, k) from a rosbag or a limo-sim log"),
 }
 

@@ -33,7 +33,7 @@ import numpy as np
 import osqp
 import scipy.sparse as sp
 
-from safefilter.core import INVALID_INPUT, OPTIMAL, RELAXED, _check_problem, check_sizes
+from safefilter.core import INVALID_INPUT, OPTIMAL, RELAXED, check_problem, check_sizes
 from safefilter.core.fallback import fallback_point
 # INACCURATE: OSQP stopped without meeting the tolerance, or its point violates
 # a row by more than 1e-9 relative: do not trust the rows.
@@ -159,7 +159,7 @@ class OsqpProjector:
 
     def solve(self, u_nom, lb, ub, G, h):
         """Project; returns ``(u, status, slack)`` (new arrays)."""
-        u_nom, lb, ub, G, h = _check_problem(u_nom, lb, ub, G, h)
+        u_nom, lb, ub, G, h = check_problem(u_nom, lb, ub, G, h)
         if u_nom.shape[0] != self.n or G.shape[0] != self.m:
             raise ValueError(f"problem has n={u_nom.shape[0]}, m={G.shape[0]}; projector is n={self.n}, m={self.m}")
         if _is_invalid(u_nom, lb, ub, G, h):
@@ -220,7 +220,7 @@ def project_qpsolvers(u_nom, lb, ub, G, h, **settings):
     """
     import qpsolvers
 
-    u_nom, lb, ub, G, h = _check_problem(u_nom, lb, ub, G, h)
+    u_nom, lb, ub, G, h = check_problem(u_nom, lb, ub, G, h)
     n, m = u_nom.shape[0], G.shape[0]
     if _is_invalid(u_nom, lb, ub, G, h):
         return _invalid_answer(lb, ub, m)

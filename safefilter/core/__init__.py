@@ -78,6 +78,8 @@ __all__ = [
     "project",
     "project_interval",
     "Projector",
+    "check_problem",
+    "check_sizes",
 ]
 
 
@@ -92,8 +94,9 @@ def _as_vector(name: str, value, n: int | None = None) -> np.ndarray:
     return array
 
 
-def _check_problem(u_nom, lb, ub, G, h):
-    """Shapes and dtypes at the boundary; values are the kernel's business."""
+def check_problem(u_nom, lb, ub, G, h):
+    """``(u_nom, lb, ub, G, h)`` as contiguous float64 arrays of consistent sizes, else ``ValueError``
+    naming the argument: the boundary check of every backend (values are the kernels' business)."""
     u_nom = _as_vector("u_nom", u_nom)
     n = u_nom.shape[0]
     if not 1 <= n <= N_MAX:
@@ -140,7 +143,7 @@ def project(u_nom, lb, ub, G, h):
     Returns ``(u, status, slack)``: new arrays ``u`` (n,) and ``slack`` (m,),
     and the status code (see the module docstring).
     """
-    u_nom, lb, ub, G, h = _check_problem(u_nom, lb, ub, G, h)
+    u_nom, lb, ub, G, h = check_problem(u_nom, lb, ub, G, h)
     n, m = u_nom.shape[0], G.shape[0]
     u = np.empty(n)
     slack = np.empty(m)
@@ -195,7 +198,7 @@ class Projector:
     def bind(self, u_nom, lb, ub, G, h) -> "Projector":
         """Copy the problem into the projector (checked: ``ValueError`` naming
         the argument); ``solve()`` then takes no arguments. Returns ``self``."""
-        u_nom, lb, ub, G, h = _check_problem(u_nom, lb, ub, G, h)
+        u_nom, lb, ub, G, h = check_problem(u_nom, lb, ub, G, h)
         if u_nom.shape[0] != self.n or G.shape[0] != self.m:
             raise ValueError(
                 f"problem has n={u_nom.shape[0]}, m={G.shape[0]}; this Projector is n={self.n}, m={self.m}"
@@ -217,7 +220,7 @@ class Projector:
             status = self._bound_kernel(self._work)
             return self.u, status, self.slack
         if check:
-            u_nom, lb, ub, G, h = _check_problem(u_nom, lb, ub, G, h)
+            u_nom, lb, ub, G, h = check_problem(u_nom, lb, ub, G, h)
             if u_nom.shape[0] != self.n or G.shape[0] != self.m:
                 raise ValueError(
                     f"problem has n={u_nom.shape[0]}, m={G.shape[0]}; this Projector is n={self.n}, m={self.m}"

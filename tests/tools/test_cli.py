@@ -132,7 +132,7 @@ def test_compare_table(tmp_path, capsys):
 @pytest.mark.parametrize("command, module, func", [
     ("node", "safefilter.ros.node", "main"),
     ("limo-sim", "safefilter.ros.limo_sim", "main"),
-    ("plot", "safefilter.ros.bag", "plot_main"),
+    ("plot", "safefilter.tools.plot", "plot_main"),
     ("identify", "safefilter.tools.identify", "main"),
 ])
 def test_ros_subcommands_delegate_with_their_own_flags(command, module, func, monkeypatch):

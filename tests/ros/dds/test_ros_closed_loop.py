@@ -59,7 +59,7 @@ def test_paper_scenario_matches_simulate_tick_by_tick(tmp_path, mode):
     assert np.all(np.isfinite(bag["cmd_u"]))
 
     if mode == "hocbf":
-        from safefilter.ros.bag import plot_main
+        from safefilter.tools.plot import plot_main
 
         out = tmp_path / "fig"
         assert plot_main([str(tmp_path / "run_bag"), "--out", str(out)]) == 0

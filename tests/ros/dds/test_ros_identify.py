@@ -124,7 +124,7 @@ def _odometry_by_stamp(bag_path, topic):
 
 @pytest.mark.parametrize("noise", [0.0, 0.002])
 def test_identify_and_plot_a_closed_loop_run_on_other_topics(tmp_path, noise, capsys, monkeypatch):
-    from safefilter.ros.bag import plot_main
+    from safefilter.tools.plot import plot_main
     from safefilter.tools.identify import main as identify_main
 
     sim = {"duration": 8.0, "tau_hat": TAU, "k_hat": K, "v0": 0.0, "odom_noise_v": noise, "odom_noise_p": noise,

@@ -11,7 +11,8 @@ import numpy as np
 import pytest
 
 from safefilter import PAPER
-from safefilter.ros.bag import plot_bag, plot_main, read_bag, select_topics
+from safefilter.ros.bag import read_bag, select_topics
+from safefilter.tools.plot import plot_bag, plot_main
 from safefilter.tools.simulation import simulate
 from tests.bagfiles import diagnostics, odometry, twist, write_bag
 
