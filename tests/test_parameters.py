@@ -14,7 +14,7 @@ from safefilter.cruise import tick as ck
 from safefilter.cruise.filter import CruiseFilter
 from safefilter.ros.config import NodeConfig, node_parameter_specs
 from safefilter.cruise.params import PAPER, CruiseParams
-from safefilter.parameters import CHECKS, markdown_table, parameter_specs
+from safefilter.parameters import CHECKS, parameter_specs
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "scripts"))
@@ -54,12 +54,15 @@ def test_shared_names_have_one_home():
     assert set(names.STATUS_NAMES) == {names.OPTIMAL, names.RELAXED, names.INVALID_INPUT, names.INACCURATE}
 
 
-def test_readme_parameter_table_is_generated_from_the_declarations():
-    readme = (ROOT / "README.md").read_text()
-    table = markdown_table(node_parameter_specs())
-    assert parameter_table.readme_with_table(readme, table) == readme, (
-        "README.md's parameter table is out of date: run python scripts/parameter_table.py --write")
-    assert all(f"| `{name}` |" in table for name in node_parameter_specs())
+def test_parameter_tables_in_docs_are_generated_from_the_declarations():
+    tables = parameter_table.tables()
+    for key, page in parameter_table.PAGES.items():
+        text = page.read_text()
+        assert parameter_table.page_with_table(text, tables[key]) == text, (
+            f"{page.name}'s parameter table is out of date: run python scripts/parameter_table.py --write")
+    # every declared parameter is in exactly one of the tables
+    rows = [line.split("`")[1] for table in tables.values() for line in table.splitlines() if line.startswith("| `")]
+    assert sorted(rows) == sorted(node_parameter_specs())
 
 
 @pytest.mark.parametrize("path", sorted((ROOT / "config").glob("*.yaml")), ids=lambda p: p.name)
