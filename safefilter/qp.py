@@ -1,30 +1,10 @@
 """OSQP backend of the projection, and a one-shot path through qpsolvers.
 
-Both solve the problem of :mod:`safefilter.core`::
-
-    u = argmin_u 1/2 * ||u - u_nom||^2   s.t.   lb <= u <= ub,   G @ u <= h
-
-written for OSQP as ``min 1/2 u'Iu - u_nom'u`` s.t. ``l <= A u <= u_bar`` with
-``A = [G; I]``, ``l = [-inf; lb]``, ``u_bar = [h; ub]``, and return the same
-``(u, status, slack)`` with the same status codes, plus ``INACCURATE``.
-
-Settings, and why: OSQP is a first-order (ADMM) method; at its default
-``eps_abs = eps_rel = 1e-3`` it returns points that violate rows by up
-to ~5e-3 (5.3e-3 on the 300 instances of ``bench/accuracy.py``;
-``tests/core/test_qp.py`` checks > 1e-4), which a safety filter may not do. We set ``eps_abs = eps_rel = 1e-9`` and turn on polishing (a KKT solve on
-the guessed active set, which lands on the exact vertex when it succeeds),
-``adaptive_rho_interval = 25`` (the default adapts rho on a wall-clock
-fraction of the set-up time, which makes runs non-reproducible), and
-``max_iter = 20000``. Every answer is then checked here: ``OPTIMAL`` only if
-no bound is violated (bounds are clipped, which is exact) and no row by more
-than ``1e-9 * max(1, |h_i|, ||G_i|| ||u||)``. Otherwise the status is
-``INACCURATE`` and ``u`` is OSQP's point clipped to the box.
-
-Infeasible problems (OSQP reports primal infeasibility) are answered like the
-core: stage 1 minimises ``1/2 ||s||^2 + eps/2 ||u - u_nom||^2`` over
-``(u, s)`` with ``G u - s <= h`` and the box (``eps = 1e-8``; OSQP cannot go
-much lower with this conditioning), stage 2 projects ``u_nom`` onto
-``{box, G u <= h + s*}``; status ``RELAXED``.
+Both solve the problem of :mod:`safefilter.core` and return the same ``(u, status, slack)`` with the
+same status codes, plus ``INACCURATE`` (OSQP's point misses a row by more than 1e-9 relative).
+OSQP runs at ``eps = 1e-9`` with polishing and a fixed ``adaptive_rho_interval`` (its defaults
+overshoot rows by ~5e-3, and its rho adaptation is not reproducible); infeasible problems are
+answered like the core's ``RELAXED``. The settings and why: docs/core.md ("The OSQP backend").
 """
 
 from __future__ import annotations

@@ -1,37 +1,15 @@
 """The projection core: an exact, allocation-free QP projection, numba-compiled.
 
-Solves, for ``n <= 16`` inputs and ``m <= 64`` rows::
+``project(u_nom, lb, ub, G, h) -> (u, status, slack)`` solves, for ``n <= 16`` inputs and
+``m <= 64`` rows, ``min 1/2 ||u - u_nom||^2  s.t.  lb <= u <= ub,  G @ u <= h``, with one status
+rule on every path: ``OPTIMAL`` (within the contract, 1e-12 relative), ``RELAXED`` (the
+least-violating admissible point, ``slack = (G u - h)_+``) or ``INVALID_INPUT`` (non-finite or
+inconsistent data; the point of the box nearest zero). Wrong shapes raise ``ValueError`` naming the
+argument; values never raise. :class:`Projector` is the same with preallocated arrays, for a loop;
+the kernels are in :mod:`safefilter.core.kernels`, callable from other compiled code.
 
-    u = argmin_u 1/2 * ||u - u_nom||^2   s.t.   lb <= u <= ub,   G @ u <= h
-
-``project(u_nom, lb, ub, G, h) -> (u, status, slack)``:
-
-- ``OPTIMAL`` (0): the exact projection. Bounds hold exactly, no row is
-  violated beyond the contract, 1e-12 relative to
-  ``max(1, |h_i|, ||G_i|| ||u||)`` (on the common path: a few ulps of the
-  row's own terms); ``slack`` is zero. One rule on every path: a feasible
-  set thinner than rounding (a single point, rows tight at one point from
-  both sides, near-duplicate rows of opposite signs) is ``OPTIMAL``.
-- ``RELAXED`` (1): no admissible point within the contract. ``u`` is the
-  least-violating admissible point: it minimises ``||(G u - h)_+||^2`` over
-  the box, then the distance to ``u_nom``; exact, i.e. rows that can hold
-  hold within the contract; ``slack = (G u - h)_+``.
-- ``INVALID_INPUT`` (2): NaN or infinity in ``u_nom``, ``G`` or ``h``
-  (``h_i = +inf`` is allowed: row i is off), NaN bounds, ``lb = +inf``,
-  ``ub = -inf`` or ``lb > ub``. ``u`` is finite: per component the point of
-  ``[lb_i, ub_i]`` nearest zero (non-finite bounds ignored; where
-  ``lb_i > ub_i``, the bound nearest zero) -- zero being "stop" for a
-  velocity command. ``slack`` is zero.
-
-Wrong shapes or sizes are programming errors and raise ``ValueError`` naming
-the argument in :func:`project` (and ``Projector.solve(..., check=True)``);
-values never raise. The compiled entries check sizes too (O(1)) and answer
-inconsistent ones ``INVALID_INPUT``, so no caller can make them read or
-write outside their arrays.
-
-:class:`Projector` is the same with preallocated outputs and work arrays, for
-a loop (no allocation per call); the kernels themselves are in
-:mod:`safefilter.core.kernels` and can be called from other compiled code.
+The contract, the methods and the fast paths: docs/core.md. This package imports only itself,
+``safefilter.names`` and ``safefilter._numba`` (docs/architecture.md).
 """
 
 from __future__ import annotations

@@ -1,41 +1,11 @@
 """The lean first attempt at an ``n > 1`` projection, and its warm start.
 
-The problem is the one of :mod:`safefilter.core.kernels`::
-
-    minimize 1/2 ||u - u_nom||^2   s.t.   lb <= u <= ub,   G u <= h
-
-Most ticks are well conditioned and non-degenerate, and for those the
-careful solver's machinery (rows stacked with a stride of 80, refine /
-strict / verify passes, the stages of the infeasible case) is pure cost.
-This module solves them in two steps:
-
-1. **find the active set**: Goldfarb-Idnani (the dual active-set method of
-   the careful solver) on the user's rows, unit-normalised once, bounds as
-   the rows ``+-e_j`` read straight from ``lb``/``ub``, work arrays with a
-   stride of the actual ``n``, no safeguards while iterating;
-2. **the answer from the active set alone** (:func:`_active_set_point`):
-   the active rows in index order, a QR factorisation of their normals
-   (modified Gram-Schmidt), ``u`` and the multipliers from it, one step of
-   refinement, ``u`` clipped into the box; accepted only if every
-   multiplier is ``>= 0`` and every row and bound holds to a few ulps of its
-   own terms (:func:`_holds`, the careful solver's final check, stricter
-   than the contract).
-
-Anything else -- a dependent normal, an iteration limit, a zero row, a
-check that fails (degenerate, ill-conditioned or infeasible problems) --
-returns ``False`` and the caller runs the careful solver, unchanged.
-
-Step 2 depends on the active set only, not on the path that found it, so a
-**warm start** (:func:`warm_project`: step 2 on the previous call's active
-set, step 1 only if that is rejected) returns the same bits as the cold
-solve whenever both end on the same active set -- always, unless a row is
-tight with a zero multiplier (then both answers are the projection to
-rounding, and may differ in the last bits).
-
-Accepting the check implies the contract of ``OPTIMAL``: a residual below
-``64 eps (|h_i| + ||G_i|| ||u||_1 + 1)`` is below
-``64 eps * 3 * 4 * max(1, |h_i|, ||G_i|| ||u||_2) < 1.7e-13 * max(...)``
-(``||u||_1 <= sqrt(16) ||u||_2``), under ``CONTRACT = 1e-12``.
+Goldfarb-Idnani without safeguards on the user's rows and work arrays of the actual size, then the
+answer from the active set alone (:func:`_active_set_point`: modified Gram-Schmidt, one refinement)
+accepted only if every multiplier is ``>= 0`` and every row and bound holds to 64 ulps of its terms
+(which implies the contract); anything else returns ``False`` and the careful solver runs,
+unchanged. :func:`warm_project` tries the previous call's active set first: the same bits as cold
+whenever the active set is unique. Why and how, with the bound on the check: docs/core.md.
 """
 
 import numpy as np

@@ -1,73 +1,15 @@
-"""Compiled kernels of the projection core.
+"""Compiled kernels of the projection core: the entry points, the stages of a solve and the status rule.
 
-The problem, for ``n <= N_MAX`` inputs and ``m <= M_MAX`` rows::
+``project_into`` / ``project_warm_into`` solve ``min 1/2 ||u - u_nom||^2 s.t. lb <= u <= ub,
+G @ u <= h`` by a dual active-set method (Goldfarb & Idnani, 1983, identity Hessian, Givens updates),
+the answer recomputed from its active set; when rows and box have no common point, first the rows
+loosened by half the contract, then the least-violating point (lexicographic: least violations,
+then nearest ``u_nom``). One input takes :mod:`safefilter.core.interval`, two
+:mod:`safefilter.core.planar`, ``n > 1`` first the lean pass of :mod:`safefilter.core.fast_path`;
+:mod:`safefilter.core.dual_active_set` is the careful solver. Nothing allocates per call (the
+caller passes work arrays, :func:`workspace`); nothing raises.
 
-    minimize    1/2 * ||u - u_nom||^2
-    subject to  lb <= u <= ub,   G @ u <= h
-
-It is the Euclidean projection of ``u_nom`` onto a polytope, solved exactly
-(to rounding) by a dual active-set method (Goldfarb & Idnani, 1983) with the
-identity Hessian: start at the unconstrained minimiser ``u_nom``, add the most
-violated row, move along the projection of its normal onto the complement of
-the active normals while keeping the active rows tight and the multipliers
-nonnegative, drop a row whose multiplier reaches zero. The active normals are
-kept as ``N = J[:, :q] @ R`` with ``J`` orthogonal and ``R`` upper triangular,
-updated by Givens rotations. Each row added strictly increases the dual
-objective, so the method ends in finitely many steps; at the end the point is
-recomputed from the active set (``u = u_nom - N @ lambda`` with
-``N.T @ u = b_active``), so active rows hold to rounding and no row is left
-violated beyond a few ulps of its own terms.
-
-When the first solve finds no common point of the rows and the box:
-
-0. the projection onto the rows loosened by half the contract (relative to
-   their terms): a set thinner than rounding (a single point, rows tight at
-   one point from both sides) is feasible, and the answer ``OPTIMAL`` if it
-   is within the contract (one rule on every path: :func:`_classify`);
-
-otherwise the least-violating admissible point, lexicographically:
-
-1. ``s* = argmin_{u in box} ||(G u - h)_+||^2`` (the violation vector is unique),
-   solved as the strictly convex lifted projection over ``(w*u, s)`` of
-   ``1/2 ||s||^2 + w^2/2 ||u - u_prev||^2`` s.t. ``G u - s <= h``, box, with
-   ``w^2 = 1e-10 * max |G_ij|^2`` (in the units of the violations) and
-   ``u_prev = u_nom``, then proximal passes (``u_prev`` the last answer, the
-   weight 100x smaller each time) that take the weight's trade-off away;
-2. the projection of ``u_nom`` onto ``{u in box : G u <= h + s*}``, where rows
-   that stage 1 left violated by a hair are first asked to hold exactly.
-
-For ``n > 1`` a lean pass runs first (:mod:`safefilter.core.fast_path`): the
-same method without safeguards on work arrays of the actual size, its answer
-recomputed from the active set and checked (multipliers >= 0, every row and
-bound within 64 ulps of its terms, which implies the contract); what it does
-not accept is solved by everything above, as if it had not been tried.
-
-Two inputs (``n == 2``) are tried first by :mod:`safefilter.core.planar` from every
-entry (:func:`project_into`, :func:`project_warm_into`, the packed and bound ones of
-:mod:`safefilter.core.packed`): the same method written out for the plane (at most two
-active lines, 2x2 algebra, no square root while searching), the answer computed from
-the active set in the lean pass's arithmetic (so its bits) and checked; what it
-declines goes through everything here (docs/design.md, section 9).
-
-One input (``n == 1``) takes a fast path: interval intersection, and for the
-infeasible case the exact minimiser of the convex piecewise quadratic
-``sum_i (g_i u - h_i)_+^2`` on ``[lb, ub]``. Through :func:`project_into` the
-common case (valid data, a non-empty interval) is answered in one pass by
-:func:`_interval_lean`, bit for bit the general one-input code's answer and
-multipliers (tests/core/test_core_lean.py).
-
-Where the pieces are: this module holds the entry points (:func:`project_into`,
-:func:`project_warm_into`), the stages above and the status rule;
-:mod:`safefilter.core.dual_active_set` the careful solver the stages call,
-:mod:`safefilter.core.fast_path` the lean pass, :mod:`safefilter.core.interval`
-the one-input path, :mod:`safefilter.core.packed` the entry points with one
-packed work array (for callers from Python), :mod:`safefilter.core.fallback`
-the answers to bad input, :mod:`safefilter.core._tolerances` the contract and
-the tolerances all of them share.
-
-Nothing here allocates per call: the callers pass preallocated work arrays
-(:func:`workspace` makes them). Nothing raises: bad input returns
-``INVALID_INPUT`` with the documented fallback (:func:`fallback_point`).
+The method, the stages and where each piece lives: docs/core.md ("Implementation notes").
 """
 
 import numpy as np

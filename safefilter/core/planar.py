@@ -1,48 +1,12 @@
 """The two-input projection (``n = 2``) in one pass, before the general code.
 
-The problem is the one of :mod:`safefilter.core.kernels` with two inputs::
-
-    minimize 1/2 ||u - u_nom||^2   s.t.   lb <= u <= ub,   G u <= h      (u in R^2)
-
-In the plane every row and every finite bound is a line ``g . u <= c``; the
-answer is ``u_nom`` (feasible), the projection of ``u_nom`` onto one line, or
-a vertex of two lines. :func:`planar_project` finds which in two steps:
-
-1. **the active set** by the dual active-set method of the general code
-   (Goldfarb-Idnani, identity Hessian) written out for the plane, on the
-   user's rows as given (no normalisation): start at ``u_nom``; add the most
-   violated line (largest ``s^2 / ||g||^2``, compared cross-multiplied, no
-   square root); with one line ``a`` active, adding ``p`` ends at the vertex
-   of ``a`` and ``p`` if ``a``'s multiplier there is ``>= 0`` (the sign of
-   ``((u_nom - v) x g_p) (g_a x g_p)``, ``x`` the 2-D cross product), else
-   at the projection onto ``p`` alone (the method would drop ``a`` on the
-   way); with two lines active, the new line's coordinates in their basis
-   give the dual step (the ratio test drops one of them), then as with one.
-   Each addition raises the dual objective, so this ends; a cap on the
-   steps, nearly parallel lines (``sin < 1e-6``) or no line to drop
-   (infeasible) hand the problem to the general code.
-2. **the answer from the active set**, in the arithmetic of the general
-   lean pass (:func:`safefilter.core.fast_path._active_set_point` for
-   ``n = 2``, the same operations in the same order: rows normalised as in
-   ``_setup``, modified Gram-Schmidt, one step of refinement, ``u`` clipped
-   into the box), so that an accepted answer and its multipliers are those
-   of the general path bit for bit whenever both find the same active set
-   (always, unless the active set is not unique: a row tight with a zero
-   multiplier, or ``u_nom`` within the search's few ulps of a row). Accepted
-   only if both multipliers are ``>= 0``, every bound holds to the lean
-   pass's 64 ulps and every row to 32 ulps of its unnormalised terms
-   (``32 eps (|h_i| + max_j |G_ij| ||u||_1 + 1)``, at most half the lean
-   pass's bound, so what this accepts the general path accepts too).
-
-Anything else returns ``-1`` and the caller runs the general code, as if
-this had not been tried: invalid data (NaN, infinities, ``lb > ub``: the
-general code answers ``INVALID_INPUT``), rows whose squared norm is outside
-``1e-200 .. 1e200`` (tiny or huge rows), ``h_i < -1e150``, ``|u_nom_j| >= 1e100``,
-nearly parallel lines, infeasible or ``RELAXED`` problems, a multiplier
-``< 0`` or a row beyond the check (a vertex whose rounding the check does
-not accept). No square root or division in step 1 beyond one division per
-line projection or vertex; step 2 costs two square roots and two divisions
-per active row.
+:func:`planar_project` finds the active set (at most two lines) by the dual active-set method
+written out for the plane (2x2 algebra, no square root while searching), then computes the answer in
+the lean pass's arithmetic (:func:`safefilter.core.fast_path._active_set_point`), so an accepted
+answer and its multipliers are the general path's bit for bit. It returns ``-1`` (the general code
+runs, as if this had not been tried) on invalid data, extreme scales, nearly parallel lines,
+infeasible problems or a check that fails. The steps and the checks: docs/core.md, docs/design.md
+section 9.
 """
 
 import numpy as np

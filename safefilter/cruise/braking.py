@@ -1,32 +1,12 @@
 """The exact rows' braking invariant (``CruiseParams.invariant = "braking"``), compiled.
 
-docs/design.md, section 4.7. For a plant ``(tau, k)`` and a front that keeps at
-least its speed ``v_f`` for good, ``S`` is the set of states from which holding
-``u_b = u_min`` for good keeps ``c = delta - xi*(p_f - p) <= 0``. The row is one
-upper bound ``u <= u_bar``: the largest ``u`` in ``U`` such that "``u`` for one
-hold, then ``u_b`` for good" keeps ``c <= 0`` for every plant of the box
-``[tau_lo, tau_hi] x [k_lo, k_hi]`` from the worst measured state (the caller
-passes ``c + xi*w_p``, ``v + w_v``: every ``c(t)`` grows with ``c`` and ``v``).
-
-:func:`excess` bounds that trajectory's largest ``c`` over the box (the hold's
-ends and in-hold peaks at the four corners, the tail's overshoot from the
-corners' largest end state with ``tau_hi`` and the largest ``k*u_b``); it is
-non-decreasing in ``u``, so :func:`bound` bisects for the largest ``u`` with
-``excess(u) <= -margin`` (a fixed number of steps, no allocation). The tick
-splits it: :func:`screen` (the ends of ``U``, before the nominal law) and,
-when neither end decides, :func:`refine` up to ``u_nom`` (after it: one
-evaluation when ``u_nom`` is shown safe, the common case with the plan). The point it
-returns is one at which the excess was *evaluated* below ``-margin``, so the
-bound is on the safe side of its own rounding (:func:`margin` says why the
-margin covers it). When even ``u_min`` is not shown safe it returns
-``u_min - excess(u_min)`` (< ``u_min`` when the excess is > 0): the projection
-then answers ``u_min``, the backup itself, with ``RELAXED`` and the excess
-[m] as its slack (Lemma 4: ``u_min`` keeps a state of ``S`` in ``S``).
-
-The caller (:mod:`safefilter.cruise.tick`) checks the assumptions
-first (:func:`assumptions_hold`: a front not braking, ``k*u_b < v_f`` for every
-plant of the box, finite values) and uses the lag rows of section 4 for a
-tick where they fail.
+One row ``u <= u_bar``: the largest ``u`` such that "``u`` for one hold, then ``u_min`` for good"
+keeps ``c <= 0`` for every plant of the box from the worst measured state, against a front that keeps
+its speed. :func:`excess` bounds that trajectory's largest ``c``; :func:`bound` bisects for
+``u_bar`` on the safe side of its own rounding (:func:`screen` and :func:`refine` split it around the
+nominal law); :func:`assumptions_hold` says when the tick must use the lag rows instead.
+The construction: docs/cruise.md ("The braking invariant", "Implementation notes"); the math:
+docs/design.md, section 4.7.
 """
 
 import math

@@ -1,36 +1,10 @@
 """The ego robot's plant and the front car, in closed form.
 
-Plant (paper eq. cc-plant-dynamics): a double integrator with a first-order
-actuation lag,
-
-    p' = v,    v' = a = (k*u - v)/tau,
-
-driven by a command ``u`` held constant over each sample (zero-order hold).
-Over a hold of length ``dt`` with ``x = dt/tau``, ``e = exp(-x)`` and the
-steady-state speed ``v_ss = k*u``, the exact solution is
-
-    v(dt) = v_ss + (v - v_ss)*e
-    p(dt) = p + v*dt - (v - v_ss)*tau*(x - (1 - e))
-
-``1 - e`` is evaluated as ``-expm1(-x)`` and ``x - (1 - e)`` by a series for
-small ``x``, so a tiny ``dt/tau`` loses no digits to cancellation.
-
-The stage cost ``q*(v - v_ref)^2 + r*a^2`` of ``J_act`` is integrated over
-one hold in closed form (:func:`step_cost`): with ``w = v_ss - v_ref`` and
-``d = v - v_ss`` the in-step trajectory is ``v(t) - v_ref = w + d*exp(-t/tau)``,
-``a(t) = -d/tau*exp(-t/tau)``, hence
-
-    int_0^dt q*(v - v_ref)^2 + r*a^2 dt
-        = q*(w^2*dt + 2*w*d*tau*(1 - e) + d^2*tau/2*(1 - e^2)) + r*d^2/(2*tau)*(1 - e^2).
-
-All functions are pure and accept numpy arrays as well as floats (they
-broadcast), so the ROS LIMO emulator and vectorised sweeps can share them.
-
-Front car (:func:`front_state`): exact piecewise-polynomial motion for the
-profiles of :class:`~safefilter.cruise.params.FrontCar`. The acceleration returned
-at a breakpoint is the one that holds *after* it (right-continuous), i.e.
-the value a zero-order-hold controller sampling at that instant will see
-for the coming interval.
+The plant ``p' = v``, ``v' = (k*u - v)/tau`` under zero-order hold, integrated exactly over a hold
+(:func:`zoh_step`, without cancellation for tiny ``dt/tau``), the stage cost of ``J_act`` over one
+hold in closed form (:func:`step_cost`), and the front car's exact piecewise-polynomial motion
+(:func:`front_state`, right-continuous acceleration). Pure functions that broadcast over numpy
+arrays. The formulas: docs/cruise.md ("Implementation notes").
 """
 
 from __future__ import annotations

@@ -1,43 +1,11 @@
 """The closed-form PMP law of the cruise-control problem (paper Sec. V; docs/design.md, section 2).
 
-With ``w = v - v_ref`` and ``a = v'``, the unconstrained arc of
-
-    J = int_0^T q*w^2 + r*a^2 dt + h*w(T)^2
-
-satisfies ``w'' = omega^2 * w`` with ``omega = sqrt(q/r)``, ``w(0) = w0`` and
-the transversality condition ``lambda2(T) = 2*h*w(T)`` with ``lambda2 = -2*r*a``,
-i.e. ``r*a(T) + h*w(T) = 0``. The paper writes the solution as
-
-    w(s) = w0*cosh(omega*s) + B*sinh(omega*s),   a(s) = w'(s)
-    B    = -w0 * (h/r*cosh(omega*T) + omega*sinh(omega*T))
-               / (omega*cosh(omega*T) + h/r*sinh(omega*T))
-
-and the command that produces it through the model ``a = (k*u - v)/tau`` is
-``u*(s) = (v*(s) + tau*a*(s))/k``; on the constrained arc the law copies the
-front car, ``u*(s) = (v_f + tau*a_f)/k``.
-
-cosh and sinh overflow for ``omega*T > 710`` and their difference cancels
-long before that, so this module evaluates the same function in the
-decaying-exponential basis. With ``E = exp(-omega*T)`` and
-``rho = (r*omega - h)/(r*omega + h)`` (``|rho| <= 1``),
-
-    w(s) = A * (exp(-omega*s) + rho*E*exp(-omega*(T - s))),   A = w0 / (1 + rho*E^2)
-
-and every quantity is regrouped into sums of non-negative terms
-(``1 + rho``, ``1 - rho`` and ``-expm1(-2*omega*(T - s))`` are each
-computed without subtraction), so the result is accurate to a few ulps for
-any ``omega*T``, including ``1e4`` and beyond.
-
-``q = 0`` (``omega = 0``) is allowed: the law is its limit, the linear
-trajectory ``w(s) = w0 + b*s``, ``a = b = -h*w0/(r + h*T)``.
-
-Time ``s`` is measured from arming and clipped to ``[0, T]``: past ``T`` the
-law holds its value at ``T`` (no extrapolation of the exponentials).
-
-Two nominal variants (``CruiseParams.nominal``): ``open_loop`` (the paper:
-planned once from ``v(0)``) and ``receding`` (re-planned every tick from the
-measured ``v`` over the remaining horizon ``T - s``, i.e. the law at
-``s' = 0`` with ``w0 = v - v_ref`` and horizon ``T - s``).
+The unconstrained arc of ``J = int_0^T q*(v - v_ref)^2 + r*a^2 dt + h*(v(T) - v_ref)^2`` and the
+command ``u*(s) = (v*(s) + tau*a*(s))/k`` that produces it through the model; on the constrained
+arc ``u*(s) = (v_f + tau*a_f)/k``. Evaluated in a decaying-exponential basis, accurate to a few ulps
+for any ``omega*T`` (``q = 0`` is its linear limit); ``s`` is clipped to ``[0, T]``. Two variants:
+``open_loop`` (planned once at arming, the paper) and ``receding`` (re-planned each tick).
+The formulas and why this basis: docs/cruise.md ("Implementation notes").
 """
 
 from __future__ import annotations

@@ -1,21 +1,9 @@
 """Recording the ``safety_filter`` node's inputs and outputs to rosbag2 (MCAP), reading them back, plotting.
 
-:class:`BagRecorder` (used by the node when ``record_path`` is set) writes the
-ego and front odometry (``nav_msgs/msg/Odometry``), the commands
-(``geometry_msgs/msg/Twist``) and the diagnostics
-(``diagnostic_msgs/msg/DiagnosticArray``) as received/published, CDR
-serialised by rclpy, each stamped with the node clock (sim time under
-``use_sim_time``) into a rosbag2 bag (format version 9, MCAP storage) written
-with ``rosbags`` (``ros2 bag`` is not needed). The message definitions come
-from the ``rosbags`` typestore for ROS 2 Jazzy, so ``ros2 bag info/play`` and
-Foxglove read the bag.
-
-:func:`read_bag` returns the run as numpy arrays, from any rosbag2 bag (MCAP or
-sqlite3, e.g. one of ``ros2 bag record``): the topics are given or found in the
-bag by type and content (:func:`select_topics`: the DiagnosticArray topic holding
-the node's ``safety_filter`` status, the odometry and command topics matching
-what it reported, the default names). ``safefilter plot BAG --out DIR``
-(:func:`plot_main`) draws the paper's figures from it and says which topics it used.
+:class:`BagRecorder` (the node's ``record_path``) writes odometry, commands and diagnostics with
+``rosbags``; :func:`read_bag` reads any rosbag2 bag (MCAP or sqlite3), finding the topics by type and
+content (:func:`select_topics`); :func:`plot_main` is ``safefilter plot``. Details: docs/ros.md
+("Bags and plots").
 """
 
 from __future__ import annotations

@@ -1,75 +1,13 @@
 """``limo-sim``: a ROS 2 emulator of the two LIMOs for closed-loop runs of ``safety_filter`` without hardware.
 
-It owns the simulated time: it publishes ``/clock`` (so the node runs with
-``use_sim_time:=true``), the ego odometry of a first-order-lag plant
-``(tau_hat, k_hat)`` integrated exactly under zero-order hold
-(:func:`safefilter.cruise.plant.zoh_step`) and the front car's odometry
-(:func:`safefilter.cruise.plant.front_state`), on the node's default topics, and
-subscribes the ego's ``cmd_vel``.
+It owns the simulated time (``/clock``), publishes the ego odometry of a first-order-lag plant
+integrated exactly under zero-order hold and the front car's odometry (and the ego's LaserScan),
+arms the node at scenario start and applies the node's ``cmd_vel``. With ``lockstep:=true`` each tick
+waits for the node's command, so the two-process loop reproduces ``simulate`` tick by tick. Fault
+injection, measurement noise and a ``.npz`` log of the run are parameters.
 
-Time line. Global tick ``i`` is at clock ``t_i = i*dt`` (integer ns). The
-first ``start_time`` seconds are a pre-roll (the world is frozen at the
-initial state; the node's timer gets phase-locked to the ticks and warms up).
-The scenario starts at tick ``i0 = round(start_time/dt)``; its time is
-``t = (i - i0)*dt`` exactly as in :func:`safefilter.tools.simulation.simulate`. With
-``arm:=true`` the emulator sends the arm message (``std_msgs/Bool``,
-transient local) with the first scenario tick, so the node's ``s = 0`` is
-the scenario's ``t = 0``.
-
-Per tick ``i`` the order is what makes the two-process loop reproduce
-``simulate`` tick by tick:
-
-1. publish both odometries of the state at ``t_i`` (stamped ``t_i``) and,
-   at ``i0``, the arm message (then sleep ``settle`` wall seconds, default 0);
-2. publish ``/clock = t_i``. The samples reach the node's participant in
-   the order they were sent (one receive resource per participant on
-   loopback/shared memory), and the node's executor runs every ready
-   subscription before a timer that only becomes ready with the new time, so
-   the tick at ``t_i`` sees the state at ``t_i``. The node reports the stamps
-   it used (``ego_stamp``, ``front_stamp`` in its diagnostics) and the
-   closed-loop test checks them against the tick time. (Waiting for the
-   reliable acknowledgements instead, ``wait_for_all_acked``, was measured
-   here to take up to the heartbeat period, ~0.5 s per tick.)
-3. ``lockstep:=true``: wait for the command the node publishes on that tick
-   (re-sending the clock every 50 ms, at most ``lockstep_timeout`` wall
-   seconds; a miss is counted and the previous command is held);
-   ``lockstep:=false``: let ``dt / real_time_factor`` wall seconds pass and
-   use the latest command (``real_time_factor <= 0``: no waiting);
-4. hold that command for ``dt`` on the plant (exact ZOH) and go on.
-
-``clock_first:=true`` also publishes ``/clock = t_i`` before step 1, for a
-node that computes on receipt of the ego odometry (``publish_on: ego``): its
-receipt times are then ``t_i`` on its clock, not the previous tick's (with
-the clock after the odometry, the node's clock lags the odometry by up to
-one tick, and receipt-time watchdogs jitter by one tick).
-
-Fault injection for tests and demos: front odometry is not published for
-scenario times in ``[front_drop_start, front_drop_end)``, published with a
-NaN speed in ``[front_nan_start, front_nan_end)`` (negative = off).
-``duration > 0``: stop after that many scenario seconds and exit;
-``log_path``: write the run (``t, p, v, p_f, v_f, u, missed``, the published
-ego odometry ``p_meas, v_meas`` and ``nonfinite``) as ``.npz`` (kept in memory
-only when set).
-
-The ego's lidar (``publish_scan``, on ``scan_topic``, with the odometry of
-each tick and its stamp): a ``sensor_msgs/LaserScan`` of ``scan_beams`` beams
-over ``[-pi, pi)`` (beam ``scan_beams/2`` straight ahead), seen from the
-ego's reference point, of the front robot as a box ``front_length`` x
-``front_width`` m centred on ``p_f`` (both robots on the x axis); beams that
-miss it return ``+inf`` (REP 117). ``scan_noise`` [m]: standard deviation of
-Gaussian range noise (``scan_seed``), 0 = exact. The node's gap from this
-scan is the odometry gap with ``scan_offset = front_length/2``.
-
-Measurement noise: ``odom_noise_p`` [m] and ``odom_noise_v`` [m/s] add
-independent uniform noise in ``[-bound, bound]`` to the position and speed of
-every published ego odometry (the plant itself is exact; the log keeps both);
-``seed`` (``>= 0``) makes this noise reproducible, ``-1`` draws a fresh seed
-(the scan's noise has its own ``scan_seed``).
-
-A non-finite command (NaN, inf) is applied as 0 (a stop), logged as a warning
-when it happens (at most once per second) and counted in the run summary
-logged at the end (``nonfinite`` in the ``.npz``: the ticks whose command was
-replaced).
+The time line, the order of a tick that makes lock step exact, and every parameter: docs/ros.md
+("limo-sim", "Implementation notes").
 """
 
 from __future__ import annotations

@@ -1,49 +1,14 @@
 """The ``safety_filter`` node's logic, free of ROS (tested without rclpy).
 
-The ROS 2 node (:mod:`safefilter.ros.node`) is thin glue: it turns parameters
-into a :class:`NodeConfig`, hands every received odometry to
-:meth:`SafetyLogic.on_ego` / :meth:`SafetyLogic.on_front`, an arm message to
-:meth:`SafetyLogic.request_arm`, and on each timer tick publishes what
-:meth:`SafetyLogic.tick` returns. All times are integer nanoseconds of the
-node's clock (ROS time, i.e. sim time under ``use_sim_time``).
+The node hands every received message to :class:`SafetyLogic` and publishes what
+:meth:`SafetyLogic.tick` returns. Per tick: the inputs (missing, stale by receipt time on the node
+clock, or invalid), arming (``s = 0`` at the first tick after an arm request or, with ``arm_gap``, a
+close enough gap), the command (the fallback when not armed or on bad input; else the filter's
+command from the built-in law or an external nominal) and its diagnostic level; a backward clock
+jump drops the inputs and disarms. All times are integer nanoseconds of the node clock.
 
-Per tick (:meth:`SafetyLogic.tick`):
-
-1. Inputs. Each odometry slot keeps the latest message and the node-clock
-   time it was *received*. An input is ``missing`` before its first message,
-   ``stale`` when ``now - received > input_timeout`` and ``invalid`` when the
-   latest message holds NaN/inf. Receipt time (not the header stamp) is used
-   because the front robot's odometry is stamped by another computer whose
-   clock need not be synchronised with ours; the receipt time is measured on
-   one clock and works unchanged under sim time. (A message delayed in
-   transit but still arriving is therefore not detected as old; the
-   ``*_age`` diagnostics report both.)
-2. Arming. ``s = 0`` at the first tick after an arm request (``request_arm``)
-   or, when ``arm_gap > 0``, at the first tick whose measured gap
-   ``p_f - p <= arm_gap``. At arming the filter is reset with the measured
-   ego speed (``reset(v0)``); afterwards ``s = (now - t_arm)``.
-3. The command. Not armed: ``fallback_command`` ("waiting for arm"), published
-   only with ``publish_before_arm`` (a lower-priority source of a twist_mux
-   keeps the robot until then). Bad input or a filter failure:
-   ``fallback_command``, level ERROR. Otherwise ``CruiseFilter.step(s, p, v,
-   p_f, v_f, a_f).u`` (the built-in law) or ``CruiseFilter.filter_command(u_nom,
-   ...)`` with ``u_nom`` the ``linear.x`` of the latest external nominal
-   (``nominal_cmd_topic``; missing or stale is bad input, like an odometry);
-   the level is OK (message ``ok`` or ``constraint active``) or WARN for
-   ``RELAXED`` (infeasible, least-violation input). ``active = False``: the
-   nominal unfiltered, WARN "filter inactive". Armed, every tick publishes
-   (fallback included). The output is always finite.
-4. Clock jumps. A tick earlier than the previous one (or the node's jump
-   callback, :meth:`SafetyLogic.on_clock_jump`) drops every input and
-   estimate and disarms: ages and ``s`` would otherwise be negative.
-
-The front robot comes from its odometry (``front_source = "odometry"``) or
-from range scans (``"scan"``, :class:`safefilter.ros.inputs.ScanFront`:
-``p_f = p + gap``, ``v_f`` estimated).
-
-``a_f`` is 0 (``front_accel = "zero"``) or a first-order low-pass filtered
-finite difference of the front odometry speed over header stamps
-(``front_accel = "estimate"``, :class:`AccelEstimator`).
+Why receipt time, the steps in full and the front acceleration estimate: docs/ros.md
+("Implementation notes").
 """
 
 from __future__ import annotations

@@ -1,64 +1,12 @@
 """``safety_filter``: the ROS 2 (Jazzy) node, thin glue around :class:`safefilter.ros.logic.SafetyLogic`.
 
-Subscribes (reliable, depth 10) ``ego_odom_topic`` and ``front_odom_topic``
-(``nav_msgs/Odometry``: ``pose.pose.position.x``, ``twist.twist.linear.x``,
-read from the raw CDR bytes by :func:`odom_fields`)
-and ``arm_topic`` (``std_msgs/Bool``, reliable; volatile, so it matches
-volatile and transient-local publishers alike; ``arm_transient_local``
-makes it transient local, to receive an arm latched before the node started;
-``False`` disarms).
-``nominal_cmd_topic`` (non-empty): the latest ``Twist`` (``TwistStamped`` with
-``enable_stamped_cmd_vel``) received there is the nominal: the output is that
-message with ``linear.x`` replaced by the filtered command (and, stamped, its
-header), as nav2's collision_monitor does from ``cmd_vel_in_topic`` to
-``cmd_vel_out_topic``; the fallback is a zero command but for ``linear.x``.
-``front_source = "scan"``: ``sensor_msgs/LaserScan`` on ``scan_topic`` instead
-of the front odometry. A backward jump of the node clock (rclpy jump callback)
-drops the inputs and disarms (:meth:`SafetyLogic.on_clock_jump`).
-``publish_before_arm = False``: no command before arming (a twist_mux's lower
-priority keeps the robot); armed, every tick publishes.
-``publish_on = "timer"`` (default): a timer at ``1/dt`` on the node clock
-(sim time under ``use_sim_time``) runs a control tick and publishes
-``geometry_msgs/Twist`` (``linear.x = u``) on ``cmd_vel_topic``.
-``publish_on = "nominal"``: the tick runs on receipt of each nominal command
-(the timer then only ticks while it is missing or stale).
-``publish_on = "ego"``: the tick runs on receipt of each ego odometry (the
-lowest latency when the odometry arrives at the control rate); the ``1/dt``
-timer then only ticks while the ego odometry is missing or older than
-``input_timeout``, so the fallback still goes out when the inputs stop.
-The command is published first; then, at once when the level or the message
-changed and otherwise at most every ``diagnostics_period`` seconds (node
-clock; ``0`` = every tick), a ``diagnostic_msgs/DiagnosticArray`` on
-``/diagnostics`` (status name ``safety_filter``; level OK / WARN (RELAXED) /
-ERROR (stale, missing or non-finite input; fallback command); key/values
-``u, u_nom, c, c_dot, slack, s, armed, gap, ...`` of that tick; in ``adaptive``
-mode also the learned box ``tau_lo, tau_hi, k_lo, k_hi``, the estimate
-``tau_est, k_est``, ``model_falsified`` and ``rejected_samples``, ERROR with
-the fallback once falsified, and for a sample dropped as an outlier when
-``falsify_after > 1``). The message objects are built once and refilled.
+Subscribes the ego and front odometry (or a LaserScan for the front), the arm topic and, when set,
+a nominal command; each tick (on a ``1/dt`` timer, or on receipt of the ego odometry or of the
+nominal) publishes the filtered ``cmd_vel`` first, then ``/diagnostics`` on a change or every
+``diagnostics_period``. Parameters are declared from :func:`safefilter.ros.config.node_parameter_specs`;
+a change is validated as a whole and rebuilds the filter. Service ``~/reset_model`` (adaptive mode).
 
-Service ``~/reset_model`` (``std_srvs/Trigger``): ``adaptive`` mode forgets
-what it learned and starts again from the prior box (clears a falsification).
-
-``executor``: ``single_threaded`` (default) or ``events``
-(``rclpy.experimental.EventsExecutor``, driven by ``spin_once``: its
-``spin()`` delivers nothing with the Jazzy PyPI wheels, see :func:`spin`).
-
-Parameters: the :class:`~safefilter.cruise.params.CruiseParams` fields (robust box
-``tau_lo.. k_hi``: ``-1`` = the model value) and those of
-:class:`safefilter.ros.config.NodeConfig` (:func:`~safefilter.ros.config.node_parameter_specs`:
-each declared with its description, unit and, for start-up-only ones, ``read_only``). A change at run time is
-validated as a whole; a bad value is refused with a reason (the old value
-stays), a good one rebuilds the filter (and the timer, if ``dt`` changed).
-Topics and ``record_path`` are start-up only.
-
-``record_path`` (non-empty): every received odometry, every published
-command (one per tick) and every published diagnostics message go to a rosbag2 MCAP bag (see
-:mod:`safefilter.ros.bag`), stamped with the node clock.
-
-Run: ``safefilter node --ros-args -p use_sim_time:=true ...``,
-``python -m safefilter.ros.node``, ``safety_filter`` or, installed in a ROS
-workspace, ``ros2 run safefilter safety_filter --ros-args --params-file config/limo.yaml``.
+Topics, QoS, arming, diagnostics, parameters and how to run it: docs/ros.md.
 """
 
 from __future__ import annotations

@@ -1,29 +1,10 @@
 """The true optimum: the paper's Problem 1 on the true plant, solved over the whole horizon.
 
-The closed-loop laws are judged against the best any sampled controller
-could do with full knowledge of the plant ``(tau_hat, k_hat)`` and of the
-front car's future. Discretised exactly at ``dt`` (zero-order hold, the same
-input class as the filter), with ``x_i = [p_i, v_i]`` at ``t_i = i*dt``:
-
-    minimise    sum_{i<N} [v_i, u_i, 1] M [v_i, u_i, 1]^T + h*(v_N - v_ref)^2
-    subject to  x_{i+1} = A x_i + B u_i,         x_0 = [p0, v0]
-                u_min <= u_i <= u_max,           i = 0 .. N-1
-                xi*p_i <= xi*p_f(t_i) - delta    (c(x_i) <= 0), i = 1 .. N
-
-where ``(A, B)`` is the exact ZOH (:func:`safefilter.cruise.plant.zoh_matrices`)
-and ``M`` the exact stage cost over one hold
-(:func:`safefilter.cruise.plant.step_cost_matrix`), so the objective *is* ``J_act``.
-It is one sparse QP (states and inputs as variables), solved by OSQP at
-``eps = 1e-9`` with polishing. The constraint is imposed at the samples,
-as :func:`safefilter.tools.simulation.simulate` measures it.
-
-If OSQP certifies the problem primal infeasible (e.g. a front car slower than
-``k_hat*u_min`` over a long enough horizon), the least-violation optimum is
-returned instead, in two phases: (1) the least row violations ``s*``
-(minimise ``sum_i s_i^2`` subject to ``c(x_i) <= s_i``, ``s >= 0``; solved in
-closed form, see :func:`_least_violation`); (2) minimise the cost with the
-rows fixed at ``c(x_i) <= s*_i + 1e-9``. This is
-the definition of ``RELAXED`` in ``safefilter.core``, over the horizon.
+The closed-loop laws are judged against :func:`true_optimum`: the best sampled controller with full
+knowledge of the plant and the front car's future, discretised exactly (zero-order hold, the exact
+stage cost, so the objective is ``J_act``), ``c <= 0`` at the samples, one sparse QP solved by OSQP
+at ``eps = 1e-9`` with polishing. A certified infeasible problem gets the least-violation optimum
+(the core's ``RELAXED``, over the horizon). The QP written out: docs/cruise.md ("Implementation notes").
 """
 
 from __future__ import annotations

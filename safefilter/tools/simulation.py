@@ -1,20 +1,9 @@
 """Closed-loop simulation of the cruise-control filter on the exact plant.
 
-Tick ``i`` happens at ``t_i = i*dt``, ``i = 0 .. N-1`` with ``N = round(T/dt)``:
-the front car ``(p_f, v_f, a_f)`` is measured exactly, the ego state as
-``(p + n_p, v + n_v)`` with independent uniform noise ``|n_p| <= p_noise``,
-``|n_v| <= v_noise`` (``Scenario.p_noise, v_noise, seed``; exact when 0),
-the filter returns ``u_i = CruiseFilter.step(t_i, p_meas, v_meas, p_f, v_f, a_f).u``
-and ``u_i`` is held over ``[t_i, t_i + dt)`` on the true plant ``(tau_hat, k_hat)``,
-integrated in closed form (:func:`safefilter.cruise.plant.zoh_step`); the filter's
-``adaptive`` mode learns from that applied ``u_i``. The plant's
-cost
-
-    J_act = sum_i int_{t_i}^{t_i+dt} q*(v - v_ref)^2 + r*a^2 dt + h*(v(N*dt) - v_ref)^2,
-    a = (k_hat*u - v)/tau_hat,
-
-is integrated exactly within each hold (:func:`safefilter.cruise.plant.step_cost`),
-so it is the paper's ``J_act`` (eq. cc-plant-cost-functional) of the sampled run.
+:func:`simulate` runs ``CruiseFilter.step`` at ``t_i = i*dt`` on measurements (the ego with optional
+uniform bounded noise), holds each command over ``dt`` on the true plant (exact zero-order hold) and
+integrates the paper's ``J_act`` exactly within each hold. Details: docs/cruise.md ("Simulation and
+the paper's experiment", "Implementation notes").
 """
 
 from __future__ import annotations

@@ -1,28 +1,17 @@
 """The predictive nominal law: a receding-horizon version of the paper's Problem 1.
 
-Each tick it plans the next ``horizon`` inputs, held over blocks of ``block``
-ticks (or, with ``graded_blocks``, of 1, 2, 4, .. ticks near the present and
-``block`` ticks later), on the controller's model, with ``U``, a constraint
-at every block end for the front car extrapolated at its measured speed and
-acceleration (``horizon_rows``: ``c <= 0`` and a terminal condition; or the
-lead-compensated ``H <= 0``; or the exact rows' own rate, so that the rows
-do not brake the plan), which keeps the problem recursively feasible, and
-the PMP law's value function as terminal cost (the QP is in the docstring
-of :mod:`safefilter.cruise.prediction.horizon`). The plan's first
-input is the nominal command ``u_nom``; the mode's safety rows then project
-it as with the PMP nominal, so the guarantee does not depend on this layer.
-An infeasible horizon problem (the core says ``RELAXED``) falls back to the
-PMP law (re-planned from the measured ``v``) for that tick and is counted.
-
-::
+Each tick it plans the next ``horizon`` inputs (held over blocks of ticks) on the controller's
+model, with ``U``, a constraint at every block end (``horizon_rows``) and the PMP law's value
+function as terminal cost; its first input is ``u_nom``, which the mode's rows then project, so
+safety does not rest on this layer. An unsolved horizon problem falls back to the PMP law for that
+tick and is counted::
 
     from safefilter.cruise.prediction import HorizonPlanner
-    planner = HorizonPlanner(params)                         # horizon, block, .. of params
-    u0, status = planner.solve(s, p, v, p_f, v_f, a_f)       # the model of params
-    planner.plan                                             # the whole plan (after OPTIMAL)
+    planner = HorizonPlanner(params)
+    u0, status = planner.solve(s, p, v, p_f, v_f, a_f)
 
-The compiled functions (:func:`~safefilter.cruise.prediction.solver.solve`) take
-the model ``(tau, k)`` per call, so an adaptive estimate can replace it.
+The plan, its rows and schedules: docs/cruise.md ("The predictive plan"); the math and the proof
+of recursive feasibility: docs/design.md, section 2.1.
 """
 
 from __future__ import annotations

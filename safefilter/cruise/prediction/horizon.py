@@ -1,73 +1,15 @@
-"""Compiled kernels of the predictive nominal law: the horizon QP, built and solved in one array.
+"""Compiled kernels of the predictive nominal law: the horizon QP, built in one array.
 
-Each tick, from the measured ego ``(p, v)`` and front car ``(p_f, v_f, a_f)``
-at tick index ``t = round(s/dt)`` since arming, on the controller's model
-``(tau, k)``::
+:func:`build` writes this tick's QP: the stage cost integrated exactly within each block (exact
+ZOH on the controller's model), the PMP value function as terminal cost, optional caution on the
+first hold, ``U`` and the ``horizon_rows`` constraint at every block end (``gap``, ``lead`` or
+``rate``), on blocks aligned in time (uniform or graded). The QP is dense (``n <= 16``,
+``m <= 49``) and goes to the projection core after ``w = L'u``, ``H = L L'``
+(:mod:`safefilter.cruise.prediction.solver`); everything lives in the work array ``pw``
+(:mod:`safefilter.cruise.prediction.work`), so a tick allocates nothing.
 
-    minimise    sum_j  int_{block j} q*(v - v_ref)^2 + r*a^2 dt  +  P(H_rem) * (v_end - v_ref)^2
-                + caution * (k_spread^2/12) * d^2/dk^2 [cost of block 0] / 2     (adaptive, learning)
-    over        u_0 .. u_{n-1}            (u_j held over block j, exact ZOH)
-    subject to  u_min <= u_j <= u_max
-                one of (horizon_rows), at the end e_j of every block j:
-                "gap":  c_j = delta - xi*(p_f(t_j) - p_j) <= 0,  and  H_end <= 0   (terminal condition)
-                "lead": H_j = c_j + xi*tau_r*(v_j - v_f(t_j)) <= 0
-                "rate": Hn_{j+1} <= kappa_j * Hn_j,   Hn = H + xi*(w_p + tau_r*w_v),
-                        kappa_j = rho/(L_j*(1 - rho) + rho),  rho = 1 - gamma = exp(-alpha1*dt)
-
-``a = (k*u - v)/tau`` is the model's acceleration; the stage cost of a block
-is integrated exactly (the in-hold trajectory is one exponential,
-:func:`safefilter.cruise.plant.step_cost_matrix` over the block's length). The
-front car is extrapolated from its measured speed and acceleration
-(``p_f + v_f*t + a_f*t^2/2``; a braking car stops at ``v_f/|a_f|`` and
-stands). The terminal condition says the ego can still match the front
-car's speed from the end of the horizon without crossing the line: holding
-``u = v_f/k`` from ``(c_end, v_end)`` gives ``c -> c_end + xi*tau*(v_end - v_f)``
-monotonically. ``P(H)`` is the value function of the PMP law
-(:mod:`safefilter.cruise.pmp`) over the rest of the paper's horizon, ``H_rem = T - t_end``:
-``P(H) = r*omega*(h + r*omega*tanh(omega*H))/(r*omega + h*tanh(omega*H))``,
-the solution of the Riccati equation ``P' = q - P^2/r``, ``P(0) = h``.
-
-The ``rate`` rows are what the exact sampled-data rows (docs/design.md,
-section 4) will demand of the plan: they let ``Hn`` of the plant approach
-0 by at most the factor ``rho`` per tick, on the noise-tightened state. Over
-a block of ``L`` ticks with ``u`` constant (and a constant front) ``H`` is
-linear in time, so the tick-by-tick condition is tightest at the block's
-last tick, which is the row above: a plan that meets it is not braked by
-the rows of its own model. ``tau_r`` (``tau_rows`` of :func:`build`) is
-the rows' largest lag (the adaptive set's ``tau_hi``: the binding corner
-while the ego closes in), the model's ``tau`` by default. ``caution``
-(``CruiseParams.horizon_caution``) averages the first hold's cost over a
-gain uniform on ``k +- k_spread/2`` (``E[k^2] = k^2 + k_spread^2/12``: a
-larger weight on ``u_0^2``), the classic cautious controller while the set
-is wide; later holds are planned on ``k`` (the set will have shrunk).
-
-Move blocking, aligned in time (:func:`_blocks`): uniform (``graded = 0``),
-the block ends are the multiples of ``block`` ticks since arming, so the
-first block shrinks by one tick per tick and the others keep their place
-until a new block is appended; graded (``graded = g``), ``g`` blocks on each
-level of 1, 2, 4, .. ticks, then blocks of ``block = 2^L`` ticks, each end a
-multiple of its block length, so ends only appear (between old ones, or at
-the far end) and never move. The horizon ends at the paper's ``T`` (fewer
-blocks near the end); past ``T`` it slides on with ``P = h``.
-
-Recursive feasibility (exact model, no noise, a constant front car, ``gap``
-rows with uniform blocks or ``lead``/``rate`` rows with any schedule): the
-previous plan's tail, with ``u = v_f/k`` on appended blocks, is feasible for
-the next tick's problem (docs/design.md, section 2.1, the math of this
-module, with the proof and what the layer does not give).
-
-The QP ``min 1/2 u'Hu + f'u, rows`` is dense (``n <= 16``, ``m = 3n + 1 <= 49``
-with the ``gap`` rows, ``3n`` otherwise: the rows above and ``U`` as ``2n``
-rows) and goes to the projection
-core through the change of variables ``w = L'u``, ``H = L L'``: it becomes
-``min 1/2 ||w - w_nom||^2`` with ``w_nom = -L^{-1} f`` and rows
-``(L^{-1} g_i)' w <= h_i`` (:func:`safefilter.core.kernels.project_into`;
-:mod:`safefilter.cruise.prediction.solver`).
-
-This module builds the QP (:func:`build`). Everything lives in one float64
-array ``pw`` (:mod:`safefilter.cruise.prediction.work`, :func:`~safefilter.cruise.prediction.work.make_work`):
-the configuration in its first slots, then the problem, then the core's work
-arrays, so a tick allocates nothing.
+The QP written out, the rows, the block schedules: docs/cruise.md ("Implementation notes"); the
+math and the proofs: docs/design.md, section 2.1.
 """
 
 import math
