@@ -8,7 +8,7 @@ Groups (ratios inside a group, to the row marked ``baseline``):
 - ``pred-tick-py``  : ``CruiseFilter.step`` with ``nominal="predictive"`` (hocbf rows), from Python.
 - ``pred-tick-loop``: the same tick inside a compiled loop (``run_ticks``), per tick, over a closed-loop run.
 
-Each group also has the plan measured best on the random family (README, "The predictive nominal"):
+Each group also has the plan measured best on the random family (docs/results.md, "The predictive plan on the random family"):
 ``graded_blocks=1, block=16, horizon_rows="rate"``, exact rows (gain 30), and in the loop the
 ``adaptive`` mode with ``horizon_caution=1`` learning the plant.
 """

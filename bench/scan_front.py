@@ -7,8 +7,8 @@ Each row: the paper scenario (15 s) in ``robust`` mode (box ``tau in [0.1, 0.3],
 ``safety_filter`` + ``limo-sim`` in lock step over Fast DDS on loopback (``tests/ros/helpers.closed_loop``),
 the front robot from its odometry or from the emulator's LaserScan (``front_source: scan``,
 ``scan_offset = front_length/2``) with Gaussian range noise of the given standard deviation (one run
-per seed; the worst figure over the seeds). Prints the markdown table in README.md
-("A filter for another controller's command"). Domain: ``179 + SAFEFILTER_TEST_DOMAIN_OFFSET``.
+per seed; the worst figure over the seeds). Prints the markdown table in docs/results.md
+("The node: front from odometry or lidar"). Domain: ``179 + SAFEFILTER_TEST_DOMAIN_OFFSET``.
 """
 
 from __future__ import annotations
