@@ -195,6 +195,15 @@ class CruiseFilter:
         ``robust`` mode the configured box, otherwise the model (a degenerate box)."""
         return tuple(float(x) for x in _ck.model_box(self._mem))
 
+    @property
+    def rows(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(g, h)``: copies of the rows ``g_j*u <= h_j`` of the last valid tick (not defined after an
+        ``INVALID_INPUT`` tick): one per corner of ``parameter_box()`` in ``robust`` and ``adaptive``
+        mode (in no promised order), the model's in ``hocbf``, the tangency row in ``paper``; with
+        ``invariant="braking"`` the bound ``u <= u_bar`` in every row unless it fell back to the lag
+        rows (docs/design.md, sections 3 to 5)."""
+        return self._work[0].copy(), self._work[1].copy()
+
     def model_estimate(self) -> tuple[float, float]:
         """``(tau, k)`` the nominal law uses: the point estimate in ``adaptive`` mode, else the model."""
         return tuple(float(x) for x in _ck.model_estimate(self._mem))

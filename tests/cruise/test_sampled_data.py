@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from safefilter import PAPER, CruiseFilter
-from safefilter.core import OPTIMAL
+from safefilter.core import INVALID_INPUT, OPTIMAL
 from safefilter.cruise.plant import zoh_step
 
 BOX = (0.05, 0.5, 0.8, 2.0)
@@ -88,7 +88,11 @@ def test_exact_rows_keep_c_nonpositive_at_and_between_samples(alpha1, noise):
 
 def test_worst_case_over_the_box_is_at_its_corners():
     """The exact row's residual is affine in (tau, k) for a fixed u: no plant inside the box
-    needs a tighter bound than the four corners (docs/design.md, section 4)."""
+    needs a tighter bound than the four corners (docs/design.md, section 4, Lemma 3).
+
+    A check of the design's algebra only: it evaluates the formula and calls no package code, so
+    no bug in the shipped rows can fail it. That the filters write those four corners' rows is
+    test_adaptive_and_robust_rows_are_the_four_corners_of_the_box."""
     rng = np.random.default_rng(5)
     tau_lo, tau_hi, k_lo, k_hi = BOX
     taus = np.linspace(tau_lo, tau_hi, 41)
@@ -106,6 +110,88 @@ def test_worst_case_over_the_box_is_at_its_corners():
         corners = max(residual(t, kk) for t in (tau_lo, tau_hi) for kk in (k_lo, k_hi))
         assert np.max(residual(T, K)) <= corners + 1e-12
 
+
+
+def corner_rows(params, box, p, v, p_f, v_f, a_f):
+    """The rows ``(g, h)`` of the four corners of ``box``, sorted, written out from docs/design.md
+    (exact: sections 4.3-4.4; continuous: section 3; both tightened as in section 5)."""
+    tau_lo, tau_hi, k_lo, k_hi = box
+    xi, w_v, w_p = params.xi, params.v_noise_bound, params.p_noise_bound
+    c = params.delta - xi * (p_f - p)
+    rows = []
+    for tau in (tau_lo, tau_hi):
+        for k in (k_lo, k_hi):
+            if params.sampling == "exact":
+                gamma_dt = -math.expm1(-params.alpha1 * params.dt) / params.dt
+                H_worst = c + xi * w_p + tau * xi * (v + w_v - v_f)
+                g = xi * k
+                h = xi * (v_f + tau * a_f) + xi * min(a_f, 0.0) * params.dt / 2 - gamma_dt * H_worst
+            else:
+                k1, k0 = params.k1, params.k0
+                g = xi * k / tau
+                h = (xi * (v / tau + a_f) - k1 * xi * (v - v_f) - k0 * c
+                     - abs(xi / tau - k1 * xi) * w_v - k0 * xi * w_p)
+            rows.append((g, h))
+    return sorted(rows)
+
+
+def filter_rows(f):
+    """The rows of ``f``'s last tick as a sorted list of ``(g, h)`` (order is not part of the contract)."""
+    g, h = f.rows
+    return sorted(zip(g.tolist(), h.tolist()))
+
+
+def assert_rows_close(got, expected):
+    assert len(got) == len(expected) == 4
+    for (g, h), (g_ref, h_ref) in zip(got, expected):
+        assert g == pytest.approx(g_ref, rel=1e-13) and h == pytest.approx(h_ref, rel=1e-12, abs=1e-12), (got, expected)
+
+
+@pytest.mark.parametrize("sampling", ["exact", "continuous"])
+def test_adaptive_and_robust_rows_are_the_four_corners_of_the_box(sampling):
+    """The adaptive mode's rows are, corner by corner, the rows of ``robust`` on the same box
+    (``parameter_box()``), and both are the four corners' rows of docs/design.md evaluated here:
+    on first ticks from random states (the prior box) and along a learning run (a shrunk box)."""
+    params = BASE.replace(sampling=sampling, alpha1=0.7, alpha2=1.3, v_noise_bound=0.003, p_noise_bound=0.004,
+                          tau_lo=0.1, tau_hi=0.4, k_lo=0.9, k_hi=1.6)
+    rng = np.random.default_rng(21 if sampling == "exact" else 22)
+
+    def state():
+        return rng.uniform(0, 2), rng.uniform(0, 0.6), rng.uniform(2, 4), rng.uniform(0, 0.4), rng.uniform(-1, 1)
+
+    def check(adaptive, x):
+        box = adaptive.parameter_box()
+        robust = CruiseFilter(params.replace(tau_lo=box[0], tau_hi=box[1], k_lo=box[2], k_hi=box[3]), mode="robust")
+        robust.reset(0.3)
+        r = robust.filter_command(0.2, *x)
+        assert r.status != INVALID_INPUT
+        rows = filter_rows(adaptive)
+        assert rows == filter_rows(robust)  # the same expression on the same corners: bit for bit
+        assert_rows_close(rows, corner_rows(params, box, *x))
+        return box
+
+    # first ticks: the box is the prior (rounded outwards by a few ulps)
+    for _ in range(100):
+        adaptive = CruiseFilter(params, mode="adaptive")
+        adaptive.reset(0.3)
+        x = state()
+        assert adaptive.filter_command(rng.uniform(0.0, 0.4), *x).status != INVALID_INPUT
+        box = check(adaptive, x)
+        assert box == pytest.approx((0.1, 0.4, 0.9, 1.6), rel=1e-12)
+    # a learning run on the plant (0.25, 1.1) with speed noise within the bound: the box shrinks
+    adaptive = CruiseFilter(params, mode="adaptive")
+    adaptive.reset(0.2)
+    tau, k = 0.25, 1.1
+    p_true, v_true = 0.0, 0.2
+    for i in range(60):
+        v_meas = v_true + rng.uniform(-0.003, 0.003)
+        x = (p_true, v_meas, 3.0 + 0.1 * i * params.dt, 0.1, 0.0)
+        r = adaptive.filter_command(0.1 + 0.3 * (i % 7) / 6, *x)
+        assert r.status != INVALID_INPUT and not adaptive.model_falsified
+        box = check(adaptive, x)
+        p_true, v_true = zoh_step(p_true, v_true, r.u, params.dt, tau, k)
+    assert box[1] - box[0] < 0.5 * (0.4 - 0.1) and box[3] - box[2] < 0.5 * (1.6 - 0.9), box
+    assert box[0] <= tau <= box[1] and box[2] <= k <= box[3]
 
 def test_rows_are_the_filters_rows():
     """The kernel's exact rows, written out from docs/design.md section 4: u is the
