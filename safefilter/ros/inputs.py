@@ -40,11 +40,15 @@ class _Received:
         return (now_ns - self.received_ns) * 1e-9
 
     def problem(self, now_ns: int, timeout: float) -> str | None:
-        """``None`` if usable, else ``"missing"``, ``"stale"`` (older than ``timeout`` [s]) or the
-        value's own problem (e.g. ``"non-finite"``)."""
+        """``None`` if usable, else ``"missing"``, ``"stale"`` (older than ``timeout`` [s], or received
+        after ``now_ns``) or the value's own problem (e.g. ``"non-finite"``).
+
+        A negative age means the clock went back since the receipt: the value is from another
+        time line (a slot that a clock jump did not clear) and never counts as fresh."""
         if self.received_ns is None:
             return "missing"
-        if self.age(now_ns) > timeout:
+        age = self.age(now_ns)
+        if age > timeout or age < 0.0:
             return "stale"
         return self._why()
 

@@ -11,7 +11,8 @@ Per tick (:meth:`SafetyLogic.tick`):
 
 1. Inputs. Each odometry slot keeps the latest message and the node-clock
    time it was *received*. An input is ``missing`` before its first message,
-   ``stale`` when ``now - received > input_timeout`` and ``invalid`` when the
+   ``stale`` when ``now - received > input_timeout`` or ``< 0`` (received after
+   ``now``: the clock went back) and ``invalid`` when the
    latest message holds NaN/inf. Receipt time (not the header stamp) is used
    because the front robot's odometry is stamped by another computer whose
    clock need not be synchronised with ours; the receipt time is measured on
@@ -102,7 +103,9 @@ class TickOutput:
     ``publish``: whether the command goes out (false only before arming with
     ``publish_before_arm = False``; the diagnostics go out regardless).
     ``nominal``: the external nominal message the command was made from (its other fields are
-    passed through), ``None`` for the built-in law and for the fallback (all other fields zero).
+    passed through: OK, constraint active, RELAXED, inactive), ``None`` for the built-in law and for
+    every fallback, whatever its reason (all other fields zero: the node's own stop, never a steering
+    command the filter did not accept with its speed).
     """
 
     u: float
@@ -210,8 +213,7 @@ class SafetyLogic:
 
     def ego_timed_out(self, now_ns: int) -> bool:
         """Ego odometry missing or older than ``input_timeout`` (the ``publish_on = "ego"`` watchdog)."""
-        ego = self.ego
-        return ego.received_ns is None or (now_ns - ego.received_ns) * 1e-9 > self.config.input_timeout
+        return self.ego.problem(now_ns, self.config.input_timeout) in ("missing", "stale")
 
     def nominal_timed_out(self, now_ns: int) -> bool:
         """Nominal command missing or older than ``input_timeout`` (the ``publish_on = "nominal"`` watchdog)."""

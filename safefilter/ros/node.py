@@ -11,7 +11,8 @@ makes it transient local, to receive an arm latched before the node started;
 ``enable_stamped_cmd_vel``) received there is the nominal: the output is that
 message with ``linear.x`` replaced by the filtered command (and, stamped, its
 header), as nav2's collision_monitor does from ``cmd_vel_in_topic`` to
-``cmd_vel_out_topic``; the fallback is a zero command but for ``linear.x``.
+``cmd_vel_out_topic``, whatever the status (OK, constraint active, RELAXED, inactive); every
+fallback (whatever its reason) is a zero command but for ``linear.x``.
 ``front_source = "scan"``: ``sensor_msgs/LaserScan`` on ``scan_topic`` instead
 of the front odometry. A backward jump of the node clock (rclpy jump callback)
 drops the inputs and disarms (:meth:`SafetyLogic.on_clock_jump`).

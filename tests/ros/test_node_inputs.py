@@ -8,7 +8,7 @@ import pytest
 
 from safefilter import PAPER
 from safefilter.cruise.filter import CruiseFilter
-from safefilter.ros.inputs import NominalSlot, RateEstimator, ScanFront, ScanWindow
+from safefilter.ros.inputs import InputSlot, NominalSlot, RateEstimator, ScanFront, ScanWindow
 from safefilter.ros.logic import ERROR, OK, WARN, NodeConfig, SafetyLogic
 
 S = 1_000_000_000
@@ -268,6 +268,130 @@ def test_scan_front_source_in_the_logic():
     out = lg.tick(3 * DT_NS)
     assert out.level == ERROR and "front scan no valid return ahead" in out.message and out.u == 0.0
 
+
+# --------------------------------------------------------------------------- clock jumps and the scan front
+@pytest.mark.parametrize("slot", ["odometry", "nominal", "scan"])
+def test_a_negative_age_never_counts_as_fresh(slot):
+    """Received at 10 s and read at an earlier time (the clock went back): stale, whatever the timeout."""
+    t = 10 * S
+    if slot == "odometry":
+        s = InputSlot()
+        s.update(1.0, 0.5, t, t)
+    elif slot == "nominal":
+        s = NominalSlot()
+        s.update(0.3, object(), t, t, finite=True)
+    else:
+        s = ScanFront(half_angle=0.1, offset=0.0, speed_tau=0.2, max_gap=0.5)
+        for i in (-1, 0):  # two scans: a gap and a speed estimate
+            s.update(_scan(_ranges_with(360, {0: 3.0})), t + i * DT_NS, t + i * DT_NS, 0.0, 0.0, t + i * DT_NS)
+    assert s.problem(t, 0.5) is None and s.problem(t + DT_NS, 0.5) is None  # fresh on its own time line
+    for now in (t - 1, t - DT_NS, t - 5 * S, 0):
+        assert s.age(now) < 0.0
+        assert s.problem(now, 0.5) == "stale" and s.problem(now, 1e9) == "stale", now
+
+
+def test_inputs_received_before_a_backward_jump_no_tick_saw_are_stale_and_the_watchdogs_fire():
+    """The clock goes back between the receipt and the first tick (no earlier tick, no jump callback):
+    the slots keep their receipt times, and the tick must not take them for fresh."""
+    lg = _logic(nominal_cmd_topic="/nominal", input_timeout=0.5)
+    lg.request_arm(True)
+    t = 100 * S
+    _feed(lg, t)
+    lg.on_nominal(0.3, "msg", t, t)
+    out = lg.tick(t - 2 * S)
+    assert out.level == ERROR and out.u == 0.0 and not out.armed
+    for name in ("ego odometry stale", "front odometry stale", "nominal command stale"):
+        assert name in out.message
+    assert lg.ego_timed_out(t - 1) and lg.nominal_timed_out(t - 1)
+    assert not lg.ego_timed_out(t) and not lg.nominal_timed_out(t)
+
+
+@pytest.mark.parametrize("jump", ["tick", "callback"])
+def test_scan_front_over_a_backward_clock_jump_gives_the_fallback_until_a_fresh_scan_arrives(jump):
+    """Scans at 10-12 s, then the clock goes back to 9 s (a simulator restart) and only the ego odometry
+    comes: every tick is the fallback, also once the clock passes the old scans' receipt times again
+    (their age would read 0..input_timeout there), until fresh scans give a gap and a front speed."""
+    n, timeout, offset = 360, 0.35, 0.2
+    lg = _logic(front_source="scan", scan_offset=offset, input_timeout=timeout, fallback_command=0.03)
+    lg.request_arm(True)
+
+    def feed(t, scan=True, gap=2.0):
+        lg.on_ego(0.0, 0.3, t, t)
+        if scan:
+            lg.on_scan(_scan(_ranges_with(n, {0: gap - offset})), t, t)
+
+    t_old = 10 * S
+    for i in range(21):  # the old front drives away at 0.1 m/s; the new one stands
+        feed(t_old + i * DT_NS, gap=2.0 + 0.01 * i)
+        out = lg.tick(t_old + i * DT_NS)
+    assert out.armed and out.level == OK and out.u > 0.03
+    t_jump = 9 * S
+    if jump == "callback":
+        lg.on_clock_jump()
+    outs = []
+    for i in range(40):  # 9.0 .. 12.9 s: past the last old scan (12.0 s) + input_timeout
+        t = t_jump + i * DT_NS
+        feed(t, scan=False)
+        lg.request_arm(True)
+        outs.append(lg.tick(t))
+    assert outs[0].values["clock_jumps"] == 1
+    for out in outs:
+        assert out.level == ERROR and out.u == 0.03 and not out.armed, (out.values["front_age"], out.message)
+        assert "front scan missing" in out.message
+    # fresh scans: the first gives a gap but no speed yet, the second both
+    t = t_jump + 40 * DT_NS
+    feed(t)
+    out = lg.tick(t)
+    assert out.level == ERROR and "front scan no speed estimate yet" in out.message and out.u == 0.03
+    feed(t + DT_NS)
+    out = lg.tick(t + DT_NS)
+    assert out.level == OK and out.armed and out.s == 0.0 and out.values["front_age"] == 0.0
+    assert out.values["gap"] == pytest.approx(2.0, abs=1e-12) and out.values["v_f"] == pytest.approx(0.0, abs=1e-9)
+
+
+# --------------------------------------------------------------------------- the nominal message
+def test_every_command_made_from_the_nominal_passes_it_through_and_every_fallback_is_the_nodes_own():
+    """OK, constraint active, RELAXED, filter inactive: the command carries the nominal message (the node
+    copies its other fields, angular.z above all). Every fallback (bad input, a filter rejection, a falsified
+    model, before arming) carries none: a zero command but linear.x = fallback_command (README)."""
+    msg = object()
+    outs = {}
+
+    def tick(lg, t, p=0.0, v=0.5, p_f=4.0, v_f=0.1, u=0.2, nominal=True, finite=True):
+        _feed(lg, t, p=p, v=v, p_f=p_f, v_f=v_f)
+        if nominal:
+            lg.on_nominal(u, msg, t, t, finite)
+        return lg.tick(t)
+
+    lg = _logic(nominal_cmd_topic="/nominal", alpha1=5.0, alpha2=5.0, fallback_command=0.02)
+    outs["waiting for arm"] = tick(lg, 0)
+    lg.request_arm(True)
+    outs["ok"] = tick(lg, DT_NS)
+    outs["constraint active"] = tick(lg, 2 * DT_NS, p_f=1.13, u=0.4)
+    outs["RELAXED"] = tick(lg, 3 * DT_NS, p=3.5, v=0.6, p_f=4.0, v_f=0.0)
+    outs["nominal non-finite"] = tick(lg, 4 * DT_NS, finite=False)
+    outs["nominal stale"] = tick(lg, 10 * DT_NS, nominal=False)
+    outs["filter rejected"] = tick(lg, 11 * DT_NS, p=-1e308, p_f=1e308)
+    lg.configure(lg.config.with_changes({"active": False}))
+    outs["filter inactive"] = tick(lg, 12 * DT_NS, p=3.5, v=0.6, p_f=4.0, v_f=0.0, u=0.3)
+    ad = _logic(nominal_cmd_topic="/nominal", mode="adaptive", fallback_command=0.02)
+    ad.request_arm(True)
+    tick(ad, 0)
+    outs["model falsified"] = tick(ad, DT_NS, v=5.0)  # no plant of the prior box reaches 5 m/s in one hold
+    passed = ("ok", "constraint active", "RELAXED", "filter inactive")
+    for name, out in outs.items():
+        assert out.publish, name
+        if name in passed:
+            assert out.nominal is msg and out.level in (OK, WARN), (name, out.message)
+        else:
+            assert out.nominal is None and out.u == 0.02 and out.level in (OK, ERROR), (name, out.message)
+    assert outs["ok"].message == "ok" and outs["constraint active"].message == "constraint active"
+    assert outs["RELAXED"].level == WARN and "RELAXED" in outs["RELAXED"].message
+    assert outs["RELAXED"].u == PAPER.params.u_min
+    assert outs["filter inactive"].message == "filter inactive" and outs["filter inactive"].u == 0.3
+    assert "filter rejected the input" in outs["filter rejected"].message
+    assert "plant model falsified" in outs["model falsified"].message
+    assert outs["waiting for arm"].message == "waiting for arm"
 
 @pytest.mark.parametrize(
     "values, field",

@@ -53,6 +53,7 @@ class Stack:
         self.cmd_sub = node.create_subscription(kind, "/limo_1/pmp_vel", self._on_cmd, qos)
         self.diag_sub = node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, 100)
         self.send_nominal = True
+        self.front = FRONT
         self.timer = node.create_timer(0.05, self._send)
 
     def _on_cmd(self, msg):
@@ -71,7 +72,7 @@ class Stack:
 
     def _send(self):
         self.ego_pub.publish(self._odom(*EGO))
-        self.front_pub.publish(self._odom(*FRONT))
+        self.front_pub.publish(self._odom(*self.front))
         if self.send_nominal:
             t = Twist()
             t.linear.x, t.linear.y, t.angular.z = U_NOMINAL, 0.01, ANGULAR_Z
@@ -171,12 +172,33 @@ def test_paper_stack_client_nothing_before_arm_filtered_nominal_fallback_recover
         back = [m for t, m in stack.cmds if t > t_back + 0.3]
         assert all(_twist(m).linear.x == expected and _twist(m).angular.z == ANGULAR_Z for m in back)
 
-        # run time: active false passes the nominal through unfiltered with a WARN
         client = AsyncParameterClient(node, "safety_filter")
         assert client.wait_for_services(timeout_sec=10.0)
-        fut = client.set_parameters([Parameter("active", value=False)])
-        ex.spin_until_future_complete(fut, timeout_sec=10.0)
-        assert fut.result().results[0].successful
+
+        def set_parameters(**values):
+            fut = client.set_parameters([Parameter(name, value=value) for name, value in values.items()])
+            ex.spin_until_future_complete(fut, timeout_sec=10.0)
+            assert all(r.successful for r in fut.result().results)
+
+        # RELAXED (the front stopped 0.5 m ahead, large gains: no admissible command keeps the row):
+        # u_min with a WARN, and the nominal's other fields still pass through
+        set_parameters(alpha1=5.0, alpha2=5.0)
+        stack.front = (0.5, 0.0)
+        t_rel = time.monotonic()
+        assert stack.spin_until(lambda: sum(t > t_rel + 0.3 for t, _ in stack.cmds) >= 5, 5.0)
+        relaxed = [m for t, m in stack.cmds if t > t_rel + 0.3]
+        for msg in relaxed:
+            tw = _twist(msg)
+            assert tw.linear.x == PAPER.params.u_min and tw.angular.z == ANGULAR_Z and tw.linear.y == 0.01
+            if stamped:
+                assert msg.header.frame_id == FRAME
+        warned = [d for d in stack.diags if d[0] > t_rel + 0.3]
+        assert warned and all(lv == 1 and m.startswith("RELAXED") for _, lv, m, _ in warned)
+        set_parameters(alpha1=PAPER.params.alpha1, alpha2=PAPER.params.alpha2)
+        stack.front = FRONT
+
+        # run time: active false passes the nominal through unfiltered with a WARN
+        set_parameters(active=False)
         t_off = time.monotonic()
         assert stack.spin_until(lambda: sum(t > t_off + 0.3 for t, _ in stack.cmds) >= 5, 5.0)
         off = [m for t, m in stack.cmds if t > t_off + 0.3]
