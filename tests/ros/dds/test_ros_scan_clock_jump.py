@@ -122,3 +122,60 @@ def test_simulator_restarted_mid_run_clock_jump_disarms_within_one_tick_then_the
     assert after[first_armed][2] == 0.0 and abs(after[first_armed][0] - 1.0) < 1e-9
     assert all(d[1] for d in after[first_armed:])
     assert all(d[2] >= 0.0 for d in diags if d[1]), "a negative s"
+
+
+def test_scan_front_over_a_simulator_restart_without_the_lidar_gives_the_fallback_throughout(ros, tmp_path):
+    """Run 0 with the lidar, stopped mid-run; run 1 (the clock back at 0) without it. No scan of run 0 may
+    be used on run 1's time line, not even once its clock passes their receipt times again: every tick
+    after the jump is the fallback, disarmed (run 1's emulator asks to arm), 'front scan missing'."""
+    listener, ex = ros
+    diags = []
+
+    def on_diag(msg):
+        for st in msg.status:
+            if st.name == "safety_filter":
+                kv = {k.key: k.value for k in st.values}
+                t = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+                diags.append((t, kv.get("armed") == "True", float(kv.get("s", "nan")), st.level[0], st.message,
+                              float(kv.get("u", "nan"))))
+
+    sub = listener.create_subscription(DiagnosticArray, "/diagnostics", on_diag, 1000)
+    params = {"use_sim_time": True, "diagnostics_period": 0.0, "fallback_command": 0.0, "input_timeout": 0.5,
+              **ROBUST, "front_source": "scan", "scan_offset": FRONT_LENGTH / 2}
+    node = start("safefilter.ros.node", params, DOMAIN, tmp_path / "node.log")
+    try:
+        end = time.monotonic() + 30.0
+        while sub.get_publisher_count() == 0 and time.monotonic() < end:
+            ex.spin_once(timeout_sec=0.05)
+        assert sub.get_publisher_count() > 0, (tmp_path / "node.log").read_text()
+        runs = (({"real_time_factor": 1.0, "duration": 0.0}), ({"real_time_factor": 0.0, "duration": 4.0,
+                                                                 "publish_scan": False}))
+        for run, sim_params in enumerate(runs):
+            sim = start("safefilter.ros.limo_sim", {"lockstep": True, "front_length": FRONT_LENGTH, **sim_params},
+                        DOMAIN, tmp_path / f"sim{run}.log")
+            end = time.monotonic() + 180.0  # a loaded machine: the emulator's start-up included
+            while sim.poll() is None and time.monotonic() < end:
+                ex.spin_once(timeout_sec=0.02)
+                if run == 0 and diags and diags[-1][1] and diags[-1][2] >= 1.5:
+                    break
+            rc = stop(sim) if run == 0 else wait_exit(sim, 5.0)
+            stop(sim)
+            assert rc == 0, (tmp_path / f"sim{run}.log").read_text()
+        for _ in range(50):
+            ex.spin_once(timeout_sec=0.02)
+    finally:
+        listener.destroy_subscription(sub)
+        node_rc = stop(node)
+    node_log = (tmp_path / "node.log").read_text()
+    assert node_rc == 0, node_log
+    assert "jumped back" in node_log
+    t = np.array([d[0] for d in diags])
+    back = np.flatnonzero(np.diff(t) < 0)
+    assert len(back) == 1, f"expected one backward jump of the node clock: stamps {t[:3]} .. {t[-3:]}"
+    k = int(back[0]) + 1
+    before, after = diags[:k], diags[k:]
+    assert before[-1][1] and before[-1][2] >= 1.5 and before[-1][3] == 0, "armed and OK on the lidar, mid-run"
+    # run 1's clock went past the last scan of run 0 by more than input_timeout
+    assert after[-1][0] > before[-1][0] + 0.5 + DT, (before[-1][0], after[-1][0])
+    for stamp, armed, _s, level, message, u in after:
+        assert not armed and level == 2 and "front scan missing" in message and u == 0.0, (stamp, message)
