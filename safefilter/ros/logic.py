@@ -67,7 +67,9 @@ class TickOutput:
     ``publish``: whether the command goes out (false only before arming with
     ``publish_before_arm = False``; the diagnostics go out regardless).
     ``nominal``: the external nominal message the command was made from (its other fields are
-    passed through), ``None`` for the built-in law and for the fallback (all other fields zero).
+    passed through: OK, constraint active, RELAXED, inactive), ``None`` for the built-in law and for
+    every fallback, whatever its reason (all other fields zero: the node's own stop, never a steering
+    command the filter did not accept with its speed).
     """
 
     u: float
@@ -175,8 +177,7 @@ class SafetyLogic:
 
     def ego_timed_out(self, now_ns: int) -> bool:
         """Ego odometry missing or older than ``input_timeout`` (the ``publish_on = "ego"`` watchdog)."""
-        ego = self.ego
-        return ego.received_ns is None or (now_ns - ego.received_ns) * 1e-9 > self.config.input_timeout
+        return self.ego.problem(now_ns, self.config.input_timeout) in ("missing", "stale")
 
     def nominal_timed_out(self, now_ns: int) -> bool:
         """Nominal command missing or older than ``input_timeout`` (the ``publish_on = "nominal"`` watchdog)."""
