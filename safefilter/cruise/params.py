@@ -182,6 +182,9 @@ class Scenario:
     plus independent uniform noise in ``[-v_noise, v_noise]``, ``[-p_noise,
     p_noise]`` (drawn from ``numpy.random.default_rng(seed)``; the front car is
     measured exactly).
+    ``cmd_delay, tau2, odom_latency, odom_rate, odom_jitter``: the real robot's
+    command delay, second pole and odometry timing (docs/realism.md); all 0 is
+    the paper's plant, measured at the tick.
     """
 
     params: CruiseParams = field(default_factory=CruiseParams)
@@ -194,6 +197,21 @@ class Scenario:
     v_noise: float = parameter(0.0, unit="m/s", check="nonnegative", description="ego speed measurement noise, uniform in [-v_noise, v_noise]")
     p_noise: float = parameter(0.0, unit="m", check="nonnegative", description="ego position measurement noise, uniform in [-p_noise, p_noise]")
     seed: int | None = None
+    cmd_delay: float = parameter(0.0, unit="s", check="nonnegative",
+                                 description="the real robot: a command sent at t is in force from t + cmd_delay (safefilter.cruise.true_plant)")
+    tau2: float = parameter(0.0, unit="s", check="nonnegative",
+                            description="the real robot: a second pole, w' = (k_hat*u - w)/tau_hat, v' = (w - v)/tau2 (0: first order)")
+    odom_latency: float = parameter(0.0, unit="s", check="nonnegative",
+                                    description="the real robot: an odometry message stamped s arrives at s + odom_latency (+ jitter)")
+    odom_rate: float = parameter(0.0, unit="Hz", check="nonnegative",
+                                 description="the real robot: odometry stamps every 1/odom_rate s from 0, not in step with the tick (0: one per tick, stamped odom_latency before it)")
+    odom_jitter: float = parameter(0.0, unit="s", check="nonnegative",
+                                   description="the real robot: each odometry message's latency is odom_latency plus uniform in [0, odom_jitter]")
+
+    @property
+    def realistic(self) -> bool:
+        """Whether any condition of the real robot is on (``cmd_delay, tau2, odom_*``)."""
+        return any(getattr(self, name) > 0.0 for name in ("cmd_delay", "tau2", "odom_latency", "odom_rate", "odom_jitter"))
 
     def __post_init__(self):
         if self.seed is not None and (isinstance(self.seed, bool) or not isinstance(self.seed, int)):
@@ -203,6 +221,8 @@ class Scenario:
         if not isinstance(self.front, FrontCar):
             raise ValueError(f"front must be a FrontCar, got {type(self.front).__name__}")
         validate_fields(self)
+        if 0.0 < self.tau2 < 1e-4:  # safefilter.cruise.true_plant.TAU2_MIN
+            raise ValueError(f"tau2 must be 0 or >= 1e-4 s (a faster pole is the first-order plant), got {self.tau2!r}")
 
     def replace(self, **changes) -> "Scenario":
         return replace(self, **changes)

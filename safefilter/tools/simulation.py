@@ -26,7 +26,8 @@ import numpy as np
 
 from safefilter.names import BACKENDS, MODES
 from safefilter.cruise.params import CruiseParams, Scenario
-from safefilter.cruise.plant import front_state, step_cost, zoh_step
+from safefilter.cruise.plant import front_state, front_trajectory, step_cost, zoh_step
+from safefilter.cruise.true_plant import TruePlant
 
 __all__ = ["Trajectory", "simulate", "controller_params", "rollout"]
 
@@ -70,11 +71,21 @@ class Trajectory:
     horizon_fallbacks: int = 0
     #: ``invariant="braking"``: ticks whose rows fell back to the lag rows (docs/design.md 4.7).
     braking_fallbacks: int = 0
+    #: ``c`` at ``FINE`` points per hold, ``t_fine = j*dt/FINE``, ``j = 0 .. N*FINE`` (samples included).
+    t_fine: np.ndarray | None = field(default=None, repr=False)
+    c_fine: np.ndarray | None = field(default=None, repr=False)
+    #: Length ``N + 1``: the stamp of the odometry the filter was given at each tick (``t`` when exact).
+    odom_stamp: np.ndarray | None = field(default=None, repr=False)
 
     @property
     def max_c(self) -> float:
         """Largest sampled ``c`` [m]; ``> 0`` means the gap fell below ``delta/xi``."""
         return float(np.max(self.c))
+
+    @property
+    def max_c_between(self) -> float:
+        """Largest ``c`` [m] over the samples and ``FINE`` points per hold."""
+        return float(max(np.max(self.c), np.max(self.c_fine)))
 
     @property
     def n_violations(self) -> int:
@@ -118,6 +129,7 @@ def simulate(
     controller=None,
     backend: str = "numba",
     params: CruiseParams | None = None,
+    command=None,
 ) -> Trajectory:
     """Run ``CruiseFilter(params, mode, backend)`` in closed loop on the scenario's plant.
 
@@ -126,9 +138,17 @@ def simulate(
     ``scenario.params`` for the controller and the constraint. E.g.
     ``simulate(PAPER, mode="paper", controller=(0.3, 1.2))`` is the paper's
     model-based run, ``controller=(0.1, 1.4)`` its "optimal" run.
+    ``command``: an external nominal command filtered each tick
+    (``CruiseFilter.filter_command``) instead of the filter's own law: a number
+    (e.g. ``params.u_max``, a controller that always pushes) or a function of
+    the tick time.
+
+    A scenario with the real robot's conditions (``Scenario.realistic``: a
+    command delay, a second pole, odometry latency or a rate of its own) runs on
+    :class:`safefilter.cruise.true_plant.TruePlant` (docs/realism.md).
 
     Raises ``ValueError`` naming the field for an unknown ``mode`` or
-    ``backend``, a bad ``controller`` or a horizon shorter than one tick.
+    ``backend``, a bad ``controller`` or ``command``, or a horizon shorter than one tick.
     """
     if mode not in MODES:
         raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
@@ -138,70 +158,193 @@ def simulate(
     dt, n = cp.dt, int(round(cp.T / cp.dt))
     if n < 1:
         raise ValueError(f"T must be at least one sample time dt={dt!r}, got T={cp.T!r}")
+    nominal = _command(command)
 
     from safefilter.cruise.filter import CruiseFilter  # numba kernels load on first simulation
 
     filt = CruiseFilter(cp, mode=mode, backend=backend)
     filt.reset(v0=scenario.v0)
 
+    def tick(t_i, p_m, v_m, pf_i, vf_i, af_i):
+        if nominal is None:
+            return filt.step(t_i, p_m, v_m, pf_i, vf_i, af_i)
+        return filt.filter_command(nominal(t_i), p_m, v_m, pf_i, vf_i, af_i)
+
+    run = _run_true_plant if scenario.realistic else _run_ideal
+    out = run(scenario, cp, n, filt, tick)
+    return Trajectory(
+        t=out["t"],
+        p=out["p"],
+        v=out["v"],
+        p_f=out["pf"],
+        v_f=out["vf"],
+        a_f=out["af"],
+        c=cp.delta - cp.xi * (out["pf"] - out["p"]),
+        c_dot=cp.xi * (out["v"] - out["vf"]),
+        u_nom=out["u_nom"],
+        u=out["u"],
+        status=out["status"],
+        slack=out["slack"],
+        J_act=float(out["cost"]),
+        mode=mode,
+        p_meas=out["p_meas"],
+        v_meas=out["v_meas"],
+        box=out["box"],
+        falsified=filt.model_falsified,
+        controller=(cp.tau, cp.k),
+        plant=(scenario.tau_hat, scenario.k_hat),
+        params=cp,
+        horizon_fallbacks=filt.horizon_fallbacks,
+        braking_fallbacks=filt.braking_fallbacks,
+        t_fine=out["t_fine"],
+        c_fine=out["c_fine"],
+        odom_stamp=out["odom_stamp"],
+    )
+
+
+#: Points per hold at which ``c`` is checked between samples (``Trajectory.c_fine``).
+FINE = 20
+
+
+def _command(command):
+    """The external nominal command as a function of the tick time (``None``: the filter's own law)."""
+    if command is None or callable(command):
+        return command
+    try:
+        value = float(command)
+    except (TypeError, ValueError):
+        raise ValueError(f"command must be None, a number or a function of t, got {command!r}") from None
+    if not math.isfinite(value):
+        raise ValueError(f"command must be finite, got {command!r}")
+    return lambda t: value
+
+
+def _arrays(n):
+    return dict(
+        t=np.arange(n + 1) * 0.0, p=np.empty(n + 1), v=np.empty(n + 1), pf=np.empty(n + 1), vf=np.empty(n + 1),
+        af=np.empty(n + 1), u_nom=np.empty(n), u=np.empty(n), status=np.empty(n, dtype=np.int64), slack=np.zeros(n),
+        box=np.empty((n, 4)), p_meas=np.empty(n + 1), v_meas=np.empty(n + 1), cost=0.0,
+    )
+
+
+def _record(out, i, res, filt):
+    out["u"][i], out["u_nom"][i], out["status"][i] = res.u, res.u_nom, res.status
+    out["box"][i] = filt.parameter_box()
+    s = np.asarray(res.slack, dtype=float)
+    out["slack"][i] = float(np.max(s)) if s.size else 0.0
+
+
+def _run_ideal(scenario, cp, n, filt, tick):
+    """The paper's plant measured at the tick: closed-form ZOH per hold."""
+    dt = cp.dt
     tau_hat, k_hat, front = scenario.tau_hat, scenario.k_hat, scenario.front
-    t = np.arange(n + 1) * dt
-    p = np.empty(n + 1)
-    v = np.empty(n + 1)
-    pf = np.empty(n + 1)
-    vf = np.empty(n + 1)
-    af = np.empty(n + 1)
-    u_nom = np.empty(n)
-    u = np.empty(n)
-    status = np.empty(n, dtype=np.int64)
-    slack = np.zeros(n)
+    out = _arrays(n)
+    t = out["t"] = np.arange(n + 1) * dt
+    p, v, pf, vf, af = out["p"], out["v"], out["pf"], out["vf"], out["af"]
     p[0], v[0] = scenario.p0, scenario.v0
     # the noise is drawn up front, so that a run is a function of (scenario, seed)
     rng = np.random.default_rng(scenario.seed)
     n_p = rng.uniform(-1.0, 1.0, n + 1) * scenario.p_noise
     n_v = rng.uniform(-1.0, 1.0, n + 1) * scenario.v_noise
-    box = np.empty((n, 4))
-    p_meas = np.empty(n + 1)
-    v_meas = np.empty(n + 1)
     cost = 0.0
     for i in range(n + 1):
         pf[i], vf[i], af[i] = front_state(front, t[i])
-        p_meas[i], v_meas[i] = p[i] + n_p[i], v[i] + n_v[i]
+        out["p_meas"][i], out["v_meas"][i] = p[i] + n_p[i], v[i] + n_v[i]
         if i == n:
             break
-        res = filt.step(float(t[i]), float(p_meas[i]), float(v_meas[i]), float(pf[i]), float(vf[i]), float(af[i]))
-        u[i], u_nom[i], status[i] = res.u, res.u_nom, res.status
-        box[i] = filt.parameter_box()
-        s = np.asarray(res.slack, dtype=float)
-        slack[i] = float(np.max(s)) if s.size else 0.0
-        cost += step_cost(v[i], u[i], dt, tau_hat, k_hat, cp.q, cp.r, cp.v_ref)
-        p[i + 1], v[i + 1] = zoh_step(p[i], v[i], u[i], dt, tau_hat, k_hat)
-    cost += cp.h * (v[n] - cp.v_ref) ** 2
-    return Trajectory(
-        t=t,
-        p=p,
-        v=v,
-        p_f=pf,
-        v_f=vf,
-        a_f=af,
-        c=cp.delta - cp.xi * (pf - p),
-        c_dot=cp.xi * (v - vf),
-        u_nom=u_nom,
-        u=u,
-        status=status,
-        slack=slack,
-        J_act=float(cost),
-        mode=mode,
-        p_meas=p_meas,
-        v_meas=v_meas,
-        box=box,
-        falsified=filt.model_falsified,
-        controller=(cp.tau, cp.k),
-        plant=(tau_hat, k_hat),
-        params=cp,
-        horizon_fallbacks=filt.horizon_fallbacks,
-        braking_fallbacks=filt.braking_fallbacks,
-    )
+        res = tick(float(t[i]), float(out["p_meas"][i]), float(out["v_meas"][i]), float(pf[i]), float(vf[i]),
+                   float(af[i]))
+        _record(out, i, res, filt)
+        cost += step_cost(v[i], out["u"][i], dt, tau_hat, k_hat, cp.q, cp.r, cp.v_ref)
+        p[i + 1], v[i + 1] = zoh_step(p[i], v[i], out["u"][i], dt, tau_hat, k_hat)
+    out["cost"] = cost + cp.h * (v[n] - cp.v_ref) ** 2
+    # c between samples: the same closed form from each sample over a fraction of the hold
+    frac = np.arange(FINE) * (dt / FINE)
+    p_in, _ = zoh_step(p[:n, None], v[:n, None], out["u"][:, None], frac[None, :], tau_hat, k_hat)
+    out["t_fine"] = (np.arange(n * FINE + 1) / FINE) * dt  # ticks at exactly i*dt
+    pf_fine, _, _ = front_trajectory(front, out["t_fine"])
+    p_fine = np.append(np.asarray(p_in).ravel(), p[n])
+    out["c_fine"] = cp.delta - cp.xi * (pf_fine - p_fine)
+    out["odom_stamp"] = t.copy()
+    return out
+
+
+def _odometry(scenario, n, dt, rng):
+    """Stamps, arrival times and noise of the odometry messages (docs/realism.md)."""
+    latency, jitter = scenario.odom_latency, scenario.odom_jitter
+    if scenario.odom_rate == 0.0:
+        # one message per tick, arriving with it: stamped latency (+ jitter) before the tick
+        count = n + 1
+        n_p = rng.uniform(-1.0, 1.0, count) * scenario.p_noise
+        n_v = rng.uniform(-1.0, 1.0, count) * scenario.v_noise
+        extra = rng.uniform(0.0, 1.0, count) * jitter if jitter > 0.0 else np.zeros(count)
+        arrival = np.arange(count) * dt
+        return arrival - latency - extra, arrival, n_p, n_v
+    period = 1.0 / scenario.odom_rate
+    first = -int(math.ceil((latency + jitter) / period)) - 1
+    last = int(math.floor(n * dt / period)) + 1
+    stamp = np.arange(first, last + 1) * period
+    count = stamp.size
+    n_p = rng.uniform(-1.0, 1.0, count) * scenario.p_noise
+    n_v = rng.uniform(-1.0, 1.0, count) * scenario.v_noise
+    extra = rng.uniform(0.0, 1.0, count) * jitter if jitter > 0.0 else np.zeros(count)
+    return stamp, stamp + latency + extra, n_p, n_v
+
+
+def _run_true_plant(scenario, cp, n, filt, tick):
+    """The real robot: :class:`TruePlant`, stale odometry at its own rate, ``c`` checked ``FINE`` times a hold."""
+    dt = cp.dt
+    plant = TruePlant(scenario.tau_hat, scenario.k_hat, scenario.tau2, scenario.cmd_delay, scenario.p0, scenario.v0,
+                      cp.q, cp.r, cp.v_ref)
+    out = _arrays(n)
+    rng = np.random.default_rng(scenario.seed)
+    stamp, arrival, n_p, n_v = _odometry(scenario, n, dt, rng)
+    measured = np.full((stamp.size, 2), np.nan)
+    for j in np.flatnonzero(stamp <= 0.0):
+        measured[j] = plant.before_start(stamp[j])
+    later = np.flatnonzero(stamp > 0.0)
+    later = later[np.argsort(stamp[later], kind="stable")]
+    by_arrival = np.argsort(arrival, kind="stable")
+    next_stamp = next_arrival = 0
+    newest = -1  # the message with the latest stamp among those arrived
+    t_fine = (np.arange(n * FINE + 1) / FINE) * dt  # ticks at exactly i*dt
+    pf_fine, _, _ = front_trajectory(scenario.front, t_fine)
+    c_fine = np.empty(t_fine.size)
+    odom_stamp = np.empty(n + 1)
+    for f, t_f in enumerate(t_fine):
+        while next_stamp < later.size and stamp[later[next_stamp]] <= t_f + 1e-12:
+            j = later[next_stamp]
+            plant.advance(stamp[j])
+            measured[j] = plant.p, plant.v
+            next_stamp += 1
+        plant.advance(t_f)
+        c_fine[f] = cp.delta - cp.xi * (pf_fine[f] - plant.p)
+        if f % FINE:
+            continue
+        i = f // FINE
+        t_i = float(t_f)
+        out["t"][i] = t_i
+        out["p"][i], out["v"][i] = plant.p, plant.v
+        out["pf"][i], out["vf"][i], out["af"][i] = front_state(scenario.front, t_i)
+        while next_arrival < by_arrival.size and arrival[by_arrival[next_arrival]] <= t_i + 1e-12:
+            j = by_arrival[next_arrival]
+            if newest < 0 or stamp[j] > stamp[newest]:
+                newest = j
+            next_arrival += 1
+        if newest < 0:  # nothing has arrived yet: the oldest message is what the robot had
+            newest = int(np.argmin(stamp))
+        odom_stamp[i] = stamp[newest]
+        out["p_meas"][i] = measured[newest, 0] + n_p[newest]
+        out["v_meas"][i] = measured[newest, 1] + n_v[newest]
+        if i == n:
+            break
+        res = tick(t_i, float(out["p_meas"][i]), float(out["v_meas"][i]), float(out["pf"][i]), float(out["vf"][i]),
+                   float(out["af"][i]))
+        _record(out, i, res, filt)
+        plant.command(t_i, float(out["u"][i]))
+    out["cost"] = plant.cost + cp.h * (out["v"][n] - cp.v_ref) ** 2
+    out["t_fine"], out["c_fine"], out["odom_stamp"] = t_fine, c_fine, odom_stamp
+    return out
 
 
 def rollout(scenario: Scenario, u, params: CruiseParams | None = None) -> tuple[np.ndarray, np.ndarray, float]:
@@ -209,6 +352,8 @@ def rollout(scenario: Scenario, u, params: CruiseParams | None = None) -> tuple[
 
     Returns ``(p, v, J_act)`` with ``p, v`` of length ``N + 1`` (exact ZOH) and the
     exact plant cost of the module docstring; ``params`` defaults to ``scenario.params``.
+    A command delay or a second pole (``Scenario.cmd_delay, tau2``) runs on
+    :class:`~safefilter.cruise.true_plant.TruePlant` (``u_i`` sent at ``t_i``).
     """
     cp = controller_params(scenario, None, params)
     u = np.asarray(u, dtype=float)
@@ -218,6 +363,14 @@ def rollout(scenario: Scenario, u, params: CruiseParams | None = None) -> tuple[
     p = np.empty(n + 1)
     v = np.empty(n + 1)
     p[0], v[0] = scenario.p0, scenario.v0
+    if scenario.cmd_delay > 0.0 or scenario.tau2 > 0.0:
+        plant = TruePlant(scenario.tau_hat, scenario.k_hat, scenario.tau2, scenario.cmd_delay, scenario.p0,
+                          scenario.v0, cp.q, cp.r, cp.v_ref)
+        for i in range(n):
+            plant.command(i * cp.dt, u[i])
+            plant.advance((i + 1) * cp.dt)
+            p[i + 1], v[i + 1] = plant.p, plant.v
+        return p, v, float(plant.cost + cp.h * (v[n] - cp.v_ref) ** 2)
     cost = 0.0
     for i in range(n):
         cost += step_cost(v[i], u[i], cp.dt, scenario.tau_hat, scenario.k_hat, cp.q, cp.r, cp.v_ref)
