@@ -67,7 +67,7 @@ class TruePlant:
         gen[1, 1], gen[1, 3] = -1.0 / tau, k / tau
         accel = np.zeros(5)
         if tau2 > 0.0:
-            gen[2, 1], gen[2, 2] = 1.0 / tau2, -1.0 / tau2
+            gen[2, 1], gen[2, 2] = 1.0 / tau, -1.0 / tau2
         else:
             gen[2, 2], gen[2, 3] = -1.0 / tau, k / tau
         accel[:] = gen[2]
