@@ -28,6 +28,7 @@ the definition of ``RELAXED`` in ``safefilter.core``, over the horizon.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -93,59 +94,11 @@ def true_optimum(scenario: Scenario, params: CruiseParams | None = None) -> Opti
     n = int(round(cp.T / cp.dt))
     if n < 1:
         raise ValueError(f"T must be at least one sample time dt={cp.dt!r}, got T={cp.T!r}")
-    A_d, B_d = zoh_matrices(cp.dt, scenario.tau_hat, scenario.k_hat)
-    M = step_cost_matrix(cp.dt, scenario.tau_hat, scenario.k_hat, cp.q, cp.r, cp.v_ref)
     t = np.arange(n + 1) * cp.dt
     p_f, _, _ = front_trajectory(scenario.front, t)
+    build = _true_plant_problem if (scenario.cmd_delay > 0.0 or scenario.tau2 > 0.0) else _first_order_problem
+    P, qvec, eq, eq_rhs, safe, safe_hi, box = build(scenario, cp, n, p_f)
     x0 = np.array([scenario.p0, scenario.v0])
-
-    # z = [u_0 .. u_{n-1}, p_1, v_1, .., p_n, v_n]
-    nz = 3 * n
-    iu = np.arange(n)
-    ip = n + 2 * np.arange(n)  # p_{i+1}
-    iv = ip + 1  # v_{i+1}
-
-    # Objective 1/2 z'Pz + q'z: stage i couples (v_i, u_i); v_0 is data.
-    rows, cols, vals = [], [], []
-    qvec = np.zeros(nz)
-
-    def add(i, j, val):
-        rows.append(i)
-        cols.append(j)
-        vals.append(val)
-
-    for i in range(n):
-        add(iu[i], iu[i], 2.0 * M[1, 1])
-        qvec[iu[i]] += 2.0 * M[1, 2]
-        if i == 0:
-            qvec[iu[0]] += 2.0 * M[0, 1] * x0[1]
-        else:
-            vi = iv[i - 1]
-            add(vi, vi, 2.0 * M[0, 0])
-            add(vi, iu[i], 2.0 * M[0, 1])
-            add(iu[i], vi, 2.0 * M[0, 1])
-            qvec[vi] += 2.0 * M[0, 2]
-    add(iv[n - 1], iv[n - 1], 2.0 * cp.h)
-    qvec[iv[n - 1]] += -2.0 * cp.h * cp.v_ref
-    P = sp.coo_matrix((vals, (rows, cols)), shape=(nz, nz)).tocsc()
-
-    # Dynamics: x_{i+1} - A x_i - B u_i = 0 (2n rows).
-    eq = sp.lil_matrix((2 * n, nz))
-    eq_rhs = np.zeros(2 * n)
-    for i in range(n):
-        for r in range(2):
-            row = 2 * i + r
-            eq[row, n + 2 * i + r] = 1.0
-            eq[row, iu[i]] = -B_d[r]
-            if i == 0:
-                eq_rhs[row] = A_d[r] @ x0
-            else:
-                eq[row, n + 2 * (i - 1)] = -A_d[r, 0]
-                eq[row, n + 2 * (i - 1) + 1] = -A_d[r, 1]
-    # Safety rows xi*p_i <= xi*p_f(t_i) - delta, i = 1..n, and the input box.
-    safe = sp.csr_matrix((np.full(n, cp.xi), (np.arange(n), ip)), shape=(n, nz))
-    safe_hi = cp.xi * p_f[1:] - cp.delta
-    box = sp.csr_matrix((np.ones(n), (np.arange(n), iu)), shape=(n, nz))
     A_all = sp.vstack([eq.tocsr(), safe, box])
     lo = np.concatenate([eq_rhs, np.full(n, -np.inf), np.full(n, cp.u_min)])
     hi = np.concatenate([eq_rhs, safe_hi, np.full(n, cp.u_max)])
@@ -203,3 +156,138 @@ def _least_violation(scenario, P, qvec, eq, eq_rhs, safe, safe_hi, box, cp, n, p
     if st2 != osqp.SolverStatus.OSQP_SOLVED:
         raise RuntimeError(f"OSQP failed on the fixed-violation phase: {osqp.SolverStatus(st2).name}")
     return res2.x[:n]
+
+
+def _first_order_problem(scenario, cp, n, p_f):
+    """The QP's pieces on the paper's plant: ``z = [u_0 .. u_{n-1}, p_1, v_1, .., p_n, v_n]``."""
+    A_d, B_d = zoh_matrices(cp.dt, scenario.tau_hat, scenario.k_hat)
+    M = step_cost_matrix(cp.dt, scenario.tau_hat, scenario.k_hat, cp.q, cp.r, cp.v_ref)
+    x0 = np.array([scenario.p0, scenario.v0])
+
+    # z = [u_0 .. u_{n-1}, p_1, v_1, .., p_n, v_n]
+    nz = 3 * n
+    iu = np.arange(n)
+    ip = n + 2 * np.arange(n)  # p_{i+1}
+    iv = ip + 1  # v_{i+1}
+
+    # Objective 1/2 z'Pz + q'z: stage i couples (v_i, u_i); v_0 is data.
+    rows, cols, vals = [], [], []
+    qvec = np.zeros(nz)
+
+    def add(i, j, val):
+        rows.append(i)
+        cols.append(j)
+        vals.append(val)
+
+    for i in range(n):
+        add(iu[i], iu[i], 2.0 * M[1, 1])
+        qvec[iu[i]] += 2.0 * M[1, 2]
+        if i == 0:
+            qvec[iu[0]] += 2.0 * M[0, 1] * x0[1]
+        else:
+            vi = iv[i - 1]
+            add(vi, vi, 2.0 * M[0, 0])
+            add(vi, iu[i], 2.0 * M[0, 1])
+            add(iu[i], vi, 2.0 * M[0, 1])
+            qvec[vi] += 2.0 * M[0, 2]
+    add(iv[n - 1], iv[n - 1], 2.0 * cp.h)
+    qvec[iv[n - 1]] += -2.0 * cp.h * cp.v_ref
+    P = sp.coo_matrix((vals, (rows, cols)), shape=(nz, nz)).tocsc()
+
+    # Dynamics: x_{i+1} - A x_i - B u_i = 0 (2n rows).
+    eq = sp.lil_matrix((2 * n, nz))
+    eq_rhs = np.zeros(2 * n)
+    for i in range(n):
+        for r in range(2):
+            row = 2 * i + r
+            eq[row, n + 2 * i + r] = 1.0
+            eq[row, iu[i]] = -B_d[r]
+            if i == 0:
+                eq_rhs[row] = A_d[r] @ x0
+            else:
+                eq[row, n + 2 * (i - 1)] = -A_d[r, 0]
+                eq[row, n + 2 * (i - 1) + 1] = -A_d[r, 1]
+    # Safety rows xi*p_i <= xi*p_f(t_i) - delta, i = 1..n, and the input box.
+    safe = sp.csr_matrix((np.full(n, cp.xi), (np.arange(n), ip)), shape=(n, nz))
+    safe_hi = cp.xi * p_f[1:] - cp.delta
+    box = sp.csr_matrix((np.ones(n), (np.arange(n), iu)), shape=(n, nz))
+    return P, qvec, eq, eq_rhs, safe, safe_hi, box
+
+
+
+def _true_plant_problem(scenario, cp, n, p_f):
+    """The QP's pieces on a delayed, second-order plant (:class:`~safefilter.tools.true_plant.TruePlant`).
+
+    ``z = [u_0 .. u_{n-1}, x_1 .. x_n]``, ``x = [p, w, v]``. With ``cmd_delay = m*dt + r``
+    (``0 <= r < dt``) the hold ``[t_i, t_{i+1})`` meets ``u_{i-m-1}`` over its first ``r`` seconds and
+    ``u_{i-m}`` over the rest (``u_j = v0/k_hat`` for ``j < 0``: the command in force before the
+    run), so ``x_{i+1} = Phi x_i + B1 u_{i-m-1} + B2 u_{i-m}`` and the hold's cost is a quadratic
+    in ``[x_i, u_{i-m-1}, u_{i-m}, 1]``, both exact (Van Loan, :meth:`TruePlant.hold_map`).
+    """
+    from safefilter.tools.true_plant import TruePlant
+
+    plant = TruePlant(scenario.tau_hat, scenario.k_hat, scenario.tau2, scenario.cmd_delay, scenario.p0, scenario.v0,
+                      cp.q, cp.r, cp.v_ref)
+    dt = cp.dt
+    m = int(math.floor(scenario.cmd_delay / dt + 1e-9))
+    r = scenario.cmd_delay - m * dt
+    if r < 1e-12 * dt:
+        r = 0.0
+    phi_b, gram_b = plant.hold_map(dt - r)
+    # [x_i(3), u_a, u_b, 1] -> y over the first part and over the second part
+    s2 = np.zeros((5, 6))
+    s2[3, 4], s2[4, 5] = 1.0, 1.0
+    if r > 0.0:
+        phi_a, gram_a = plant.hold_map(r)
+        s1 = np.zeros((5, 6))
+        s1[:3, :3] = np.eye(3)
+        s1[3, 3], s1[4, 5] = 1.0, 1.0
+        s2[:3, :] = phi_a @ s1
+        M = s1.T @ gram_a @ s1 + s2.T @ gram_b @ s2
+    else:
+        s2[:3, :3] = np.eye(3)
+        M = s2.T @ gram_b @ s2
+    step = phi_b @ s2  # x_{i+1} = step @ [x_i, u_a, u_b, 1]
+    u_before = scenario.v0 / scenario.k_hat
+    x0 = np.array([scenario.p0, scenario.v0, scenario.v0])
+    nz = 4 * n
+    ix = lambda i, j: n + 3 * (i - 1) + j  # noqa: E731 (x_i[j], i >= 1)
+
+    def entries(i):
+        """``[x_i, u_{i-m-1}, u_{i-m}, 1]`` as (variable index or -1, constant)."""
+        out = [(ix(i, j), 0.0) if i >= 1 else (-1, x0[j]) for j in range(3)]
+        for j in (i - m - 1, i - m):
+            out.append((j, 0.0) if 0 <= j < n else (-1, u_before))
+        out.append((-1, 1.0))
+        return out
+
+    rows, cols, vals = [], [], []
+    qvec = np.zeros(nz)
+    eq = sp.lil_matrix((3 * n, nz))
+    eq_rhs = np.zeros(3 * n)
+    for i in range(n):
+        z = entries(i)
+        for a, (ia, ca) in enumerate(z):
+            for b, (ib, cb) in enumerate(z):
+                if ia >= 0 and ib >= 0:
+                    rows.append(ia), cols.append(ib), vals.append(2.0 * M[a, b])
+                elif ia >= 0:
+                    qvec[ia] += M[a, b] * cb
+                elif ib >= 0:
+                    qvec[ib] += M[a, b] * ca
+        for j in range(3):
+            row = 3 * i + j
+            eq[row, ix(i + 1, j)] = 1.0
+            for a, (ia, ca) in enumerate(z):
+                if ia >= 0:
+                    eq[row, ia] -= step[j, a]
+                else:
+                    eq_rhs[row] += step[j, a] * ca
+    v_n = ix(n, 2)
+    rows.append(v_n), cols.append(v_n), vals.append(2.0 * cp.h)
+    qvec[v_n] += -2.0 * cp.h * cp.v_ref
+    P = sp.coo_matrix((vals, (rows, cols)), shape=(nz, nz)).tocsc()
+    safe = sp.csr_matrix((np.full(n, cp.xi), (np.arange(n), [ix(i, 0) for i in range(1, n + 1)])), shape=(n, nz))
+    safe_hi = cp.xi * p_f[1:] - cp.delta
+    box = sp.csr_matrix((np.ones(n), (np.arange(n), np.arange(n))), shape=(n, nz))
+    return P, qvec, eq, eq_rhs, safe, safe_hi, box

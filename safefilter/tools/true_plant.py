@@ -67,7 +67,7 @@ class TruePlant:
         gen[1, 1], gen[1, 3] = -1.0 / tau, k / tau
         accel = np.zeros(5)
         if tau2 > 0.0:
-            gen[2, 1], gen[2, 2] = 1.0 / tau, -1.0 / tau2
+            gen[2, 1], gen[2, 2] = 1.0 / tau2, -1.0 / tau2
         else:
             gen[2, 2], gen[2, 3] = -1.0 / tau, k / tau
         accel[:] = gen[2]
@@ -118,6 +118,11 @@ class TruePlant:
         self.cost += float(y @ gram @ y)
         self.x = phi @ y
         self.t = t_to
+
+    def hold_map(self, h: float) -> tuple[np.ndarray, np.ndarray]:
+        """``(Phi, G)`` of a hold of length ``h``: ``x(h) = Phi y`` and ``int_0^h cost = y^T G y`` for
+        ``y = [p, w, v, u, 1]`` at its start (``Phi`` 3x5, ``G`` 5x5 symmetric)."""
+        return self._map(require_finite("h", h))
 
     def _map(self, h: float) -> tuple[np.ndarray, np.ndarray]:
         key = int(round(h * _KEY))
