@@ -28,6 +28,7 @@ import numpy as np
 from safefilter.names import SAMPLINGS
 from safefilter.cruise.params import PAPER, CruiseParams, FrontCar, Scenario
 from safefilter.parameters import parameter_specs
+from safefilter.tools.study import CONDITIONS as STUDY_CONDITIONS
 
 __all__ = ["main", "paper_runs", "compare_rows", "COMPARE_PARAMS", "compare_scenarios"]
 
@@ -187,7 +188,7 @@ def _cmd_compare(args) -> int:
 
 def _cmd_study(args) -> int:
     from safefilter.cruise.params import CruiseParams
-    from safefilter.tools.study import StudyConfig, config_text, run_study, summarise, write_outputs
+    from safefilter.tools.study import CONDITIONS, StudyConfig, config_text, run_study, summarise, write_outputs
 
     try:
         config = StudyConfig(
@@ -198,7 +199,11 @@ def _cmd_study(args) -> int:
             params=CruiseParams(sampling=args.sampling, alpha1=args.gains[0], alpha2=args.gains[1],
                                 horizon=args.horizon, block=args.block, graded_blocks=args.graded_blocks,
                                 horizon_rows=args.horizon_rows, horizon_margin=args.horizon_margin,
-                                horizon_caution=args.horizon_caution, invariant=args.invariant),
+                                horizon_caution=args.horizon_caution, invariant=args.invariant,
+                                falsify_after=args.falsify_after, T=args.T),
+            conditions=CONDITIONS[1:] if args.realism else tuple(args.conditions),
+            cmd_delay=tuple(args.cmd_delay), tau2=tuple(args.tau2), odom_latency=tuple(args.odom_latency),
+            front_decel=tuple(args.front_decel),
         )
         rows = run_study(config, jobs=args.jobs)
     except ValueError as exc:
@@ -211,8 +216,22 @@ def _cmd_study(args) -> int:
     for law, s in summarise(rows).items():
         print(f"{law:24s} {s['median']:12.3f} {s['p90']:9.3f} {s['max_c']:+14.4f} "
               f"{s['runs_violating']:>4d}/{s['runs']:<4d} {s['relaxed_ticks']:14d} {s['horizon_fallbacks']:18d} {s['braking_fallbacks']:18d}")
+    if config.conditions != ("ideal",):
+        print()
+        print(realism_table(summarise(rows)))
     print(f"wrote {csv_path}, {png_path}")
     return 0
+
+
+def realism_table(summary: dict) -> str:
+    """The per-condition table of docs/realism.md (markdown) from :func:`safefilter.tools.study.summarise`."""
+    lines = ["| condition, law | runs with c > 0 (samples) | (and 20 points per hold) | largest c [m] | falsified "
+             "| ticks sending the fallback | stuck | J_act/J* median | p90 |", "|---|---|---|---|---|---|---|---|---|"]
+    for name, s in summary.items():
+        lines.append(f"| {name} | {s['runs_violating']}/{s['runs']} | {s['runs_violating_between']}/{s['runs']} "
+                     f"| {s['max_c_between']:+.4f} | {s['falsified']}/{s['runs']} | {100.0 * s['fallback_share']:.0f} % "
+                     f"| {s['stuck']}/{s['runs']} | {s['median']:.2f} | {s['p90']:.2f} |")
+    return "\n".join(lines)
 
 
 _DELEGATED = {
@@ -274,13 +293,24 @@ def _parser() -> argparse.ArgumentParser:
                    help="the rows' gains alpha1, alpha2 [1/s]")
     predictive = parameter_specs(CruiseParams)
     for name in ("invariant", "horizon", "block", "graded_blocks", "horizon_rows", "horizon_margin",
-                 "horizon_caution"):
+                 "horizon_caution", "falsify_after", "T"):
         spec = predictive[name]
         kind = {"count": int, "count0": int, "choice": str}.get(spec["check"], float)
         p.add_argument("--" + name.replace("_", "-"), type=kind, default=spec["default"],
                        choices=spec["choices"] or None, help=spec["description"] + f" (default {spec['default']})")
     p.add_argument("--modes", nargs="+", default=None, help="modes to run (default: all)")
     p.add_argument("--nominals", nargs="+", default=None, help="nominal variants to run (default: all)")
+    p.add_argument("--conditions", nargs="+", default=["ideal"], choices=STUDY_CONDITIONS,
+                   help="the real robot's conditions, each run of a plant under each (docs/realism.md; default ideal)")
+    p.add_argument("--realism", action="store_true", help="every real-robot condition (all of --conditions but ideal)")
+    p.add_argument("--cmd-delay", type=float, nargs=2, default=(0.02, 0.1), metavar=("LO", "HI"),
+                   help="command_delay: the command delay [s]")
+    p.add_argument("--tau2", type=float, nargs=2, default=(0.01, 0.05), metavar=("LO", "HI"),
+                   help="second_pole: the plant's second time constant [s]")
+    p.add_argument("--odom-latency", type=float, nargs=2, default=(0.02, 0.06), metavar=("LO", "HI"),
+                   help="odometry_latency: the age of the odometry at the tick [s]")
+    p.add_argument("--front-decel", type=float, nargs=2, default=(0.3, 1.5), metavar=("LO", "HI"),
+                   help="front_braking*: the front's braking to a stop [m/s^2]")
     p.set_defaults(func=_cmd_study)
     for name, (_, _, help_) in _DELEGATED.items():
         # listed for --help only: main() hands these their argv untouched (argparse

@@ -38,12 +38,25 @@ from safefilter.names import NOMINAL_VARIANTS
 from safefilter.cruise.params import CruiseParams, FrontCar, Scenario
 from safefilter.parameters import require_finite
 
-__all__ = ["StudyConfig", "draw_scenario", "study_laws", "run_plant", "run_study", "summarise", "write_csv",
+__all__ = ["CONDITIONS", "StudyConfig", "draw_scenario", "study_laws", "run_plant", "run_study", "summarise", "write_csv",
            "study_figure", "CSV_COLUMNS"]
 
 #: One row per (run, law) of ``study.csv``.
 CSV_COLUMNS = ("seed", "plant", "tau_hat", "k_hat", "front_v", "front_p0", "v_noise", "p_noise", "noise_seed", "law",
-               "mode", "nominal", "max_c", "n_c_pos", "n_relaxed", "horizon_fallbacks", "braking_fallbacks", "J_act", "J_star", "J_ratio", "optimum_feasible")
+               "mode", "nominal", "max_c", "n_c_pos", "n_relaxed", "horizon_fallbacks", "braking_fallbacks", "J_act", "J_star", "J_ratio", "optimum_feasible",
+               "condition", "cmd_delay", "tau2", "odom_latency", "front_decel", "max_c_between", "falsified",
+               "fallback_ticks", "ticks", "stuck")
+
+#: The real robot's conditions (docs/realism.md): each run of a plant under each asked for.
+#: ``ideal``: the paper's plant measured at the tick; ``command_delay``, ``second_pole``,
+#: ``odometry_latency``: one condition of the true robot each, against a constant front;
+#: ``front_braking``: the front brakes to a stop, the filter's own law drives;
+#: ``front_braking_pushy``: the same, an external controller commanding ``u_max`` (``filter_command``).
+CONDITIONS = ("ideal", "command_delay", "second_pole", "odometry_latency", "front_braking", "front_braking_pushy")
+#: A run is stuck when it ends below this speed [m/s] with free road ahead (the front moving,
+#: or the gap beyond the safe gap by more than ``STUCK_GAP`` m).
+STUCK_SPEED = 0.01
+STUCK_GAP = 0.5
 
 
 def _modes() -> tuple[str, ...]:
@@ -98,6 +111,12 @@ class StudyConfig:
     modes: tuple[str, ...] | None = None
     nominals: tuple[str, ...] | None = None
     params: CruiseParams = CruiseParams()
+    conditions: tuple[str, ...] = ("ideal",)
+    cmd_delay: tuple[float, float] = (0.02, 0.1)
+    tau2: tuple[float, float] = (0.01, 0.05)
+    odom_latency: tuple[float, float] = (0.02, 0.06)
+    front_decel: tuple[float, float] = (0.3, 1.5)
+    front_brake_time: tuple[float, float] = (2.0, 8.0)
 
     def __post_init__(self):
         set_ = lambda name, value: object.__setattr__(self, name, value)  # noqa: E731 (frozen)
@@ -134,6 +153,18 @@ class StudyConfig:
             raise ValueError("modes and nominals must not be empty")
         set_("modes", modes)
         set_("nominals", nominals)
+        conditions = tuple(self.conditions)
+        if not conditions or any(c not in CONDITIONS for c in conditions):
+            raise ValueError(f"conditions must be among {CONDITIONS}, got {self.conditions!r}")
+        set_("conditions", conditions)
+        set_("cmd_delay", _range("cmd_delay", self.cmd_delay))
+        set_("tau2", _range("tau2", self.tau2, positive=True))
+        set_("odom_latency", _range("odom_latency", self.odom_latency))
+        set_("front_decel", _range("front_decel", self.front_decel, positive=True))
+        set_("front_brake_time", _range("front_brake_time", self.front_brake_time))
+        for name in ("cmd_delay", "odom_latency", "front_brake_time"):
+            if getattr(self, name)[0] < 0.0:
+                raise ValueError(f"{name} must be >= 0, got {getattr(self, name)!r}")
         if not isinstance(self.params, CruiseParams):
             raise ValueError(f"params must be a CruiseParams, got {type(self.params).__name__}")
         # the controller's parameters: validated here, once, rather than in a worker
@@ -159,8 +190,30 @@ def study_laws(config: StudyConfig) -> list[tuple[str, str, str]]:
     return [(f"{mode}/{nominal}", mode, nominal) for mode in config.modes for nominal in config.nominals]
 
 
-def draw_scenario(config: StudyConfig, i: int) -> Scenario:
-    """Scenario ``i`` of the study: plant, front car (and noise seed) from ``default_rng([seed, i])``."""
+def draw_scenario(config: StudyConfig, i: int, condition: str = "ideal") -> Scenario:
+    """Scenario ``i`` of the study: plant, front car (and noise seed) from ``default_rng([seed, i])``;
+    under a real-robot ``condition`` (:data:`CONDITIONS`) the same plant and front, with the
+    condition's delay, pole, latency or braking from ``default_rng([seed, i, 1])``."""
+    sc = _draw_ideal(config, i)
+    if condition == "ideal":
+        return sc
+    if condition not in CONDITIONS:
+        raise ValueError(f"condition must be one of {CONDITIONS}, got {condition!r}")
+    rng = np.random.default_rng([config.seed, i, 1])
+    delay, tau2, latency = rng.uniform(*config.cmd_delay), rng.uniform(*config.tau2), rng.uniform(*config.odom_latency)
+    decel, t_brake = rng.uniform(*config.front_decel), rng.uniform(*config.front_brake_time)
+    name = f"{sc.name}-{condition}"
+    if condition == "command_delay":
+        return sc.replace(cmd_delay=delay, name=name)
+    if condition == "second_pole":
+        return sc.replace(tau2=tau2, name=name)
+    if condition == "odometry_latency":
+        return sc.replace(odom_latency=latency, name=name)
+    front = FrontCar(profile="braking", p0=sc.front.p0, v0=sc.front.v0, t_brake=t_brake, decel=decel)
+    return sc.replace(front=front, name=name)
+
+
+def _draw_ideal(config: StudyConfig, i: int) -> Scenario:
     rng = np.random.default_rng([config.seed, i])
     tau_hat = rng.uniform(*config.tau_range)
     k_hat = rng.uniform(*config.k_range)
@@ -177,25 +230,34 @@ def draw_scenario(config: StudyConfig, i: int) -> Scenario:
 
 
 def run_plant(config: StudyConfig, i: int) -> list[dict]:
-    """Scenario ``i`` with every law: one row (``CSV_COLUMNS``) per law."""
-    from safefilter.core import RELAXED
+    """Scenario ``i`` under each condition with every law: one row (``CSV_COLUMNS``) per (condition, law)."""
+    from safefilter.core import INVALID_INPUT, RELAXED
     from safefilter.tools.optimum import true_optimum
     from safefilter.tools.simulation import simulate
 
-    sc = draw_scenario(config, i)
-    star = true_optimum(sc)
     rows = []
-    for law, mode, nominal in study_laws(config):
-        tr = simulate(sc, mode=mode, params=config.controller_params(nominal, (sc.tau_hat, sc.k_hat)))
-        rows.append(dict(
-            seed=config.seed, plant=i, tau_hat=sc.tau_hat, k_hat=sc.k_hat, front_v=sc.front.v0,
-            front_p0=sc.front.p0, v_noise=config.v_noise, p_noise=config.p_noise,
-            noise_seed=-1 if getattr(sc, "seed", None) is None else int(sc.seed), law=law, mode=mode,
-            nominal=nominal, max_c=tr.max_c, n_c_pos=tr.n_violations,
-            n_relaxed=int(np.count_nonzero(tr.status == RELAXED)), horizon_fallbacks=tr.horizon_fallbacks,
-            braking_fallbacks=tr.braking_fallbacks, J_act=tr.J_act, J_star=star.J,
-            J_ratio=tr.J_act / star.J if star.J > 0.0 else math.nan, optimum_feasible=bool(star.feasible),
-        ))
+    for condition in config.conditions:
+        sc = draw_scenario(config, i, condition)
+        star = true_optimum(sc)  # of the true plant: the delay and the second pole included
+        for law, mode, nominal in study_laws(config):
+            params = config.controller_params(nominal, (sc.tau_hat, sc.k_hat))
+            command = params.u_max if condition == "front_braking_pushy" else None
+            tr = simulate(sc, mode=mode, params=params, command=command)
+            stuck = tr.v[-1] < STUCK_SPEED and (tr.v_f[-1] > STUCK_SPEED or tr.c[-1] < -STUCK_GAP)
+            rows.append(dict(
+                seed=config.seed, plant=i, tau_hat=sc.tau_hat, k_hat=sc.k_hat, front_v=sc.front.v0,
+                front_p0=sc.front.p0, v_noise=config.v_noise, p_noise=config.p_noise,
+                noise_seed=-1 if getattr(sc, "seed", None) is None else int(sc.seed), law=law, mode=mode,
+                nominal=nominal, max_c=tr.max_c, n_c_pos=tr.n_violations,
+                n_relaxed=int(np.count_nonzero(tr.status == RELAXED)), horizon_fallbacks=tr.horizon_fallbacks,
+                braking_fallbacks=tr.braking_fallbacks, J_act=tr.J_act, J_star=star.J,
+                J_ratio=tr.J_act / star.J if star.J > 0.0 else math.nan, optimum_feasible=bool(star.feasible),
+                condition=condition, cmd_delay=sc.cmd_delay, tau2=sc.tau2, odom_latency=sc.odom_latency,
+                front_decel=sc.front.decel if sc.front.profile == "braking" else 0.0,
+                max_c_between=tr.max_c_between, falsified=bool(tr.falsified),
+                fallback_ticks=int(np.count_nonzero(tr.status == INVALID_INPUT)), ticks=int(tr.u.size),
+                stuck=bool(stuck),
+            ))
     return rows
 
 
@@ -222,23 +284,37 @@ def run_study(config: StudyConfig, jobs: int = 1) -> list[dict]:
 
 
 def summarise(rows: list[dict]) -> dict[str, dict]:
-    """Per law (in first-seen order): ``median``, ``p90`` of ``J_act/J*``, the largest ``max_c``, the
-    number of runs with ``c > 0`` at a sample, the RELAXED ticks, horizon and braking fallbacks in all,
-    and the number of runs."""
+    """Per law (in first-seen order; ``"condition law"`` under a real-robot condition): ``median``,
+    ``p90`` of ``J_act/J*``, the largest ``max_c`` (and between samples, ``max_c_between``), the
+    number of runs with ``c > 0`` at a sample (``runs_violating``) and at a sample or between
+    (``runs_violating_between``), the RELAXED ticks, horizon and braking fallbacks in all, the runs
+    falsified and stuck, the share of ticks sending the fallback, and the number of runs."""
     out = {}
-    for law in dict.fromkeys(r["law"] for r in rows):
-        mine = [r for r in rows if r["law"] == law]
+
+    def key(r):
+        condition = r.get("condition", "ideal")
+        return r["law"] if condition == "ideal" else f"{condition} {r['law']}"
+
+    for name in dict.fromkeys(key(r) for r in rows):
+        mine = [r for r in rows if key(r) == name]
         ratio = np.array([r["J_ratio"] for r in mine], dtype=float)
         ratio = ratio[np.isfinite(ratio)]
-        out[law] = dict(
+        between = [r.get("max_c_between", r["max_c"]) for r in mine]
+        ticks = sum(r.get("ticks", 0) for r in mine)
+        out[name] = dict(
             runs=len(mine),
             median=float(np.median(ratio)) if ratio.size else math.nan,
             p90=float(np.percentile(ratio, 90)) if ratio.size else math.nan,
             max_c=max(r["max_c"] for r in mine),
+            max_c_between=max(between),
             runs_violating=sum(r["max_c"] > 0.0 for r in mine),
+            runs_violating_between=sum(c > 0.0 for c in between),
             relaxed_ticks=sum(r["n_relaxed"] for r in mine),
             horizon_fallbacks=sum(r["horizon_fallbacks"] for r in mine),
             braking_fallbacks=sum(r["braking_fallbacks"] for r in mine),
+            falsified=sum(bool(r.get("falsified", False)) for r in mine),
+            stuck=sum(bool(r.get("stuck", False)) for r in mine),
+            fallback_share=sum(r.get("fallback_ticks", 0) for r in mine) / ticks if ticks else 0.0,
         )
     return out
 
