@@ -60,6 +60,15 @@ miss it return ``+inf`` (REP 117). ``scan_noise`` [m]: standard deviation of
 Gaussian range noise (``scan_seed``), 0 = exact. The node's gap from this
 scan is the odometry gap with ``scan_offset = front_length/2``.
 
+The real robot (docs/realism.md): ``cmd_delay`` [s] (a command is in force
+``cmd_delay`` after the tick it arrived for; not a multiple of ``dt`` splits the
+hold), ``tau2`` [s] (a second pole, ``w' = (k_hat*u - w)/tau_hat``,
+``v' = (w - v)/tau2``), ``odom_latency`` [s] and ``odom_rate`` [Hz] (ego odometry
+stamped every ``1/odom_rate`` s, or once per tick ``odom_latency`` before it when 0,
+each published, with its own stamp, at the first tick at least ``odom_latency``
+after the stamp). Any of them non-zero runs the plant on
+:class:`safefilter.tools.true_plant.TruePlant` (exact between events).
+
 Measurement noise: ``odom_noise_p`` [m] and ``odom_noise_v`` [m/s] add
 independent uniform noise in ``[-bound, bound]`` to the position and speed of
 every published ego odometry (the plant itself is exact; the log keeps both);
@@ -94,6 +103,7 @@ from safefilter.names import DEFAULT_TOPICS
 from safefilter.cruise.params import PAPER, FrontCar
 from safefilter.ros.runtime import ARM_QOS, InterruptWatch, shutdown_rclpy
 from safefilter.cruise.plant import front_state, zoh_step
+from safefilter.tools.true_plant import TruePlant
 
 __all__ = ["LimoSim", "main"]
 
@@ -141,6 +151,10 @@ DEFAULTS = {
     "odom_noise_v": 0.0,
     "odom_noise_p": 0.0,
     "seed": -1,
+    "cmd_delay": 0.0,
+    "tau2": 0.0,
+    "odom_latency": 0.0,
+    "odom_rate": 0.0,
 }
 
 
@@ -206,6 +220,9 @@ class LimoSim(Node):
         for name in ("odom_noise_v", "odom_noise_p"):
             if not (math.isfinite(g[name]) and g[name] >= 0.0):
                 raise ValueError(f"{name} must be a finite number >= 0, got {g[name]!r}")
+        for name in ("cmd_delay", "tau2", "odom_latency", "odom_rate"):
+            if not (math.isfinite(g[name]) and g[name] >= 0.0):
+                raise ValueError(f"{name} must be a finite number >= 0, got {g[name]!r}")
         self.rng = np.random.default_rng(None if g["seed"] < 0 else g["seed"])
         self.front = FrontCar(
             profile=g["front_profile"],
@@ -220,6 +237,12 @@ class LimoSim(Node):
         self.i0 = int(round(g["start_time"] / self.dt))
         self.n = int(round(g["duration"] / self.dt)) if g["duration"] > 0.0 else None
         self.p, self.v = float(g["p0"]), float(g["v0"])
+        # the real robot (a delay, a second pole, stale odometry at its own rate): the true plant
+        self.plant = None
+        if any(g[name] > 0.0 for name in ("cmd_delay", "tau2", "odom_latency", "odom_rate")):
+            self.plant = TruePlant(g["tau_hat"], g["k_hat"], g["tau2"], g["cmd_delay"], self.p, self.v)
+            self._odom_queue = []  # (stamp, p, v) taken, not yet published
+            self._next_stamp_index = -int(math.ceil(g["odom_latency"] * g["odom_rate"])) - 1 if g["odom_rate"] > 0.0 else 0
 
         self.clock_pub = self.create_publisher(Clock, "/clock", 10)
         self.ego_pub = self.create_publisher(Odometry, g["ego_odom_topic"], 10)
@@ -267,10 +290,11 @@ class LimoSim(Node):
         self.u = u
         self.n_cmd += 1
 
-    def _measure(self):
-        """The published ego odometry: the state plus bounded uniform noise (none when both bounds are 0)."""
+    def _measure(self, p=None, v=None):
+        """The published ego odometry: the state (default: now) plus bounded uniform noise (none when both bounds are 0)."""
         g = self.cfg
-        p, v = self.p, self.v
+        if p is None:
+            p, v = self.p, self.v
         if g["odom_noise_p"] > 0.0 or g["odom_noise_v"] > 0.0:
             e_p, e_v = self.rng.uniform(-1.0, 1.0, size=2)
             p, v = p + g["odom_noise_p"] * e_p, v + g["odom_noise_v"] * e_v
@@ -337,7 +361,10 @@ class LimoSim(Node):
             p_f, v_f, _ = front_state(self.front, t)
             if g["clock_first"]:
                 self._send_clock(t_ns)
-            self.ego_pub.publish(self._odom(t_ns, "limo_1/base_link", *self._measure()))
+            if self.plant is None or j < 0:
+                self.ego_pub.publish(self._odom(t_ns, "limo_1/base_link", *self._measure()))
+            else:
+                self._publish_stale_odometry(t, t_ns)
             if not _in(t, g["front_drop_start"], g["front_drop_end"]) or j < 0:
                 v_pub = math.nan if (j >= 0 and _in(t, g["front_nan_start"], g["front_nan_end"])) else v_f
                 self.front_pub.publish(self._odom(t_ns, "limo_2/base_link", p_f, v_pub))
@@ -381,7 +408,11 @@ class LimoSim(Node):
             if j >= 0:
                 missed_total += missed
                 self._log(t, p_f, v_f, self.u, missed)
-                self.p, self.v = zoh_step(self.p, self.v, self.u, self.dt, g["tau_hat"], g["k_hat"])
+                if self.plant is None:
+                    self.p, self.v = zoh_step(self.p, self.v, self.u, self.dt, g["tau_hat"], g["k_hat"])
+                else:
+                    self.plant.command(t, self.u)
+                    self._advance_true_plant(t + self.dt)
             i += 1
         if missed_total:
             self.get_logger().warning(f"{missed_total} scenario tick(s) without a fresh command")
@@ -392,6 +423,43 @@ class LimoSim(Node):
         else:
             self.get_logger().info(summary)
         return 0
+
+    def _stamps_until(self, t_end):
+        """Odometry stamps in ``(.., t_end]`` not taken yet (``odom_rate`` of its own, else one per tick)."""
+        g = self.cfg
+        out = []
+        if g["odom_rate"] > 0.0:
+            while self._next_stamp_index / g["odom_rate"] <= t_end + 1e-12:
+                out.append(self._next_stamp_index / g["odom_rate"])
+                self._next_stamp_index += 1
+        else:
+            while self._next_stamp_index * self.dt - g["odom_latency"] <= t_end + 1e-12:
+                out.append(self._next_stamp_index * self.dt - g["odom_latency"])
+                self._next_stamp_index += 1
+        return out
+
+    def _advance_true_plant(self, t_end):
+        """Integrate the true plant to ``t_end``, taking the odometry at each stamp on the way."""
+        for stamp in self._stamps_until(t_end):
+            if stamp <= self.plant.t:
+                p, v = self.plant.before_start(stamp) if stamp <= 0.0 else (self.plant.p, self.plant.v)
+            else:
+                self.plant.advance(stamp)
+                p, v = self.plant.p, self.plant.v
+            self._odom_queue.append((stamp, p, v))
+        self.plant.advance(t_end)
+        self.p, self.v = self.plant.p, self.plant.v
+
+    def _publish_stale_odometry(self, t, t_ns):
+        """Publish, stamped with their own times, the odometry messages that have arrived by ``t``."""
+        if t == 0.0:
+            self._advance_true_plant(0.0)
+        latency = self.cfg["odom_latency"]
+        due = [m for m in self._odom_queue if m[0] + latency <= t + 1e-12]
+        self._odom_queue = [m for m in self._odom_queue if m[0] + latency > t + 1e-12]
+        for stamp, p, v in due:
+            stamp_ns = t_ns - int(round((t - stamp) * 1e9))
+            self.ego_pub.publish(self._odom(stamp_ns, "limo_1/base_link", *self._measure(p, v)))
 
     def _log(self, t, p_f, v_f, u, missed):
         if self.log is None:

@@ -1,0 +1,54 @@
+"""The study's real-robot conditions: draws, the per-condition report, crossings between samples."""
+
+import numpy as np
+import pytest
+
+from safefilter.cruise.params import CruiseParams
+from safefilter.tools.study import CONDITIONS, StudyConfig, draw_scenario, run_plant, summarise
+
+
+def test_each_condition_changes_only_its_own_field_on_the_same_plant():
+    config = StudyConfig(plants=3, seed=5)
+    for i in range(3):
+        ideal = draw_scenario(config, i)
+        for condition in CONDITIONS[1:]:
+            sc = draw_scenario(config, i, condition)
+            assert (sc.tau_hat, sc.k_hat, sc.front.p0, sc.front.v0) == (ideal.tau_hat, ideal.k_hat, ideal.front.p0,
+                                                                        ideal.front.v0)
+            changed = {name for name in ("cmd_delay", "tau2", "odom_latency") if getattr(sc, name) > 0.0}
+            expected = {"command_delay": {"cmd_delay"}, "second_pole": {"tau2"}, "odometry_latency": {"odom_latency"}}
+            assert changed == expected.get(condition, set())
+            assert (sc.front.profile == "braking") == condition.startswith("front_braking")
+        assert 0.02 <= draw_scenario(config, i, "command_delay").cmd_delay <= 0.1
+        assert 0.3 <= draw_scenario(config, i, "front_braking").front.decel <= 1.5
+
+
+@pytest.mark.parametrize("changes, field", [(dict(conditions=("fog",)), "conditions"), (dict(tau2=(0.0, 0.05)), "tau2"),
+                                            (dict(cmd_delay=(-0.1, 0.1)), "cmd_delay"),
+                                            (dict(front_decel=(1.0, 0.5)), "front_decel")])
+def test_bad_condition_settings_name_the_field(changes, field):
+    with pytest.raises(ValueError, match=field):
+        StudyConfig(**changes)
+
+
+def test_summary_counts_crossings_between_samples_falsified_stuck_and_fallback_share():
+    base = dict(law="adaptive/predictive", J_ratio=1.0, n_relaxed=0, horizon_fallbacks=0, braking_fallbacks=0, ticks=100)
+    rows = [dict(base, condition="command_delay", max_c=-0.01, max_c_between=0.002, falsified=True, stuck=True,
+                 fallback_ticks=80),
+            dict(base, condition="command_delay", max_c=-0.02, max_c_between=-0.01, falsified=False, stuck=False,
+                 fallback_ticks=0, J_ratio=3.0)]
+    s = summarise(rows)["command_delay adaptive/predictive"]
+    assert (s["runs_violating"], s["runs_violating_between"]) == (0, 1)
+    assert (s["falsified"], s["stuck"], s["fallback_share"]) == (1, 1, 0.4)
+    assert s["max_c_between"] == 0.002 and s["median"] == 2.0
+
+
+def test_a_pushy_controller_behind_a_hard_braking_front_crosses_with_hocbf():
+    """The instrument sees what the issue measured: hocbf lets u_max through behind a front that
+    brakes at 1.5 m/s^2, and c > 0 is counted (samples and between)."""
+    config = StudyConfig(plants=2, seed=0, modes=("hocbf",), nominals=("receding",), front_decel=(1.5, 1.5),
+                         front_gap=(2.5, 2.5), front_speed=(0.3, 0.3), conditions=("front_braking_pushy",),
+                         params=CruiseParams(sampling="exact", alpha1=30.0))
+    (row,) = run_plant(config, 1)
+    assert row["max_c_between"] > 0.01 and row["max_c_between"] >= row["max_c"]
+    assert np.isfinite(row["J_ratio"]) and not row["stuck"]
