@@ -39,6 +39,8 @@ class Run:
     dt: float
     source: str
     notes: list = field(default_factory=list)
+    #: the odometry's timing from its header stamps (:func:`safefilter.tools.identify.bounds.odometry_timing`), when known
+    odom_timing: dict | None = None
 
     def triples(self):
         """``(v_k, u_k, v_{k+1}, t_k)`` of the valid triples."""
@@ -52,7 +54,7 @@ class Run:
             ok &= self.t[:-1] >= start - 1e-9
         if end is not None:
             ok &= self.t[1:] <= end + 1e-9
-        return Run(self.t, self.v, self.u, ok, self.dt, self.source, list(self.notes))
+        return Run(self.t, self.v, self.u, ok, self.dt, self.source, list(self.notes), self.odom_timing)
 
 
 def resample(odom_t, odom_v, cmd_t, cmd_u, dt: float | None = None, source: str = "") -> Run:
@@ -179,6 +181,10 @@ def load_bag(path, *, ego_topic=None, cmd_topic=None, dt=None, time_base: str = 
     origin = bagmod.bag_start_ns(path)
     odom_t = ((odom["stamp_ns"] if use_stamp else odom["t_ns"]) - origin) * 1e-9
     run = resample(odom_t, odom["v"], (cmds["t_ns"] - origin) * 1e-9, cmds["u"], dt, source=str(path))
+    if stamped:
+        from safefilter.tools.identify.bounds import odometry_timing
+
+        run.odom_timing = odometry_timing(odom["stamp_ns"] * 1e-9, odom["t_ns"] * 1e-9)
     run.source = (f"{path}: ego odometry {ego.name} ({ego.reason}), commands {cmd.name} ({cmd.reason}), "
                   f"odometry time: {'header stamps' if use_stamp else 'bag receipt times'}")
     return run

@@ -18,7 +18,30 @@ def _box_for_params(ident: Identification):
     return (*ident.tau_ci, *ident.k_ci), "95% intervals of the least-squares fit (no --noise-bound given)"
 
 
-def write_params_yaml(ident: Identification, path, source: str = "") -> Path:
+def real_robot_bounds(run: Run, noise_bound: float | None, prior=DEFAULT_PRIOR) -> dict:
+    """The real robot's bounds (:mod:`safefilter.tools.identify.bounds`), each the run's own times
+    :data:`~safefilter.tools.identify.bounds.MARGIN`: ``input_delay`` [s] (fit over a grid of delays),
+    ``v_disturbance_bound`` [m/s per hold] (the least that keeps the undelayed first-order set
+    non-empty for the noise bound; needs one), ``v_noise_bound_equivalent`` (the noise bound that
+    covers the noise and that disturbance in today's slab ``(1 + a)*W``, for ``a >= exp(-dt/tau_lo)``),
+    and from the odometry's stamps ``odom_latency_max``, ``odom_jitter`` (when the input has them)."""
+    from safefilter.tools.identify.bounds import MARGIN, disturbance_bound, fit_delay
+
+    out = {}
+    fit = fit_delay(run)
+    out["input_delay"] = MARGIN * fit.delay
+    if noise_bound is not None:
+        w = disturbance_bound(run, noise_bound, prior)
+        out["v_disturbance_bound"] = MARGIN * w
+        a_lo = math.exp(-run.dt / prior[0])
+        out["v_noise_bound_equivalent"] = noise_bound + MARGIN * w / (1.0 + a_lo)
+    if run.odom_timing is not None:
+        out["odom_latency_max"] = MARGIN * run.odom_timing["odom_latency_max"]
+        out["odom_jitter"] = run.odom_timing["odom_jitter"]
+    return out
+
+
+def write_params_yaml(ident: Identification, path, source: str = "", bounds: dict | None = None) -> Path:
     """``safety_filter: ros__parameters: {tau, k, tau_lo, tau_hi, k_lo, k_hi}`` (``--params-file`` form).
 
     ``tau, k``: the least-squares estimate, clipped into the box (the robust rows and the
@@ -38,9 +61,21 @@ def write_params_yaml(ident: Identification, path, source: str = "") -> Path:
     for name, value in (("tau", tau), ("k", k), ("tau_lo", tau_lo), ("tau_hi", tau_hi), ("k_lo", k_lo),
                         ("k_hi", k_hi)):
         lines.append(f"    {name}: {float(value)!r}")
+    if bounds:
+        # its own key: the node reads only safety_filter's, and does not have these parameters yet
+        lines += ["# The real robot's bounds (docs/realism.md), the run's own times "
+                  f"{_margin()}; v_noise_bound_equivalent can be told to today's filter as v_noise_bound.",
+                  "identified_bounds:"]
+        lines += [f"  {name}: {float(value)!r}" for name, value in bounds.items()]
     path = Path(path)
     path.write_text("\n".join(lines) + "\n")
     return path
+
+
+def _margin() -> float:
+    from safefilter.tools.identify.bounds import MARGIN
+
+    return MARGIN
 
 
 def plot_identification(run: Run, ident: Identification, path) -> Path:
@@ -126,12 +161,21 @@ def main(argv=None) -> int:
     ap.add_argument("--end", type=float, help="use ticks up to this time [s, as --start]")
     ap.add_argument("--time", choices=("auto", "stamp", "receipt"), default="auto",
                     help="odometry time base for bags (default: auto)")
+    ap.add_argument("--bounds", action="store_true",
+                    help="also the real robot's bounds: command delay, disturbance bound (with --noise-bound), "
+                         "odometry latency and jitter from the stamps (docs/realism.md)")
     args = ap.parse_args(argv)
     try:
         run = load_run(args.path, ego_topic=args.ego_topic, cmd_topic=args.cmd_topic, dt=args.dt,
                        time_base=args.time)
         run = run.window(args.start, args.end)
-        ident = identify(run, noise_bound=args.noise_bound, prior=tuple(args.prior))
+        bounds = None
+        noise_bound = args.noise_bound
+        if args.bounds:
+            # the set of the first-order model is then the one for the noise and the disturbance
+            bounds = real_robot_bounds(run, args.noise_bound, tuple(args.prior))
+            noise_bound = bounds.get("v_noise_bound_equivalent", noise_bound)
+        ident = identify(run, noise_bound=noise_bound, prior=tuple(args.prior))
     except IdentificationError as exc:
         print(f"safefilter identify: {exc}", file=sys.stderr)
         return 2
@@ -144,7 +188,9 @@ def main(argv=None) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     print(report(run, ident))
-    yaml_path = write_params_yaml(ident, out / "identified.yaml", source=run.source)
+    if bounds:
+        print("real robot's bounds: " + ", ".join(f"{name} = {value:.4g}" for name, value in bounds.items()))
+    yaml_path = write_params_yaml(ident, out / "identified.yaml", source=run.source, bounds=bounds)
     png = plot_identification(run, ident, out / "identification.png")
     print(f"wrote {yaml_path}, {png}")
     return 0
