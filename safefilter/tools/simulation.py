@@ -29,7 +29,7 @@ from safefilter.cruise.params import CruiseParams, Scenario
 from safefilter.cruise.plant import front_state, front_trajectory, step_cost, zoh_step
 from safefilter.tools.true_plant import TruePlant
 
-__all__ = ["Trajectory", "simulate", "controller_params", "rollout"]
+__all__ = ["Trajectory", "simulate", "simulate_law", "controller_params", "rollout"]
 
 @dataclass
 class Trajectory:
@@ -291,7 +291,38 @@ def _odometry(scenario, n, dt, rng):
     return stamp, stamp + latency + extra, n_p, n_v
 
 
-def _run_true_plant(scenario, cp, n, filt, tick):
+def simulate_law(scenario: Scenario, law, params: CruiseParams | None = None) -> Trajectory:
+    """Closed loop of a controller written in Python on the scenario's true plant (a prototype's).
+
+    ``law.step(t, stamp, p, v, p_f, v_f, a_f)`` returns ``(u, u_nom, status)``: the tick time, the
+    odometry's stamp and measured state, the front's state at the tick. ``law.parameter_box()``
+    is recorded in ``box``. Trajectory fields as :func:`simulate` (``falsified`` False, no fallbacks)."""
+    cp = controller_params(scenario, None, params)
+    n = int(round(cp.T / cp.dt))
+    if n < 1:
+        raise ValueError(f"T must be at least one sample time dt={cp.dt!r}, got T={cp.T!r}")
+
+    class _Result:
+        __slots__ = ("u", "u_nom", "status", "slack")
+
+    def tick(t_i, p_m, v_m, pf_i, vf_i, af_i, stamp):
+        res = _Result()
+        res.u, res.u_nom, res.status = law.step(t_i, stamp, p_m, v_m, pf_i, vf_i, af_i)
+        res.slack = 0.0
+        return res
+
+    out = _run_true_plant(scenario, cp, n, law, tick, with_stamp=True)
+    return Trajectory(
+        t=out["t"], p=out["p"], v=out["v"], p_f=out["pf"], v_f=out["vf"], a_f=out["af"],
+        c=cp.delta - cp.xi * (out["pf"] - out["p"]), c_dot=cp.xi * (out["v"] - out["vf"]), u_nom=out["u_nom"],
+        u=out["u"], status=out["status"], slack=out["slack"], J_act=float(out["cost"]), mode="law",
+        p_meas=out["p_meas"], v_meas=out["v_meas"], box=out["box"], falsified=False, controller=(cp.tau, cp.k),
+        plant=(scenario.tau_hat, scenario.k_hat), params=cp, t_fine=out["t_fine"], c_fine=out["c_fine"],
+        odom_stamp=out["odom_stamp"],
+    )
+
+
+def _run_true_plant(scenario, cp, n, filt, tick, with_stamp=False):
     """The real robot: :class:`TruePlant`, stale odometry at its own rate, ``c`` checked ``FINE`` times a hold."""
     dt = cp.dt
     plant = TruePlant(scenario.tau_hat, scenario.k_hat, scenario.tau2, scenario.cmd_delay, scenario.p0, scenario.v0,
@@ -338,8 +369,9 @@ def _run_true_plant(scenario, cp, n, filt, tick):
         out["v_meas"][i] = measured[newest, 1] + n_v[newest]
         if i == n:
             break
-        res = tick(t_i, float(out["p_meas"][i]), float(out["v_meas"][i]), float(out["pf"][i]), float(out["vf"][i]),
-                   float(out["af"][i]))
+        args = (t_i, float(out["p_meas"][i]), float(out["v_meas"][i]), float(out["pf"][i]), float(out["vf"][i]),
+                float(out["af"][i]))
+        res = tick(*args, float(odom_stamp[i])) if with_stamp else tick(*args)
         _record(out, i, res, filt)
         plant.command(t_i, float(out["u"][i]))
     out["cost"] = plant.cost + cp.h * (out["v"][n] - cp.v_ref) ** 2
