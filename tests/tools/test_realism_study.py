@@ -52,3 +52,19 @@ def test_a_pushy_controller_behind_a_hard_braking_front_crosses_with_hocbf():
     (row,) = run_plant(config, 1)
     assert row["max_c_between"] > 0.01 and row["max_c_between"] >= row["max_c"]
     assert np.isfinite(row["J_ratio"]) and not row["stuck"]
+
+
+def test_the_study_command_prints_the_per_condition_table(tmp_path, capsys):
+    from safefilter.cli import main
+
+    rc = main(["study", "--out", str(tmp_path), "--plants", "2", "--modes", "hocbf", "--nominals", "receding",
+               "--T", "3", "--conditions", "ideal", "odometry_latency", "--odom-latency", "0.05", "0.05"])
+    assert rc == 0
+    out = capsys.readouterr().out
+    assert "| odometry_latency hocbf/receding | " in out and "| hocbf/receding | " in out
+    import csv
+
+    rows = list(csv.DictReader(open(tmp_path / "study.csv")))
+    assert [r["condition"] for r in rows] == ["ideal", "odometry_latency"] * 2
+    assert {float(r["odom_latency"]) for r in rows if r["condition"] == "odometry_latency"} == {0.05}
+    assert main(["study", "--out", str(tmp_path), "--plants", "1", "--tau2", "0", "0.05", "--realism"]) == 2
