@@ -64,9 +64,9 @@ The real robot (docs/realism.md): ``cmd_delay`` [s] (a command is in force
 ``cmd_delay`` after the tick it arrived for; not a multiple of ``dt`` splits the
 hold), ``tau2`` [s] (a second pole, ``w' = (k_hat*u - w)/tau_hat``,
 ``v' = (w - v)/tau2``), ``odom_latency`` [s] and ``odom_rate`` [Hz] (ego odometry
-stamped every ``1/odom_rate`` s, or once per tick ``odom_latency`` before it when 0,
-each published, with its own stamp, at the first tick at least ``odom_latency``
-after the stamp). Any of them non-zero runs the plant on
+stamped every ``1/odom_rate`` s, or once per tick ``odom_latency`` before it when 0;
+at each tick the newest message at least ``odom_latency`` old is published with its
+own stamp, the older ones it supersedes are not). Any of them non-zero runs the plant on
 :class:`safefilter.tools.true_plant.TruePlant` (exact between events).
 
 Measurement noise: ``odom_noise_p`` [m] and ``odom_noise_v`` [m/s] add
@@ -457,7 +457,10 @@ class LimoSim(Node):
         latency = self.cfg["odom_latency"]
         due = [m for m in self._odom_queue if m[0] + latency <= t + 1e-12]
         self._odom_queue = [m for m in self._odom_queue if m[0] + latency > t + 1e-12]
-        for stamp, p, v in due:
+        if due:
+            # only the newest: the node's executor may run its tick after taking one message of
+            # a burst, and the newest is the one the robot's odometry would leave it with
+            stamp, p, v = max(due)
             stamp_ns = t_ns - int(round((t - stamp) * 1e9))
             self.ego_pub.publish(self._odom(stamp_ns, "limo_1/base_link", *self._measure(p, v)))
 
