@@ -15,6 +15,12 @@ cost
 
 is integrated exactly within each hold (:func:`safefilter.cruise.plant.step_cost`),
 so it is the paper's ``J_act`` (eq. cc-plant-cost-functional) of the sampled run.
+
+A scenario with the real robot's conditions (a command delay, a second pole, odometry
+latency or a rate of its own: ``Scenario.realistic``) runs instead on
+:class:`safefilter.tools.true_plant.TruePlant`, exact between events, the filter given the
+newest odometry that has arrived (docs/realism.md). ``c`` is also checked at
+:data:`FINE` points per hold (``Trajectory.c_fine``).
 """
 
 from __future__ import annotations
