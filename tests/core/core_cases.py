@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from fractions import Fraction
+
 import numpy as np
 import quadprog
 
@@ -93,6 +95,49 @@ def check_kkt(u_nom, lb, ub, G, h, u, dual, tol_kkt=1e-10, tol_feas=1e-12):
             assert abs(u[j] - ub[j]) <= tol_kkt * max(1.0, abs(ub[j])) * max(1.0, mu[j]), "upper multiplier off its bound"
         if mu[j] < 0:
             assert abs(u[j] - lb[j]) <= tol_kkt * max(1.0, abs(lb[j])) * max(1.0, -mu[j]), "lower multiplier off its bound"
+
+
+def exact_certificate(u_nom, lb, ub, G, h, u, dual):
+    """Certify in exact rational arithmetic (the floats as given: no rounding, so the same on
+    every CPU) that ``u`` is the projection, from the KKT conditions at ``(u, dual)``.
+
+    Asserts exactly: the bounds hold; row multipliers are ``>= 0`` and zero on rows that are
+    off (``h = +inf``); a positive bound multiplier sits at a finite upper bound, a negative one
+    at a finite lower bound. Then ``u`` is exactly the projection of ``u_nom - r``, with
+    ``r = u - u_nom + G^T lam + mu`` (stationarity), onto the set with each row with a
+    multiplier moved to pass through ``u`` and each other row loosened by ``u``'s violation
+    (and each bound with a multiplier moved to ``u``): the KKT conditions hold there exactly.
+    As the projection does not expand distances, ``u`` is within ``||r||`` of the projection of
+    ``u_nom`` onto that set. Returns ``(shift, residual)``: the largest move of a row relative
+    to :func:`row_scale` (of a bound, relative to ``max(1, |bound|)``), and ``||r||``.
+    """
+    n, m = u.shape[0], G.shape[0]
+    F = Fraction
+    x = [F(float(v)) for v in u]
+    lam = [F(float(v)) for v in dual[:m]]
+    mu = [F(float(v)) for v in dual[m:]]
+    r = [x[j] - F(float(u_nom[j])) + mu[j] for j in range(n)]
+    shift = 0.0
+    for j in range(n):
+        assert not (np.isfinite(lb[j]) and x[j] < F(float(lb[j]))), f"u[{j}] below its lower bound"
+        assert not (np.isfinite(ub[j]) and x[j] > F(float(ub[j]))), f"u[{j}] above its upper bound"
+        if mu[j] != 0:
+            bound = ub[j] if mu[j] > 0 else lb[j]
+            assert np.isfinite(bound), f"bound multiplier {j} of sign {float(mu[j]):+.1e} without that bound"
+            shift = max(shift, float(abs(F(float(bound)) - x[j]) / F(max(1.0, abs(float(bound))))))
+    scale = row_scale(G, h, u) if m else np.zeros(0)
+    for i in range(m):
+        assert lam[i] >= 0, f"negative row multiplier lam[{i}] = {float(lam[i]):.3e}"
+        if not np.isfinite(h[i]):
+            assert lam[i] == 0, f"multiplier on row {i}, which is off"
+            continue
+        g = [F(float(v)) for v in G[i]]
+        value = sum((g[j] * x[j] for j in range(n)), F(0)) - F(float(h[i]))  # G_i u - h_i, exactly
+        moved = abs(value) if lam[i] > 0 else max(value, F(0))
+        shift = max(shift, float(moved / F(float(scale[i]))))
+        for j in range(n):
+            r[j] += g[j] * lam[i]
+    return shift, float(sum((v * v for v in r), F(0))) ** 0.5
 
 
 def violation_objective(G, h, u):

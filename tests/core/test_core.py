@@ -22,13 +22,14 @@ from hypothesis.extra.numpy import arrays
 from safefilter.core import INVALID_INPUT, M_MAX, N_MAX, OPTIMAL, RELAXED, Projector, project, project_interval
 from safefilter._numba import cache as _numba_cache
 from safefilter.core import dual_active_set, fast_path, kernels
-from safefilter.core.kernels import FWORK_SIZE, IWORK_SIZE, project_into, workspace
+from safefilter.core.kernels import CONTRACT, FWORK_SIZE, IWORK_SIZE, project_into, workspace
 from tests.core.core_cases import (
     DEGENERATE_FAMILIES,
     SIZES_M,
     SIZES_N,
     check_kkt,
     degenerate_problem,
+    exact_certificate,
     daqp_projection,
     least_violation_reference,
     quadprog_projection,
@@ -102,15 +103,17 @@ def test_hypothesis_problems(problem):
     u, status, slack, dual = _solve(problem)
     u_nom, lb, ub, G, h = problem
     assert np.all(np.isfinite(u)) and np.all(u >= lb) and np.all(u <= ub)
-    reference, exitflag = daqp_projection(*problem)
-    if exitflag != 1:  # daqp may call a tightly feasible problem infeasible
-        reference = None
     if status == OPTIMAL:
         check_kkt(*problem, u, dual)
-        if reference is not None:  # daqp's primal tolerance is 1e-6
-            scale = max(1.0, np.abs(reference).max(), np.abs(G).max(initial=0.0))
-            np.testing.assert_allclose(u, reference, rtol=0, atol=1e-6 * scale)
+        # the projection, certified in exact arithmetic (another solver's answer on these extreme
+        # draws depends on its rounding, i.e. on the CPU)
+        shift, residual = exact_certificate(*problem, u, dual)
+        size = max(1.0, np.abs(u).max(), np.abs(u_nom).max())
+        assert shift <= CONTRACT and residual <= 1e-9 * size, (shift, residual)
     else:
+        reference, exitflag = daqp_projection(*problem)
+        if exitflag != 1:  # daqp may call a tightly feasible problem infeasible
+            reference = None
         assert status == RELAXED
         assert slack.max() > 0.0
         # where daqp finds a point within its tolerance, ours violates no more
@@ -243,25 +246,6 @@ def test_exact_row_satisfaction_at_the_boundary():
 # ------------------------------------------------------------------ degenerate feasible sets (issue 8)
 
 
-def _reference_distance(u, u_nom, lb, ub, G, h, x0):
-    """How far ``u`` is from the projection by daqp (C, dual active set; quadprog loops
-    forever on exactly duplicated rows), in the limit: daqp on the set with unit rows
-    loosened by ``delta`` of the size of x0 (on a set thinner than rounding a solver may
-    call it infeasible), for ``delta`` and ``10 delta``. The loosened projection moves
-    ~linearly in ``delta`` (by C delta, C large at ill-conditioned vertices), so the exact
-    one is within ``0.25 |p(10 d) - p(d)|`` of ``p(d)``, plus the solver's rounding.
-    Returns ``distance - that bound`` (<= 0: agrees)."""
-    norms = np.linalg.norm(G, axis=1)
-    size = max(1.0, np.abs(x0).max())
-    unit_G = G / norms[:, None]
-    for delta in (1e-11, 1e-10, 1e-9):
-        near, flag_near = daqp_projection(u_nom, lb, ub, unit_G, h / norms + delta * size)
-        far, flag_far = daqp_projection(u_nom, lb, ub, unit_G, h / norms + 10 * delta * size)
-        if flag_near == 1 and flag_far == 1:
-            return np.abs(u - near).max() - (0.25 * np.abs(far - near).max() + 1e-11 * size)
-    raise AssertionError("daqp found no point even with the rows loosened by 1e-9")
-
-
 @pytest.mark.parametrize("family", DEGENERATE_FAMILIES)
 @pytest.mark.parametrize("n", [1, 2, 3, 6])
 def test_degenerate_feasible_sets_are_optimal(family, n):
@@ -280,7 +264,11 @@ def test_degenerate_feasible_sets_are_optimal(family, n):
             size = max(1.0, np.abs(x0).max(), np.abs(u).max())
             if pinned:
                 np.testing.assert_allclose(u, x0, rtol=0, atol=1e-9 * size)
-            assert _reference_distance(u, *problem, x0) <= 0.0
+            # the projection, certified exactly (the same on every CPU): rows within the contract,
+            # and u the exact projection of a point within 1e-11 of u_nom onto the set with rows moved by that
+            shift, residual = exact_certificate(*problem, u, dual)
+            assert shift <= CONTRACT, (family, scale, shift)
+            assert residual <= 1e-11 * size, (family, scale, residual)
             # rescaling a row (by a power of two: exact) or all rows (not exact) keeps the answer
             factor = 2.0 ** rng.integers(-30, 31, size=G.shape[0])
             u2, status2, _, _ = _solve((u_nom, lb, ub, G * factor[:, None], h * factor))

@@ -5,7 +5,7 @@
 (``kernels._project``: the lean pass, else the careful solver) bit for bit wherever the
 active set is unique, its declined cases must reach that path unchanged, and what it
 accepts must be the projection: KKT to 1e-12, within the contract, the answer of
-independent solvers (quadprog, daqp).
+independent checks (quadprog; an exact KKT certificate in rational arithmetic).
 
 Where the two could differ in the last bits: where the two searches can end on different
 active sets -- ``u_nom`` within a few ulps of a row (their "violated" thresholds differ by
@@ -27,7 +27,7 @@ from safefilter.core.kernels import CONTRACT, project_into, project_warm_into, w
 from tests.core.core_cases import (
     DEGENERATE_FAMILIES,
     check_kkt,
-    daqp_projection,
+    exact_certificate,
     degenerate_problem,
     quadprog_projection,
     random_problem,
@@ -224,7 +224,8 @@ def _exact_planar_projection(u_nom, lb, ub, G, h):
 
 def test_planar_answers_are_the_projection():
     """What the planar solve accepts is the projection: bounds exact, rows within the
-    contract, KKT to 1e-12, and quadprog's and daqp's answer (tight tolerances) to 1e-9."""
+    contract, KKT to 1e-12, and the projection to 1e-9: quadprog's answer on random problems, the exact
+    answer (rational arithmetic) at ill-conditioned vertices, an exact KKT certificate elsewhere."""
     checked = 0
     for label, problem in _corpus(3):
         if label == "odd" or not _planar_accepts(problem):
@@ -252,12 +253,10 @@ def test_planar_answers_are_the_projection():
             assert np.abs(u - reference).max() <= (1e-14 * size + leeway) / sine, (label, problem)
             checked += 1
             continue
-        finite = np.isfinite(h)
-        reference, flag = daqp_projection(u_nom, lb, ub, G[finite] / np.linalg.norm(G[finite], axis=1)[:, None],
-                                          h[finite] / np.linalg.norm(G[finite], axis=1))
-        if label == "random" or flag == 1:
-            assert flag == 1
-            assert np.abs(u - reference).max() <= 1e-9 * size, (label, problem)
+        # certified in exact arithmetic (no other solver's rounding): the exact projection of a point
+        # within 1e-11 of u_nom onto the set with rows moved within the contract
+        shift, residual = exact_certificate(*problem, u, dual)
+        assert shift <= CONTRACT and residual <= 1e-11 * size, (label, problem, shift, residual)
         checked += 1
     assert checked >= 3500
 
