@@ -1,4 +1,5 @@
-# ROS 2 parameters of the safety_filter node: the paper experiment (Sec. V) on the LIMOs.
+# ROS 2 parameters of the safety_filter node: the paper experiment (Sec. V) on the LIMOs, preset
+# "paper" (docs/presets.md), with every parameter listed at its value (the reference list).
 # ros2 run safefilter safety_filter --ros-args --params-file config/limo.yaml
 # mode "paper" is the paper's switching law (the reference experiment); it ignores
 # alpha1, alpha2. It breaks its own constraint on these numbers (the gap closes
@@ -7,6 +8,7 @@
 # "hocbf" only enforces c'' <= 0, which does not stop an ego already closing in.
 safety_filter:
   ros__parameters:
+    preset: "paper"              # sets mode and the parameters it names; the values below override it
     tau: 0.3
     k: 1.2
     v_ref: 0.6

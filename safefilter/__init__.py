@@ -8,12 +8,14 @@ xi*(p_f - p)``) -> projection (``safefilter.core``, exact active-set, numba)
 
 Public names::
 
-    from safefilter import CruiseParams, CruiseFilter, simulate, PAPER
+    from safefilter import CruiseParams, CruiseFilter, simulate, PAPER, preset
+    f = CruiseFilter(*preset("learned"))   # a recommended setup: docs/presets.md
 """
 
 from importlib import import_module
 
 from safefilter.cruise.params import PAPER, CruiseParams, FrontCar, Scenario
+from safefilter.cruise.presets import PRESETS, Preset, preset
 
 __version__ = "0.1.0"
 
@@ -26,7 +28,7 @@ _LAZY = {
     "Trajectory": "safefilter.tools.simulation",
 }
 
-__all__ = ["PAPER", "CruiseParams", "FrontCar", "Scenario", *_LAZY]
+__all__ = ["PAPER", "PRESETS", "CruiseParams", "FrontCar", "Preset", "Scenario", "preset", *_LAZY]
 
 
 def __getattr__(name):

@@ -25,8 +25,8 @@ import sys
 
 import numpy as np
 
-from safefilter.names import SAMPLINGS
 from safefilter.cruise.params import PAPER, CruiseParams, FrontCar, Scenario
+from safefilter.cruise.presets import PRESETS, preset
 from safefilter.parameters import parameter_specs
 
 __all__ = ["main", "paper_runs", "compare_rows", "COMPARE_PARAMS", "compare_scenarios"]
@@ -124,8 +124,17 @@ def compare_scenarios() -> list[tuple[str, Scenario]]:
     ]
 
 
-def compare_rows(scenarios=None, backend: str = "numba") -> list[dict]:
-    """One row per (scenario, law): largest c, samples with c > 0, RELAXED ticks, J_act, J*, J_act/J*."""
+def preset_on(name: str, params: CruiseParams):
+    """``Preset(params, mode)`` of preset ``name`` on a scenario's ``params``: the fields the scenario
+    sets (those that differ from the declared defaults) override the preset's."""
+    default = CruiseParams()
+    given = {f: getattr(params, f) for f in CruiseParams.field_names() if getattr(params, f) != getattr(default, f)}
+    return preset(name, **given)
+
+
+def compare_rows(scenarios=None, backend: str = "numba", presets=()) -> list[dict]:
+    """One row per (scenario, law): largest c, samples with c > 0, RELAXED ticks, J_act, J*, J_act/J*.
+    ``presets``: names of presets run as extra laws (the model, on the scenario's numbers: :func:`preset_on`)."""
     from safefilter.core import RELAXED
     from safefilter.tools.optimum import true_optimum
     from safefilter.tools.simulation import simulate
@@ -139,6 +148,9 @@ def compare_rows(scenarios=None, backend: str = "numba") -> list[dict]:
             ("hocbf", dict(mode="hocbf", controller=CONTROLLER_MB, params=sc.params.replace(**COMPARE_PARAMS))),
             ("robust", dict(mode="robust", controller=CONTROLLER_MB, params=sc.params.replace(**COMPARE_PARAMS))),
         ]
+        for name_ in presets:
+            params, mode = preset_on(name_, sc.params)
+            laws.append((f"preset {name_}", dict(mode=mode, controller=CONTROLLER_MB, params=params)))
         for law, kw in laws:
             tr = simulate(sc, backend=backend, **kw)
             rows.append(dict(
@@ -167,7 +179,7 @@ _HEADER = ["scenario", "law", "max c [m]", "samples c>0", "RELAXED ticks", "J_ac
 
 def _cmd_compare(args) -> int:
     os.makedirs(args.out, exist_ok=True)
-    rows = compare_rows(backend=args.backend)
+    rows = compare_rows(backend=args.backend, presets=args.preset)
     with open(os.path.join(args.out, "compare.csv"), "w", newline="") as fh:
         w = csv.DictWriter(fh, fieldnames=list(rows[0]))
         w.writeheader()
@@ -185,21 +197,33 @@ def _cmd_compare(args) -> int:
     return 0
 
 
+def study_params(args) -> tuple[CruiseParams, tuple | None, tuple | None]:
+    """The study's controller parameters, modes and nominals from the flags: the preset's (``--preset``)
+    or the declared defaults, with every flag given explicitly overriding them."""
+    overrides = {name: getattr(args, name) for name in _STUDY_FIELDS if getattr(args, name) is not None}
+    if args.gains is not None:
+        overrides.update(alpha1=args.gains[0], alpha2=args.gains[1])
+    modes, nominals = args.modes, args.nominals
+    if args.preset is None:
+        return CruiseParams(**overrides), modes, nominals
+    params, mode = preset(args.preset, **overrides)
+    return params, tuple(modes or (mode,)), tuple(nominals or (params.nominal,))
+
+
 def _cmd_study(args) -> int:
-    from safefilter.cruise.params import CruiseParams
     from safefilter.tools.study import StudyConfig, config_text, run_study, summarise, write_outputs
 
     try:
+        params, modes, nominals = study_params(args)
         config = StudyConfig(
             plants=args.plants, seed=args.seed, tau_range=tuple(args.tau_range), k_range=tuple(args.k_range),
             front_speed=tuple(args.front_speed), front_gap=tuple(args.front_gap), u_min=args.u_min,
             u_max=args.u_max, v0=args.v0, model=None if args.model_is_plant else tuple(args.model), v_noise=args.v_noise, p_noise=args.p_noise,
-            modes=args.modes, nominals=args.nominals,
-            params=CruiseParams(sampling=args.sampling, alpha1=args.gains[0], alpha2=args.gains[1],
-                                horizon=args.horizon, block=args.block, graded_blocks=args.graded_blocks,
-                                horizon_rows=args.horizon_rows, horizon_margin=args.horizon_margin,
-                                horizon_caution=args.horizon_caution, invariant=args.invariant),
+            modes=modes, nominals=nominals, params=params,
         )
+        if "adaptive" in config.modes and args.sampling == "continuous":
+            print("safefilter study: adaptive runs with sampling exact (its guarantee needs it; docs/presets.md)",
+                  file=sys.stderr)
         rows = run_study(config, jobs=args.jobs)
     except ValueError as exc:
         print(f"safefilter study: {exc}", file=sys.stderr)
@@ -215,17 +239,51 @@ def _cmd_study(args) -> int:
     return 0
 
 
+#: The CruiseParams fields ``safefilter study`` takes as flags (``--gains`` gives alpha1, alpha2).
+_STUDY_FIELDS = ("sampling", "invariant", "horizon", "block", "graded_blocks", "horizon_rows", "horizon_margin",
+                 "horizon_caution")
+
+
 _DELEGATED = {
-    "node": ("safefilter.ros.node", "main", "the ROS 2 safety_filter node"),
+    "node": ("safefilter.ros.node", "main", "the ROS 2 safety_filter node (--preset NAME: the node parameter preset)"),
     "limo-sim": ("safefilter.ros.limo_sim", "main", "the ROS 2 LIMO plant and front-car emulator"),
     "plot": ("safefilter.ros.bag", "plot_main", "the paper's figures from a rosbag"),
     "identify": ("safefilter.tools.identify", "main", "the plant (tau, k) from a rosbag or a limo-sim log"),
 }
 
 
+def node_argv(rest: list[str]) -> list[str]:
+    """``safefilter node``'s argv for the node: ``--preset NAME`` (before any ``--ros-args``) becomes the
+    node parameter ``-p preset:=NAME``; ``ValueError`` for an unknown preset."""
+    out, name, i = [], None, 0
+    while i < len(rest):
+        arg = rest[i]
+        if arg == "--ros-args":
+            out += rest[i:]
+            break
+        if arg == "--preset" or arg.startswith("--preset="):
+            name = arg.partition("=")[2] if "=" in arg else (rest[i + 1] if i + 1 < len(rest) else "")
+            i += 1 if "=" in arg else 2
+            continue
+        out.append(arg)
+        i += 1
+    if name is None:
+        return out
+    if name not in PRESETS:
+        raise ValueError(f"preset must be one of {tuple(PRESETS)}, got {name!r}")
+    return out + ["--ros-args", "-p", f"preset:={name}"]
+
+
 def _delegate(command: str, rest: list[str]) -> int:
     """Import the ROS tool only now (rclpy is an optional extra) and hand it its own argv."""
     from importlib import import_module
+
+    if command == "node":
+        try:
+            rest = node_argv(rest)
+        except ValueError as exc:
+            print(f"safefilter node: {exc}", file=sys.stderr)
+            return 2
 
     module, func, _ = _DELEGATED[command]
     try:
@@ -246,6 +304,8 @@ def _parser() -> argparse.ArgumentParser:
     p = sub.add_parser("compare", help="paper law vs hocbf vs robust vs the true optimum")
     p.add_argument("--out", required=True, help="output directory (created)")
     p.add_argument("--backend", choices=("numba", "osqp"), default="numba")
+    p.add_argument("--preset", choices=tuple(PRESETS), action="append", default=[],
+                   help="also run this preset (docs/presets.md) on every scenario, with the model (0.3, 1.2); repeatable")
     p.set_defaults(func=_cmd_compare)
     p = sub.add_parser("study", help="every law on random plants against each one's true optimum J*")
     p.add_argument("--plants", type=int, default=60, help="number of random scenarios (default 60)")
@@ -269,16 +329,19 @@ def _parser() -> argparse.ArgumentParser:
                    help="give each run its plant as the model (the nominal law's ceiling)")
     p.add_argument("--v-noise", type=float, default=0.0, help="speed measurement noise bound [m/s]")
     p.add_argument("--p-noise", type=float, default=0.0, help="position measurement noise bound [m]")
-    p.add_argument("--sampling", choices=SAMPLINGS, default=SAMPLINGS[0], help="the safety rows' sampling")
-    p.add_argument("--gains", type=float, nargs=2, default=(0.3, 0.3), metavar=("ALPHA1", "ALPHA2"),
-                   help="the rows' gains alpha1, alpha2 [1/s]")
-    predictive = parameter_specs(CruiseParams)
-    for name in ("invariant", "horizon", "block", "graded_blocks", "horizon_rows", "horizon_margin",
-                 "horizon_caution"):
-        spec = predictive[name]
+    p.add_argument("--preset", choices=tuple(PRESETS), default=None,
+                   help="a recommended setup (docs/presets.md): its mode, nominal and parameters; the flags below "
+                   "override it")
+    specs = parameter_specs(CruiseParams)
+    p.add_argument("--gains", type=float, nargs=2, default=None, metavar=("ALPHA1", "ALPHA2"),
+                   help=f"the rows' gains alpha1, alpha2 [1/s] (default: the preset's, else "
+                   f"{specs['alpha1']['default']} {specs['alpha2']['default']})")
+    for name in _STUDY_FIELDS:
+        spec = specs[name]
         kind = {"count": int, "count0": int, "choice": str}.get(spec["check"], float)
-        p.add_argument("--" + name.replace("_", "-"), type=kind, default=spec["default"],
-                       choices=spec["choices"] or None, help=spec["description"] + f" (default {spec['default']})")
+        extra = "; adaptive always runs with exact" if name == "sampling" else ""
+        p.add_argument("--" + name.replace("_", "-"), type=kind, default=None, choices=spec["choices"] or None,
+                       help=spec["description"] + f" (default: the preset's, else {spec['default']}{extra})")
     p.add_argument("--modes", nargs="+", default=None, help="modes to run (default: all)")
     p.add_argument("--nominals", nargs="+", default=None, help="nominal variants to run (default: all)")
     p.set_defaults(func=_cmd_study)

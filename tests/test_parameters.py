@@ -14,6 +14,7 @@ from safefilter.cruise import tick as ck
 from safefilter.cruise.filter import CruiseFilter
 from safefilter.ros.config import NodeConfig, node_parameter_specs
 from safefilter.cruise.params import PAPER, CruiseParams
+from safefilter.cruise.presets import mode_defaults
 from safefilter.parameters import CHECKS, markdown_table, parameter_specs
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -105,7 +106,7 @@ def test_cruise_mem_layout_config_apart_from_state():
     assert offset == ck.MEM_SIZE and ck.CONFIG_SIZE == ck.OFFSETS[ck.STATE_LAYOUT[0][0]]
     # arming and ticking change the state slots only, never the configuration
     for mode in names.MODES:
-        f = CruiseFilter(PAPER.params.replace(tau_lo=0.1, k_hi=1.4), mode=mode)
+        f = CruiseFilter(PAPER.params.replace(tau_lo=0.1, k_hi=1.4, **mode_defaults(mode)), mode=mode)
         before = f._mem[: ck.CONFIG_SIZE].copy()
         f.reset(0.5)
         for i in range(30):

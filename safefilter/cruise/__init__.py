@@ -13,11 +13,12 @@ It uses the projection of :mod:`safefilter.core`; docs/cruise.md and docs/archit
 from importlib import import_module
 
 from safefilter.cruise.params import PAPER, CruiseParams, FrontCar, Scenario
+from safefilter.cruise.presets import PRESETS, Preset, preset
 
 # the filter loads the compiled tick: on first use, so that the parameters import cheaply
 _LAZY = {"CruiseFilter": "safefilter.cruise.filter", "StepResult": "safefilter.cruise.filter"}
 
-__all__ = ["PAPER", "CruiseParams", "FrontCar", "Scenario", *_LAZY]
+__all__ = ["PAPER", "PRESETS", "CruiseParams", "FrontCar", "Preset", "Scenario", "preset", *_LAZY]
 
 
 def __getattr__(name):

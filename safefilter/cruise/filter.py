@@ -78,6 +78,7 @@ from safefilter.cruise.estimation.set_membership import rejected as _sm_rejected
 from safefilter.cruise.prediction import work as _horizon_work
 from safefilter.names import BACKENDS, INVALID_INPUT, MODES, OPTIMAL, RELAXED
 from safefilter.cruise.params import CruiseParams
+from safefilter.cruise.presets import warn_unsafe_mode
 
 __all__ = ["BACKENDS", "MODES", "CruiseFilter", "StepResult", "OPTIMAL", "RELAXED", "INVALID_INPUT"]
 
@@ -123,6 +124,7 @@ class CruiseFilter:
             raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
         if backend not in BACKENDS:
             raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
+        warn_unsafe_mode(params, mode)  # adaptive without exact rows: UnsafeModeWarning (docs/presets.md)
         self.params = params
         self.mode = mode
         self.backend = backend

@@ -14,6 +14,7 @@ from dataclasses import dataclass, field, fields
 
 from safefilter.names import BACKENDS, DEFAULT_TOPICS, EXECUTORS, FRONT_ACCEL, FRONT_SOURCES, MODES, PUBLISH_ON
 from safefilter.cruise.params import CruiseParams
+from safefilter.cruise.presets import PRESETS, check_mode, mode_defaults, preset_values
 from safefilter.parameters import parameter, parameter_specs, require_finite, validate_fields
 
 __all__ = ["BOX_FIELDS", "NodeConfig", "node_parameter_specs"]
@@ -39,6 +40,9 @@ class NodeConfig:
     """
 
     params: CruiseParams = field(default_factory=CruiseParams)
+    preset: str = parameter("", check="choice", choices=("", *PRESETS), startup_only=True,
+                            description="a recommended setup (docs/presets.md): sets mode and the parameters it names; "
+                            "parameters given explicitly override it (empty: none, the declared defaults)")
     mode: str = parameter(MODES[0], check="choice", choices=MODES,
                           description="filter mode: hocbf (the model), robust (the plant box tau_lo..k_hi), paper (the paper's switching law), adaptive (learns the plant within the box tau_lo..k_hi)")
     backend: str = parameter(BACKENDS[0], check="choice", choices=BACKENDS,
@@ -107,24 +111,33 @@ class NodeConfig:
         if not isinstance(self.params, CruiseParams):
             raise ValueError(f"params must be a CruiseParams, got {type(self.params).__name__}")
         validate_fields(self)
+        check_mode(self.params, self.mode)  # adaptive without exact rows: refused
         if self.publish_on == "nominal" and not self.nominal_cmd_topic:
             raise ValueError("publish_on 'nominal' needs a nominal_cmd_topic (the command to filter)")
         if self.scan_half_angle > math.pi:
             raise ValueError(f"scan_half_angle must be in (0, pi] rad, got {self.scan_half_angle!r}")
 
     @classmethod
-    def parameter_defaults(cls) -> dict:
-        """Every node parameter (``CruiseParams`` fields first) with its default value
-        (the robust box: ``-1.0``, meaning "the model value")."""
-        return {name: spec["default"] for name, spec in node_parameter_specs().items()}
+    def parameter_defaults(cls, preset: str = "", mode: str | None = None) -> dict:
+        """Every node parameter (``CruiseParams`` fields first) with its default value (the robust
+        box: ``-1.0``, meaning "the model value"), under ``preset`` and ``mode`` (default: the
+        preset's): the preset's values, and the mode's own defaults (:func:`mode_defaults`)."""
+        defaults = {name: spec["default"] for name, spec in node_parameter_specs().items()}
+        base = preset_values(preset) if preset else {}
+        mode = base.get("mode", defaults["mode"]) if mode is None else mode
+        return {**defaults, **mode_defaults(mode), **base, "preset": preset, "mode": mode}
 
     @classmethod
     def from_values(cls, values: dict) -> "NodeConfig":
-        """Build from a flat ``{parameter: value}`` dict (missing names take their defaults)."""
-        defaults = cls.parameter_defaults()
-        unknown = set(values) - set(defaults)
+        """Build from a flat ``{parameter: value}`` dict; a missing name takes its default under the
+        given ``preset`` and ``mode`` (:meth:`parameter_defaults`)."""
+        unknown = set(values) - set(node_parameter_specs())
         if unknown:
             raise ValueError(f"unknown parameter(s): {sorted(unknown)}")
+        preset = values.get("preset", "")
+        if preset != "" and preset not in PRESETS:
+            raise ValueError(f"preset must be one of {('', *PRESETS)}, got {preset!r}")
+        defaults = cls.parameter_defaults(preset, values.get("mode"))
         merged = {**defaults, **values}
         source = dict(merged)
         cp = {}

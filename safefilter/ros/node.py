@@ -82,6 +82,7 @@ from std_msgs.msg import Bool
 from std_srvs.srv import Trigger
 
 from safefilter.names import DIAGNOSTIC_NAME
+from safefilter.cruise.presets import PRESETS
 from safefilter.ros.config import NodeConfig, node_parameter_specs
 from safefilter.ros.logic import DiagnosticsThrottle, SafetyLogic
 from safefilter.ros.runtime import ARM_QOS, ARM_QOS_VOLATILE, make_executor, run_node, spin
@@ -163,8 +164,15 @@ class SafetyFilterNode(Node):
     def __init__(self, **kwargs):
         super().__init__("safety_filter", **kwargs)
         specs = node_parameter_specs()
+        # the preset, then the mode, set the other parameters' defaults: a value given explicitly wins
+        self.declare_parameter("preset", specs["preset"]["default"], parameter_descriptor(specs["preset"]))
+        preset = self.get_parameter("preset").value
+        defaults = NodeConfig.parameter_defaults(preset if preset in PRESETS else "")
+        self.declare_parameter("mode", defaults["mode"], parameter_descriptor(specs["mode"]))
+        defaults = NodeConfig.parameter_defaults(preset if preset in PRESETS else "", self.get_parameter("mode").value)
         for name, spec in specs.items():
-            self.declare_parameter(name, spec["default"], parameter_descriptor(spec))
+            if name not in ("preset", "mode"):
+                self.declare_parameter(name, defaults[name], parameter_descriptor(spec))
         values = {name: self.get_parameter(name).value for name in specs}
         self._parameter_names = frozenset(specs)
         self.config = NodeConfig.from_values(values)  # bad start-up values: ValueError naming the field

@@ -36,6 +36,7 @@ import numpy as np
 
 from safefilter.names import NOMINAL_VARIANTS
 from safefilter.cruise.params import CruiseParams, FrontCar, Scenario
+from safefilter.cruise.presets import mode_defaults
 from safefilter.parameters import require_finite
 
 __all__ = ["StudyConfig", "draw_scenario", "study_laws", "run_plant", "run_study", "summarise", "write_csv",
@@ -80,7 +81,8 @@ class StudyConfig:
     [m/s, m] (needs the noisy simulation of issue 10). ``modes``, ``nominals``:
     the laws (default: every mode of the filter, every nominal variant).
     ``params``: the rest of the controller's parameters (cost, ``T``, ``dt``,
-    gains); its ``tau, k, u_min, u_max``, box and nominal are set by the study.
+    gains); its ``tau, k, u_min, u_max``, box and nominal are set by the study, and
+    ``adaptive`` always runs with exact rows (:meth:`controller_params`).
     """
 
     plants: int = 60
@@ -139,9 +141,11 @@ class StudyConfig:
         # the controller's parameters: validated here, once, rather than in a worker
         self.controller_params()
 
-    def controller_params(self, nominal: str | None = None, plant=None) -> CruiseParams:
+    def controller_params(self, nominal: str | None = None, plant=None, mode: str | None = None) -> CruiseParams:
         """The controller's :class:`CruiseParams` of the study (``nominal`` default: ``params.nominal``;
-        ``plant = (tau_hat, k_hat)`` is the model when ``model`` is ``None``, else ignored)."""
+        ``plant = (tau_hat, k_hat)`` is the model when ``model`` is ``None``, else ignored). For
+        ``mode="adaptive"`` the rows are exact whatever ``params.sampling`` says: that is the law
+        with a guarantee (:func:`~safefilter.cruise.presets.mode_defaults`, docs/presets.md)."""
         tau, k = self.model or plant or (self.params.tau, self.params.k)
         changes = dict(tau=tau, k=k, u_min=self.u_min, u_max=self.u_max, tau_lo=self.tau_range[0],
                        tau_hi=self.tau_range[1], k_lo=self.k_range[0], k_hi=self.k_range[1])
@@ -151,6 +155,8 @@ class StudyConfig:
             changes.update(v_noise_bound=self.v_noise, p_noise_bound=self.p_noise)
         if nominal is not None:
             changes["nominal"] = nominal
+        if mode is not None:
+            changes.update(mode_defaults(mode))
         return self.params.replace(**changes)
 
 
@@ -186,7 +192,7 @@ def run_plant(config: StudyConfig, i: int) -> list[dict]:
     star = true_optimum(sc)
     rows = []
     for law, mode, nominal in study_laws(config):
-        tr = simulate(sc, mode=mode, params=config.controller_params(nominal, (sc.tau_hat, sc.k_hat)))
+        tr = simulate(sc, mode=mode, params=config.controller_params(nominal, (sc.tau_hat, sc.k_hat), mode))
         rows.append(dict(
             seed=config.seed, plant=i, tau_hat=sc.tau_hat, k_hat=sc.k_hat, front_v=sc.front.v0,
             front_p0=sc.front.p0, v_noise=config.v_noise, p_noise=config.p_noise,

@@ -1,5 +1,6 @@
 """The cruise-control safety filter: rows, modes, infeasibility, backends, bad input."""
 
+import contextlib
 import math
 
 import numpy as np
@@ -11,6 +12,7 @@ from safefilter import PAPER, CruiseFilter, CruiseParams
 from safefilter.core import INVALID_INPUT, OPTIMAL, RELAXED
 from safefilter.cruise import tick as ck
 from safefilter.cruise.filter import StepResult
+from safefilter.cruise.presets import UnsafeModeWarning
 from safefilter.cruise.pmp import u_receding, u_unconstrained
 
 GAINS = PAPER.params.replace(alpha1=1.0, alpha2=0.5)
@@ -271,7 +273,8 @@ def test_accepts_ints_and_numpy_scalars():
 @pytest.mark.parametrize("mode", sorted(ck.MODES))
 def test_run_ticks_matches_step(mode):
     states = np.array(list(random_states(200, 5)))
-    f = CruiseFilter(BOX, mode=mode)
+    with pytest.warns(UnsafeModeWarning) if mode == "adaptive" else contextlib.nullcontext():
+        f = CruiseFilter(BOX, mode=mode)  # adaptive with the continuous rows: reachable, with a warning
     f.reset(0.5)
     expect = [f.step(*row) for row in states]
     assert len({r.status for r in expect}) >= 2  # the sequence reaches more than one branch

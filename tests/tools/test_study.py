@@ -54,7 +54,7 @@ def test_rows_are_the_runs_they_name(small):
     config, rows = small
     for r in rows[:: len(MODES)]:
         sc = draw_scenario(config, r["plant"])
-        tr = simulate(sc, mode=r["mode"], params=config.controller_params(r["nominal"], (sc.tau_hat, sc.k_hat)))
+        tr = simulate(sc, mode=r["mode"], params=config.controller_params(r["nominal"], (sc.tau_hat, sc.k_hat), r["mode"]))
         assert tr.J_act == r["J_act"] and tr.max_c == r["max_c"]
         assert r["J_ratio"] == pytest.approx(r["J_act"] / r["J_star"], rel=1e-15)
 
