@@ -19,12 +19,11 @@ safety_filter:
     xi: 1.0
     u_min: 0.1
     u_max: 0.4
-    # "paper" reproduces the paper's switching law, which breaks its own constraint on these
-    # numbers (gap down to ~0.6 m); "robust" with the box holding model (0.3, 1.2) and plant
-    # (0.1, 1.4) keeps c <= 0 (README, "The cruise-control filter")
-    mode: "robust"
-    alpha1: 0.3
-    alpha2: 0.3
+    # preset "robust" (docs/presets.md): exact rows for every plant of the box holding the model
+    # (0.3, 1.2) and the paper's plant (0.1, 1.4), and the predictive plan; it keeps c <= 0 where
+    # preset "paper" (the paper's switching law) breaks its own constraint on these numbers
+    # (gap down to ~0.6 m). The box is the preset's, stated here: it must hold the robot's plant.
+    preset: "robust"
     tau_lo: 0.1
     tau_hi: 0.3
     k_lo: 1.2

@@ -21,8 +21,7 @@ __all__ = ["PRESETS", "Preset", "UnsafeModeWarning", "check_mode", "mode_default
            "warn_unsafe_mode"]
 
 #: The predictive plan with the settings measured best on the random family (docs/presets.md).
-_PLAN = dict(nominal="predictive", graded_blocks=1, block=16, horizon_rows="rate", horizon_margin=0.0,
-             horizon_caution=1.0)
+_PLAN = dict(nominal="predictive", graded_blocks=1, block=16, horizon_rows="rate", horizon_margin=0.0)
 #: The smallest box holding the paper's model (0.3, 1.2) and its plant (0.1, 1.4).
 _PAPER_BOX = dict(tau_lo=0.1, tau_hi=0.3, k_lo=1.2, k_hi=1.4)
 #: The prior box of the random family and of the LIMO (config/limo_adaptive.yaml).
@@ -31,9 +30,11 @@ _PRIOR_BOX = dict(tau_lo=0.05, tau_hi=0.5, k_lo=0.8, k_hi=2.0)
 #: ``{name: (mode, {CruiseParams field: value})}``; every other field keeps its default (the paper's numbers).
 PRESETS = {
     "paper": ("paper", {}),
-    "robust": ("robust", dict(sampling="exact", alpha1=30.0, **_PAPER_BOX)),
-    "learned": ("adaptive", dict(sampling="exact", alpha1=30.0, **_PRIOR_BOX, **_PLAN)),
-    "learned_cruise": ("adaptive", dict(sampling="exact", alpha1=30.0, invariant="braking", **_PRIOR_BOX, **_PLAN)),
+    "robust": ("robust", dict(sampling="exact", alpha1=30.0, **_PAPER_BOX, **_PLAN)),
+    # horizon_caution: the first hold's cost over the learned gain interval while it is wide
+    "learned": ("adaptive", dict(sampling="exact", alpha1=30.0, **_PRIOR_BOX, **_PLAN, horizon_caution=1.0)),
+    "learned_cruise": ("adaptive", dict(sampling="exact", alpha1=30.0, **_PRIOR_BOX, **_PLAN, horizon_caution=1.0,
+                                        invariant="braking")),
 }
 
 
