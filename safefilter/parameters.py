@@ -120,7 +120,7 @@ def markdown_table(specs: dict) -> str:
     for name, spec in specs.items():
         default = spec["default"]
         default = f'"{default}"' if isinstance(default, str) else str(default).lower() if isinstance(default, bool) else default
-        what = " / ".join(spec["choices"]) if spec["choices"] else allowed[spec["check"]]
+        what = " / ".join(c or '""' for c in spec["choices"]) if spec["choices"] else allowed[spec["check"]]
         note = " (start-up only)" if spec["startup_only"] else ""
         lines.append(f"| `{name}` | `{default}` | {spec['unit']} | {what} | {spec['description']}{note} |")
     return "\n".join(lines) + "\n"
