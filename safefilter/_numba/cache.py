@@ -22,6 +22,7 @@ every file and numba notices by itself).
 from __future__ import annotations
 
 import hashlib
+import re
 import os
 import tempfile
 from pathlib import Path
@@ -80,28 +81,48 @@ def ensure_writable_cache(package_dir: Path) -> str | None:
 
 
 #: A source counts as compiled if it imports numba or the package's kernel decorators
-#: (safefilter._numba), or lives in a subpackage (``core``, ``cruise``, ...) that has one:
-#: compiled code also freezes the constants it reads from other modules of its problem (e.g. the
-#: offsets of safefilter/cruise/prediction/work.py), which name neither.
+#: (safefilter._numba), or if a compiled source imports it (transitively): compiled code also
+#: freezes the constants it reads from the modules it imports (e.g. the offsets of
+#: safefilter/cruise/prediction/work.py, the status codes of names.py), which name neither.
 _COMPILED_MARKERS = (b"from numba", b"import numba", b"from safefilter._numba import", b"from safefilter import _numba")
-_CONSTANT_MODULES = ("names.py",)  # the status codes and mode names the kernels compile in
+_IMPORT = re.compile(rb"^[ \t]*(?:from[ \t]+(safefilter[\w.]*)[ \t]+import[ \t]+\(?([\w, \t]+)|import[ \t]+(safefilter[\w.]*))",
+                     re.MULTILINE)
 
 
-def _has_marker(path: Path) -> bool:
-    return any(marker in path.read_bytes() for marker in _COMPILED_MARKERS)
+def _has_marker(source: bytes) -> bool:
+    return any(marker in source for marker in _COMPILED_MARKERS)
+
+
+def _imported_modules(source: bytes, modules) -> set[str]:
+    """The ``safefilter...`` modules of ``modules`` a source imports: ``from m import x`` names the
+    module ``m.x`` where it is one (``m``'s own code is then not read), else ``m``."""
+    found = set()
+    for match in _IMPORT.finditer(source):
+        module, names, plain = (group.decode() if group else None for group in match.groups())
+        if plain:
+            found.add(plain)
+            continue
+        for name in (part.split()[0] for part in names.split(",") if part.strip()):
+            found.add(f"{module}.{name}" if f"{module}.{name}" in modules else module)
+    return found
 
 
 def compiled_sources(package_root: Path) -> list[Path]:
-    """The numba-compiled source files under ``package_root`` (and those whose constants kernels read), sorted."""
-    paths = sorted(package_root.rglob("*.py"))
-
-    def top(path):
-        return path.relative_to(package_root).parts[0]
-
-    kernel_packages = {top(path) for path in paths if len(path.relative_to(package_root).parts) > 1
-                       and top(path) != "_numba" and _has_marker(path)}
-    return [path for path in paths if top(path) in kernel_packages or top(path) in _CONSTANT_MODULES
-            or _has_marker(path)]
+    """The numba-compiled source files under ``package_root`` and the ones they import, sorted."""
+    sources, modules = {}, {}
+    for path in package_root.rglob("*.py"):
+        parts = (package_root.name, *path.relative_to(package_root).with_suffix("").parts)
+        modules[".".join(parts[:-1] if parts[-1] == "__init__" else parts)] = path
+        sources[path] = path.read_bytes()
+    todo = [path for path, source in sources.items() if _has_marker(source)]
+    found = set(todo)
+    while todo:
+        for module in _imported_modules(sources[todo.pop()], modules):
+            path = modules.get(module)
+            if path is not None and path not in found:
+                found.add(path)
+                todo.append(path)
+    return sorted(found)
 
 
 def sources_digest(package_root: Path) -> str:

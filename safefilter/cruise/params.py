@@ -198,7 +198,7 @@ class Scenario:
     p_noise: float = parameter(0.0, unit="m", check="nonnegative", description="ego position measurement noise, uniform in [-p_noise, p_noise]")
     seed: int | None = None
     cmd_delay: float = parameter(0.0, unit="s", check="nonnegative",
-                                 description="the real robot: a command sent at t is in force from t + cmd_delay (safefilter.tools.true_plant)")
+                                 description="the real robot: a command sent at t is in force from t + cmd_delay (safefilter.cruise.true_plant)")
     tau2: float = parameter(0.0, unit="s", check="nonnegative",
                             description="the real robot: a second pole, w' = (k_hat*u - w)/tau_hat, v' = (w - v)/tau2 (0: first order)")
     odom_latency: float = parameter(0.0, unit="s", check="nonnegative",
@@ -221,7 +221,7 @@ class Scenario:
         if not isinstance(self.front, FrontCar):
             raise ValueError(f"front must be a FrontCar, got {type(self.front).__name__}")
         validate_fields(self)
-        if 0.0 < self.tau2 < 1e-4:  # safefilter.tools.true_plant.TAU2_MIN
+        if 0.0 < self.tau2 < 1e-4:  # safefilter.cruise.true_plant.TAU2_MIN
             raise ValueError(f"tau2 must be 0 or >= 1e-4 s (a faster pole is the first-order plant), got {self.tau2!r}")
 
     def replace(self, **changes) -> "Scenario":

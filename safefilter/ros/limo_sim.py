@@ -7,7 +7,7 @@ waits for the node's command, so the two-process loop reproduces ``simulate`` ti
 injection, measurement noise and a ``.npz`` log of the run are parameters.
 
 The real robot (``cmd_delay``, ``tau2``, ``odom_latency``, ``odom_rate``) runs the plant on
-:class:`safefilter.tools.true_plant.TruePlant` (docs/realism.md).
+:class:`safefilter.cruise.true_plant.TruePlant` (docs/realism.md).
 
 The time line, the order of a tick that makes lock step exact, and every parameter: docs/ros.md
 ("limo-sim", "Implementation notes").
@@ -35,7 +35,7 @@ from safefilter.names import DEFAULT_TOPICS
 from safefilter.cruise.params import PAPER, FrontCar
 from safefilter.ros.runtime import ARM_QOS, InterruptWatch, shutdown_rclpy
 from safefilter.cruise.plant import front_state, zoh_step
-from safefilter.tools.true_plant import TruePlant
+from safefilter.cruise.true_plant import TruePlant
 
 __all__ = ["LimoSim", "main"]
 

@@ -197,7 +197,7 @@ def _first_order_problem(scenario, cp, n, p_f):
 
 
 def _true_plant_problem(scenario, cp, n, p_f):
-    """The QP's pieces on a delayed, second-order plant (:class:`~safefilter.tools.true_plant.TruePlant`).
+    """The QP's pieces on a delayed, second-order plant (:class:`~safefilter.cruise.true_plant.TruePlant`).
 
     ``z = [u_0 .. u_{n-1}, x_1 .. x_n]``, ``x = [p, w, v]``. With ``cmd_delay = m*dt + r``
     (``0 <= r < dt``) the hold ``[t_i, t_{i+1})`` meets ``u_{i-m-1}`` over its first ``r`` seconds and
@@ -205,7 +205,7 @@ def _true_plant_problem(scenario, cp, n, p_f):
     run), so ``x_{i+1} = Phi x_i + B1 u_{i-m-1} + B2 u_{i-m}`` and the hold's cost is a quadratic
     in ``[x_i, u_{i-m-1}, u_{i-m}, 1]``, both exact (Van Loan, :meth:`TruePlant.hold_map`).
     """
-    from safefilter.tools.true_plant import TruePlant
+    from safefilter.cruise.true_plant import TruePlant
 
     plant = TruePlant(scenario.tau_hat, scenario.k_hat, scenario.tau2, scenario.cmd_delay, scenario.p0, scenario.v0,
                       cp.q, cp.r, cp.v_ref)

@@ -6,7 +6,7 @@ integrates the paper's ``J_act`` exactly within each hold. Details: docs/cruise.
 the paper's experiment", "Implementation notes").
 
 A scenario with the real robot's conditions (a command delay, a second pole, odometry latency or a
-rate of its own: ``Scenario.realistic``) runs instead on :class:`safefilter.tools.true_plant.TruePlant`,
+rate of its own: ``Scenario.realistic``) runs instead on :class:`safefilter.cruise.true_plant.TruePlant`,
 exact between events, the filter given the newest odometry that has arrived (docs/realism.md);
 ``c`` is also checked at :data:`FINE` points per hold (``Trajectory.c_fine``).
 """
@@ -21,7 +21,7 @@ import numpy as np
 from safefilter.names import BACKENDS, MODES
 from safefilter.cruise.params import CruiseParams, Scenario
 from safefilter.cruise.plant import front_state, front_trajectory, step_cost, zoh_step
-from safefilter.tools.true_plant import TruePlant
+from safefilter.cruise.true_plant import TruePlant
 
 __all__ = ["Trajectory", "simulate", "simulate_law", "controller_params", "rollout"]
 
@@ -139,7 +139,7 @@ def simulate(
 
     A scenario with the real robot's conditions (``Scenario.realistic``: a
     command delay, a second pole, odometry latency or a rate of its own) runs on
-    :class:`safefilter.tools.true_plant.TruePlant` (docs/realism.md).
+    :class:`safefilter.cruise.true_plant.TruePlant` (docs/realism.md).
 
     Raises ``ValueError`` naming the field for an unknown ``mode`` or
     ``backend``, a bad ``controller`` or ``command``, or a horizon shorter than one tick.
@@ -379,7 +379,7 @@ def rollout(scenario: Scenario, u, params: CruiseParams | None = None) -> tuple[
     Returns ``(p, v, J_act)`` with ``p, v`` of length ``N + 1`` (exact ZOH) and the
     exact plant cost of the module docstring; ``params`` defaults to ``scenario.params``.
     A command delay or a second pole (``Scenario.cmd_delay, tau2``) runs on
-    :class:`~safefilter.tools.true_plant.TruePlant` (``u_i`` sent at ``t_i``).
+    :class:`~safefilter.cruise.true_plant.TruePlant` (``u_i`` sent at ``t_i``).
     """
     cp = controller_params(scenario, None, params)
     u = np.asarray(u, dtype=float)

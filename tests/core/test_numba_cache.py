@@ -81,5 +81,25 @@ def test_the_package_modules_with_kernels_are_in_the_digest():
     for module in (set_membership, horizon, work, kernels, tick):
         assert Path(module.__file__).resolve() in compiled, module.__name__
     assert (root / "names.py").resolve() in compiled  # the status codes the kernels return
-    assert (root / "parameters.py").resolve() not in compiled and (root / "cli.py").resolve() not in compiled
-    assert not any(p.parts[-2] in ("ros", "tools") for p in compiled)  # nothing of theirs is compiled
+    # what no kernel imports is not in it: editing the filter's Python face, the CLI, the ROS side or
+    # the tools keeps the compiled cache
+    for name in ("cli.py", "cruise/filter.py", "cruise/true_plant.py", "tools/study.py", "ros/node.py"):
+        assert (root / name).resolve() not in compiled, name
+
+
+def test_a_module_a_kernel_imports_is_in_the_digest_and_one_it_does_not_is_not(tmp_path):
+    # compiled code freezes the constants it reads from the modules it imports
+    root = _package(tmp_path)
+    (root / "offsets.py").write_text("A = 1\n")
+    (root / "sizes.py").write_text("B = 1\n")
+    (root / "core" / "kernels.py").write_text("from numba import njit\nfrom safefilter.offsets import A\n")
+    (root / "offsets.py").touch()
+    (root / "core" / "__init__.py").write_text("")
+    compiled = _numba_cache.compiled_sources(root)
+    assert root / "offsets.py" in compiled and root / "sizes.py" not in compiled
+    _numba_cache.drop_stale_cache(root, None)
+    files = _cached(root)
+    (root / "sizes.py").write_text("B = 2\n")
+    assert not _numba_cache.drop_stale_cache(root, None) and all(f.exists() for f in files)
+    (root / "offsets.py").write_text("A = 2\n")
+    assert _numba_cache.drop_stale_cache(root, None) and not any(f.exists() for f in files)

@@ -1,5 +1,5 @@
 """``safefilter identify --bounds``: the command delay, the disturbance bound and the odometry timing,
-tested on simulated runs of the real robot (safefilter.tools.true_plant) and on a held-out run."""
+tested on simulated runs of the real robot (safefilter.cruise.true_plant) and on a held-out run."""
 
 import math
 

@@ -9,7 +9,7 @@ from scipy.integrate import solve_ivp
 from safefilter import PAPER, FrontCar, simulate
 from safefilter.cruise.params import Scenario
 from safefilter.cruise.plant import front_trajectory, step_cost, zoh_step
-from safefilter.tools.true_plant import TruePlant
+from safefilter.cruise.true_plant import TruePlant
 from safefilter.tools.simulation import FINE, rollout
 
 Q, R, V_REF = 1.0, 0.5, 0.6
