@@ -176,10 +176,10 @@ def test_tick_python_raw_kernel(benchmark):
     """The compiled tick called directly (no StepResult): the floor of CruiseFilter.step."""
     f = CruiseFilter(PAPER.params, mode="hocbf", backend="numba")
     f.reset(v0=0.5)
-    tick, mem, work = ck.tick, f._mem, f._work
+    tick, mem, work = f._tick, f._mem, f._work  # the family's compiled tick (ck.tick finds it from mem)
     s, p, v, p_f, v_f, a_f = STATE
     run(benchmark, lambda: tick(mem, work, s, p, v, p_f, v_f, a_f), group="tick-py",
-        what="cruise_kernel.tick (hocbf, no StepResult)")
+        what="compiled tick (hocbf, no StepResult)")
 
 
 def test_tick_python_osqp(benchmark):

@@ -73,6 +73,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from safefilter.cruise import family as _family
 from safefilter.cruise import tick as _ck
 from safefilter.cruise.estimation.set_membership import rejected as _sm_rejected
 from safefilter.cruise.prediction import work as _horizon_work
@@ -130,12 +131,17 @@ class CruiseFilter:
         m = _ck.rows_of(code)
         self._mem = _ck.make_mem(params, code)
         self._work = np.zeros((3, m))
-        self._tick = _ck.tick
-        self._tick_command = _ck.tick_command
+        self._family = _family.of_params(params, mode)
         self._qp = None
-        if backend == "osqp" and mode != "paper":
+        if backend == "numba" or mode == "paper":
+            # compiled here (or loaded from the cache), never in the control loop
+            self._family.ready()
+            self._tick = self._family.tick
+            self._tick_command = self._family.tick_command
+        else:
             from safefilter.qp import OsqpProjector
 
+            self._family.ready_prepare()
             self._qp = OsqpProjector(1, m)
             self._u_nom = np.zeros(1)
             self._lb = np.full(1, params.u_min)
@@ -267,7 +273,7 @@ class CruiseFilter:
             args = tuple(math.nan if isinstance(x, (str, bytes)) else float(x) for x in raw)
         except (TypeError, ValueError):
             args = (math.nan,) * 7
-        valid, u_nom, c, c_dot = _ck.prepare(self._mem, self._work, *args[:6], use_ext, args[6])
+        valid, u_nom, c, c_dot = self._family.prepare(self._mem, self._work, *args[:6], use_ext, args[6])
         fb = float(self._mem[_ck.FALLBACK])
         if not valid:
             self._mem[_ck.PREV_VALID] = 0.0
