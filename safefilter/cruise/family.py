@@ -48,12 +48,12 @@ TICK_SIGNATURE = _RESULT(types.float64[::1], types.float64[:, ::1], *([types.flo
 PREPARE_SIGNATURE = types.Tuple((types.boolean, types.float64, types.float64, types.float64))(
     types.float64[::1], types.float64[:, ::1], *([types.float64] * 6), types.boolean, types.float64)
 
-# Seconds of a first compilation on 2 cores (measured, docs/architecture.md): the two
+# Seconds of a first compilation (CPU seconds measured by bench/first_compile.py): the two
 # entry points of a family, and the separate kernels it links when they are not cached yet.
-_SECONDS_TICKS = 6
-_SECONDS_ADAPTIVE = 2
-_SECONDS_BRAKING = 2
-_SECONDS_HORIZON = 50
+_SECONDS_TICKS = 10
+_SECONDS_ADAPTIVE = 5
+_SECONDS_BRAKING = 5
+_SECONDS_HORIZON = 55
 
 
 def _build(mode, exact_lag, continuous, braking_invariant, nominal):
