@@ -1,0 +1,265 @@
+"""The compiled scan reduction and tick of the obstacle filter (docs/design.md, "The planar obstacle filter").
+
+``reduce_scan`` turns a scan into at most ``sectors`` points, the nearest to the
+look-ahead point per sector of directions around it; ``build_rows`` writes one row
+``c * [n_x, l * n_y] @ u <= r - rho - delta - tau_max * max(n . w, 0)`` per point;
+``tick`` does both and the projection (:func:`safefilter.core.kernels.project_into`).
+Nothing allocates; nothing raises: bad data is a status.
+
+The configuration is one float array (``CONFIG_*`` indices, :func:`pack_config`), the
+beam directions one table ``(count, 2)`` (cos, sin of each beam's angle in the base
+frame: :func:`beam_table`), so no trigonometry runs per beam.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from safefilter._numba import kernel as _kernel
+from safefilter._numba import kernel_inline as _kernel_inline
+from safefilter.core.kernels import INVALID_INPUT, M_MAX, project_into
+from safefilter.obstacle.params import ObstacleParams
+
+# the configuration array
+CONFIG_LOOK_AHEAD = 0
+CONFIG_RHO = 1
+CONFIG_DELTA = 2
+CONFIG_C = 3
+CONFIG_TAU_MAX = 4
+CONFIG_SENSOR_X = 5
+CONFIG_SENSOR_Y = 6
+CONFIG_CUTOFF = 7
+CONFIG_V_MIN = 8
+CONFIG_V_MAX = 9
+CONFIG_OMEGA_MAX = 10
+CONFIG_MAX_INVALID = 11
+CONFIG_SECTORS = 12
+CONFIG_SIZE = 13
+
+# the integer outputs of a tick (``info``)
+INFO_ROWS = 0  #: rows built (sectors with a point within the cutoff)
+INFO_INVALID = 1  #: beams that were NaN or below range_min
+INFO_POINTS = 2  #: beams within the cutoff
+INFO_REASON = 3  #: why the fallback was taken (REASON_*), 0 otherwise
+INFO_SIZE = 4
+
+REASON_NONE = 0
+REASON_COMMAND = 1  #: the nominal command or the measured velocity is not finite
+REASON_SCAN = 2  #: too many invalid beams, or the scan's description (ranges, motion) is not finite
+REASON_SIZES = 3  #: arrays of inconsistent sizes
+
+
+def pack_config(params: ObstacleParams, sensor_x: float = 0.0, sensor_y: float = 0.0) -> np.ndarray:
+    """The configuration array of :func:`tick` for ``params`` and a sensor at ``(sensor_x, sensor_y)``
+    in the base frame (its yaw goes into :func:`beam_table`)."""
+    derived = params.derived()
+    config = np.empty(CONFIG_SIZE)
+    config[CONFIG_LOOK_AHEAD] = params.look_ahead
+    config[CONFIG_RHO] = derived.rho
+    config[CONFIG_DELTA] = derived.delta
+    config[CONFIG_C] = derived.c
+    config[CONFIG_TAU_MAX] = params.tau_max
+    config[CONFIG_SENSOR_X] = sensor_x
+    config[CONFIG_SENSOR_Y] = sensor_y
+    config[CONFIG_CUTOFF] = derived.cutoff
+    config[CONFIG_V_MIN] = params.v_min
+    config[CONFIG_V_MAX] = params.v_max
+    config[CONFIG_OMEGA_MAX] = params.omega_max
+    config[CONFIG_MAX_INVALID] = params.max_invalid_fraction
+    config[CONFIG_SECTORS] = params.sectors
+    return config
+
+
+def beam_table(angle_min: float, angle_increment: float, count: int, sensor_yaw: float = 0.0) -> np.ndarray:
+    """``(count, 2)``: cos and sin of each beam's direction in the base frame."""
+    angles = angle_min + angle_increment * np.arange(count) + sensor_yaw
+    return np.ascontiguousarray(np.column_stack([np.cos(angles), np.sin(angles)]))
+
+
+class Work:
+    """The arrays one tick writes (allocated once)."""
+
+    def __init__(self):
+        self.best = np.empty((M_MAX, 3))  # per sector: r, d_x, d_y (from the look-ahead point)
+        self.G = np.empty((M_MAX, 2))
+        self.h = np.empty(M_MAX)
+        self.u = np.empty(2)
+        self.slack = np.empty(M_MAX)
+        self.dual = np.empty(M_MAX + 2)
+        self.info = np.zeros(INFO_SIZE, dtype=np.int64)
+        from safefilter.core.kernels import workspace
+
+        self.fwork, self.iwork = workspace()
+
+
+@_kernel_inline
+def _sector(dx, dy, sectors):
+    """The sector of direction ``(dx, dy)``: a pseudo-angle in [0, 4) (no trigonometry; monotone in
+    the angle), ``sectors / 4`` per quadrant."""
+    ax = abs(dx)
+    ay = abs(dy)
+    total = ax + ay
+    if total == 0.0:
+        return 0
+    t = ay / total
+    if dx >= 0.0:
+        p = t if dy >= 0.0 else 4.0 - t
+    else:
+        p = 2.0 - t if dy >= 0.0 else 2.0 + t
+    k = int(p * (sectors * 0.25))
+    if k >= sectors:
+        k = sectors - 1
+    return k
+
+
+@_kernel
+def reduce_scan(ranges, beams, range_min, range_max, motion, config, best, info):
+    """The nearest point to the look-ahead point per sector; returns the sector count used.
+
+    ``ranges`` (count,), ``beams`` (count, 2) from :func:`beam_table`; ``motion = (dx, dy, dyaw)``:
+    the base's pose now in the base frame of the scan's time (odometry), so the points are
+    moved to now. ``best[k] = (r, d_x, d_y)``, ``r = inf`` for an empty sector. NaN ranges and
+    ranges below ``range_min`` are invalid (counted in ``info[INFO_INVALID]``); ``+inf`` and ranges
+    above ``range_max`` are no return; ``-inf`` is an object nearer than ``range_min`` (REP 117).
+    """
+    sectors = int(config[CONFIG_SECTORS])
+    for k in range(sectors):
+        best[k, 0] = np.inf
+    l = config[CONFIG_LOOK_AHEAD]
+    sx = config[CONFIG_SENSOR_X]
+    sy = config[CONFIG_SENSOR_Y]
+    cutoff2 = config[CONFIG_CUTOFF] * config[CONFIG_CUTOFF]
+    cos_yaw = np.cos(motion[2])
+    sin_yaw = np.sin(motion[2])
+    # the sensor's origin and the look-ahead point, now, in the scan-time base frame
+    ox = cos_yaw * (sx - motion[0]) + sin_yaw * (sy - motion[1])
+    oy = -sin_yaw * (sx - motion[0]) + cos_yaw * (sy - motion[1])
+    ox -= l
+    invalid = 0
+    points = 0
+    count = ranges.shape[0]
+    for i in range(count):
+        r = ranges[i]
+        if r != r or r < range_min:
+            if r == -np.inf:
+                r = range_min
+            else:
+                invalid += 1
+                continue
+        if r > range_max:
+            continue
+        # the beam's point, rotated into the base frame now, relative to the look-ahead point
+        bx = r * beams[i, 0]
+        by = r * beams[i, 1]
+        dx = cos_yaw * bx + sin_yaw * by + ox
+        dy = -sin_yaw * bx + cos_yaw * by + oy
+        d2 = dx * dx + dy * dy
+        if d2 > cutoff2:
+            continue
+        points += 1
+        k = _sector(dx, dy, sectors)
+        if d2 < best[k, 0]:
+            best[k, 0] = d2
+            best[k, 1] = dx
+            best[k, 2] = dy
+    for k in range(sectors):
+        if best[k, 0] < np.inf:
+            best[k, 0] = np.sqrt(best[k, 0])
+    info[INFO_INVALID] = invalid
+    info[INFO_POINTS] = points
+    return sectors
+
+
+@_kernel
+def build_rows(best, sectors, velocity, config, G, h):
+    """One row per non-empty sector (docs/design.md): ``c * [n_x, l*n_y] @ u <= r - rho - delta
+    - tau_max * max(n_x v + l n_y omega, 0)`` with ``(v, omega) = velocity`` measured; returns
+    the row count."""
+    l = config[CONFIG_LOOK_AHEAD]
+    rho = config[CONFIG_RHO]
+    delta = config[CONFIG_DELTA]
+    c = config[CONFIG_C]
+    tau = config[CONFIG_TAU_MAX]
+    rows = 0
+    for k in range(sectors):
+        r = best[k, 0]
+        if r == np.inf:
+            continue
+        if r > 0.0:
+            nx = best[k, 1] / r
+            ny = best[k, 2] / r
+        else:  # on the look-ahead point itself: any direction; straight ahead
+            nx = 1.0
+            ny = 0.0
+        gx = nx
+        gy = l * ny
+        approach = gx * velocity[0] + gy * velocity[1]
+        if approach < 0.0:
+            approach = 0.0
+        G[rows, 0] = c * gx
+        G[rows, 1] = c * gy
+        h[rows] = r - rho - delta - tau * approach
+        rows += 1
+    return rows
+
+
+@_kernel
+def _stop(config, u):
+    u[0] = 0.0
+    u[1] = 0.0
+    if config[CONFIG_V_MIN] > 0.0:
+        u[0] = config[CONFIG_V_MIN]
+    if config[CONFIG_V_MAX] < 0.0:
+        u[0] = config[CONFIG_V_MAX]
+
+
+@_kernel
+def tick(u_nom, velocity, ranges, beams, range_min, range_max, motion, config, lb, ub,
+         best, G, h, u, slack, dual, fwork, iwork, info):
+    """Scan to rows to command: the status (OPTIMAL / RELAXED / INVALID_INPUT), ``u`` written,
+    ``info`` (``INFO_*``) filled. ``lb, ub`` (2,) are the box (written here from ``config``).
+
+    Bad data never raises: non-finite commands, velocity, motion or scan description, too
+    many invalid beams, or inconsistent sizes give ``INVALID_INPUT`` and the stop (with
+    ``info[INFO_REASON]``)."""
+    info[INFO_ROWS] = 0
+    info[INFO_INVALID] = 0
+    info[INFO_POINTS] = 0
+    info[INFO_REASON] = REASON_NONE
+    sectors = int(config[CONFIG_SECTORS]) if config.shape[0] >= CONFIG_SIZE else 0
+    if (config.shape[0] < CONFIG_SIZE or u.shape[0] != 2 or u_nom.shape[0] != 2 or velocity.shape[0] != 2
+            or motion.shape[0] != 3 or beams.shape[0] != ranges.shape[0] or beams.shape[1] != 2
+            or sectors < 1 or sectors > M_MAX or best.shape[0] < sectors or G.shape[0] < sectors
+            or h.shape[0] < sectors or slack.shape[0] < sectors or dual.shape[0] < sectors + 2
+            or lb.shape[0] != 2 or ub.shape[0] != 2 or info.shape[0] < INFO_SIZE):
+        info[INFO_REASON] = REASON_SIZES
+        if u.shape[0] == 2 and config.shape[0] >= CONFIG_SIZE:
+            _stop(config, u)
+        return INVALID_INPUT
+    finite = np.isfinite(u_nom[0]) and np.isfinite(u_nom[1]) and np.isfinite(velocity[0]) and np.isfinite(velocity[1])
+    if not finite:
+        info[INFO_REASON] = REASON_COMMAND
+        _stop(config, u)
+        return INVALID_INPUT
+    if not (np.isfinite(motion[0]) and np.isfinite(motion[1]) and np.isfinite(motion[2])
+            and np.isfinite(range_min) and range_max == range_max and range_min >= 0.0):
+        info[INFO_REASON] = REASON_SCAN
+        _stop(config, u)
+        return INVALID_INPUT
+    reduce_scan(ranges, beams, range_min, range_max, motion, config, best, info)
+    count = ranges.shape[0]
+    if count == 0 or info[INFO_INVALID] > config[CONFIG_MAX_INVALID] * count:
+        info[INFO_REASON] = REASON_SCAN
+        _stop(config, u)
+        return INVALID_INPUT
+    rows = build_rows(best, sectors, velocity, config, G, h)
+    info[INFO_ROWS] = rows
+    lb[0] = config[CONFIG_V_MIN]
+    ub[0] = config[CONFIG_V_MAX]
+    lb[1] = -config[CONFIG_OMEGA_MAX]
+    ub[1] = config[CONFIG_OMEGA_MAX]
+    status = project_into(u_nom, lb, ub, G[:rows], h[:rows], u, slack[:rows], dual[:rows + 2], fwork, iwork)
+    if status == INVALID_INPUT:
+        info[INFO_REASON] = REASON_COMMAND
+        _stop(config, u)
+    return status
