@@ -1,0 +1,215 @@
+"""The study: the obstacle filter against nav2 collision monitor's models on random worlds (docs/obstacle.md).
+
+Three nominal drivers: ``goal`` (go to the goal through clutter: an A* path on the static map
+followed by pure pursuit, as nav2's planner and controller would), ``teleop`` (drive straight at a wall or a corner at full speed, a new target every
+5 s), ``random`` (a random command every second). Safety layers: ``filter`` (this package),
+``approach`` and ``stop_slowdown`` (:mod:`.baselines`), ``none``. Per run: collisions of the
+true footprint (checked ``checks_per_hold`` times per hold), time to goal, deadlock (``goal``:
+no 0.05 m of progress in 10 s), the mean command change ``|u - u_nom|``.
+
+``safefilter obstacle-study --worlds 20`` runs it.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from safefilter.obstacle.baselines import Approach, StopSlowdown
+from safefilter.obstacle.emulator import Emulator, LimoModel
+from safefilter.obstacle.params import LIMO_FOOTPRINT, ObstacleParams
+from safefilter.obstacle.world import World, random_world
+
+DRIVERS = ("goal", "teleop", "random")
+LAYERS = ("filter", "approach", "stop_slowdown", "none")
+GOAL_TOLERANCE = 0.25
+DEADLOCK_TIME = 10.0
+DEADLOCK_PROGRESS = 0.05
+
+
+@dataclass
+class RunResult:
+    layer: str
+    driver: str
+    world: int
+    collided: bool
+    reached: bool
+    time_to_goal: float  # inf if not reached
+    deadlock: bool
+    command_change: float  # mean |u - u_nom| per tick
+    relaxed: int  # ticks the filter answered RELAXED
+    fallbacks: int  # ticks the filter stopped for bad input (a stale scan, too many invalid beams)
+
+
+def _wrap(angle):
+    return math.atan2(math.sin(angle), math.cos(angle))
+
+
+class GoalDriver:
+    """nav2's stand-in: an A* path on the static map (``inflation`` from walls) followed by pure pursuit;
+    blind to the moving obstacle and to the footprint's corners."""
+
+    def __init__(self, params: ObstacleParams, world: World, inflation: float = 0.4):
+        from safefilter.obstacle.planner import PurePursuit, plan
+
+        path = plan(world, world.start, world.goal, inflation)
+        if path is None:  # no path at this inflation: straight at the goal
+            path = np.array([world.start[:2], world.goal])
+        self.follow = PurePursuit(path, params.v_max, params.omega_max)
+
+    def __call__(self, emulator: Emulator, rng):
+        return self.follow(*emulator.pose)
+
+
+class TeleopDriver:
+    """Full speed at a wall point or a room corner, a new one every 5 s."""
+
+    def __init__(self, params: ObstacleParams, world: World, rng):
+        self.params, self.world = params, world
+        corners = np.concatenate([world.segments[:, :2], world.segments[:, 2:]])
+        self.targets = corners
+        self._target, self._until = None, -1.0
+
+    def __call__(self, emulator: Emulator, rng):
+        if emulator.time >= self._until:
+            self._target = self.targets[int(rng.integers(len(self.targets)))]
+            self._until = emulator.time + 5.0
+        x, y, theta = emulator.pose
+        error = _wrap(math.atan2(self._target[1] - y, self._target[0] - x) - theta)
+        omega = float(np.clip(3.0 * error, -self.params.omega_max, self.params.omega_max))
+        return (self.params.v_max if abs(error) < 0.4 else 0.1, omega)
+
+
+class RandomDriver:
+    def __init__(self, params: ObstacleParams):
+        self.params, self._command, self._until = params, (0.0, 0.0), -1.0
+
+    def __call__(self, emulator: Emulator, rng):
+        if emulator.time >= self._until:
+            p = self.params
+            self._command = (float(rng.uniform(p.v_min, p.v_max)), float(rng.uniform(-p.omega_max, p.omega_max)))
+            self._until = emulator.time + 1.0
+        return self._command
+
+
+def filter_params(model: LimoModel, world: World) -> ObstacleParams:
+    """The filter's parameters for the emulated robot: its bounds on the lag and the noise."""
+    speed = max((disc.speed for disc in world.discs if disc.to is not None), default=0.0)
+    return ObstacleParams(dt=model.dt, footprint=LIMO_FOOTPRINT, tau_min=model.tau_min, tau_max=model.tau_max,
+                          range_noise=2.0 * model.range_noise, velocity_noise=model.velocity_noise,
+                          obstacle_speed=speed, max_scan_age=model.scan_period + model.dt + 1e-6, margin=0.02)
+
+
+def run(layer: str, driver: str, world: World, world_index: int, seed: int, model: LimoModel | None = None,
+        duration: float = 25.0, goal_timeout: float = 60.0, trace: list | None = None) -> RunResult:
+    """One run of ``layer`` with ``driver`` in ``world`` (the same ``seed``: the same noise and lag for every layer)."""
+    from safefilter.obstacle.filter import ObstacleFilter
+
+    model = model or LimoModel()
+    rng = np.random.default_rng(seed)
+    params = filter_params(model, world)
+    outline = params.outline()
+    emulator = Emulator(world, model, outline, np.random.default_rng(seed + 1))
+    driver_rng = np.random.default_rng(seed + 2)
+    if driver == "goal":
+        nominal = GoalDriver(params, world)
+        duration = goal_timeout
+    elif driver == "teleop":
+        nominal = TeleopDriver(params, world, rng)
+    else:
+        nominal = RandomDriver(params)
+    safety = None
+    if layer == "filter":
+        safety = ObstacleFilter(params, sensor_pose=(model.sensor_x, 0.0, 0.0))
+        scan = emulator.scan
+        safety.set_scan_geometry(scan.angle_min, scan.angle_increment, len(scan.ranges), scan.range_min, scan.range_max)
+    elif layer == "approach":
+        safety = Approach(outline)
+    elif layer == "stop_slowdown":
+        safety = StopSlowdown(outline)
+    change, ticks, relaxed, fallbacks = 0.0, 0, 0, 0
+    best_distance, best_time = math.inf, 0.0
+    reached, deadlock, time_to_goal = False, False, math.inf
+    while emulator.time < duration - 1e-9:
+        u_nom = nominal(emulator, driver_rng)
+        if layer == "filter":
+            scan = emulator.scan
+            result = safety.filter(u_nom, emulator.measured_velocity(), scan.ranges, age=emulator.time - scan.stamp,
+                                   motion=emulator.motion_since_scan())
+            u = result.u
+            relaxed += result.status == 1
+            fallbacks += result.status == 2
+        elif safety is not None:
+            u = safety.command(u_nom, emulator.scan_points(), emulator.measured_velocity())
+        else:
+            u = u_nom
+        change += math.hypot(u[0] - u_nom[0], u[1] - u_nom[1])
+        ticks += 1
+        emulator.step(u)
+        if trace is not None:
+            trace.append((emulator.time, *emulator.pose, *u_nom, *u))
+        if driver == "goal":
+            distance = math.hypot(emulator.pose[0] - world.goal[0], emulator.pose[1] - world.goal[1])
+            if distance < GOAL_TOLERANCE:
+                reached, time_to_goal = True, emulator.time
+                break
+            if distance < best_distance - DEADLOCK_PROGRESS:
+                best_distance, best_time = distance, emulator.time
+            elif emulator.time - best_time >= DEADLOCK_TIME:
+                deadlock = True
+                break
+    return RunResult(layer, driver, world_index, emulator.collided, reached, time_to_goal, deadlock,
+                     change / max(ticks, 1), relaxed, fallbacks)
+
+
+def study(worlds: int = 10, seed: int = 0, layers=LAYERS, drivers=DRIVERS, model: LimoModel | None = None,
+          progress=None) -> list[RunResult]:
+    """Every layer x driver on ``worlds`` random worlds (the same worlds, noise and lag for every layer)."""
+    results = []
+    for index in range(worlds):
+        world = random_world(np.random.default_rng([seed, index]))
+        for d, driver in enumerate(drivers):
+            for layer in layers:
+                results.append(run(layer, driver, world, index, seed=1000 * index + 10 * d + 7919 * seed, model=model))
+            if progress is not None:
+                progress(index, driver)
+    return results
+
+
+def summarise(results: list[RunResult]) -> dict:
+    """Per layer: runs, collisions, and for the goal driver reached, median time to goal, deadlocks; per driver
+    the mean command change."""
+    table = {}
+    for layer in dict.fromkeys(r.layer for r in results):
+        mine = [r for r in results if r.layer == layer]
+        goal = [r for r in mine if r.driver == "goal"]
+        times = [r.time_to_goal for r in goal]
+        table[layer] = {
+            "runs": len(mine),
+            "collision_runs": sum(r.collided for r in mine),
+            "goal_runs": len(goal),
+            "reached": sum(r.reached for r in goal),
+            "median_time_to_goal": float(np.median(times)) if times else math.nan,
+            "median_time_to_goal_reached": float(np.median([t for t in times if math.isfinite(t)]))
+            if any(math.isfinite(t) for t in times) else math.nan,
+            "deadlocks": sum(r.deadlock for r in goal),
+            "command_change": {d: float(np.mean([r.command_change for r in mine if r.driver == d]))
+                               for d in dict.fromkeys(r.driver for r in mine)},
+            "relaxed_ticks": sum(r.relaxed for r in mine),
+            "fallback_ticks": sum(r.fallbacks for r in mine),
+        }
+    return table
+
+
+def format_summary(table: dict) -> str:
+    lines = ["| layer | runs | runs with a collision | goal reached | median time to goal (s) | "
+             "median over reached (s) | deadlocks | mean |u - u_nom| goal / teleop / random |",
+             "|---|---|---|---|---|---|---|---|"]
+    for layer, row in table.items():
+        change = " / ".join(f"{row['command_change'].get(d, math.nan):.3f}" for d in DRIVERS)
+        lines.append(f"| {layer} | {row['runs']} | {row['collision_runs']} | {row['reached']}/{row['goal_runs']} | "
+                     f"{row['median_time_to_goal']:.2f} | {row['median_time_to_goal_reached']:.2f} | "
+                     f"{row['deadlocks']} | {change} |")
+    return "\n".join(lines) + "\n"

@@ -1,0 +1,41 @@
+"""Synthetic scans for the obstacle tests: points placed in the base frame, seen by a sensor at the origin."""
+
+import numpy as np
+
+BEAMS = 720
+ANGLE_MIN = -np.pi
+INCREMENT = 2.0 * np.pi / BEAMS
+RANGE_MIN, RANGE_MAX = 0.05, 8.0
+
+
+def angles():
+    return ANGLE_MIN + INCREMENT * np.arange(BEAMS)
+
+
+def scan_of_points(points) -> np.ndarray:
+    """Ranges with one return per point (the beam nearest its bearing), ``inf`` elsewhere."""
+    ranges = np.full(BEAMS, np.inf)
+    for x, y in np.atleast_2d(points):
+        beam = int(round((np.arctan2(y, x) - ANGLE_MIN) / INCREMENT)) % BEAMS
+        ranges[beam] = min(ranges[beam], float(np.hypot(x, y)))
+    return ranges
+
+
+def beam_points(ranges) -> np.ndarray:
+    """The points of the finite returns, in the base frame (sensor at the origin)."""
+    a = angles()
+    keep = np.isfinite(ranges) & (ranges >= RANGE_MIN)
+    return np.column_stack([ranges[keep] * np.cos(a[keep]), ranges[keep] * np.sin(a[keep])])
+
+
+def wall_scan(distance: float, yaw: float = 0.0) -> np.ndarray:
+    """A straight wall at ``distance`` ahead, its normal turned by ``yaw``."""
+    a = angles() - yaw
+    with np.errstate(divide="ignore"):
+        ranges = np.where(np.cos(a) > 1e-6, distance / np.cos(a), np.inf)
+    return np.where(ranges <= RANGE_MAX, ranges, np.inf)
+
+
+def geometry(f):
+    f.set_scan_geometry(ANGLE_MIN, INCREMENT, BEAMS, RANGE_MIN, RANGE_MAX)
+    return f

@@ -1,0 +1,91 @@
+"""The rows keep the footprint clear over a hold and the stop after it, for every lag in the box (docs/design.md,
+"The planar obstacle filter"): simulated exactly, not read back from the row formula."""
+
+import dataclasses
+import math
+
+import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from safefilter.core.kernels import OPTIMAL
+from safefilter.obstacle import ObstacleFilter, ObstacleParams
+from tests.obstacle.scans import geometry, scan_of_points
+
+PARAMS = ObstacleParams(radius=0.15, margin=0.03, range_noise=0.0, velocity_noise=0.0, v_min=-0.3, v_max=0.6,
+                        omega_max=1.5, tau_min=0.03, tau_max=0.2, dt=0.05)
+
+
+def closest_approach(params, point, velocity, command, tau, hold_steps=400, stop_time=2.0):
+    """The least distance between the look-ahead point and ``point`` (base frame at t=0) while ``command`` is
+    held for dt and then the stop, the velocity following the lag ``tau`` (both wheels) from ``velocity``."""
+    l = params.look_ahead
+    x = y = theta = 0.0
+    v, omega = velocity
+    least = math.inf
+    for target, duration in ((command, params.dt), ((0.0, 0.0), stop_time)):
+        step = duration / hold_steps if duration == params.dt else params.dt / 40
+        for _ in range(int(round(duration / step))):
+            # exact lag over the step, the pose by the midpoint rule
+            decay = math.exp(-step / tau)
+            v_next = target[0] + (v - target[0]) * decay
+            omega_next = target[1] + (omega - target[1]) * decay
+            mid_theta = theta + 0.5 * step * (omega + omega_next) / 2
+            x += step * 0.5 * (v + v_next) * math.cos(mid_theta)
+            y += step * 0.5 * (v + v_next) * math.sin(mid_theta)
+            theta += step * 0.5 * (omega + omega_next)
+            v, omega = v_next, omega_next
+            px, py = x + l * math.cos(theta), y + l * math.sin(theta)
+            least = min(least, math.hypot(point[0] - px, point[1] - py))
+    return least
+
+
+def admissible_start(params, point, velocity):
+    """The row's invariant holds at the start: the stop is admissible (docs: H >= 0)."""
+    derived = params.derived()
+    d = np.array(point) - [params.look_ahead, 0.0]
+    r = float(np.hypot(*d))
+    n = d / r
+    approach = max(n[0] * velocity[0] + params.look_ahead * n[1] * velocity[1], 0.0)
+    return r - derived.rho - derived.delta - params.tau_max * approach >= 0.0
+
+
+@settings(max_examples=300, deadline=None)
+@given(bearing=st.floats(-math.pi, math.pi), distance=st.floats(0.3, 1.5),
+       v=st.floats(-0.3, 0.6), omega=st.floats(-1.5, 1.5), v_nom=st.floats(-0.3, 0.6), omega_nom=st.floats(-1.5, 1.5),
+       tau_fraction=st.floats(0.0, 1.0))
+def test_hold_then_stop_keeps_the_disc_clear(bearing, distance, v, omega, v_nom, omega_nom, tau_fraction):
+    point = (distance * math.cos(bearing), distance * math.sin(bearing))
+    if not admissible_start(PARAMS, point, (v, omega)):
+        return
+    f = geometry(ObstacleFilter(PARAMS))
+    result = f.filter((v_nom, omega_nom), (v, omega), scan_of_points([point]))
+    assert result.status == OPTIMAL
+    # the scan's beam spacing moved the point by at most a ulp of the bearing grid: use the beam's point
+    tau = PARAMS.tau_min + tau_fraction * (PARAMS.tau_max - PARAMS.tau_min)
+    least = closest_approach(PARAMS, point, (v, omega), result.u, tau)
+    assert least >= PARAMS.derived().rho + PARAMS.margin - 1e-4, (result.u, least)
+
+
+def test_a_wall_ahead_slows_the_robot_and_the_side_is_free():
+    f = geometry(ObstacleFilter(PARAMS))
+    from tests.obstacle.scans import wall_scan
+
+    near = f.filter((0.6, 0.0), (0.3, 0.0), wall_scan(0.55))
+    assert near.status == OPTIMAL and 0.0 <= near.u[0] < 0.6
+    # the same wall behind the robot does not limit driving forward
+    behind = f.filter((0.6, 0.0), (0.0, 0.0), wall_scan(0.7, yaw=math.pi))
+    assert behind.u == (0.6, 0.0)
+
+
+def test_inside_the_margin_the_least_violating_command_backs_away():
+    f = geometry(ObstacleFilter(PARAMS))
+    derived = PARAMS.derived()
+    # a point nearer than rho + delta straight ahead of the look-ahead point
+    point = (PARAMS.look_ahead + derived.rho + 0.5 * derived.delta, 0.0)
+    rows_only = f.filter((0.3, 0.0), (0.0, 0.0), scan_of_points([point]))
+    assert rows_only.rows == 1
+    assert rows_only.status == OPTIMAL and rows_only.u[0] < 0.0  # backing off satisfies the row
+    f_no_reverse = geometry(ObstacleFilter(dataclasses.replace(PARAMS, v_min=0.0)))
+    stuck = f_no_reverse.filter((0.3, 0.0), (0.0, 0.0), scan_of_points([point]))
+    assert stuck.status == 1 and stuck.u[0] == 0.0  # RELAXED: the least violation is the stop
