@@ -237,6 +237,12 @@ def _delegate(command: str, rest: list[str]) -> int:
     return 0 if rc is None else int(rc)
 
 
+def _cmd_obstacle_study(args) -> int:
+    from safefilter.obstacle.study import main as obstacle_study
+
+    return obstacle_study(args)
+
+
 def _parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="safefilter", description=__doc__.split("\n\n")[0])
     sub = ap.add_subparsers(dest="command", required=True)
@@ -282,6 +288,13 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--modes", nargs="+", default=None, help="modes to run (default: all)")
     p.add_argument("--nominals", nargs="+", default=None, help="nominal variants to run (default: all)")
     p.set_defaults(func=_cmd_study)
+    p = sub.add_parser("obstacle-study", help="the obstacle filter against nav2 collision monitor's models on random worlds")
+    p.add_argument("--worlds", type=int, default=4, help="random worlds (default 4); runs = worlds x drivers x layers")
+    p.add_argument("--seed", type=int, default=0, help="world i is random_world(default_rng([seed, i]))")
+    p.add_argument("--layers", nargs="+", default=None, help="filter approach stop_slowdown none (default: all)")
+    p.add_argument("--drivers", nargs="+", default=None, help="goal teleop random (default: all)")
+    p.add_argument("--out", default=None, help="write the runs (CSV) and the summary (markdown) into this directory")
+    p.set_defaults(func=_cmd_obstacle_study)
     for name, (_, _, help_) in _DELEGATED.items():
         # listed for --help only: main() hands these their argv untouched (argparse
         # REMAINDER would still parse flags such as --ros-args placed first)

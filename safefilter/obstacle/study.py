@@ -213,3 +213,32 @@ def format_summary(table: dict) -> str:
                      f"{row['median_time_to_goal']:.2f} | {row['median_time_to_goal_reached']:.2f} | "
                      f"{row['deadlocks']} | {change} |")
     return "\n".join(lines) + "\n"
+
+
+def main(args) -> int:
+    """``safefilter obstacle-study``: run, print the summary, optionally write ``runs.csv`` and ``summary.md``."""
+    import csv
+    import dataclasses
+    import sys
+    from pathlib import Path
+
+    layers = tuple(args.layers or LAYERS)
+    drivers = tuple(args.drivers or DRIVERS)
+    for name, chosen, known in (("layers", layers, LAYERS), ("drivers", drivers, DRIVERS)):
+        unknown = set(chosen) - set(known)
+        if unknown:
+            print(f"obstacle-study: unknown {name} {sorted(unknown)} (known: {', '.join(known)})", file=sys.stderr)
+            return 2
+    results = study(args.worlds, args.seed, layers, drivers,
+                    progress=lambda i, d: print(f"world {i} {d} done", file=sys.stderr, flush=True))
+    text = format_summary(summarise(results))
+    print(text)
+    if args.out:
+        out = Path(args.out)
+        out.mkdir(parents=True, exist_ok=True)
+        with open(out / "runs.csv", "w", newline="") as stream:
+            writer = csv.DictWriter(stream, fieldnames=[f.name for f in dataclasses.fields(RunResult)])
+            writer.writeheader()
+            writer.writerows(dataclasses.asdict(r) for r in results)
+        (out / "summary.md").write_text(text)
+    return 0

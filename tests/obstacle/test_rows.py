@@ -5,6 +5,7 @@ import dataclasses
 import math
 
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -89,3 +90,31 @@ def test_inside_the_margin_the_least_violating_command_backs_away():
     f_no_reverse = geometry(ObstacleFilter(dataclasses.replace(PARAMS, v_min=0.0)))
     stuck = f_no_reverse.filter((0.3, 0.0), (0.0, 0.0), scan_of_points([point]))
     assert stuck.status == 1 and stuck.u[0] == 0.0  # RELAXED: the least violation is the stop
+
+
+def _straight_ahead_margin(params):
+    """The margin a point dead ahead with omega = 0 needs: delta without the rotation and sector parts."""
+    derived = params.derived()
+    return derived.delta - derived.parts["rotation"] - derived.parts["sectors"]
+
+
+@pytest.mark.parametrize("v0,gap_factor", [(0.6, 1.0), (0.4, 1.0), (0.6, 1.5), (0.2, 3.0)])
+@pytest.mark.parametrize("tau_end", ["min", "max"])
+def test_straight_ahead_the_row_is_safe_and_tight(v0, gap_factor, tau_end):
+    """A point dead ahead, the robot approaching at v0 with the stop's distance `tau_max v0` times `gap_factor`
+    left: the filtered command stops it no nearer than rho + delta (less the parts this case does not need) for
+    every lag, and at tau_max no farther than that plus the hold's travel (the row is the exact condition)."""
+    derived = PARAMS.derived()
+    need = derived.rho + _straight_ahead_margin(PARAMS)
+    gap = gap_factor * PARAMS.tau_max * v0
+    point = (PARAMS.look_ahead + need + derived.parts["rotation"] + derived.parts["sectors"] + gap, 0.0)
+    f = geometry(ObstacleFilter(PARAMS))
+    result = f.filter((PARAMS.v_max, 0.0), (v0, 0.0), scan_of_points([point]))
+    assert result.status == OPTIMAL
+    tau = PARAMS.tau_min if tau_end == "min" else PARAMS.tau_max
+    least = closest_approach(PARAMS, point, (v0, 0.0), result.u, tau)
+    slack = derived.parts["rotation"] + derived.parts["sectors"]
+    assert least >= need + slack - 1e-3, (result.u, least)
+    if tau_end == "max" and gap_factor == 1.0:
+        # the row asks for the stop (a_c = 0); at tau_max the stop ends at the row's edge
+        assert abs(result.u[0]) < 1e-12 and least <= need + slack + 1e-3, (result.u, least)

@@ -1,0 +1,145 @@
+"""The obstacle filter: scan -> rows -> command, compiled and from Python, against daqp on the same rows.
+
+Groups (bench/report.py: ratios to the ``baseline`` row of each group):
+
+- ``obstacle-reduce-720``: the scan reduction of 720 beams (a room: walls all around, a box ahead),
+  per call inside a compiled loop (``reduce-loop``) and from Python.
+- ``obstacle-tick-64``: the whole tick with 64 rows (a circle of points around the robot, all
+  sectors filled, the nominal pushing into them): compiled loop, ``ObstacleFilter.filter`` from
+  Python, and daqp.solve on the same 64 rows and box (its own call from Python: the baseline).
+
+    bench/run.sh -k obstacle
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import daqp
+import numba
+import numpy as np
+import pytest
+
+from _common import run
+from safefilter.obstacle import ObstacleFilter, ObstacleParams
+from safefilter.obstacle import tick as ot
+
+BEAMS = 720
+ANGLE_MIN, INCREMENT = -math.pi, 2 * math.pi / BEAMS
+PARAMS = ObstacleParams(radius=0.2, sectors=64)
+
+
+def room_scan():
+    """A 3 m x 2 m room around the robot and a box 0.5 m ahead."""
+    a = ANGLE_MIN + INCREMENT * np.arange(BEAMS)
+    c, s = np.cos(a), np.sin(a)
+    with np.errstate(divide="ignore"):
+        tx = np.where(c > 0, 1.5 / c, np.where(c < 0, -1.5 / c, np.inf))
+        ty = np.where(s > 0, 1.0 / s, np.where(s < 0, -1.0 / s, np.inf))
+    ranges = np.minimum(tx, ty)
+    ranges[np.abs(a) < 0.3] = 0.5 / np.cos(a[np.abs(a) < 0.3])
+    return ranges
+
+
+def ring_scan(radius=0.55):
+    """A ring of points around the look-ahead point: every sector has one (64 rows)."""
+    a = ANGLE_MIN + INCREMENT * np.arange(BEAMS)
+    # the ring is centred on the look-ahead point, the sensor at the origin sees it by the law of cosines
+    l = PARAMS.look_ahead
+    b = l * np.cos(a)
+    return b + np.sqrt(b * b - (l * l - radius * radius))
+
+
+_harness = numba.njit(nogil=True, _nrt=False)
+
+
+@_harness
+def _reduce_loop(count, ranges, beams, motion, config, best, info):
+    total = 0
+    for _ in range(count):
+        total += ot.reduce_scan(ranges, beams, 0.05, 8.0, motion, config, best, info)
+    return total
+
+
+@_harness
+def _tick_loop(count, u_nom, velocity, ranges, beams, motion, config, lb, ub, best, G, h, u, slack, dual, fwork,
+               iwork, info):
+    total = 0
+    for _ in range(count):
+        total += ot.tick(u_nom, velocity, ranges, beams, 0.05, 8.0, motion, config, lb, ub, best, G, h, u, slack,
+                         dual, fwork, iwork, info)
+    return total
+
+
+def _per_call(loop, count, *args):
+    loop(10, *args)
+    start = time.perf_counter()
+    loop(count, *args)
+    return (time.perf_counter() - start) / count
+
+
+def _setup(ranges):
+    config = ot.pack_config(PARAMS)
+    beams = ot.beam_table(ANGLE_MIN, INCREMENT, BEAMS)
+    work = ot.Work()
+    return config, beams, work
+
+
+def test_reduce_compiled(benchmark):
+    ranges = room_scan()
+    config, beams, work = _setup(ranges)
+    motion = np.zeros(3)
+    per = _per_call(_reduce_loop, 20000, ranges, beams, motion, config, work.best, work.info)
+    benchmark.extra_info["per_call_compiled_s"] = per
+    run(benchmark, lambda: _reduce_loop(1000, ranges, beams, motion, config, work.best, work.info),
+        group="obstacle-reduce-720", rounds=50, iterations=1, warmup=2, what="reduce_scan x1000 in a compiled loop",
+        baseline=True)
+
+
+def test_reduce_python(benchmark):
+    ranges = room_scan()
+    config, beams, work = _setup(ranges)
+    motion = np.zeros(3)
+    run(benchmark, lambda: ot.reduce_scan(ranges, beams, 0.05, 8.0, motion, config, work.best, work.info),
+        group="obstacle-reduce-720", what="reduce_scan from Python")
+
+
+def _tick_args():
+    ranges = ring_scan()
+    config, beams, work = _setup(ranges)
+    return (np.array([0.5, 0.3]), np.array([0.2, 0.0]), ranges, beams, np.zeros(3), config, np.zeros(2),
+            np.zeros(2), work.best, work.G, work.h, work.u, work.slack, work.dual, work.fwork, work.iwork, work.info)
+
+
+def test_tick_compiled(benchmark):
+    args = _tick_args()
+    _tick_loop(1, *args)
+    assert args[-1][ot.INFO_ROWS] == 64
+    benchmark.extra_info["per_call_compiled_s"] = _per_call(_tick_loop, 5000, *args)
+    run(benchmark, lambda: _tick_loop(1000, *args), group="obstacle-tick-64", rounds=30, iterations=1, warmup=2,
+        what="tick (reduce 720 beams + 64 rows + projection) x1000 in a compiled loop")
+
+
+def test_tick_python(benchmark):
+    f = ObstacleFilter(PARAMS)
+    f.set_scan_geometry(ANGLE_MIN, INCREMENT, BEAMS, 0.05, 8.0)
+    ranges = ring_scan()
+    assert f.filter((0.5, 0.3), (0.2, 0.0), ranges).rows == 64
+    run(benchmark, lambda: f.filter((0.5, 0.3), (0.2, 0.0), ranges), group="obstacle-tick-64",
+        what="ObstacleFilter.filter from Python (tick with 720 beams, 64 rows)")
+
+
+@pytest.mark.parametrize("what", ["projection only"])
+def test_daqp_same_rows(benchmark, what):
+    args = _tick_args()
+    _tick_loop(1, *args)
+    work_G, work_h = args[9], args[10]
+    G, h = np.ascontiguousarray(work_G[:64]), np.ascontiguousarray(work_h[:64])
+    lb, ub = np.array([PARAMS.v_min, -PARAMS.omega_max]), np.array([PARAMS.v_max, PARAMS.omega_max])
+    problem = (np.eye(2), -np.array([0.5, 0.3]), G, np.concatenate([ub, h]), np.concatenate([lb, np.full(64, -1e30)]),
+               np.zeros(66, dtype=np.int32))
+    x, _, flag, _ = daqp.solve(*problem)
+    assert flag == 1 and np.allclose(x, args[11], atol=1e-9)  # the same answer as the tick's
+    run(benchmark, lambda: daqp.solve(*problem), group="obstacle-tick-64", what="daqp.solve on the tick's 64 rows",
+        baseline=True)

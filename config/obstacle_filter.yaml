@@ -1,0 +1,38 @@
+# ROS 2 parameters of the obstacle_filter node on a LIMO in differential-drive mode.
+# ros2 run safefilter obstacle_filter --ros-args --params-file config/obstacle_filter.yaml
+# Between nav2 (controller -> velocity smoother) and the base, in place of or in front of
+# nav2's collision monitor: the command on cmd_vel_in_topic comes out on cmd_vel_out_topic,
+# changed as little as needed to keep the footprint `margin` clear of every scan point.
+# The math and every margin: docs/design.md section 10; the user page: docs/obstacle.md.
+obstacle_filter:
+  ros__parameters:
+    # --- the problem (safefilter.obstacle.ObstacleParams) ---
+    dt: 0.05                 # [s] period of the commands in (nav2's controller_frequency 20 Hz)
+    look_ahead: 0.1          # [m] the point ahead of base_link whose distance the rows keep
+    # nav2's footprint convention; the LIMO body is 0.322 m x 0.220 m around base_link
+    footprint: "[[0.161, 0.11], [0.161, -0.11], [-0.161, -0.11], [-0.161, 0.11]]"
+    radius: 0.2              # [m] used only when footprint is ""
+    margin: 0.03             # [m] clearance kept between the footprint and any scan point
+    v_min: -0.3              # [m/s] reverse allowed down to this (must be <= 0)
+    v_max: 0.5               # [m/s]
+    omega_max: 1.0           # [rad/s]
+    tau_min: 0.02            # [s] the wheels' first-order lag: its time constant lies in
+    tau_max: 0.15            # [s]   [tau_min, tau_max] (identify it: safefilter identify)
+    range_noise: 0.03        # [m] bound on a beam's range error (EAI X2L: ~2 cm)
+    velocity_noise: 0.02     # [m/s] bound on the odometry's velocity error
+    obstacle_speed: 0.0      # [m/s] bound on moving obstacles' speed (people: ~1.0); 0: static
+    sectors: 64              # rows: at most one per sector of directions (<= 64, a multiple of 4)
+    max_invalid_fraction: 0.5  # more NaN / below-range_min beams than this: the stop
+    # --- the node (nav2 collision monitor's names) ---
+    cmd_vel_in_topic: "cmd_vel_smoothed"
+    cmd_vel_out_topic: "cmd_vel"
+    enable_stamped_cmd_vel: false
+    base_frame_id: "base_link"
+    scan_topic: "scan"
+    odom_topic: "odom"
+    source_timeout: 0.2      # [s] scan (or odometry) older than this: the stop
+    sensor_x: 0.1            # [m] lidar position in base_link (no tf lookup)
+    sensor_y: 0.0
+    sensor_yaw: 0.0
+    enabled: true            # false (or ~/enable false): commands pass unchanged
+    diagnostics_topic: "/diagnostics"

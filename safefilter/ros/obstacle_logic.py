@@ -1,0 +1,162 @@
+"""The obstacle filter node's logic without ROS: its configuration, the latest scan and odometry, a tick (docs/obstacle.md).
+
+:class:`ObstacleNodeConfig` declares every node parameter once (the problem's
+:class:`~safefilter.obstacle.params.ObstacleParams` fields and nav2's names for the node's own);
+:class:`ObstacleLogic` keeps the latest scan and odometry and filters one command, never raising:
+a stale, missing or future scan, or bad numbers, give the stop with a reason for /diagnostics.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass, fields
+
+import numpy as np
+
+from safefilter.names import ERROR, OK, STATUS_NAMES, WARN
+from safefilter.obstacle.params import ObstacleParams
+from safefilter.parameters import parameter, parameter_specs, validate_fields
+
+#: ObstacleParams fields the node sets from its own nav2-named parameter.
+_FROM_NODE = {"max_scan_age": "source_timeout"}
+
+
+@dataclass(frozen=True)
+class ObstacleNodeConfig:
+    """The node's own parameters (nav2 collision monitor's names where it has one)."""
+
+    cmd_vel_in_topic: str = parameter("cmd_vel_smoothed", check="topic", startup_only=True, description="the command to filter (nav2's controller or a joystick)")
+    cmd_vel_out_topic: str = parameter("cmd_vel", check="topic", startup_only=True, description="the filtered command")
+    enable_stamped_cmd_vel: bool = parameter(False, check="bool", startup_only=True, description="geometry_msgs/TwistStamped on both command topics (else Twist)")
+    base_frame_id: str = parameter("base_link", check="string", description="the robot's base frame: frame of the footprint and of the output TwistStamped")
+    scan_topic: str = parameter("scan", check="topic", startup_only=True, description="sensor_msgs/LaserScan source")
+    odom_topic: str = parameter("odom", check="topic", startup_only=True, description="nav_msgs/Odometry: measured velocity and the pose that moves the scan to now")
+    source_timeout: float = parameter(0.2, unit="s", check="positive", description="a scan older than this (or none) gives the stop; so does odometry older than this")
+    sensor_x: float = parameter(0.1, unit="m", check="finite", description="lidar position ahead of base_frame_id (no tf: a parameter)")
+    sensor_y: float = parameter(0.0, unit="m", check="finite", description="lidar position left of base_frame_id")
+    sensor_yaw: float = parameter(0.0, unit="rad", check="finite", description="lidar yaw in base_frame_id")
+    enabled: bool = parameter(True, check="bool", description="filter the command (false: pass it through unchanged)")
+    diagnostics_topic: str = parameter("/diagnostics", check="topic", startup_only=True, description="diagnostic_msgs/DiagnosticArray output")
+
+    def __post_init__(self):
+        validate_fields(self)
+
+
+def node_parameter_specs() -> dict:
+    """Every node parameter in declaration order: the problem's fields first (without those the node
+    names itself, ``max_scan_age`` being ``source_timeout``), then the node's."""
+    specs = {name: spec for name, spec in parameter_specs(ObstacleParams).items() if name not in _FROM_NODE}
+    specs.update(parameter_specs(ObstacleNodeConfig))
+    return specs
+
+
+@dataclass(frozen=True)
+class Configuration:
+    params: ObstacleParams
+    node: ObstacleNodeConfig
+
+    @classmethod
+    def from_values(cls, values: dict) -> "Configuration":
+        """From a flat ``{parameter: value}`` dict (missing: defaults); ``ValueError`` naming a bad or unknown one."""
+        specs = node_parameter_specs()
+        unknown = set(values) - set(specs)
+        if unknown:
+            raise ValueError(f"unknown parameter(s): {sorted(unknown)}")
+        merged = {name: spec["default"] for name, spec in specs.items()} | dict(values)
+        node = ObstacleNodeConfig(**{f.name: merged[f.name] for f in fields(ObstacleNodeConfig)})
+        problem = {f.name: merged[f.name] for f in fields(ObstacleParams) if f.name not in _FROM_NODE}
+        problem["max_scan_age"] = node.source_timeout
+        return cls(ObstacleParams(**problem), node)
+
+    def values(self) -> dict:
+        out = {name: getattr(self.params, name) for name in node_parameter_specs() if hasattr(self.params, name)
+               and name not in {f.name for f in fields(ObstacleNodeConfig)}}
+        out.update({f.name: getattr(self.node, f.name) for f in fields(ObstacleNodeConfig)})
+        return out
+
+
+class ObstacleLogic:
+    """The latest scan and odometry, and one filtered command per nominal."""
+
+    def __init__(self, configuration: Configuration):
+        from safefilter.obstacle.filter import ObstacleFilter
+
+        self.configuration = configuration
+        node = configuration.node
+        self.filter = ObstacleFilter(configuration.params, (node.sensor_x, node.sensor_y, node.sensor_yaw))
+        self.ranges = None
+        self.scan_stamp = None
+        self.velocity = None
+        self.odom_stamp = None
+        self._poses = deque(maxlen=256)  # (stamp, x, y, yaw) of odometry
+        self.last = None
+        self.scan_error = ""
+
+    def on_scan(self, stamp: float, angle_min, angle_increment, range_min, range_max, ranges) -> None:
+        """A LaserScan (its stamp in seconds). A geometry that cannot be a scan is kept as an error
+        (the stop and the reason in diagnostics), never raised."""
+        ranges = np.asarray(ranges, dtype=np.float64)
+        try:
+            if not self.filter.matches(angle_min, angle_increment, len(ranges), range_min, range_max):
+                self.filter.set_scan_geometry(angle_min, angle_increment, len(ranges), range_min, range_max)
+        except ValueError as error:
+            self.scan_error, self.ranges, self.scan_stamp = f"bad scan: {error}", None, None
+            return
+        self.scan_error = ""
+        self.ranges, self.scan_stamp = ranges, float(stamp)
+
+    def on_odometry(self, stamp: float, x: float, y: float, yaw: float, v: float, omega: float) -> None:
+        self.velocity = (float(v), float(omega))
+        self.odom_stamp = float(stamp)
+        self._poses.append((float(stamp), float(x), float(y), float(yaw)))
+
+    def motion_since(self, stamp: float) -> tuple[float, float, float]:
+        """The latest odometry pose in the base frame of the pose at ``stamp`` (the sample nearest it)."""
+        if len(self._poses) < 2:
+            return (0.0, 0.0, 0.0)
+        times = np.array([p[0] for p in self._poses])
+        _, x0, y0, t0 = self._poses[int(np.argmin(np.abs(times - stamp)))]
+        _, x1, y1, t1 = self._poses[-1]
+        c, s = math.cos(t0), math.sin(t0)
+        return (c * (x1 - x0) + s * (y1 - y0), -s * (x1 - x0) + c * (y1 - y0),
+                math.atan2(math.sin(t1 - t0), math.cos(t1 - t0)))
+
+    def command(self, now: float, v_nom: float, omega_nom: float):
+        """The command to publish for the nominal ``(v_nom, omega_nom)`` at time ``now`` (s), and the tick's
+        :class:`~safefilter.obstacle.filter.FilterResult`. Never raises."""
+        node = self.configuration.node
+        if not node.enabled:
+            self.last = None
+            return (float(v_nom), float(omega_nom)), None
+        if self.scan_error:
+            result = self.filter.stop(self.scan_error)
+        elif self.ranges is None:
+            result = self.filter.stop("no scan yet")
+        elif self.velocity is None or not (now - self.odom_stamp <= node.source_timeout):
+            result = self.filter.stop("odometry missing or older than source_timeout")
+        else:
+            result = self.filter.filter((v_nom, omega_nom), self.velocity, self.ranges, age=now - self.scan_stamp,
+                                        motion=self.motion_since(self.scan_stamp))
+        self.last = result
+        return result.u, result
+
+    def diagnostics(self, now: float) -> tuple[int, str, list[tuple[str, str]]]:
+        """``(level, message, key-values)`` of the last tick for /diagnostics."""
+        result = self.last
+        if not self.configuration.node.enabled:
+            return OK, "disabled: commands pass unchanged", []
+        if result is None:
+            return WARN, "no command filtered yet", []
+        level = {0: OK, 1: WARN}.get(result.status, ERROR)
+        rows = self.filter.active_rows() if result.rows else []
+        binding = [row for row in rows if abs(row[0] * result.u[0] + row[1] * result.u[1] - row[2]) <= 1e-9 + 1e-9 * abs(row[2])]
+        values = [("status", STATUS_NAMES[result.status]), ("rows", str(result.rows)), ("active_rows", str(len(binding))),
+                  ("invalid_beams", str(result.invalid_beams)), ("reason", result.reason),
+                  ("least_clearance_h", f"{min((row[2] for row in rows), default=math.inf):.4f}"),
+                  ("scan_age", f"{now - self.scan_stamp:.4f}" if self.scan_stamp is not None else "none")]
+        message = STATUS_NAMES[result.status] + (f": {result.reason}" if result.reason else "")
+        return level, message, values
+
+
+__all__ = ["ObstacleNodeConfig", "Configuration", "ObstacleLogic", "node_parameter_specs"]

@@ -1,0 +1,87 @@
+"""The scan reduction: at most `sectors` rows that imply the row of every point (docs/design.md, section 10)."""
+
+import math
+
+import numpy as np
+import pytest
+
+from safefilter.obstacle import ObstacleFilter, ObstacleParams
+from tests.obstacle.scans import BEAMS, beam_points, geometry, scan_of_points, wall_scan
+
+PARAMS = ObstacleParams(radius=0.15, margin=0.03, sectors=32, v_min=-0.3, v_max=0.6, omega_max=1.5)
+
+
+def point_rows(params, points, velocity):
+    """Every point's own row (the docs' formula, with delta less its sector part)."""
+    derived = params.derived()
+    l = params.look_ahead
+    d = points - [l, 0.0]
+    r = np.hypot(d[:, 0], d[:, 1])
+    keep = r <= derived.cutoff
+    d, r = d[keep], r[keep]
+    n = d / r[:, None]
+    G = derived.c * np.column_stack([n[:, 0], l * n[:, 1]])
+    approach = np.maximum(n[:, 0] * velocity[0] + l * n[:, 1] * velocity[1], 0.0)
+    h = r - derived.rho - (derived.delta - derived.parts["sectors"]) - params.tau_max * approach
+    return G, h
+
+
+@pytest.mark.parametrize("distance,yaw", [(0.55, 0.0), (0.6, 0.7), (0.5, -1.2), (0.5, 2.5)])
+def test_the_reduced_rows_imply_every_points_row(distance, yaw):
+    f = geometry(ObstacleFilter(PARAMS))
+    velocity = (0.2, 0.5)
+    ranges = np.minimum(wall_scan(distance, yaw), wall_scan(distance + 0.05, yaw + 1.3))
+    f.filter((0.0, 0.0), velocity, ranges)
+    rows = np.array(f.active_rows())
+    assert 0 < len(rows) <= PARAMS.sectors
+    G_all, h_all = point_rows(PARAMS, beam_points(ranges), velocity)
+    assert len(h_all) > len(rows)  # the reduction dropped points
+    rng = np.random.default_rng(3)
+    u = np.column_stack([rng.uniform(PARAMS.v_min, PARAMS.v_max, 20000),
+                         rng.uniform(-PARAMS.omega_max, PARAMS.omega_max, 20000)])
+    kept = np.all(u @ rows[:, :2].T <= rows[:, 2] + 1e-12, axis=1)
+    assert kept.sum() > 100
+    worst = np.max(u[kept] @ G_all.T - h_all)
+    assert worst <= 1e-12
+
+
+def test_at_most_sectors_rows_and_the_nearest_point_per_direction():
+    f = geometry(ObstacleFilter(PARAMS))
+    angles = np.linspace(-math.pi, math.pi, 400, endpoint=False)
+    points = np.column_stack([0.45 * np.cos(angles), 0.45 * np.sin(angles)]) + [PARAMS.look_ahead, 0.0]
+    result = f.filter((0.0, 0.0), (0.0, 0.0), scan_of_points(points))
+    assert result.rows == PARAMS.sectors
+    # a single nearer point ahead becomes the row of its sector
+    near = np.vstack([points, [[PARAMS.look_ahead + 0.42, 0.0]]])
+    f.filter((0.0, 0.0), (0.0, 0.0), scan_of_points(near))
+    h = np.array(f.active_rows())[:, 2]
+    derived = PARAMS.derived()
+    assert np.isclose(h.min(), 0.42 - derived.rho - derived.delta, atol=1e-9)
+
+
+def test_motion_moves_the_scan_to_now():
+    """A scan taken before the robot moved by (dx, dy, dyaw), corrected by that motion, gives the rows of a scan taken after."""
+    f = geometry(ObstacleFilter(PARAMS))
+    wall = np.column_stack([np.full(200, 0.6), np.linspace(-1.0, 1.0, 200)])
+    dx, dy, dyaw = 0.1, 0.02, 0.1
+    c, s = math.cos(dyaw), math.sin(dyaw)
+    moved = np.column_stack([c * (wall[:, 0] - dx) + s * (wall[:, 1] - dy), -s * (wall[:, 0] - dx) + c * (wall[:, 1] - dy)])
+    before = f.filter((0.5, 0.0), (0.0, 0.0), scan_of_points(wall), motion=(dx, dy, dyaw))
+    after = f.filter((0.5, 0.0), (0.0, 0.0), scan_of_points(moved))
+    # the beams quantise the bearings differently before and after: the commands agree to the beam spacing
+    assert before.status == after.status == 0
+    assert abs(before.u[0] - after.u[0]) < 0.02
+    still = f.filter((0.5, 0.0), (0.0, 0.0), scan_of_points(wall))
+    assert still.u[0] > before.u[0] + 0.05  # without the motion the wall would be 0.1 m farther
+
+
+def test_beams_by_rep117():
+    f = geometry(ObstacleFilter(PARAMS))
+    ranges = np.full(BEAMS, np.inf)
+    ranges[:10] = np.nan
+    ranges[10:20] = 0.0  # below range_min: invalid
+    result = f.filter((0.3, 0.0), (0.0, 0.0), ranges)
+    assert result.invalid_beams == 20 and result.rows == 0 and result.u == (0.3, 0.0)
+    ranges[BEAMS // 2] = -np.inf  # nearer than range_min, straight ahead: an obstacle inside the footprint
+    blocked = f.filter((0.3, 0.0), (0.0, 0.0), ranges)
+    assert blocked.rows == 1 and blocked.status == 1  # RELAXED: a point inside the margin
