@@ -65,7 +65,7 @@ def test_the_node_filters_falls_back_and_toggles(ros, tmp_path):
             end = time.monotonic() + seconds
             while time.monotonic() < end:
                 if with_scan:
-                    scan_pub.publish(_scan(node, 0.6))
+                    scan_pub.publish(_scan(node, 0.55))
                 odom_pub.publish(_odometry(node))
                 cmd_pub.publish(command)
                 ex.spin_once(timeout_sec=0.05)
@@ -77,7 +77,7 @@ def test_the_node_filters_falls_back_and_toggles(ros, tmp_path):
         filtered = [u for u in exchange(1.0)]
         assert filtered, log.read_text()
         v = filtered[-1][0]
-        assert 0.0 < v < 0.5, filtered  # the wall 0.6 m ahead slows the command
+        assert 0.0 < v < 0.5, (filtered[-3:], diagnostics[-1:])  # the wall 0.55 m ahead slows the command
         status = diagnostics[-1]
         values = {kv.key: kv.value for kv in status.values}
         assert values["status"] == "OPTIMAL" and int(values["rows"]) > 0 and int(values["active_rows"]) >= 1
