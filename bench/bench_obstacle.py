@@ -4,9 +4,11 @@ Groups (bench/report.py: ratios to the ``baseline`` row of each group):
 
 - ``obstacle-reduce-720``: the scan reduction of 720 beams (a room: walls all around, a box ahead),
   per call inside a compiled loop (``reduce-loop``) and from Python.
-- ``obstacle-tick-64``: the whole tick with 64 rows (a circle of points around the robot, all
-  sectors filled, the nominal pushing into them): compiled loop, ``ObstacleFilter.filter`` from
-  Python, and daqp.solve on the same 64 rows and box (its own call from Python: the baseline).
+- ``obstacle-tick-64``: the whole tick (720 beams reduced to ~62 rows, clutter all around, the
+  nominal pushing into it): compiled loop, ``ObstacleFilter.filter`` from Python, and daqp.solve
+  on the same rows and box (its own call from Python: the baseline).
+- ``obstacle-rows-64``: the tick without the reduction (rows from the reduced points + the
+  projection), in a compiled loop.
 
     bench/run.sh -k obstacle
 """
@@ -23,6 +25,7 @@ import pytest
 
 from _common import run
 from safefilter.obstacle import ObstacleFilter, ObstacleParams
+from safefilter.core.kernels import project_into
 from safefilter.obstacle import tick as ot
 
 BEAMS = 720
@@ -42,9 +45,11 @@ def room_scan():
     return ranges
 
 
-def ring_scan(radius=0.55):
-    """A ring of points around the look-ahead point: every sector has one (64 rows)."""
+def ring_scan(seed=0):
+    """Clutter all around: a ring around the look-ahead point whose radius changes every 5 degrees
+    (0.42..0.62 m), so (nearly) every sector holds a point within the cutoff: ~64 rows."""
     a = ANGLE_MIN + INCREMENT * np.arange(BEAMS)
+    radius = np.repeat(np.random.default_rng(seed).uniform(0.42, 0.62, BEAMS // 10), 10)
     # the ring is centred on the look-ahead point, the sensor at the origin sees it by the law of cosines
     l = PARAMS.look_ahead
     b = l * np.cos(a)
@@ -69,6 +74,15 @@ def _tick_loop(count, u_nom, velocity, ranges, beams, motion, config, lb, ub, be
     for _ in range(count):
         total += ot.tick(u_nom, velocity, ranges, beams, 0.05, 8.0, motion, config, lb, ub, best, G, h, u, slack,
                          dual, fwork, iwork, info)
+    return total
+
+
+@_harness
+def _rows_loop(count, best, sectors, velocity, config, u_nom, lb, ub, G, h, u, slack, dual, fwork, iwork):
+    total = 0
+    for _ in range(count):
+        rows = ot.build_rows(best, sectors, velocity, config, G, h)
+        total += project_into(u_nom, lb, ub, G[:rows], h[:rows], u, slack[:rows], dual[:rows + 2], fwork, iwork)
     return total
 
 
@@ -115,7 +129,7 @@ def _tick_args():
 def test_tick_compiled(benchmark):
     args = _tick_args()
     _tick_loop(1, *args)
-    assert args[-1][ot.INFO_ROWS] == 64
+    assert args[-1][ot.INFO_ROWS] >= 60
     benchmark.extra_info["per_call_compiled_s"] = _per_call(_tick_loop, 5000, *args)
     run(benchmark, lambda: _tick_loop(1000, *args), group="obstacle-tick-64", rounds=30, iterations=1, warmup=2,
         what="tick (reduce 720 beams + 64 rows + projection) x1000 in a compiled loop")
@@ -125,7 +139,7 @@ def test_tick_python(benchmark):
     f = ObstacleFilter(PARAMS)
     f.set_scan_geometry(ANGLE_MIN, INCREMENT, BEAMS, 0.05, 8.0)
     ranges = ring_scan()
-    assert f.filter((0.5, 0.3), (0.2, 0.0), ranges).rows == 64
+    assert f.filter((0.5, 0.3), (0.2, 0.0), ranges).rows >= 60
     run(benchmark, lambda: f.filter((0.5, 0.3), (0.2, 0.0), ranges), group="obstacle-tick-64",
         what="ObstacleFilter.filter from Python (tick with 720 beams, 64 rows)")
 
@@ -135,11 +149,23 @@ def test_daqp_same_rows(benchmark, what):
     args = _tick_args()
     _tick_loop(1, *args)
     work_G, work_h = args[9], args[10]
-    G, h = np.ascontiguousarray(work_G[:64]), np.ascontiguousarray(work_h[:64])
+    rows = int(args[-1][ot.INFO_ROWS])
+    G, h = np.ascontiguousarray(work_G[:rows]), np.ascontiguousarray(work_h[:rows])
     lb, ub = np.array([PARAMS.v_min, -PARAMS.omega_max]), np.array([PARAMS.v_max, PARAMS.omega_max])
-    problem = (np.eye(2), -np.array([0.5, 0.3]), G, np.concatenate([ub, h]), np.concatenate([lb, np.full(64, -1e30)]),
-               np.zeros(66, dtype=np.int32))
+    problem = (np.eye(2), -np.array([0.5, 0.3]), G, np.concatenate([ub, h]), np.concatenate([lb, np.full(rows, -1e30)]),
+               np.zeros(rows + 2, dtype=np.int32))
     x, _, flag, _ = daqp.solve(*problem)
     assert flag == 1 and np.allclose(x, args[11], atol=1e-9)  # the same answer as the tick's
-    run(benchmark, lambda: daqp.solve(*problem), group="obstacle-tick-64", what="daqp.solve on the tick's 64 rows",
+    run(benchmark, lambda: daqp.solve(*problem), group="obstacle-tick-64", what="daqp.solve on the tick's rows",
         baseline=True)
+
+
+def test_rows_and_projection_compiled(benchmark):
+    args = _tick_args()
+    _tick_loop(1, *args)
+    (u_nom, velocity, _, _, _, config, lb, ub, best, G, h, u, slack, dual, fwork, iwork, info) = args
+    loop_args = (best, int(config[ot.CONFIG_SECTORS]), velocity, config, u_nom, lb, ub, G, h, u, slack, dual, fwork,
+                 iwork)
+    benchmark.extra_info["per_call_compiled_s"] = _per_call(_rows_loop, 20000, *loop_args)
+    run(benchmark, lambda: _rows_loop(1000, *loop_args), group="obstacle-rows-64", rounds=30, iterations=1, warmup=2,
+        what="build_rows + project_into (~62 rows) x1000 in a compiled loop", baseline=True)

@@ -106,12 +106,13 @@ class Emulator:
         checks = np.arange(self._FINE, count + 1, self._FINE)
         poses = np.column_stack([x[checks], y[checks], theta[checks]])
         hit = self.world.collides(self.outline, poses, self.time + t[checks])
-        # odometry: the measured velocity integrated over the hold
-        measured = self.measured_velocity()
+        # odometry: the hold's mean velocity, with the odometry's bounded noise, integrated
         old_velocity = self.velocity.copy()
         self.velocity = np.array([v[-1], w_c + (self.velocity[1] - w_c) * decay[-1]])
-        mean_v = 0.5 * (old_velocity[0] + self.velocity[0]) + (measured[0] - self.velocity[0])
-        mean_w = 0.5 * (old_velocity[1] + self.velocity[1]) + (measured[1] - self.velocity[1])
+        bound = m.velocity_noise
+        noise = self.rng.uniform(-bound, bound, 2)
+        mean_v = 0.5 * (old_velocity[0] + self.velocity[0]) + noise[0]
+        mean_w = 0.5 * (old_velocity[1] + self.velocity[1]) + noise[1]
         ot = self.odometry_pose[2]
         self.odometry_pose += [mean_v * np.cos(ot + mean_w * m.dt / 2) * m.dt,
                                mean_v * np.sin(ot + mean_w * m.dt / 2) * m.dt, mean_w * m.dt]
