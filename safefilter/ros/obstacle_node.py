@@ -84,7 +84,10 @@ class ObstacleFilterNode(Node):
             out.header.stamp = self.get_clock().now().to_msg()
             out.header.frame_id = self.configuration.node.base_frame_id
         self.cmd_pub.publish(out)
-        self._publish_diagnostics(now)
+        try:
+            self._publish_diagnostics(now)
+        except Exception as error:  # noqa: BLE001 - diagnostics must not take the command loop down
+            self.get_logger().error(f"diagnostics failed: {type(error).__name__}: {error}")
 
     def _publish_diagnostics(self, now: float):
         level, message, values = self.logic.diagnostics(now)
