@@ -165,17 +165,32 @@ def run(layer: str, driver: str, world: World, world_index: int, seed: int, mode
 
 
 def study(worlds: int = 10, seed: int = 0, layers=LAYERS, drivers=DRIVERS, model: LimoModel | None = None,
-          progress=None) -> list[RunResult]:
-    """Every layer x driver on ``worlds`` random worlds (the same worlds, noise and lag for every layer)."""
+          progress=None, on_result=None, first: int = 0) -> list[RunResult]:
+    """Every layer x driver on worlds ``first .. first + worlds - 1`` (the same worlds, noise and lag for every
+    layer); ``on_result(result)`` after each run (e.g. to write it at once)."""
     results = []
-    for index in range(worlds):
+    for index in range(first, first + worlds):
         world = random_world(np.random.default_rng([seed, index]))
         for d, driver in enumerate(drivers):
             for layer in layers:
-                results.append(run(layer, driver, world, index, seed=1000 * index + 10 * d + 7919 * seed, model=model))
+                result = run(layer, driver, world, index, seed=1000 * index + 10 * d + 7919 * seed, model=model)
+                results.append(result)
+                if on_result is not None:
+                    on_result(result)
             if progress is not None:
                 progress(index, driver)
     return results
+
+
+def load_runs(path) -> list[RunResult]:
+    """The runs of a ``runs.csv`` written by ``safefilter obstacle-study --out``."""
+    import csv
+
+    kinds = {"layer": str, "driver": str, "world": int, "collided": lambda t: t == "True",
+             "reached": lambda t: t == "True", "time_to_goal": float, "deadlock": lambda t: t == "True",
+             "command_change": float, "relaxed": int, "fallbacks": int}
+    with open(path, newline="") as stream:
+        return [RunResult(**{k: kinds[k](v) for k, v in row.items()}) for row in csv.DictReader(stream)]
 
 
 def summarise(results: list[RunResult]) -> dict:
@@ -229,16 +244,30 @@ def main(args) -> int:
         if unknown:
             print(f"obstacle-study: unknown {name} {sorted(unknown)} (known: {', '.join(known)})", file=sys.stderr)
             return 2
-    results = study(args.worlds, args.seed, layers, drivers,
-                    progress=lambda i, d: print(f"world {i} {d} done", file=sys.stderr, flush=True))
-    text = format_summary(summarise(results))
-    print(text)
-    if args.out:
-        out = Path(args.out)
-        out.mkdir(parents=True, exist_ok=True)
-        with open(out / "runs.csv", "w", newline="") as stream:
+    if args.summarise:
+        results = load_runs(args.summarise)
+    else:
+        writer = stream = None
+        if args.out:
+            out = Path(args.out)
+            out.mkdir(parents=True, exist_ok=True)
+            stream = open(out / "runs.csv", "w", newline="")
             writer = csv.DictWriter(stream, fieldnames=[f.name for f in dataclasses.fields(RunResult)])
             writer.writeheader()
-            writer.writerows(dataclasses.asdict(r) for r in results)
-        (out / "summary.md").write_text(text)
+
+        def write(result):
+            if writer is not None:
+                writer.writerow(dataclasses.asdict(result))
+                stream.flush()
+
+        try:
+            results = study(args.worlds, args.seed, layers, drivers, first=args.first, on_result=write,
+                            progress=lambda i, d: print(f"world {i} {d} done", file=sys.stderr, flush=True))
+        finally:
+            if stream is not None:
+                stream.close()
+    text = format_summary(summarise(results))
+    print(text)
+    if args.out and not args.summarise:
+        (Path(args.out) / "summary.md").write_text(text)
     return 0

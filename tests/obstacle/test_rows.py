@@ -118,3 +118,16 @@ def test_straight_ahead_the_row_is_safe_and_tight(v0, gap_factor, tau_end):
     if tau_end == "max" and gap_factor == 1.0:
         # the row asks for the stop (a_c = 0); at tau_max the stop ends at the row's edge
         assert abs(result.u[0]) < 1e-12 and least <= need + slack + 1e-3, (result.u, least)
+
+
+@pytest.mark.parametrize("side", [1.0, -1.0])
+def test_an_obstacle_beside_the_look_ahead_point_forbids_turning_toward_it_only(side):
+    """Turning toward a point beside the look-ahead point moves that point toward it: at the margin, the filter
+    keeps omega from turning that way and leaves the other way free."""
+    derived = PARAMS.derived()
+    point = (PARAMS.look_ahead, side * (derived.rho + derived.delta))
+    f = geometry(ObstacleFilter(PARAMS))
+    toward = f.filter((0.0, side * 1.0), (0.0, 0.0), scan_of_points([point]))
+    assert toward.status == OPTIMAL and side * toward.u[1] <= 1e-6, toward
+    away = f.filter((0.0, -side * 1.0), (0.0, 0.0), scan_of_points([point]))
+    assert away.u == (0.0, -side * 1.0), away
