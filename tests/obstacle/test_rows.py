@@ -17,18 +17,19 @@ PARAMS = ObstacleParams(radius=0.15, margin=0.03, range_noise=0.0, velocity_nois
                         omega_max=1.5, tau_min=0.03, tau_max=0.2, dt=0.05)
 
 
-def closest_approach(params, point, velocity, command, tau, hold_steps=400, stop_time=2.0):
+def closest_approach(params, point, velocity, command, tau, hold_steps=400, stop_time=2.0, tau_stop=None):
     """The least distance between the look-ahead point and ``point`` (base frame at t=0) while ``command`` is
-    held for dt and then the stop, the velocity following the lag ``tau`` (both wheels) from ``velocity``."""
+    held for dt and then the stop, the velocity following the lag ``tau`` (both wheels; ``tau_stop`` for the
+    stop if given: the lag may change between holds) from ``velocity``."""
     l = params.look_ahead
     x = y = theta = 0.0
     v, omega = velocity
     least = math.inf
-    for target, duration in ((command, params.dt), ((0.0, 0.0), stop_time)):
+    for target, duration, lag in ((command, params.dt, tau), ((0.0, 0.0), stop_time, tau_stop or tau)):
         step = duration / hold_steps if duration == params.dt else params.dt / 40
         for _ in range(int(round(duration / step))):
             # exact lag over the step, the pose by the midpoint rule
-            decay = math.exp(-step / tau)
+            decay = math.exp(-step / lag)
             v_next = target[0] + (v - target[0]) * decay
             omega_next = target[1] + (omega - target[1]) * decay
             mid_theta = theta + 0.5 * step * (omega + omega_next) / 2
@@ -99,7 +100,7 @@ def _straight_ahead_margin(params):
 
 
 @pytest.mark.parametrize("v0,gap_factor", [(0.6, 1.0), (0.4, 1.0), (0.6, 1.5), (0.2, 3.0)])
-@pytest.mark.parametrize("tau_end", ["min", "max"])
+@pytest.mark.parametrize("tau_end", ["min", "max", "fast hold, slow stop"])
 def test_straight_ahead_the_row_is_safe_and_tight(v0, gap_factor, tau_end):
     """A point dead ahead, the robot approaching at v0 with the stop's distance `tau_max v0` times `gap_factor`
     left: the filtered command stops it no nearer than rho + delta (less the parts this case does not need) for
@@ -111,8 +112,9 @@ def test_straight_ahead_the_row_is_safe_and_tight(v0, gap_factor, tau_end):
     f = geometry(ObstacleFilter(PARAMS))
     result = f.filter((PARAMS.v_max, 0.0), (v0, 0.0), scan_of_points([point]))
     assert result.status == OPTIMAL
-    tau = PARAMS.tau_min if tau_end == "min" else PARAMS.tau_max
-    least = closest_approach(PARAMS, point, (v0, 0.0), result.u, tau)
+    tau = PARAMS.tau_max if tau_end == "max" else PARAMS.tau_min
+    tau_stop = PARAMS.tau_max if tau_end == "fast hold, slow stop" else tau
+    least = closest_approach(PARAMS, point, (v0, 0.0), result.u, tau, tau_stop=tau_stop)
     slack = derived.parts["rotation"] + derived.parts["sectors"]
     assert least >= need + slack - 1e-3, (result.u, least)
     if tau_end == "max" and gap_factor == 1.0:
