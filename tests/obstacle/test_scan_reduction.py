@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from safefilter.obstacle import ObstacleFilter, ObstacleParams
-from tests.obstacle.scans import BEAMS, beam_points, geometry, scan_of_points, wall_scan
+from tests.obstacle.scans import BEAMS, INCREMENT, beam_points, geometry, scan_of_points, wall_scan
 
 PARAMS = ObstacleParams(radius=0.15, margin=0.03, sectors=32, v_min=-0.3, v_max=0.6, omega_max=1.5)
 
@@ -51,12 +51,14 @@ def test_at_most_sectors_rows_and_the_nearest_point_per_direction():
     points = np.column_stack([0.45 * np.cos(angles), 0.45 * np.sin(angles)]) + [PARAMS.look_ahead, 0.0]
     result = f.filter((0.0, 0.0), (0.0, 0.0), scan_of_points(points))
     assert result.rows == PARAMS.sectors
-    # a single nearer point ahead becomes the row of its sector
-    near = np.vstack([points, [[PARAMS.look_ahead + 0.42, 0.0]]])
+    # a single nearer point inside a sector (not its first beam) becomes the row of that sector
+    bearing = 0.06
+    near = np.vstack([points, [[PARAMS.look_ahead + 0.42 * math.cos(bearing), 0.42 * math.sin(bearing)]]])
     f.filter((0.0, 0.0), (0.0, 0.0), scan_of_points(near))
     h = np.array(f.active_rows())[:, 2]
     derived = PARAMS.derived()
-    assert np.isclose(h.min(), 0.42 - derived.rho - derived.delta, atol=1e-9)
+    # the scan's beams quantise the bearing: the point's distance from the look-ahead point to the beam spacing
+    assert abs(h.min() - (0.42 - derived.rho - derived.delta)) < 0.42 * INCREMENT
 
 
 def test_motion_moves_the_scan_to_now():
