@@ -67,6 +67,13 @@ def test_shipped_yaml_files_use_declared_parameters_with_valid_values(path):
     doc = yaml.safe_load(path.read_text())
     (node_name, section), = doc.items()
     values = section["ros__parameters"]
+    if node_name == "obstacle_filter":  # the obstacle filter's node (tests/ros/test_obstacle_logic.py)
+        from safefilter.ros.obstacle_logic import Configuration
+        from safefilter.ros.obstacle_logic import node_parameter_specs as obstacle_specs
+
+        assert not set(values) - set(obstacle_specs()), f"{path.name}: unknown parameters"
+        Configuration.from_values(values)
+        return
     unknown = set(values) - set(node_parameter_specs())
     assert not unknown, f"{path.name}: unknown parameters {sorted(unknown)}"
     NodeConfig.from_values(values)  # ValueError naming the field if a value is bad

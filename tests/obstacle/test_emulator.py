@@ -77,7 +77,7 @@ def test_the_scan_sees_the_wall_from_the_sensor():
 
 
 def test_worlds_from_yaml_and_bad_entries():
-    world = World.from_yaml(ROOT / "config" / "obstacle_world.yaml")
+    world = World.from_yaml(ROOT / "config" / "worlds" / "obstacle_world.yaml")
     assert world.segments.shape == (8 + 2 * 4, 4) and world.moving and world.goal == (5.5, 2.0)
     with pytest.raises(ValueError, match=r"walls\[0\]"):
         World.from_dict({"walls": [[0, 0, 1]]})

@@ -1,4 +1,4 @@
-# A world for the obstacle emulator (safefilter obstacle-study --world config/obstacle_world.yaml):
+# A world for the obstacle emulator (safefilter obstacle-study --world config/worlds/obstacle_world.yaml):
 # a 6 m x 4 m room, a doorway, two boxes, a corridor and a moving disc. Units: m, rad, m/s.
 walls:
   - [0, 0, 6, 0]
