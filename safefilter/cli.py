@@ -313,6 +313,12 @@ def _delegate(command: str, rest: list[str]) -> int:
     return 0 if rc is None else int(rc)
 
 
+def _cmd_obstacle_study(args) -> int:
+    from safefilter.obstacle.study import main as obstacle_study
+
+    return obstacle_study(args)
+
+
 def _parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="safefilter", description=__doc__.split("\n\n")[0])
     sub = ap.add_subparsers(dest="command", required=True)
@@ -374,6 +380,15 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--front-decel", type=float, nargs=2, default=(0.3, 1.5), metavar=("LO", "HI"),
                    help="front_braking*: the front's braking to a stop [m/s^2]")
     p.set_defaults(func=_cmd_study)
+    p = sub.add_parser("obstacle-study", help="the obstacle filter against nav2 collision monitor's models on random worlds")
+    p.add_argument("--worlds", type=int, default=4, help="random worlds (default 4); runs = worlds x drivers x layers")
+    p.add_argument("--seed", type=int, default=0, help="world i is random_world(default_rng([seed, i]))")
+    p.add_argument("--layers", nargs="+", default=None, help="filter approach stop_slowdown none (default: all)")
+    p.add_argument("--drivers", nargs="+", default=None, help="goal teleop random (default: all)")
+    p.add_argument("--first", type=int, default=0, help="index of the first world (to split a study)")
+    p.add_argument("--out", default=None, help="write the runs (CSV, as they finish) and the summary (markdown) here")
+    p.add_argument("--summarise", default=None, metavar="RUNS_CSV", help="only summarise the runs of a runs.csv")
+    p.set_defaults(func=_cmd_obstacle_study)
     for name, (_, _, help_) in _DELEGATED.items():
         # listed for --help only: main() hands these their argv untouched (argparse
         # REMAINDER would still parse flags such as --ros-args placed first)
