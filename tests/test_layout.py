@@ -83,7 +83,7 @@ def test_no_package_cycles():
     assert not cycles, {p: sorted(edges[p]) for p in cycles}
 
 
-@pytest.mark.parametrize("problem", ["cruise"])
+@pytest.mark.parametrize("problem", ["cruise", "obstacle"])
 def test_a_problem_imports_neither_the_ros_side_nor_the_tools(problem):
     assert not _package_edges()[problem] & {"ros", "tools", "cli"}
 

@@ -1,13 +1,16 @@
 """The cruise problem: an ego robot follows a front robot and keeps ``c = delta - xi*(p_f - p) <= 0``.
 
-In data-flow order: :mod:`~safefilter.cruise.params` (what the controller knows),
-:mod:`~safefilter.cruise.plant` (the first-order plant and the front car),
+In data-flow order: :mod:`~safefilter.cruise.params` and :mod:`~safefilter.cruise.presets` (what
+the controller knows), :mod:`~safefilter.cruise.plant` (the first-order plant and the front car;
+:mod:`~safefilter.cruise.true_plant`, the real robot a simulation sees),
 :mod:`~safefilter.cruise.estimation` (the set of plants consistent with the data),
-:mod:`~safefilter.cruise.pmp` (the closed-form nominal law),
-:mod:`~safefilter.cruise.prediction` (the predictive plan), :mod:`~safefilter.cruise.braking`
-(the braking invariant's row), :mod:`~safefilter.cruise.tick` (the compiled tick) and
-:mod:`~safefilter.cruise.filter` (:class:`CruiseFilter`, the Python face of the tick).
-It uses the projection of :mod:`safefilter.core`; docs/cruise.md and docs/architecture.md.
+:mod:`~safefilter.cruise.pmp` and :mod:`~safefilter.cruise.prediction` (the nominal laws), then the
+tick in stages: :mod:`~safefilter.cruise.memory` (its state), :mod:`~safefilter.cruise.learning`,
+:mod:`~safefilter.cruise.rows` (with :mod:`~safefilter.cruise.braking`),
+:mod:`~safefilter.cruise.nominal`, :mod:`~safefilter.cruise.tick`, compiled per configuration by
+:mod:`~safefilter.cruise.family`; and :mod:`~safefilter.cruise.filter` (:class:`CruiseFilter`, the
+tick's Python face). It uses the projection of :mod:`safefilter.core`; docs/cruise.md and
+docs/architecture.md.
 """
 
 from importlib import import_module
