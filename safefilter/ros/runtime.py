@@ -87,14 +87,16 @@ def shutdown_rclpy():
             raise
 
 
-def run_node(make_node, args, executor_kind=None, on_ready=None) -> int:
-    """Init rclpy with ``args``, build ``make_node()``, spin it on ``executor_kind``
-    (default: the node's ``config.executor``) until Ctrl-C, and clean up
-    (``node.close()`` if it has one). A ``ValueError`` from the node's
-    parameters ends it with exit code 2 and the message."""
+def run_node(make_node, args, executor_kind=None, on_ready=None, name="safety_filter") -> int:
+    """Init rclpy with ``args`` (as the executable ``name``), build ``make_node()``, run it on
+    ``executor_kind`` (default: the node's ``config.executor``) until Ctrl-C, and clean up
+    (``node.close()`` if it has one). A node with a ``run(executor)`` method drives its own loop
+    (``limo-sim``) and its return is the exit code; any other is spun. A ``ValueError`` from the
+    node's parameters ends it with exit code 2 and the message."""
     watch = InterruptWatch()
-    rclpy.init(args=["safety_filter", *args])
+    rclpy.init(args=[name, *args])
     node = None
+    code = 0
     try:
         node = make_node()
         kind = executor_kind or node.config.executor
@@ -102,11 +104,14 @@ def run_node(make_node, args, executor_kind=None, on_ready=None) -> int:
         executor.add_node(node)
         if on_ready is not None:
             on_ready()
-        spin(executor, kind)
+        if hasattr(node, "run"):
+            code = node.run(executor)
+        else:
+            spin(executor, kind)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except ValueError as exc:
-        print(f"safety_filter: bad parameter: {exc}", file=sys.stderr)
+        print(f"{name}: bad parameter: {exc}", file=sys.stderr)
         return 2
     except RuntimeError:
         if not watch.interrupted:
@@ -118,4 +123,4 @@ def run_node(make_node, args, executor_kind=None, on_ready=None) -> int:
                 node.close()
             node.destroy_node()
         shutdown_rclpy()
-    return 0
+    return code
