@@ -371,14 +371,11 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--conditions", nargs="+", default=["ideal"], choices=STUDY_CONDITIONS,
                    help="the real robot's conditions, each run of a plant under each (docs/realism.md; default ideal)")
     p.add_argument("--realism", action="store_true", help="every real-robot condition (all of --conditions but ideal)")
-    p.add_argument("--cmd-delay", type=float, nargs=2, default=(0.02, 0.1), metavar=("LO", "HI"),
-                   help="command_delay: the command delay [s]")
-    p.add_argument("--tau2", type=float, nargs=2, default=(0.01, 0.05), metavar=("LO", "HI"),
-                   help="second_pole: the plant's second time constant [s]")
-    p.add_argument("--odom-latency", type=float, nargs=2, default=(0.02, 0.06), metavar=("LO", "HI"),
-                   help="odometry_latency: the age of the odometry at the tick [s]")
-    p.add_argument("--front-decel", type=float, nargs=2, default=(0.3, 1.5), metavar=("LO", "HI"),
-                   help="front_braking*: the front's braking to a stop [m/s^2]")
+    for flag, default, what in (("--cmd-delay", (0.02, 0.1), "command_delay: the command delay [s]"),
+                                ("--tau2", (0.01, 0.05), "second_pole: the plant's second time constant [s]"),
+                                ("--odom-latency", (0.02, 0.06), "odometry_latency: the age of the odometry at the tick [s]"),
+                                ("--front-decel", (0.3, 1.5), "front_braking*: the front's braking to a stop [m/s^2]")):
+        p.add_argument(flag, type=float, nargs=2, default=default, metavar=("LO", "HI"), help=what)
     p.set_defaults(func=_cmd_study)
     p = sub.add_parser("obstacle-study", help="the obstacle filter against nav2 collision monitor's models on random worlds")
     p.add_argument("--worlds", type=int, default=4, help="random worlds (default 4); runs = worlds x drivers x layers")
