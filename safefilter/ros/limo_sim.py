@@ -25,6 +25,7 @@ import rclpy
 from geometry_msgs.msg import Twist
 from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import LaserScan
@@ -32,7 +33,7 @@ from std_msgs.msg import Bool
 
 from safefilter.names import DEFAULT_TOPICS
 from safefilter.cruise.params import PAPER, FrontCar
-from safefilter.ros.runtime import ARM_QOS, run_node
+from safefilter.ros.runtime import ARM_QOS, InterruptWatch, shutdown_rclpy
 from safefilter.cruise.plant import front_state, zoh_step
 from safefilter.cruise.true_plant import TruePlant
 
@@ -403,10 +404,6 @@ class LimoSim(Node):
                          ("p_meas", self.meas[0]), ("v_meas", self.meas[1]), ("nonfinite", nonfinite)):
             self.log[key].append(val)
 
-    def close(self):
-        """Write the run's log (``log_path``), at the end of the run."""
-        self.write_log()
-
     def write_log(self):
         path = self.cfg["log_path"]
         if path and self.log is not None:
@@ -418,8 +415,31 @@ class LimoSim(Node):
 
 def main(argv=None) -> int:
     """Entry point (``safefilter limo-sim --ros-args -p lockstep:=true ...``)."""
-    return run_node(LimoSim, list(sys.argv[1:] if argv is None else argv), executor_kind="single_threaded",
-                    name="limo_sim")
+    args = list(sys.argv[1:] if argv is None else argv)
+    watch = InterruptWatch()  # a SIGINT inside rclpy's take_message: see safefilter.ros.runtime.InterruptWatch
+    rclpy.init(args=["limo_sim", *args])
+    node = None
+    rc = 0
+    try:
+        node = LimoSim()
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        rc = node.run(executor)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except ValueError as exc:
+        print(f"limo-sim: bad parameter: {exc}", file=sys.stderr)
+        rc = 2
+    except RuntimeError:
+        if not watch.interrupted:
+            raise
+    finally:
+        watch.restore()
+        if node is not None:
+            node.write_log()
+            node.destroy_node()
+        shutdown_rclpy()
+    return rc
 
 
 if __name__ == "__main__":

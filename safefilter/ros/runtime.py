@@ -87,16 +87,14 @@ def shutdown_rclpy():
             raise
 
 
-def run_node(make_node, args, executor_kind=None, on_ready=None, name="safety_filter") -> int:
-    """Init rclpy with ``args`` (as the executable ``name``), build ``make_node()``, run it on
-    ``executor_kind`` (default: the node's ``config.executor``) until Ctrl-C, and clean up
-    (``node.close()`` if it has one). A node with a ``run(executor)`` method drives its own loop
-    (``limo-sim``) and its return is the exit code; any other is spun. A ``ValueError`` from the
-    node's parameters ends it with exit code 2 and the message."""
+def run_node(make_node, args, executor_kind=None, on_ready=None) -> int:
+    """Init rclpy with ``args``, build ``make_node()``, spin it on ``executor_kind``
+    (default: the node's ``config.executor``) until Ctrl-C, and clean up
+    (``node.close()`` if it has one). A ``ValueError`` from the node's
+    parameters ends it with exit code 2 and the message."""
     watch = InterruptWatch()
-    rclpy.init(args=[name, *args])
+    rclpy.init(args=["safety_filter", *args])
     node = None
-    code = 0
     try:
         node = make_node()
         kind = executor_kind or node.config.executor
@@ -104,14 +102,11 @@ def run_node(make_node, args, executor_kind=None, on_ready=None, name="safety_fi
         executor.add_node(node)
         if on_ready is not None:
             on_ready()
-        if hasattr(node, "run"):
-            code = node.run(executor)
-        else:
-            spin(executor, kind)
+        spin(executor, kind)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except ValueError as exc:
-        print(f"{name}: bad parameter: {exc}", file=sys.stderr)
+        print(f"safety_filter: bad parameter: {exc}", file=sys.stderr)
         return 2
     except RuntimeError:
         if not watch.interrupted:
@@ -123,4 +118,4 @@ def run_node(make_node, args, executor_kind=None, on_ready=None, name="safety_fi
                 node.close()
             node.destroy_node()
         shutdown_rclpy()
-    return code
+    return 0
