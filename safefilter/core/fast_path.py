@@ -6,6 +6,8 @@ accepted only if every multiplier is ``>= 0`` and every row and bound holds to 6
 (which implies the contract); anything else returns ``False`` and the careful solver runs,
 unchanged. :func:`warm_project` tries the previous call's active set first: the same bits as cold
 whenever the active set is unique. Why and how, with the bound on the check: docs/core.md.
+One module past 500 lines on purpose: the search, the answer from the active set and the check
+are one algorithm whose helpers are inlined into each other (numba inlines within its IR).
 """
 
 import numpy as np

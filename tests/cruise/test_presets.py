@@ -154,7 +154,16 @@ def test_node_parameters_from_a_preset_with_explicit_values_overriding():
     assert cfg.with_changes({"alpha1": 6.0}).params == expected.params.replace(alpha1=6.0)
 
 
-@pytest.mark.parametrize("path", sorted((ROOT / "config").glob("*.yaml")), ids=lambda p: p.name)
+# the cruise node's parameter files (config/obstacle_filter.yaml is the obstacle filter's)
+CRUISE_CONFIGS = sorted(path for path in (ROOT / "config").glob("*.yaml")
+                        if "safety_filter" in yaml.safe_load(path.read_text()))
+
+
+def test_the_cruise_configs_were_found():
+    assert {path.name for path in CRUISE_CONFIGS} >= {"limo.yaml", "limo_adaptive.yaml", "multi_limo.yaml"}
+
+
+@pytest.mark.parametrize("path", CRUISE_CONFIGS, ids=lambda p: p.name)
 def test_shipped_configs_use_a_preset(path):
     values = yaml.safe_load(path.read_text())["safety_filter"]["ros__parameters"]
     assert values.get("preset") in PRESETS, path.name

@@ -147,6 +147,9 @@ def assert_rows_close(got, expected):
         assert g == pytest.approx(g_ref, rel=1e-13) and h == pytest.approx(h_ref, rel=1e-12, abs=1e-12), (got, expected)
 
 
+# adaptive with the continuous rows has no guarantee and CruiseFilter warns about it; its rows are
+# still the shipped code, checked here corner by corner like the exact ones
+@pytest.mark.filterwarnings("ignore::safefilter.cruise.presets.UnsafeModeWarning")
 @pytest.mark.parametrize("sampling", ["exact", "continuous"])
 def test_adaptive_and_robust_rows_are_the_four_corners_of_the_box(sampling):
     """The adaptive mode's rows are, corner by corner, the rows of ``robust`` on the same box
