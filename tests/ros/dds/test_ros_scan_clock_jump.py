@@ -59,19 +59,24 @@ def ros():
     yield from participant(DOMAIN, "diagnostics_listener")
 
 
-def test_simulator_restarted_mid_run_clock_jump_disarms_within_one_tick_then_the_new_run_matches_simulate(ros, tmp_path):
-    listener, ex = ros
+def _listen(listener, record):
+    """The node's diagnostics as they arrive: ``record(t, values, status)`` of each ``safety_filter``
+    status (``t`` its stamp [s], ``values`` its key/values), in a list; and the subscription."""
     diags = []
 
     def on_diag(msg):
         for st in msg.status:
             if st.name == "safety_filter":
-                kv = {k.key: k.value for k in st.values}
                 t = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
-                diags.append((t, kv.get("armed") == "True", float(kv.get("s", "nan")), int(kv.get("clock_jumps", 0)),
-                              st.message))
+                diags.append(record(t, {k.key: k.value for k in st.values}, st))
 
-    sub = listener.create_subscription(DiagnosticArray, "/diagnostics", on_diag, 1000)
+    return diags, listener.create_subscription(DiagnosticArray, "/diagnostics", on_diag, 1000)
+
+
+def test_simulator_restarted_mid_run_clock_jump_disarms_within_one_tick_then_the_new_run_matches_simulate(ros, tmp_path):
+    listener, ex = ros
+    diags, sub = _listen(listener, lambda t, kv, st: (t, kv.get("armed") == "True", float(kv.get("s", "nan")),
+                                                      int(kv.get("clock_jumps", 0)), st.message))
     node = start("safefilter.ros.node", {"use_sim_time": True, "diagnostics_period": 0.0}, DOMAIN, tmp_path / "node.log")
     logs = []
     try:
@@ -129,17 +134,8 @@ def test_scan_front_over_a_simulator_restart_without_the_lidar_gives_the_fallbac
     be used on run 1's time line, not even once its clock passes their receipt times again: every tick
     after the jump is the fallback, disarmed (run 1's emulator asks to arm), 'front scan missing'."""
     listener, ex = ros
-    diags = []
-
-    def on_diag(msg):
-        for st in msg.status:
-            if st.name == "safety_filter":
-                kv = {k.key: k.value for k in st.values}
-                t = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
-                diags.append((t, kv.get("armed") == "True", float(kv.get("s", "nan")), st.level[0], st.message,
-                              float(kv.get("u", "nan"))))
-
-    sub = listener.create_subscription(DiagnosticArray, "/diagnostics", on_diag, 1000)
+    diags, sub = _listen(listener, lambda t, kv, st: (t, kv.get("armed") == "True", float(kv.get("s", "nan")),
+                                                      st.level[0], st.message, float(kv.get("u", "nan"))))
     params = {"use_sim_time": True, "diagnostics_period": 0.0, "fallback_command": 0.0, "input_timeout": 0.5,
               **ROBUST, "front_source": "scan", "scan_offset": FRONT_LENGTH / 2}
     node = start("safefilter.ros.node", params, DOMAIN, tmp_path / "node.log")
