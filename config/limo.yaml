@@ -34,6 +34,10 @@ safety_filter:
     p_noise_bound: 0.0
     falsify_after: 1             # adaptive: inconsistent samples that falsify the model; 3 drops
                                  # odometry glitches (a wrong plant is flagged later, docs/design.md 6.4)
+    v_disturbance_bound: 0.0     # adaptive: m/s per hold the plant may stray from first order (identify --bounds)
+    falsify_recovery: "stop"     # adaptive: "relearn": a falsified model learns again with a larger
+                                 # disturbance bound instead of the fallback until reset_model (design.md 6.4)
+    v_disturbance_max: 0.05      # adaptive, relearn: the largest bound a recovery may set
     horizon: 16                  # nominal "predictive": inputs planned per tick, each held
     block: 8                     # over block ticks (lookahead horizon*block*dt = 12.8 s)
     horizon_margin: 0.02         # m; the plan keeps c <= -horizon_margin

@@ -249,17 +249,20 @@ def _cmd_study(args) -> int:
 def realism_table(summary: dict) -> str:
     """The per-condition table of docs/realism.md (markdown) from :func:`safefilter.tools.study.summarise`."""
     lines = ["| condition, law | runs with c > 0 (samples) | (and 20 points per hold) | largest c [m] | falsified "
-             "| ticks sending the fallback | stuck | J_act/J* median | p90 |", "|---|---|---|---|---|---|---|---|---|"]
+             "| recovered | ticks sending the fallback | stuck | J_act/J* median | p90 |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
     for name, s in summary.items():
         lines.append(f"| {name} | {s['runs_violating']}/{s['runs']} | {s['runs_violating_between']}/{s['runs']} "
-                     f"| {s['max_c_between']:+.4f} | {s['falsified']}/{s['runs']} | {100.0 * s['fallback_share']:.0f} % "
+                     f"| {s['max_c_between']:+.4f} | {s['falsified']}/{s['runs']} | {s['recovered']}/{s['runs']} "
+                     f"| {100.0 * s['fallback_share']:.0f} % "
                      f"| {s['stuck']}/{s['runs']} | {s['median']:.2f} | {s['p90']:.2f} |")
     return "\n".join(lines)
 
 
 #: The CruiseParams fields ``safefilter study`` takes as flags (``--gains`` gives alpha1, alpha2).
 _STUDY_FIELDS = ("sampling", "invariant", "horizon", "block", "graded_blocks", "horizon_rows", "horizon_margin",
-                 "horizon_caution", "falsify_after", "T")
+                 "horizon_caution", "falsify_after", "T",
+                 "v_disturbance_bound", "falsify_recovery", "v_disturbance_max")
 
 
 _DELEGATED = {

@@ -29,6 +29,10 @@ SAMPLINGS = ("continuous", "exact")
 INVARIANTS = ("lag", "braking")
 #: The predictive nominal's constraint at block ends (CruiseParams.horizon_rows, docs/design.md section 2.1).
 HORIZON_ROWS = ("gap", "lead", "rate")
+#: What ``adaptive`` mode does when no plant of the prior explains the data (``CruiseParams.falsify_recovery``,
+#: docs/design.md 6.4): latch and send the fallback until ``reset_model``, or learn again from the prior
+#: box with a larger disturbance bound.
+FALSIFY_RECOVERIES = ("stop", "relearn")
 #: Nominal laws (``CruiseParams.nominal``).
 NOMINAL_VARIANTS = ("open_loop", "receding", "predictive")
 #: Front-car motion profiles (``FrontCar.profile``).

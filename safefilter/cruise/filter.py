@@ -37,7 +37,10 @@ no plant of the prior box explains the measurements (within
 set explains is dropped as an outlier (that tick: the fallback,
 ``INVALID_INPUT``; counted in ``rejected_samples``) until
 ``falsify_after`` of them falsify the model (100 consistent samples after
-one forget it). ``reset(v0)`` re-arms and keeps
+one forget it). With ``falsify_recovery="relearn"`` a falsification instead
+restarts the set from the prior box with a larger disturbance bound
+(``model_recoveries``, ``v_disturbance_bound``, ``v_disturbance_needed``;
+docs/design.md 6.4). ``reset(v0)`` re-arms and keeps
 what was learned. The command applied is taken to be the returned ``u``; call
 ``record_applied(u)`` after a tick when the robot applied something else.
 
@@ -75,7 +78,7 @@ import numpy as np
 
 from safefilter.cruise import family as _family
 from safefilter.cruise import tick as _ck
-from safefilter.cruise.estimation.set_membership import rejected as _sm_rejected
+from safefilter.cruise.estimation import set_membership as _sm
 from safefilter.cruise.prediction import work as _horizon_work
 from safefilter.names import BACKENDS, INVALID_INPUT, MODES, OPTIMAL, RELAXED
 from safefilter.cruise.params import CruiseParams
@@ -227,7 +230,37 @@ class CruiseFilter:
         since the last ``reset_model()``; 0 in the other modes."""
         if self._mem[_ck.MODE] != _ck.MODE_ADAPTIVE:
             return 0
-        return _sm_rejected(self._mem[_ck.ESTIMATOR:_ck.ESTIMATOR + _ck.ESTIMATOR_SIZE])
+        return _sm.rejected(self._estimator())
+
+    def _estimator(self) -> np.ndarray:
+        return self._mem[_ck.ESTIMATOR:_ck.ESTIMATOR + _ck.ESTIMATOR_SIZE]
+
+    # --- the disturbance bound and the falsification recovery (docs/design.md 6.4) ---
+    @property
+    def model_recoveries(self) -> int:
+        """``adaptive`` mode, ``falsify_recovery="relearn"``: falsifications recovered from (the set
+        restarted from the prior box with a larger disturbance bound) since construction; 0 otherwise."""
+        if self._mem[_ck.MODE] != _ck.MODE_ADAPTIVE:
+            return 0
+        return _sm.recoveries(self._estimator())
+
+    @property
+    def v_disturbance_bound(self) -> float:
+        """``adaptive`` mode: the disturbance bound [m/s per hold] the set uses now
+        (``params.v_disturbance_bound`` until a recovery enlarges it); 0.0 in the other modes."""
+        if self._mem[_ck.MODE] != _ck.MODE_ADAPTIVE:
+            return 0.0
+        return _sm.disturbance(self._estimator())
+
+    @property
+    def v_disturbance_needed(self) -> float:
+        """``adaptive`` mode: at the last falsification (recovered from or not), the disturbance bound
+        [m/s per hold] with which a plant of the set explained every sample since the set last
+        restarted: what would have covered the data (0.0 before any falsification)."""
+        if self._mem[_ck.MODE] != _ck.MODE_ADAPTIVE:
+            return 0.0
+        return _sm.disturbance_needed(self._estimator())
+    # --- end of the disturbance block ---
 
     @property
     def sample_rejected(self) -> bool:
@@ -236,7 +269,8 @@ class CruiseFilter:
         return self._mem[_ck.SAMPLE_REJECTED] != 0.0
 
     def reset_model(self) -> None:
-        """``adaptive`` mode: forget what was learned, back to the prior box (clears a falsification)."""
+        """``adaptive`` mode: forget what was learned, back to the prior box and the configured
+        disturbance bound (clears a falsification; ``model_recoveries`` is kept)."""
         _ck.reset_model(self._mem)
 
     def record_applied(self, u: float) -> None:

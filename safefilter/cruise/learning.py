@@ -27,7 +27,8 @@ from safefilter.cruise.memory import (
 def learn(mem, v, w_v):
     """Cut the set with the last hold, then read it: ``(valid, tau, k, tau_lo, tau_hi, k_lo, k_hi)``.
 
-    Not valid once the set is empty (falsified: the fallback until :func:`reset_model`)
+    Not valid once the set is empty (falsified: the fallback until :func:`reset_model`; with
+    ``falsify_recovery="relearn"`` the set restarts from the prior box instead, and this tick is valid)
     or when this tick's sample is dropped (an outlier, ``SAMPLE_REJECTED`` set, until
     ``falsify_after`` of them falsify the model): either way this tick sends the fallback."""
     est = mem[ESTIMATOR:ESTIMATOR + ESTIMATOR_SIZE]
@@ -48,8 +49,9 @@ def learn(mem, v, w_v):
 
 @kernel
 def reset_model(mem):
-    """Adaptive mode: back to the prior set (what was learned is forgotten, a falsification cleared)."""
-    _sm.reset(mem[ESTIMATOR:ESTIMATOR + ESTIMATOR_SIZE])
+    """Adaptive mode: back to the prior set and the configured disturbance bound (what was learned is
+    forgotten, a falsification cleared)."""
+    _sm.restart(mem[ESTIMATOR:ESTIMATOR + ESTIMATOR_SIZE])
     mem[PREV_VALID] = 0.0
 
 

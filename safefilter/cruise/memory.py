@@ -186,9 +186,12 @@ def make_mem(params, mode):
     mem[INVARIANT] = INVARIANTS[params.invariant]
     mem[BRAKING_LAST] = BRAKING_LAG_ROWS
     if mode == MODE_ADAPTIVE:  # (the other modes never read it: they do not compile the estimator)
-        mem[ESTIMATOR:ESTIMATOR + ESTIMATOR_SIZE] = _sm.new_state(params.dt, params.tau_lo, params.tau_hi, params.k_lo,
-                                                                  params.k_hi, ESTIMATOR_CAPACITY,
-                                                                  params.falsify_after)
+        mem[ESTIMATOR:ESTIMATOR + ESTIMATOR_SIZE] = _sm.new_state(
+            params.dt, params.tau_lo, params.tau_hi, params.k_lo, params.k_hi, ESTIMATOR_CAPACITY,
+            params.falsify_after,
+            # the disturbance bound and the recovery policy (docs/design.md 6.4)
+            disturbance=params.v_disturbance_bound, recover=params.falsify_recovery == "relearn",
+            disturbance_max=params.v_disturbance_max)
     return mem
 
 

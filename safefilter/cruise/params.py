@@ -18,7 +18,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field, fields, replace
 
-from safefilter.names import FRONT_PROFILES, HORIZON_ROWS, INVARIANTS, NOMINAL_VARIANTS, SAMPLINGS
+from safefilter.names import FALSIFY_RECOVERIES, FRONT_PROFILES, HORIZON_ROWS, INVARIANTS, NOMINAL_VARIANTS, SAMPLINGS
 from safefilter.parameters import parameter, validate_fields
 
 __all__ = ["PAPER", "CruiseParams", "FrontCar", "Scenario"]
@@ -61,6 +61,11 @@ class CruiseParams:
     ``falsify_after``: ``adaptive`` mode drops a sample no plant of its set
     explains (an outlier: the fallback that tick) until that many (each
     within 100 samples of the last) falsify the model (docs/design.md section 6).
+    ``v_disturbance_bound`` [m/s per hold]: ``adaptive``: a process disturbance
+    ``|v+ - a*v - b*u| <= v_disturbance_bound`` (a delay, a second pole) the set allows on
+    top of the noise (section 6.1); ``falsify_recovery``: on falsification ``"stop"`` (the
+    fallback until ``reset_model``) or ``"relearn"`` (the prior box again, the bound enlarged,
+    up to ``v_disturbance_max``; section 6.4).
     ``nominal = "predictive"`` plans ``horizon`` inputs held over ``block``
     ticks each (``graded_blocks > 0``: finer blocks first), keeping
     ``c <= -horizon_margin``, under ``horizon_rows`` (:mod:`safefilter.cruise.prediction`).
@@ -96,6 +101,14 @@ class CruiseParams:
                                      description="bound on the ego position measurement noise (rows hold for the worst case)")
     falsify_after: int = parameter(1, check="count",
                                    description="adaptive: samples no plant of the set explains (each within 100 samples of the last) that falsify the model; the ones before are dropped as outliers (fallback command, INVALID_INPUT, the set kept)")
+    # --- the process-disturbance bound and the falsification recovery (docs/design.md 6.1, 6.4) ---
+    v_disturbance_bound: float = parameter(0.0, unit="m/s", check="nonnegative",
+                                           description="adaptive: bound on the process disturbance per hold, |v+ - a*v - b*u| <= it for the true speeds (a delay, a second pole; safefilter identify --bounds estimates it); widens every slab on top of the noise")
+    falsify_recovery: str = parameter("stop", check="choice", choices=FALSIFY_RECOVERIES,
+                                      description="adaptive: when no plant of the prior explains the data: stop (the fallback until reset_model) or relearn (the prior box again with the disturbance bound enlarged to twice what would have covered the data, up to v_disturbance_max; docs/design.md 6.4)")
+    v_disturbance_max: float = parameter(0.05, unit="m/s", check="positive",
+                                         description="adaptive, falsify_recovery relearn: the largest disturbance bound a recovery may set; a falsification beyond it stops as with stop")
+    # --- end of the disturbance block ---
     horizon: int = parameter(16, check="count", description="predictive nominal: decision variables of the horizon QP (<= 16)")
     block: int = parameter(8, check="count", description="predictive nominal: ticks each decision variable is held (<= 64); lookahead horizon*block*dt")
     horizon_margin: float = parameter(0.02, unit="m", check="nonnegative",

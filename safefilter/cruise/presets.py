@@ -31,10 +31,13 @@ _PRIOR_BOX = dict(tau_lo=0.05, tau_hi=0.5, k_lo=0.8, k_hi=2.0)
 PRESETS = {
     "paper": ("paper", {}),
     "robust": ("robust", dict(sampling="exact", alpha1=30.0, **_PAPER_BOX, **_PLAN)),
-    # horizon_caution: the first hold's cost over the learned gain interval while it is wide
-    "learned": ("adaptive", dict(sampling="exact", alpha1=30.0, **_PRIOR_BOX, **_PLAN, horizon_caution=1.0)),
+    # horizon_caution: the first hold's cost over the learned gain interval while it is wide;
+    # falsify_recovery: a falsified model learns again (a larger disturbance bound) instead of stopping
+    # for good (docs/design.md 6.4)
+    "learned": ("adaptive", dict(sampling="exact", alpha1=30.0, **_PRIOR_BOX, **_PLAN, horizon_caution=1.0,
+                                 falsify_recovery="relearn")),
     "learned_cruise": ("adaptive", dict(sampling="exact", alpha1=30.0, **_PRIOR_BOX, **_PLAN, horizon_caution=1.0,
-                                        invariant="braking")),
+                                        falsify_recovery="relearn", invariant="braking")),
 }
 
 

@@ -114,6 +114,7 @@ class SafetyLogic:
         filt = self._factory(config)
         self.config = config
         self.filter = filt
+        self._recoveries_seen = 0  # adaptive, relearn: the filter's model_recoveries at the last tick
         self.accel = AccelEstimator(config.front_accel_tau, max_gap=config.input_timeout)
         scan_key = (config.scan_half_angle, config.scan_offset, config.front_speed_tau, config.input_timeout)
         if getattr(self, "_scan_key", None) != scan_key:  # kept otherwise: a rebuilt one re-estimates v_f
@@ -294,19 +295,28 @@ class SafetyLogic:
             self._learning_values(values)
             if self.filter.model_falsified:
                 return out(fallback, ERROR, "plant model falsified: no plant of the prior box tau_lo..k_hi explains "
-                           "the measurements: fallback command (reset_model to learn again)", status, s)
+                           "the measurements: fallback command (reset_model to learn again; a disturbance bound of "
+                           f"{self.filter.v_disturbance_needed:.3g} m/s would have covered them)", status, s)
             if self.filter.sample_rejected:
                 return out(fallback, ERROR, "ego speed inconsistent with every plant of the learned set (an outlier?): "
                            f"sample dropped, fallback command; {cfg.params.falsify_after} falsify the model",
                            status, s)
         if status == INVALID_INPUT or not math.isfinite(u):
             return out(fallback, ERROR, "filter rejected the input: fallback command", status, s)
+        recovered = adaptive and values["model_recoveries"] > self._recoveries_seen
+        if recovered:
+            # a valid tick on the prior box's rows: the command goes out, the WARN says what happened
+            self._recoveries_seen = values["model_recoveries"]
         if not cfg.active:
             # the nominal as it came (external) or as the law made it; finite (checked above / by the law)
             u_pass = self.nominal.u if external else float(res.u_nom)
             if adaptive:
                 self.filter.record_applied(u_pass)  # the filter learns from what the robot is sent
             return out(u_pass, WARN, "filter inactive", status, s, msg)
+        if recovered:
+            return out(u, WARN, "plant model falsified: learning again from the prior box with "
+                       f"v_disturbance_bound {values['v_disturbance_bound']:.3g} m/s (the data needed "
+                       f"{values['v_disturbance_needed']:.3g}; recovery {values['model_recoveries']})", status, s, msg)
         if status == RELAXED:
             return out(u, WARN, f"RELAXED: infeasible, least violation {slack:.3g}", status, s, msg)
         active = abs(u - float(res.u_nom)) > 1e-12
@@ -326,7 +336,12 @@ class SafetyLogic:
         tau_lo, tau_hi, k_lo, k_hi = self.filter.parameter_box()
         tau_est, k_est = self.filter.model_estimate()
         values.update(tau_lo=tau_lo, tau_hi=tau_hi, k_lo=k_lo, k_hi=k_hi, tau_est=tau_est, k_est=k_est,
-                      model_falsified=self.filter.model_falsified, rejected_samples=self.filter.rejected_samples)
+                      model_falsified=self.filter.model_falsified, rejected_samples=self.filter.rejected_samples,
+                      # the disturbance bound in use, what would have covered the data at the last
+                      # falsification, and the recoveries so far (docs/design.md 6.4)
+                      v_disturbance_bound=self.filter.v_disturbance_bound,
+                      v_disturbance_needed=self.filter.v_disturbance_needed,
+                      model_recoveries=self.filter.model_recoveries)
 
     def reset_model(self) -> str:
         """Forget what ``adaptive`` mode learned (back to the prior box; clears a falsification).

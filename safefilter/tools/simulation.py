@@ -70,6 +70,8 @@ class Trajectory:
     c_fine: np.ndarray | None = field(default=None, repr=False)
     #: Length ``N + 1``: the stamp of the odometry the filter was given at each tick (``t`` when exact).
     odom_stamp: np.ndarray | None = field(default=None, repr=False)
+    #: ``adaptive``, ``falsify_recovery="relearn"``: falsifications recovered from (docs/design.md 6.4).
+    recoveries: int = 0
 
     @property
     def max_c(self) -> float:
@@ -193,6 +195,7 @@ def simulate(
         t_fine=out["t_fine"],
         c_fine=out["c_fine"],
         odom_stamp=out["odom_stamp"],
+        recoveries=filt.model_recoveries,
     )
 
 

@@ -46,7 +46,7 @@ __all__ = ["CONDITIONS", "StudyConfig", "draw_scenario", "study_laws", "run_plan
 CSV_COLUMNS = ("seed", "plant", "tau_hat", "k_hat", "front_v", "front_p0", "v_noise", "p_noise", "noise_seed", "law",
                "mode", "nominal", "max_c", "n_c_pos", "n_relaxed", "horizon_fallbacks", "braking_fallbacks", "J_act", "J_star", "J_ratio", "optimum_feasible",
                "condition", "cmd_delay", "tau2", "odom_latency", "front_decel", "max_c_between", "falsified",
-               "fallback_ticks", "ticks", "stuck")
+               "fallback_ticks", "ticks", "stuck", "recoveries")
 
 #: The real robot's conditions (docs/realism.md): each run of a plant under each asked for.
 #: ``ideal``: the paper's plant measured at the tick; ``command_delay``, ``second_pole``,
@@ -262,7 +262,7 @@ def run_plant(config: StudyConfig, i: int) -> list[dict]:
                 front_decel=sc.front.decel if sc.front.profile == "braking" else 0.0,
                 max_c_between=tr.max_c_between, falsified=bool(tr.falsified),
                 fallback_ticks=int(np.count_nonzero(tr.status == INVALID_INPUT)), ticks=int(tr.u.size),
-                stuck=bool(stuck),
+                stuck=bool(stuck), recoveries=int(tr.recoveries),
             ))
     return rows
 
@@ -294,7 +294,7 @@ def summarise(rows: list[dict]) -> dict[str, dict]:
     ``p90`` of ``J_act/J*``, the largest ``max_c`` (and between samples, ``max_c_between``), the
     number of runs with ``c > 0`` at a sample (``runs_violating``) and at a sample or between
     (``runs_violating_between``), the RELAXED ticks, horizon and braking fallbacks in all, the runs
-    falsified and stuck, the share of ticks sending the fallback, and the number of runs."""
+    falsified (at the end) and recovered from a falsification (``recovered``) and stuck, the share of ticks sending the fallback, and the number of runs."""
     out = {}
 
     def key(r):
@@ -319,6 +319,7 @@ def summarise(rows: list[dict]) -> dict[str, dict]:
             horizon_fallbacks=sum(r["horizon_fallbacks"] for r in mine),
             braking_fallbacks=sum(r["braking_fallbacks"] for r in mine),
             falsified=sum(bool(r.get("falsified", False)) for r in mine),
+            recovered=sum(int(r.get("recoveries", 0)) > 0 for r in mine),
             stuck=sum(bool(r.get("stuck", False)) for r in mine),
             fallback_share=sum(r.get("fallback_ticks", 0) for r in mine) / ticks if ticks else 0.0,
         )

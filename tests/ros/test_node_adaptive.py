@@ -6,7 +6,7 @@ import math
 import pytest
 
 from safefilter import PAPER
-from safefilter.names import ERROR, OK
+from safefilter.names import ERROR, INVALID_INPUT, OK, WARN
 from safefilter.ros.config import NodeConfig
 from safefilter.ros.logic import SafetyLogic
 from safefilter.cruise.plant import zoh_step
@@ -164,3 +164,47 @@ def test_the_shipped_adaptive_config_learns_and_keeps_the_gap(plant):
     last = out.values
     assert last["tau_lo"] <= plant[0] <= last["tau_hi"] and last["k_lo"] <= plant[1] <= last["k_hi"]
     assert last["horizon_fallbacks"] == 0 and last["rejected_samples"] == 0
+
+
+def _run_delayed(lg, plant, ticks, p_f0=4.0, v_f=0.2):
+    """As :func:`run`, the command in force one tick late (a 100 ms delay: not the model's plant)."""
+    p, v, u_prev = 0.0, 0.5, 0.5 / plant[1]
+    outs = []
+    for i in range(ticks):
+        t = i * DT_NS
+        lg.on_ego(p, v, t, t)
+        lg.on_front(p_f0 + v_f * (t * 1e-9), v_f, t, t)
+        out = lg.tick(t)
+        outs.append(out)
+        p, v = zoh_step(p, v, u_prev, DT, *plant)
+        u_prev = out.u
+    return outs
+
+
+def test_diagnostics_say_what_bound_would_have_covered_a_falsification():
+    lg = _adaptive(fallback_command=0.0)
+    outs = _run_delayed(lg, (0.1, 1.4), 60)
+    first = next(i for i, o in enumerate(outs) if o.values.get("model_falsified"))
+    assert outs[first].level == ERROR and outs[first].u == 0.0
+    needed = outs[first].values["v_disturbance_needed"]
+    assert needed > 0.0 and f"{needed:.3g} m/s would have covered" in outs[first].message
+    assert outs[first - 1].values["v_disturbance_needed"] == 0.0  # nothing needed before it
+    assert all(o.values["model_recoveries"] == 0 and o.values["v_disturbance_bound"] == 0.0 for o in outs)
+
+
+def test_a_falsified_model_relearns_with_a_larger_bound_keeps_commanding_and_says_so():
+    lg = _adaptive(fallback_command=0.0, falsify_recovery="relearn", v_disturbance_max=1.0)
+    outs = _run_delayed(lg, (0.1, 1.4), 80)
+    recovered = [i for i, o in enumerate(outs) if "learning again" in o.message]
+    assert recovered, "the delayed plant falsifies the model; relearn must recover"
+    first = outs[recovered[0]]
+    assert first.level == WARN and first.status != INVALID_INPUT and first.values["model_recoveries"] == 1
+    assert first.values["v_disturbance_bound"] >= 2.0 * first.values["v_disturbance_needed"] > 0.0
+    assert first.values["model_falsified"] is False
+    # the prior box again, learned from the next tick on
+    assert (first.values["tau_lo"], first.values["tau_hi"], first.values["k_lo"], first.values["k_hi"]) == \
+        pytest.approx(tuple(PRIOR.values()))
+    # a WARN once per recovery, not every tick; never a falsified model; the end is not the fallback
+    assert len(recovered) == outs[-1].values["model_recoveries"]
+    assert not any(o.values.get("model_falsified") for o in outs)
+    assert outs[-1].level == OK and outs[-1].u > 0.0

@@ -92,5 +92,11 @@ def test_identify_writes_the_bounds_into_identified_yaml(tmp_path):
     assert found["input_delay"] == pytest.approx(MARGIN * 0.06)
     assert found["v_disturbance_bound"] > 0.0 and math.isfinite(found["v_noise_bound_equivalent"])
     params = doc["safety_filter"]["ros__parameters"]
-    assert set(params) == {"tau", "k", "tau_lo", "tau_hi", "k_lo", "k_hi"}
+    assert set(params) == {"tau", "k", "tau_lo", "tau_hi", "k_lo", "k_hi", "v_noise_bound", "v_disturbance_bound"}
+    # under the node's parameter names: they load straight into the node
+    assert params["v_disturbance_bound"] == found["v_disturbance_bound"] and params["v_noise_bound"] == 0.002
+    from safefilter.ros.config import NodeConfig
+
+    cfg = NodeConfig.from_values({"mode": "adaptive", "sampling": "exact", **params})
+    assert cfg.params.v_disturbance_bound == params["v_disturbance_bound"]
     assert params["tau_lo"] <= params["tau_hi"] and params["k_lo"] <= params["k_hi"]  # the set was not empty

@@ -8,8 +8,10 @@ is falsified (with ``confirm > 1`` the first outliers are dropped instead).
 
 Public API (the compiled functions can be called from other numba code)::
 
-    state = new_state(dt, tau_lo, tau_hi, k_lo, k_hi, capacity=64, confirm=1)
-    update(state, v, u, v_next, w) -> bool;  update_many(...);  reset(state);  is_empty(state)
+    state = new_state(dt, tau_lo, tau_hi, k_lo, k_hi, capacity=64, confirm=1, disturbance=0.0,
+                      recover=False, disturbance_max=inf)
+    update(state, v, u, v_next, w) -> bool;  update_many(...);  reset(state);  restart(state);  is_empty(state)
+    recoveries(state), disturbance(state), disturbance_needed(state)   # the recovery of docs/design.md 6.4
     parameter_box(state) -> (tau_lo, tau_hi, k_lo, k_hi);  estimate(state) -> (tau, k)
     SetMembership(dt, tau_lo, tau_hi, k_lo, k_hi, v_noise_bound=0.0, confirm=1)   # as an object
 
@@ -22,6 +24,8 @@ from __future__ import annotations
 from safefilter.cruise.estimation.set_membership import (
     DEFAULT_CAPACITY,
     SetMembership,
+    disturbance,
+    disturbance_needed,
     estimate,
     estimate_ab,
     is_empty,
@@ -29,8 +33,10 @@ from safefilter.cruise.estimation.set_membership import (
     n_samples,
     new_state,
     parameter_box,
+    recoveries,
     rejected,
     reset,
+    restart,
     skipped,
     state_size,
     update,
@@ -41,6 +47,8 @@ from safefilter.cruise.estimation.set_membership import (
 __all__ = [
     "DEFAULT_CAPACITY",
     "SetMembership",
+    "disturbance",
+    "disturbance_needed",
     "estimate",
     "estimate_ab",
     "is_empty",
@@ -48,8 +56,10 @@ __all__ = [
     "n_samples",
     "new_state",
     "parameter_box",
+    "recoveries",
     "rejected",
     "reset",
+    "restart",
     "skipped",
     "state_size",
     "update",

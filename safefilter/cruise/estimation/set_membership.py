@@ -45,12 +45,26 @@ REJECT_RUN = 24  # inconsistent samples so far, none OUTLIER_MEMORY consistent o
 REJECTED = 25  # inconsistent samples dropped since the last reset
 LAST_REJECTED = 26  # 1.0 when the last update dropped its sample
 CONSISTENT_RUN = 27  # consistent samples since the last inconsistent one
-HEADER = 28
+# --- the process-disturbance bound and the falsification recovery (docs/design.md 6.4) ---
+W_DIST = 28  # the disturbance bound in use: |v+ - a*v - b*u| <= W_DIST on top of the noise
+W_DIST_CONFIG = 29  # the configured bound (restart() returns to it)
+W_DIST_MAX = 30  # the largest bound a recovery may grow to; beyond it the model is falsified
+RECOVER = 31  # 1.0: a falsification restarts from the prior with a larger bound (0.0: it latches)
+RECOVERIES = 32  # recoveries since new_state
+W_NEEDED = 33  # at the last falsification: the bound with which a plant of the set explained the data
+NEED_RUN = 34  # the largest bound the inconsistent samples since the last restart needed
+LAST_RECOVERED = 35  # 1.0 when the last update recovered from a falsification
+HEADER = 36
 #: Consistent samples after which earlier inconsistent ones are forgotten (10 s at 10 Hz).
 OUTLIER_MEMORY = 100
+#: A recovery sets the bound to this times the one that would have covered the data (at least
+#: doubling it, so recoveries are finitely many below W_DIST_MAX), and to at least RECOVERY_MIN_BOUND.
+RECOVERY_GROWTH = 2.0
+RECOVERY_MIN_BOUND = 1e-3
 
 
-def new_state(dt, tau_lo, tau_hi, k_lo, k_hi, capacity=DEFAULT_CAPACITY, confirm=1) -> np.ndarray:
+def new_state(dt, tau_lo, tau_hi, k_lo, k_hi, capacity=DEFAULT_CAPACITY, confirm=1, disturbance=0.0,
+              recover=False, disturbance_max=math.inf) -> np.ndarray:
     """A state array holding the prior quadrilateral of the box ``[tau_lo, tau_hi] x [k_lo, k_hi]``.
 
     ``dt`` [s] is the sample time of the data. ``confirm``: the number of
@@ -60,6 +74,11 @@ def new_state(dt, tau_lo, tau_hi, k_lo, k_hi, capacity=DEFAULT_CAPACITY, confirm
     inconsistent sample falsifies). Raises ``ValueError`` naming the
     argument for a non-positive or non-finite value, an empty box, a
     capacity below 4 or a ``confirm`` below 1.
+
+    ``disturbance`` [m/s per hold]: a process-disturbance bound, ``|v+ - a*v - b*u| <= disturbance``
+    for the true speeds, added to every slab's half-width (``>= 0``). ``recover``: a falsification
+    restarts from the prior box with the bound enlarged (:func:`update`), up to ``disturbance_max``
+    (``> 0``, may be ``inf``), instead of latching.
     """
     values = {"dt": dt, "tau_lo": tau_lo, "tau_hi": tau_hi, "k_lo": k_lo, "k_hi": k_hi}
     for name, value in values.items():
@@ -76,7 +95,14 @@ def new_state(dt, tau_lo, tau_hi, k_lo, k_hi, capacity=DEFAULT_CAPACITY, confirm
         raise ValueError(f"capacity must be >= 4, got {capacity!r}")
     if isinstance(confirm, bool) or not isinstance(confirm, (int, np.integer)) or confirm < 1:
         raise ValueError(f"confirm must be an integer >= 1, got {confirm!r}")
+    if isinstance(disturbance, bool) or not math.isfinite(float(disturbance)) or disturbance < 0.0:
+        raise ValueError(f"disturbance must be finite and >= 0, got {disturbance!r}")
+    if isinstance(disturbance_max, bool) or math.isnan(float(disturbance_max)) or disturbance_max <= 0.0:
+        raise ValueError(f"disturbance_max must be > 0, got {disturbance_max!r}")
     state = np.zeros(state_size(capacity))
+    state[W_DIST] = state[W_DIST_CONFIG] = float(disturbance)
+    state[W_DIST_MAX] = float(disturbance_max)
+    state[RECOVER] = 1.0 if recover else 0.0
     state[CAPACITY] = capacity
     state[CONFIRM] = confirm
     state[DT] = dt
@@ -91,8 +117,16 @@ def state_size(capacity=DEFAULT_CAPACITY) -> int:
 
 
 @kernel
+def restart(state):
+    """:func:`reset`, and the disturbance bound back to the configured one."""
+    state[W_DIST] = state[W_DIST_CONFIG]
+    reset(state)
+
+
+@kernel
 def reset(state):
-    """Back to the prior quadrilateral; the data seen so far are forgotten."""
+    """Back to the prior quadrilateral; the data seen so far are forgotten (the disturbance bound,
+    the recovery count and the last needed bound are kept)."""
     cap = int(state[CAPACITY])
     dt = state[DT]
     tau_lo, tau_hi, k_lo, k_hi = state[PRIOR], state[PRIOR + 1], state[PRIOR + 2], state[PRIOR + 3]
@@ -122,7 +156,48 @@ def reset(state):
     state[REJECTED] = 0.0
     state[LAST_REJECTED] = 0.0
     state[CONSISTENT_RUN] = 0.0
+    state[NEED_RUN] = 0.0
+    state[LAST_RECOVERED] = 0.0
     _refresh(state)
+
+
+@kernel
+def _needed(state, n, v, u, v_next, w):
+    """The least bound with which some plant of the first ``n`` vertices explains ``(v, u, v_next)``.
+
+    Called when the sample's slab misses the polygon: the convex polygon then lies on one side
+    of the slab, where ``|v_next - a*v - b*u| - (1 + a)*w`` is affine, so its least value over the
+    polygon is at a vertex, and that vertex's plant explains the earlier data within ``W_DIST``."""
+    cap = int(state[CAPACITY])
+    A = HEADER
+    B = HEADER + cap
+    best = math.inf
+    for i in range(n):
+        a = state[A + i]
+        need = abs(v_next - a * v - state[B + i] * u) - (1.0 + a) * w
+        best = min(best, need)
+    return max(best, state[W_DIST])
+
+
+@kernel
+def _recover(state):
+    """After a falsification: the bound that would have covered the data (``W_NEEDED``), and with
+    ``RECOVER`` the prior box again with the bound enlarged to ``RECOVERY_GROWTH`` times it (at least
+    ``RECOVERY_MIN_BOUND``, at most ``W_DIST_MAX``). Returns True if it recovered; False: falsified."""
+    needed = max(state[NEED_RUN], state[W_DIST])
+    state[W_NEEDED] = needed
+    if state[RECOVER] == 0.0 or not (state[W_DIST] < state[W_DIST_MAX]):
+        return False
+    bound = min(max(RECOVERY_GROWTH * needed, RECOVERY_MIN_BOUND), state[W_DIST_MAX])
+    if not (bound > state[W_DIST]):  # (NaN data are refused before; kept for rounding's sake)
+        return False
+    rejected = state[REJECTED]
+    state[W_DIST] = bound
+    state[RECOVERIES] += 1.0
+    reset(state)
+    state[REJECTED] = rejected  # counted since the last reset_model, not since the last recovery
+    state[LAST_RECOVERED] = 1.0
+    return True
 
 
 @kernel
@@ -289,15 +364,21 @@ def update(state, v, u, v_next, w):
     if state[N_VERT] == 0.0:
         return False
     state[LAST_REJECTED] = 0.0
+    state[LAST_RECOVERED] = 0.0
     if not (math.isfinite(v) and math.isfinite(u) and math.isfinite(v_next) and math.isfinite(w)) or w < 0.0:
         return True
     n = int(state[N_VERT])
-    # v_next - a*v - b*u <= (1 + a)*w   and   v_next - a*v - b*u >= -(1 + a)*w
-    changed = _cut(state, -(v + w), -u, w - v_next)
+    # the slab's half-width in v: the noise's w on each end, the disturbance bound once (design.md 6.1)
+    half = w + state[W_DIST]
+    # v_next - a*v - b*u <= (1 + a)*w + W_DIST   and   v_next - a*v - b*u >= -(1 + a)*w - W_DIST
+    changed = _cut(state, -(v + w), -u, half - v_next)
     shrunk = changed and state[N_VERT] > 0.0  # the vertex list was rewritten
+    n_list = n  # the vertices the emptying cut (if any) acted on
     if state[N_VERT] > 0.0:
-        changed = _cut(state, v - w, u, v_next + w) or changed
+        n_list = int(state[N_VERT])
+        changed = _cut(state, v - w, u, v_next + half) or changed
     if state[N_VERT] == 0.0:
+        state[NEED_RUN] = max(state[NEED_RUN], _needed(state, n_list, v, u, v_next, w))
         state[REJECTED] += 1.0
         state[REJECT_RUN] += 1.0
         state[CONSISTENT_RUN] = 0.0
@@ -308,6 +389,8 @@ def update(state, v, u, v_next, w):
         # the slab. Should rounding ever do it, the model is falsified: the safe side.)
         if state[REJECT_RUN] < state[CONFIRM] and not shrunk:
             state[N_VERT] = float(n)
+            return True
+        if _recover(state):  # the prior box again, a larger bound: this sample is dropped
             return True
         _refresh(state)  # falsified: box and estimate NaN
         return False
@@ -385,20 +468,39 @@ def rejected(state) -> int:
     return int(state[REJECTED])
 
 
+def recoveries(state) -> int:
+    """Falsifications recovered from (the prior box again with a larger bound) since :func:`new_state`."""
+    return int(state[RECOVERIES])
+
+
+def disturbance(state) -> float:
+    """The disturbance bound the slabs use now [m/s per hold]."""
+    return float(state[W_DIST])
+
+
+def disturbance_needed(state) -> float:
+    """At the last falsification (recovered or not): the bound [m/s per hold] with which a plant of the
+    set explained every sample since the last restart (0.0 before any falsification)."""
+    return float(state[W_NEEDED])
+
+
 class SetMembership:
     """The set of plants ``(tau, k)`` of the prior box consistent with the data, as an object.
 
-    ``SetMembership(dt, tau_lo, tau_hi, k_lo, k_hi, v_noise_bound=0.0, confirm=1)``;
+    ``SetMembership(dt, tau_lo, tau_hi, k_lo, k_hi, v_noise_bound=0.0, confirm=1, disturbance=0.0,
+    recover=False, disturbance_max=inf)``;
     ``update(v, u, v_next)`` (floats) or ``update_many(v, u, v_next)``
     (arrays) cut it; ``box``, ``estimate``, ``falsified``, ``vertices``,
     ``reset()`` read or re-arm it. ``state`` is the underlying array, for
     compiled callers.
     """
 
-    def __init__(self, dt, tau_lo, tau_hi, k_lo, k_hi, v_noise_bound=0.0, capacity=DEFAULT_CAPACITY, confirm=1):
+    def __init__(self, dt, tau_lo, tau_hi, k_lo, k_hi, v_noise_bound=0.0, capacity=DEFAULT_CAPACITY, confirm=1,
+                 disturbance=0.0, recover=False, disturbance_max=math.inf):
         if isinstance(v_noise_bound, bool) or not math.isfinite(float(v_noise_bound)) or v_noise_bound < 0.0:
             raise ValueError(f"v_noise_bound must be finite and >= 0, got {v_noise_bound!r}")
-        self.state = new_state(dt, tau_lo, tau_hi, k_lo, k_hi, capacity, confirm)
+        self.state = new_state(dt, tau_lo, tau_hi, k_lo, k_hi, capacity, confirm, disturbance, recover,
+                               disturbance_max)
         self.v_noise_bound = float(v_noise_bound)
 
     def update(self, v, u, v_next) -> bool:
@@ -411,7 +513,7 @@ class SetMembership:
         return bool(update_many(self.state, v, u, v_next, self.v_noise_bound))
 
     def reset(self) -> None:
-        reset(self.state)
+        restart(self.state)
 
     @property
     def falsified(self) -> bool:
@@ -440,3 +542,15 @@ class SetMembership:
     @property
     def rejected(self) -> int:
         return rejected(self.state)
+
+    @property
+    def recoveries(self) -> int:
+        return recoveries(self.state)
+
+    @property
+    def disturbance(self) -> float:
+        return disturbance(self.state)
+
+    @property
+    def disturbance_needed(self) -> float:
+        return disturbance_needed(self.state)

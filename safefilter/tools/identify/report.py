@@ -22,7 +22,7 @@ def real_robot_bounds(run: Run, noise_bound: float | None, prior=DEFAULT_PRIOR) 
     """The real robot's bounds (:mod:`safefilter.tools.identify.bounds`), each the run's own times
     :data:`~safefilter.tools.identify.bounds.MARGIN`: ``input_delay`` [s] (fit over a grid of delays),
     ``v_disturbance_bound`` [m/s per hold] (the least that keeps the undelayed first-order set
-    non-empty for the noise bound; needs one), ``v_noise_bound_equivalent`` (the noise bound that
+    non-empty for the noise bound ``v_noise_bound``; needs one), ``v_noise_bound_equivalent`` (the noise bound that
     covers the noise and that disturbance in today's slab ``(1 + a)*W``, for ``a >= exp(-dt/tau_lo)``),
     and from the odometry's stamps ``odom_latency_max``, ``odom_jitter`` (when the input has them)."""
     from safefilter.tools.identify.bounds import MARGIN, disturbance_bound, fit_delay
@@ -32,6 +32,7 @@ def real_robot_bounds(run: Run, noise_bound: float | None, prior=DEFAULT_PRIOR) 
     out["input_delay"] = MARGIN * fit.delay
     if noise_bound is not None:
         w = disturbance_bound(run, noise_bound, prior)
+        out["v_noise_bound"] = float(noise_bound)  # the W the disturbance bound goes with
         out["v_disturbance_bound"] = MARGIN * w
         a_lo = math.exp(-run.dt / prior[0])
         out["v_noise_bound_equivalent"] = noise_bound + MARGIN * w / (1.0 + a_lo)
@@ -45,7 +46,8 @@ def write_params_yaml(ident: Identification, path, source: str = "", bounds: dic
     """``safety_filter: ros__parameters: {tau, k, tau_lo, tau_hi, k_lo, k_hi}`` (``--params-file`` form).
 
     ``tau, k``: the least-squares estimate, clipped into the box (the robust rows and the
-    nominal model then describe the same set of plants).
+    nominal model then describe the same set of plants). With ``bounds`` holding a disturbance
+    bound, also ``v_noise_bound`` and ``v_disturbance_bound``: adaptive mode's slabs for the robot.
     """
     (tau_lo, tau_hi, k_lo, k_hi), what = _box_for_params(ident)
     tau = min(max(ident.tau, tau_lo), tau_hi)
@@ -61,8 +63,13 @@ def write_params_yaml(ident: Identification, path, source: str = "", bounds: dic
     for name, value in (("tau", tau), ("k", k), ("tau_lo", tau_lo), ("tau_hi", tau_hi), ("k_lo", k_lo),
                         ("k_hi", k_hi)):
         lines.append(f"    {name}: {float(value)!r}")
+    if bounds and "v_disturbance_bound" in bounds:
+        # the node's own parameters: adaptive mode's slabs, |v+ - a*v - b*u| <= (1 + a)*W + w (design.md 6.1)
+        lines += ["    # adaptive mode: the noise bound W the disturbance bound was found for, and that bound",
+                  f"    v_noise_bound: {float(bounds['v_noise_bound'])!r}",
+                  f"    v_disturbance_bound: {float(bounds['v_disturbance_bound'])!r}"]
     if bounds:
-        # its own key: the node reads only safety_filter's, and does not have these parameters yet
+        # the others under their own key: the node has no parameters for them (yet)
         lines += ["# The real robot's bounds (docs/realism.md), the run's own times "
                   f"{_margin()}; v_noise_bound_equivalent can be told to today's filter as v_noise_bound.",
                   "identified_bounds:"]
