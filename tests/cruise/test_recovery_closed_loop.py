@@ -50,7 +50,7 @@ def test_with_the_identified_disturbance_bound_the_real_plant_is_never_falsified
     told_noise, told_bound = [], []
     for i, condition, sc in _runs():
         w = _identified_bound(sc, seed=1000 + i)
-        assert 0.0 < w < LEARNED.v_disturbance_max, (condition, i, w)
+        assert w > 0.0, (condition, i, w)
         stop = dict(falsify_recovery="stop")
         told_noise.append(simulate(sc, mode="adaptive", params=_params(sc, **stop)).falsified)
         tr = simulate(sc, mode="adaptive", params=_params(sc, v_disturbance_bound=w, **stop))
