@@ -23,7 +23,7 @@ safety_filter:
     falsify_after: 3             # drop up to 2 odometry glitches (a wrong plant is flagged later: docs/design.md 6.4)
     v_disturbance_bound: 0.0     # m/s per hold: a delay or a second pole (measure it: identify --bounds)
     falsify_recovery: "relearn"  # a falsified model: the prior box again with a larger disturbance bound
-    v_disturbance_max: 0.05      # m/s per hold: beyond it a falsification stops the robot until reset_model
+    v_disturbance_max: 0.1       # m/s per hold: beyond it a falsification stops the robot until reset_model
     ego_odom_topic: "/limo_1/odometry/filtered"
     front_odom_topic: "/limo_2/odometry/filtered"
     cmd_vel_topic: "/limo_1/cmd_vel"

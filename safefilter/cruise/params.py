@@ -103,7 +103,7 @@ class CruiseParams:
                                    description="adaptive: samples no plant of the set explains (each within 100 samples of the last) that falsify the model; the ones before are dropped as outliers (fallback command, INVALID_INPUT, the set kept)")
     # --- the process-disturbance bound and the falsification recovery (docs/design.md 6.1, 6.4) ---
     v_disturbance_bound: float = parameter(0.0, unit="m/s", check="nonnegative",
-                                           description="adaptive: bound on the process disturbance per hold, |v+ - a*v - b*u| <= it for the true speeds (a delay, a second pole; safefilter identify --bounds estimates it); widens every slab on top of the noise")
+                                           description="adaptive: bound on the process disturbance per hold, abs(v+ - a*v - b*u) <= it for the true speeds (a delay, a second pole; safefilter identify --bounds estimates it); widens every slab on top of the noise")
     falsify_recovery: str = parameter("stop", check="choice", choices=FALSIFY_RECOVERIES,
                                       description="adaptive: when no plant of the prior explains the data: stop (the fallback until reset_model) or relearn (the prior box again with the disturbance bound enlarged to twice what would have covered the data, up to v_disturbance_max; docs/design.md 6.4)")
     v_disturbance_max: float = parameter(0.05, unit="m/s", check="positive",

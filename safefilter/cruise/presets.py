@@ -27,17 +27,21 @@ _PAPER_BOX = dict(tau_lo=0.1, tau_hi=0.3, k_lo=1.2, k_hi=1.4)
 #: The prior box of the random family and of the LIMO (config/limo_adaptive.yaml).
 _PRIOR_BOX = dict(tau_lo=0.05, tau_hi=0.5, k_lo=0.8, k_hi=2.0)
 
+#: The real robot's falsification recovery (docs/design.md 6.4): 0.1 m/s per hold covers a command
+#: delay up to 0.1 s on the prior box (docs/realism.md; 0.05 left 1 of 100 such runs stopped).
+_RECOVERY = dict(falsify_recovery="relearn", v_disturbance_max=0.1)
+
 #: ``{name: (mode, {CruiseParams field: value})}``; every other field keeps its default (the paper's numbers).
 PRESETS = {
     "paper": ("paper", {}),
     "robust": ("robust", dict(sampling="exact", alpha1=30.0, **_PAPER_BOX, **_PLAN)),
     # horizon_caution: the first hold's cost over the learned gain interval while it is wide;
-    # falsify_recovery: a falsified model learns again (a larger disturbance bound) instead of stopping
+    # _RECOVERY: a falsified model learns again (a larger disturbance bound) instead of stopping
     # for good (docs/design.md 6.4)
     "learned": ("adaptive", dict(sampling="exact", alpha1=30.0, **_PRIOR_BOX, **_PLAN, horizon_caution=1.0,
-                                 falsify_recovery="relearn")),
+                                 **_RECOVERY)),
     "learned_cruise": ("adaptive", dict(sampling="exact", alpha1=30.0, **_PRIOR_BOX, **_PLAN, horizon_caution=1.0,
-                                        falsify_recovery="relearn", invariant="braking")),
+                                        **_RECOVERY, invariant="braking")),
 }
 
 

@@ -65,6 +65,10 @@ def test_bounds_from_one_run_keep_a_held_out_run_of_the_same_robot_unfalsified()
     told_bounds = simulate(sc, mode="adaptive",
                            params=sc.params.replace(v_noise_bound=bounds["v_noise_bound_equivalent"], **learned))
     assert not told_bounds.falsified
+    # the same through the filter's own parameter: the noise bound as it is, the disturbance on top
+    told_disturbance = simulate(sc, mode="adaptive", params=sc.params.replace(
+        v_noise_bound=bounds["v_noise_bound"], v_disturbance_bound=bounds["v_disturbance_bound"], **learned))
+    assert not told_disturbance.falsified and told_disturbance.recoveries == 0
 
 
 def test_odometry_latency_and_jitter_from_stamps():
