@@ -65,6 +65,10 @@ def test_bounds_from_one_run_keep_a_held_out_run_of_the_same_robot_unfalsified()
     told_bounds = simulate(sc, mode="adaptive",
                            params=sc.params.replace(v_noise_bound=bounds["v_noise_bound_equivalent"], **learned))
     assert not told_bounds.falsified
+    # the same through the filter's own parameter: the noise bound as it is, the disturbance on top
+    told_disturbance = simulate(sc, mode="adaptive", params=sc.params.replace(
+        v_noise_bound=bounds["v_noise_bound"], v_disturbance_bound=bounds["v_disturbance_bound"], **learned))
+    assert not told_disturbance.falsified and told_disturbance.recoveries == 0
 
 
 def test_odometry_latency_and_jitter_from_stamps():
@@ -92,5 +96,11 @@ def test_identify_writes_the_bounds_into_identified_yaml(tmp_path):
     assert found["input_delay"] == pytest.approx(MARGIN * 0.06)
     assert found["v_disturbance_bound"] > 0.0 and math.isfinite(found["v_noise_bound_equivalent"])
     params = doc["safety_filter"]["ros__parameters"]
-    assert set(params) == {"tau", "k", "tau_lo", "tau_hi", "k_lo", "k_hi"}
+    assert set(params) == {"tau", "k", "tau_lo", "tau_hi", "k_lo", "k_hi", "v_noise_bound", "v_disturbance_bound"}
+    # under the node's parameter names: they load straight into the node
+    assert params["v_disturbance_bound"] == found["v_disturbance_bound"] and params["v_noise_bound"] == 0.002
+    from safefilter.ros.config import NodeConfig
+
+    cfg = NodeConfig.from_values({"mode": "adaptive", "sampling": "exact", **params})
+    assert cfg.params.v_disturbance_bound == params["v_disturbance_bound"]
     assert params["tau_lo"] <= params["tau_hi"] and params["k_lo"] <= params["k_hi"]  # the set was not empty
