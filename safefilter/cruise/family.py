@@ -56,23 +56,23 @@ _SECONDS_BRAKING = 5
 _SECONDS_HORIZON = 55
 
 
-def _build(mode, exact_lag, continuous, braking_invariant, nominal):
+def _build(mode, exact_lag, continuous, braking_invariant, nominal, real_rows):
     """The family's compiled entry points (not compiled yet): tick, tick_command, run_ticks, prepare."""
 
     def tick(mem, work, s, p, v, p_f, v_f, a_f):
         return tick_core(mem, work, s, p, v, p_f, v_f, a_f, False, 0.0, mode, exact_lag, continuous,
-                         braking_invariant, nominal)
+                         braking_invariant, nominal, real_rows)
 
     def tick_command(mem, work, u_cmd, p, v, p_f, v_f, a_f):
         return tick_core(mem, work, 0.0, p, v, p_f, v_f, a_f, True, u_cmd, mode, exact_lag, continuous,
-                         braking_invariant, nominal)
+                         braking_invariant, nominal, real_rows)
 
     def run_ticks(mem, work, s, p, v, p_f, v_f, a_f, out_u, out_status):
         worst = 0.0
         for i in range(s.shape[0]):
             u, _u_nom, status, _c, _c_dot, slack = tick_core(mem, work, s[i], p[i], v[i], p_f[i], v_f[i], a_f[i],
                                                              False, 0.0, mode, exact_lag, continuous,
-                                                             braking_invariant, nominal)
+                                                             braking_invariant, nominal, real_rows)
             out_u[i] = u
             out_status[i] = status
             if slack > worst:
@@ -81,7 +81,7 @@ def _build(mode, exact_lag, continuous, braking_invariant, nominal):
 
     def prepare_rows(mem, work, s, p, v, p_f, v_f, a_f, use_ext, u_ext):
         return prepare(mem, work, s, p, v, p_f, v_f, a_f, use_ext, u_ext, mode, exact_lag, continuous,
-                       braking_invariant, nominal)
+                       braking_invariant, nominal, real_rows)
 
     return tuple(njit(**_jit.OPTIONS)(f) for f in (tick, tick_command, run_ticks, prepare_rows))
 
@@ -133,13 +133,14 @@ class _Heartbeat:
 class Family:
     """The compiled entry points of one configuration family (see the module docstring)."""
 
-    def __init__(self, mode, sampling, invariant, nominal):
+    def __init__(self, mode, sampling, invariant, nominal, real_rows=False):
         self.mode, self.sampling, self.invariant, self.nominal = mode, sampling, invariant, nominal
+        self.real_rows = bool(real_rows)  # the real robot's row (safefilter.cruise.real_rows)
         exact_lag = mode != MODE_PAPER and sampling == SAMPLING_EXACT
         continuous = mode != MODE_PAPER and sampling == SAMPLING_CONTINUOUS
         self.braking_invariant = exact_lag and invariant == INVARIANT_BRAKING
         self._tick, self._tick_command, self._run_ticks, self._prepare = _build(
-            mode, exact_lag, continuous, self.braking_invariant, nominal)
+            mode, exact_lag, continuous, self.braking_invariant, nominal, self.real_rows)
         self.tick = self.tick_command = None
 
     @property
@@ -153,6 +154,8 @@ class Family:
                 parts.append("braking")
         if self.nominal != NOMINAL_OPEN_LOOP:
             parts.append(_name(NOMINALS, self.nominal))
+        if self.real_rows:
+            parts.append("real")
         return "/".join(parts)
 
     def _seconds(self) -> int:
@@ -211,22 +214,26 @@ def _name(codes, code):
     return next(name for name, value in codes.items() if value == code)
 
 
-def key(mode, sampling, invariant, nominal):
+def key(mode, sampling, invariant, nominal, real_rows=False):
     """The family of a configuration (codes of :mod:`safefilter.cruise.memory`): ``paper``
-    ignores the rows' settings and the continuous rows the invariant."""
+    ignores the rows' settings and the continuous rows the invariant; ``real_rows`` (the real
+    robot's row) is a family of its own, so that the others never compile it."""
     if mode == MODE_PAPER or sampling == SAMPLING_CONTINUOUS:
         invariant = INVARIANT_LAG
     if mode == MODE_PAPER:
         sampling = SAMPLING_CONTINUOUS
+        real_rows = False
+    if real_rows:
+        return mode, sampling, invariant, nominal, True
     return mode, sampling, invariant, nominal
 
 
 _FAMILIES: dict[tuple, Family] = {}
 
 
-def get(mode, sampling, invariant, nominal) -> Family:
+def get(mode, sampling, invariant, nominal, real_rows=False) -> Family:
     """The family of these codes (built once per process; compiled by :meth:`Family.ready`)."""
-    k = key(mode, sampling, invariant, nominal)
+    k = key(mode, sampling, invariant, nominal, real_rows)
     family = _FAMILIES.get(k)
     if family is None:
         family = _FAMILIES[k] = Family(*k)
@@ -235,7 +242,8 @@ def get(mode, sampling, invariant, nominal) -> Family:
 
 def of_params(params, mode: str) -> Family:
     """The family of a :class:`~safefilter.cruise.params.CruiseParams` in ``mode`` (a name)."""
-    return get(MODES[mode], SAMPLINGS[params.sampling], INVARIANTS[params.invariant], NOMINALS[params.nominal])
+    return get(MODES[mode], SAMPLINGS[params.sampling], INVARIANTS[params.invariant], NOMINALS[params.nominal],
+               params.real_rows)
 
 
 def of_mem(mem) -> Family:

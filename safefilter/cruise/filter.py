@@ -74,6 +74,7 @@ from typing import NamedTuple
 import numpy as np
 
 from safefilter.cruise import family as _family
+from safefilter.cruise import real_rows as _real_rows
 from safefilter.cruise import tick as _ck
 from safefilter.cruise.estimation.set_membership import rejected as _sm_rejected
 from safefilter.cruise.prediction import work as _horizon_work
@@ -103,6 +104,9 @@ class StepResult(NamedTuple):
 
 _make = StepResult._make
 
+_REAL_ROW_NAMES = {_real_rows.REAL_OK: "bound", _real_rows.REAL_START: "outside", _real_rows.REAL_NO_STOP: "no stop",
+                   _real_rows.REAL_STALE: "stale"}
+
 
 def _all_real(*values) -> bool:
     """Whether every value is a real number (Python or numpy), i.e. a valid argument type."""
@@ -126,8 +130,12 @@ class CruiseFilter:
         if backend not in BACKENDS:
             raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
         warn_unsafe_mode(params, mode)  # adaptive without exact rows: UnsafeModeWarning (docs/presets.md)
+        if params.real_rows and mode == "paper":
+            raise ValueError("front_decel_max must be 0 in mode 'paper' (the paper's law has no rows to add "
+                             "the real robot's row to), got front_decel_max=" + repr(params.front_decel_max))
         self.params = params
         self.mode = mode
+        self._real_rows = params.real_rows
         self.backend = backend
         code = _ck.MODES[mode]
         m = _ck.rows_of(code)
@@ -186,6 +194,18 @@ class CruiseFilter:
         return {_ck.BRAKING_BOUND: "bound", _ck.BRAKING_BACKUP: "backup"}.get(int(self._mem[_ck.BRAKING_LAST]), "lag")
 
     @property
+    def real_row(self) -> str:
+        """The real robot's row (``front_decel_max > 0``, docs/design.md section 10) at the last tick:
+        ``"bound"`` (its bound ``u <= h`` in every row), ``"outside"`` (not even the start of the
+        trajectory, fixed by the commands already sent, shown safe: ``u_min``, ``RELAXED``),
+        ``"no stop"`` (``u_min > 0``: no command is safe behind a front that may stop: ``u_min``,
+        ``RELAXED``), ``"stale"`` (the odometry's age was negative, above ``odom_latency_max`` or NaN:
+        the fallback, ``INVALID_INPUT``), ``"off"`` (the rows off, or no tick yet)."""
+        if not self.params.real_rows:
+            return "off"
+        return _REAL_ROW_NAMES.get(int(self._mem[_ck.REAL_LAST]), "off")
+
+    @property
     def v0(self) -> float:
         """``v(0)`` of the open-loop plan (NaN before arming)."""
         return float(self._mem[_ck.W0] + self.params.v_ref) if self.armed else math.nan
@@ -196,6 +216,8 @@ class CruiseFilter:
         if not math.isfinite(v0):
             raise ValueError(f"v0 must be finite, got {v0!r}")
         _ck.arm(self._mem, v0)
+        if self.params.real_rows:
+            _ck.rearm_real(self._mem)
 
     def parameter_box(self) -> tuple[float, float, float, float]:
         """``(tau_lo, tau_hi, k_lo, k_hi)`` of the plants the rows are safe for: in
@@ -247,10 +269,28 @@ class CruiseFilter:
             _ck.record(self._mem, u)
         else:
             self._mem[_ck.PREV_VALID] = 0.0
+        if self.params.real_rows:
+            # the real row predicts with the commands in force: the worst of U when not known
+            self._mem[_ck.REAL_U + int(self._mem[_ck.REAL_HEAD])] = u if math.isfinite(u) else self.params.u_max
 
-    def step(self, s, p, v, p_f, v_f, a_f) -> StepResult:
+    def _with_age(self, p, age):
+        """Write the odometry's ``age`` for the real row; ``p`` as NaN when the tick must be invalid
+        input for it (an age other than 0 without the real rows)."""
+        if not self._real_rows:
+            return math.nan
+        self._mem[_ck.MEASUREMENT_AGE] = age if isinstance(age, numbers.Real) else math.nan
+        return p
+
+    def step(self, s, p, v, p_f, v_f, a_f, age=0.0) -> StepResult:
         """One tick: time ``s`` [s] since arming, ego ``p`` [m], ``v`` [m/s],
-        front ``p_f`` [m], ``v_f`` [m/s], ``a_f`` [m/s^2]. Never raises on values."""
+        front ``p_f`` [m], ``v_f`` [m/s], ``a_f`` [m/s^2]. Never raises on values.
+
+        ``age`` [s]: how old the odometry ``p, v`` is (the tick's time minus its stamp; with the real
+        robot's rows, ``front_decel_max > 0``): the row predicts from it with the commands in force
+        since. Negative (a stamp in the future), above ``odom_latency_max`` or NaN: the fallback,
+        ``INVALID_INPUT``, ``real_row == "stale"``. Without the real rows only 0 is valid."""
+        if age != 0.0 or self._real_rows:
+            p = self._with_age(p, age)
         if self._qp is None:
             try:
                 return _make(self._tick(self._mem, self._work, s, p, v, p_f, v_f, a_f))
@@ -262,8 +302,11 @@ class CruiseFilter:
                 return self._invalid()
         return self._step_osqp(s, p, v, p_f, v_f, a_f, False, 0.0)
 
-    def filter_command(self, u_cmd, p, v, p_f, v_f, a_f) -> StepResult:
-        """Filter an external nominal command ``u_cmd`` (clamped to ``U``) instead of the PMP law."""
+    def filter_command(self, u_cmd, p, v, p_f, v_f, a_f, age=0.0) -> StepResult:
+        """Filter an external nominal command ``u_cmd`` (clamped to ``U``) instead of the PMP law
+        (``age``: as in :meth:`step`)."""
+        if age != 0.0 or self._real_rows:
+            p = self._with_age(p, age)
         if self._qp is None:
             try:
                 return _make(self._tick_command(self._mem, self._work, u_cmd, p, v, p_f, v_f, a_f))
@@ -275,7 +318,14 @@ class CruiseFilter:
 
     def _invalid(self) -> StepResult:
         fb = float(self._mem[_ck.FALLBACK])
+        self._sent(fb, False)
         return StepResult(fb, fb, INVALID_INPUT, 0.0, 0.0, 0.0)
+
+    def _sent(self, u, valid) -> None:
+        """The real row's history, where the compiled tick did not write it (the OSQP backend, a
+        refused argument type)."""
+        if self.params.real_rows:
+            _real_rows.sent(self._mem, u, valid)
 
     def _step_osqp(self, s, p, v, p_f, v_f, a_f, use_ext, u_ext):
         raw = (s, p, v, p_f, v_f, a_f, u_ext)
@@ -288,13 +338,16 @@ class CruiseFilter:
         fb = float(self._mem[_ck.FALLBACK])
         if not valid:
             self._mem[_ck.PREV_VALID] = 0.0
+            self._sent(fb, False)
             return StepResult(fb, fb, INVALID_INPUT, 0.0, 0.0, 0.0)
         self._u_nom[0] = u_nom
         u, status, slack = self._qp.solve(self._u_nom, self._lb, self._ub, self._G, self._h)
         u = float(np.asarray(u).reshape(-1)[0])
         if status == INVALID_INPUT or not math.isfinite(u):
             self._mem[_ck.PREV_VALID] = 0.0
+            self._sent(fb, False)
             return StepResult(fb, fb, INVALID_INPUT, 0.0, 0.0, 0.0)
         _ck.record(self._mem, u)
+        self._sent(u, True)
         worst = float(np.max(slack)) if np.size(slack) else 0.0
         return StepResult(u, u_nom, int(status), c, c_dot, max(worst, 0.0))

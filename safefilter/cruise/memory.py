@@ -13,6 +13,7 @@ import numpy as np
 from safefilter._numba import kernel
 from safefilter.cruise import braking as _braking
 from safefilter.cruise.estimation import set_membership as _sm
+from safefilter.cruise.params import COMMAND_HISTORY
 from safefilter.cruise.pmp import pmp_plan
 from safefilter.cruise.prediction import work as _horizon_work
 from safefilter.names import INVARIANTS as _INVARIANT_NAMES
@@ -94,6 +95,13 @@ CONFIG_LAYOUT = (
     ("PMP_GROW", 1, "exp(omega*dt): 1 + em one tick on, em = expm1(-omega*(T - s))"),
     ("PMP_GROW_M1", 1, "expm1(omega*dt)"),
     ("INVARIANT", 1, "exact rows: INVARIANT_LAG or INVARIANT_BRAKING"),
+    # -- the real robot's rows (safefilter.cruise.real_rows, docs/design.md section 10) --
+    ("REAL_ON", 1, "1.0 when the real robot's rows are on (front_decel_max > 0)"),
+    ("REAL_DELAY_LO", 1, "input_delay_lo"),
+    ("REAL_DELAY_HI", 1, "input_delay_hi"),
+    ("REAL_TAU2", 1, "tau2_max"),
+    ("REAL_DECEL", 1, "front_decel_max"),
+    ("REAL_AGE_MAX", 1, "odom_latency_max"),
 )
 STATE_LAYOUT = (
     ("ARMED", 1, "1.0 once armed"),
@@ -111,6 +119,17 @@ STATE_LAYOUT = (
     ("PMP_STEPS", 1, "recurrence steps since the last exact evaluation"),
     ("BRAKING_LAST", 1, "invariant braking: the last valid tick's row: a BRAKING_* code"),
     ("BRAKING_FALLBACKS", 1, "invariant braking: valid ticks that used the lag rows (an assumption failed)"),
+    # -- the real robot's rows (safefilter.cruise.real_rows) --
+    ("MEASUREMENT_AGE", 1, "real rows: the age of this tick's odometry (tick time minus its stamp), set before the tick"),
+    ("REAL_HEAD", 1, "real rows: the slot of REAL_U / REAL_W written last"),
+    ("REAL_U", COMMAND_HISTORY, "real rows: the commands sent at the last ticks (a ring; NaN: before arming)"),
+    ("REAL_W", COMMAND_HISTORY, "real rows: a bound on the second pole's w at those ticks (NaN: not known)"),
+    ("REAL_PRIOR", 1, "real rows: the bound on the commands in force before arming (NaN: set at the next tick)"),
+    ("REAL_W_NOW", 1, "real rows: the bound on w at this tick (NaN: not computed)"),
+    ("REAL_BOUND", 1, "real rows: this tick's bound h of the row u <= h"),
+    ("REAL_START_OK", 1, "real rows: 1.0 when this tick showed the start of its trajectory safe"),
+    ("REAL_HELD", 1, "real rows: 1.0 once a tick's command was shown safe from its start (docs/design.md 10.3)"),
+    ("REAL_LAST", 1, "real rows: the last tick's row: a REAL_* code of safefilter.cruise.real_rows"),
 )
 
 
@@ -189,7 +208,34 @@ def make_mem(params, mode):
         mem[ESTIMATOR:ESTIMATOR + ESTIMATOR_SIZE] = _sm.new_state(params.dt, params.tau_lo, params.tau_hi, params.k_lo,
                                                                   params.k_hi, ESTIMATOR_CAPACITY,
                                                                   params.falsify_after)
+    _make_real(mem, params)
     return mem
+
+
+def _make_real(mem, params):
+    """The real robot's rows' slots (safefilter.cruise.real_rows): off unless ``front_decel_max > 0``."""
+    mem[REAL_ON] = 1.0 if params.real_rows else 0.0
+    mem[REAL_DELAY_LO] = params.input_delay_lo
+    mem[REAL_DELAY_HI] = params.input_delay_hi
+    mem[REAL_TAU2] = params.tau2_max
+    mem[REAL_DECEL] = params.front_decel_max
+    mem[REAL_AGE_MAX] = params.odom_latency_max
+    rearm_real(mem)
+
+
+def rearm_real(mem):
+    """Forget the commands sent and the bound on ``w`` (at construction and at ``reset``): the next
+    tick takes the worst history (docs/design.md section 10.3)."""
+    mem[MEASUREMENT_AGE] = 0.0
+    mem[REAL_HEAD] = 0.0
+    mem[REAL_U:REAL_U + COMMAND_HISTORY] = math.nan
+    mem[REAL_W:REAL_W + COMMAND_HISTORY] = math.nan
+    mem[REAL_W_NOW] = math.nan
+    mem[REAL_PRIOR] = math.nan
+    mem[REAL_BOUND] = math.inf
+    mem[REAL_START_OK] = 0.0
+    mem[REAL_HELD] = 0.0
+    mem[REAL_LAST] = -1.0
 
 
 @kernel
@@ -206,5 +252,5 @@ def arm(mem, v0):
 
 
 def family_of(mem):
-    """``(mode, sampling, invariant, nominal)`` codes a ``mem`` of :func:`make_mem` was built for."""
-    return int(mem[MODE]), int(mem[SAMPLING]), int(mem[INVARIANT]), int(mem[NOMINAL])
+    """``(mode, sampling, invariant, nominal, real_rows)`` codes a ``mem`` of :func:`make_mem` was built for."""
+    return int(mem[MODE]), int(mem[SAMPLING]), int(mem[INVARIANT]), int(mem[NOMINAL]), mem[REAL_ON] != 0.0

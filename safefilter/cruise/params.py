@@ -16,6 +16,7 @@ naming it, so a robot never runs on a half-checked configuration.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field, fields, replace
 
 from safefilter.names import FRONT_PROFILES, HORIZON_ROWS, INVARIANTS, NOMINAL_VARIANTS, SAMPLINGS
@@ -26,6 +27,9 @@ __all__ = ["PAPER", "CruiseParams", "FrontCar", "Scenario"]
 #: Limits of the predictive nominal's horizon QP: the projection core's 16 variables; block length [ticks].
 HORIZON_MAX = 16
 BLOCK_MAX = 64
+#: The real robot's rows (docs/design.md section 10): ticks of command history the tick keeps; the
+#: delay plus the odometry's age must fit in it (``ceil((input_delay_hi + odom_latency_max)/dt) + 2``).
+COMMAND_HISTORY = 64
 
 
 @dataclass(frozen=True)
@@ -64,6 +68,11 @@ class CruiseParams:
     ``nominal = "predictive"`` plans ``horizon`` inputs held over ``block``
     ticks each (``graded_blocks > 0``: finer blocks first), keeping
     ``c <= -horizon_margin``, under ``horizon_rows`` (:mod:`safefilter.cruise.prediction`).
+    The real robot's rows (docs/design.md section 10; on when ``front_decel_max > 0``): what the
+    filter is *told* about the robot, ``input_delay_lo..input_delay_hi`` (the command delay),
+    ``tau2_max`` (a second pole), ``odom_latency_max`` (the oldest odometry accepted) and
+    ``front_decel_max`` (how hard the front may brake, to a stop). ``Scenario.cmd_delay``,
+    ``tau2`` and ``odom_*`` are the *simulated* robot's.
     """
 
     tau: float = parameter(0.3, unit="s", check="positive", description="model time constant of v' = (k*u - v)/tau")
@@ -106,6 +115,17 @@ class CruiseParams:
                                        description="predictive nominal, adaptive mode: weight of the first hold's cost averaged over the learned gain interval (0: certainty equivalence)")
     horizon_rows: str = parameter("gap", check="choice", choices=HORIZON_ROWS,
                                   description="predictive nominal: the plan's constraint at block ends: gap (c <= 0, and H = c + xi*tau*(v - v_f) <= 0 at the end), lead (H <= 0 at every block end) or rate (the exact rows' own rate H+ <= exp(-alpha1*dt)*H on the noise-tightened H, so the rows do not brake the plan; for sampling exact)")
+    # -- the real robot's rows (docs/design.md section 10): what the filter is told ------------------
+    front_decel_max: float = parameter(0.0, unit="m/s^2", check="nonnegative",
+                                       description="real rows: the front brakes at most this hard and stops for good (v_f >= 0); > 0 turns on the rows that hold for every such front, a command delay, a second pole and stale odometry (docs/design.md section 10); 0: off (the front keeps its acceleration within a hold, section 4.2)")
+    input_delay_lo: float = parameter(0.0, unit="s", check="nonnegative",
+                                      description="real rows: the shortest delay from sending a command to its being in force")
+    input_delay_hi: float = parameter(0.0, unit="s", check="nonnegative",
+                                      description="real rows: the longest delay from sending a command to its being in force")
+    tau2_max: float = parameter(0.0, unit="s", check="nonnegative",
+                                description="real rows: the largest second pole of the plant, w' = (k*u - w)/tau, v' = (w - v)/tau2 (0: first order)")
+    odom_latency_max: float = parameter(0.0, unit="s", check="nonnegative",
+                                        description="real rows: the oldest odometry accepted (its age, the tick time minus its stamp); older or from the future: the fallback")
 
     def __post_init__(self):
         validate_fields(self)
@@ -124,6 +144,7 @@ class CruiseParams:
             if self.horizon < levels * self.graded_blocks + 1:
                 raise ValueError(f"horizon must be >= {levels * self.graded_blocks + 1} for block={self.block} and "
                                  f"graded_blocks={self.graded_blocks}, got {self.horizon!r}")
+        self._check_real_rows()
         for name, model in (("tau_lo", self.tau), ("tau_hi", self.tau), ("k_lo", self.k), ("k_hi", self.k)):
             if getattr(self, name) is None:
                 object.__setattr__(self, name, model)
@@ -131,6 +152,31 @@ class CruiseParams:
             raise ValueError(f"tau_lo must be <= tau_hi, got {self.tau_lo!r} > {self.tau_hi!r}")
         if self.k_lo > self.k_hi:
             raise ValueError(f"k_lo must be <= k_hi, got {self.k_lo!r} > {self.k_hi!r}")
+
+    def _check_real_rows(self):
+        """The real robot's rows' fields: consistent with each other and with ``U`` and ``dt``."""
+        if self.input_delay_lo > self.input_delay_hi:
+            raise ValueError(f"input_delay_lo must be <= input_delay_hi, got {self.input_delay_lo!r} > "
+                             f"{self.input_delay_hi!r}")
+        if self.front_decel_max == 0.0:
+            for name in ("input_delay_hi", "tau2_max", "odom_latency_max"):
+                if getattr(self, name) > 0.0:
+                    raise ValueError(f"{name} needs the real rows: front_decel_max must be > 0 (how hard the front "
+                                     f"may brake), got front_decel_max=0 with {name}={getattr(self, name)!r}")
+            return
+        if self.u_min < 0.0:
+            raise ValueError(f"u_min must be >= 0 with the real rows (front_decel_max > 0: the ego's position is "
+                             f"non-decreasing in every command), got {self.u_min!r}")
+        ticks = math.ceil((self.input_delay_hi + self.odom_latency_max) / self.dt) + 2
+        if ticks > COMMAND_HISTORY:
+            raise ValueError(f"input_delay_hi + odom_latency_max must fit in the tick's command history of "
+                             f"{COMMAND_HISTORY} ticks of dt={self.dt!r} s, got input_delay_hi={self.input_delay_hi!r} "
+                             f"+ odom_latency_max={self.odom_latency_max!r}")
+
+    @property
+    def real_rows(self) -> bool:
+        """Whether the real robot's rows are on (``front_decel_max > 0``, docs/design.md section 10)."""
+        return self.front_decel_max > 0.0
 
     @property
     def k1(self) -> float:

@@ -55,9 +55,11 @@ from safefilter.cruise.memory import (  # noqa: F401 (the tick's public names)
     arm,
     family_of,
     make_mem,
+    rearm_real,
     rows_of,
 )
 from safefilter.cruise.nominal import PMP_RESYNC, clamp, nominal_command, open_loop  # noqa: F401
+from safefilter.cruise.real_rows import fold_real_row, real_row, real_sent
 from safefilter.cruise.rows import braking_refine, braking_row, continuous_rows, exact_rows, paper_row, rows_finite
 from safefilter.names import INVALID_INPUT, OPTIMAL, RELAXED
 
@@ -79,17 +81,20 @@ from safefilter.cruise.memory import (
     U_MAX,
     U_MIN,
     V_NOISE,
+    VERTEX_K,
+    VERTEX_TAU,
     XI,
 )
 
 
 @kernel_inline
 def prepare(mem, work, s, p, v, p_f, v_f, a_f, use_ext, u_ext, mode, exact_lag, continuous, braking_invariant,
-            nominal):
+            nominal, real_rows):
     """Everything before the projection: ``(valid, u_nom, c, c_dot)``, the rows written in
     ``work[0] = g``, ``work[1] = h``. The stages are chosen by the family's compile-time
     constants: ``mode``, ``nominal`` (codes), ``exact_lag`` (the exact rows, also the braking
-    invariant's fallback), ``continuous`` (the continuous-time rows), ``braking_invariant``.
+    invariant's fallback), ``continuous`` (the continuous-time rows), ``braking_invariant``,
+    ``real_rows`` (the real robot's row, :mod:`~safefilter.cruise.real_rows`, folded into the others).
 
     ``valid`` is False for non-finite measurements, or ones so large that ``c``, ``c'``
     or a row overflows, and for an adaptive sample dropped as an outlier
@@ -133,6 +138,13 @@ def prepare(mem, work, s, p, v, p_f, v_f, a_f, use_ext, u_ext, mode, exact_lag, 
         continuous_rows(mem, work, mode, base, v, xi, w_v, w_p, tau_lo, tau_hi, k_lo, k_hi)
     if not rows_finite(mem, work, base, v, c):
         return False, 0.0, 0.0, 0.0
+    if real_rows:
+        # -- the real robot's row (docs/design.md section 10): its bound is folded in at the end --
+        if mode != MODE_ADAPTIVE:
+            tau_lo, tau_hi = mem[VERTEX_TAU], mem[VERTEX_TAU + 3]
+            k_lo, k_hi = mem[VERTEX_K], mem[VERTEX_K + 3]
+        if not real_row(mem, p, v, p_f, v_f, w_v, w_p, tau_lo, tau_hi, k_lo, k_hi):
+            return False, 0.0, 0.0, 0.0
     if braking_invariant:
         mem[BRAKING_LAST] = braking
         if braking == BRAKING_LAG_ROWS:
@@ -148,6 +160,8 @@ def prepare(mem, work, s, p, v, p_f, v_f, a_f, use_ext, u_ext, mode, exact_lag, 
     if braking_invariant:
         if refine:
             braking_refine(mem, work, c_worst, v_worst, v_f, xi, tau_lo, tau_hi, k_lo, k_hi, u_nom)
+    if real_rows:
+        fold_real_row(mem, work)
     return True, u_nom, c, c_dot
 
 
@@ -190,13 +204,15 @@ def _paper(mem, work, u_nom, c, v_f, a_f):
 
 @kernel_inline
 def tick_core(mem, work, s, p, v, p_f, v_f, a_f, use_ext, u_ext, mode, exact_lag, continuous, braking_invariant,
-              nominal):
+              nominal, real_rows):
     """One tick of a family; see the module docstring. Returns ``(u, u_nom, status, c, c_dot, slack)``."""
     valid, u_nom, c, c_dot = prepare(mem, work, s, p, v, p_f, v_f, a_f, use_ext, u_ext, mode, exact_lag, continuous,
-                                     braking_invariant, nominal)
+                                     braking_invariant, nominal, real_rows)
     if not valid:
         mem[PREV_VALID] = 0.0  # no sample for the estimator across an invalid tick
         fb = mem[FALLBACK]
+        if real_rows:
+            real_sent(mem, fb, False)
         return fb, fb, INVALID_INPUT, 0.0, 0.0, 0.0
     if mode == MODE_PAPER:
         u, status = _paper(mem, work, u_nom, c, v_f, a_f)
@@ -205,6 +221,8 @@ def tick_core(mem, work, s, p, v, p_f, v_f, a_f, use_ext, u_ext, mode, exact_lag
     result = _finish(mem, work, u, status, u_nom, c, c_dot)
     if result[2] != INVALID_INPUT:
         record(mem, result[0])
+    if real_rows:
+        real_sent(mem, result[0], result[2] != INVALID_INPUT)
     return result
 
 

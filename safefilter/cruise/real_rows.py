@@ -1,0 +1,225 @@
+"""The real robot's row (``CruiseParams.front_decel_max > 0``), compiled: one bound ``u <= h``.
+
+``h`` is the largest command such that "the commands already sent, in force as they will be,
+``u`` for one hold, then ``u_min = 0`` for good" keeps the ego ``delta/xi`` behind every front that
+brakes at most ``front_decel_max`` (to a stop), for every plant of the mode's box at ``(tau_hi,
+k_hi)``, every second pole up to ``tau2_max`` and every delay in ``input_delay_lo..input_delay_hi``,
+from the odometry measured ``age`` seconds before the tick (worst within the noise bounds). The
+ego's position is bounded by its *rest point* ``P = p + tau2*v + tau*w`` (``P' = k*u``), which is
+piecewise linear in time; the worst front is concave; so the largest gap violation over all times
+and delays is at finitely many points (the hold's end at each candidate delay): no time grid, no
+delay grid, no margin between grid points. The proofs: docs/design.md, section 10.
+
+The commands sent are a ring in ``mem`` (``REAL_U``, pushed by :func:`real_sent` after every
+tick, the fallback included), with a bound on the second pole's unmeasured ``w`` at each tick
+(``REAL_W``). The stage folds its bound into every row of the mode (``h_j <- min(h_j,
+g_j*h)``): one more upper bound.
+"""
+
+import math
+
+from safefilter._numba import kernel, kernel_inline
+from safefilter.cruise.memory import (
+    DELTA,
+    DT,
+    MEASUREMENT_AGE,
+    REAL_AGE_MAX,
+    REAL_BOUND,
+    REAL_DECEL,
+    REAL_DELAY_HI,
+    REAL_DELAY_LO,
+    REAL_HEAD,
+    REAL_HELD,
+    REAL_LAST,
+    REAL_PRIOR,
+    REAL_START_OK,
+    REAL_TAU2,
+    REAL_U,
+    REAL_W,
+    REAL_W_NOW,
+    U_MAX,
+    U_MIN,
+    XI,
+)
+from safefilter.cruise.params import COMMAND_HISTORY
+
+#: ``REAL_LAST`` codes (``CruiseFilter.real_row``).
+REAL_OFF = -1  #: no tick yet (or the rows are off)
+REAL_OK = 0  #: the bound, the start of the trajectory shown safe (now or at an earlier tick)
+REAL_START = 1  #: not even the start of the trajectory (fixed by the commands sent) shown safe: RELAXED, u_min
+REAL_NO_STOP = 2  #: ``u_min > 0``: the backup never stops, no command is safe behind a front that may stop
+REAL_STALE = 3  #: the odometry's age is negative (a stamp in the future), above odom_latency_max or NaN
+
+#: The margin of the bound [m], relative to the scale of its terms (:func:`real_row`).
+MARGIN_RELATIVE = 1e-12
+#: Ages up to ``odom_latency_max + AGE_TOLERANCE`` are accepted (a stamp rounded to the ns).
+AGE_TOLERANCE = 1e-9
+
+
+@kernel_inline
+def front_travel(s, v_f, decel):
+    """The worst front's travel in ``s >= 0`` seconds (Lemma A): braking at ``decel`` from ``v_f``
+    to a stop and staying there; concave and non-decreasing in ``s``."""
+    if v_f <= 0.0:
+        return 0.0
+    t_stop = v_f / decel
+    if s < t_stop:
+        return s * (v_f - 0.5 * decel * s)
+    return 0.5 * v_f * t_stop
+
+
+@kernel_inline
+def _back(mem, base, j, unknown):
+    """Slot ``base`` of the ring ``j >= 1`` ticks back (``j = 1``: the last tick); NaN reads ``unknown``."""
+    n = COMMAND_HISTORY
+    x = mem[base + (int(mem[REAL_HEAD]) - j + 1 + n) % n]
+    return unknown if math.isnan(x) else x
+
+
+@kernel_inline
+def _largest_sent(mem, ticks, u_prior):
+    """The largest command sent over the last ``ticks`` ticks (``u_prior`` before arming)."""
+    top = 0.0
+    for j in range(1, min(ticks, COMMAND_HISTORY - 1) + 1):
+        u = _back(mem, REAL_U, j, u_prior)
+        if u > top:
+            top = u
+    return top
+
+
+@kernel_inline
+def _integral_sent(mem, x, dt, u_prior):
+    """``G(x)``: the integral of the commands sent over the last ``x`` seconds before the tick
+    (the command sent ``j`` ticks ago covers ``((j - 1)*dt, j*dt]``)."""
+    total = 0.0
+    rest = x
+    j = 1
+    while rest > 0.0 and j < COMMAND_HISTORY:
+        piece = dt if rest > dt else rest
+        total += _back(mem, REAL_U, j, u_prior) * piece
+        rest -= dt
+        j += 1
+    return total
+
+
+@kernel_inline
+def _w_bound(mem, age, dt, d_hi, tau_lo, tau_hi, k_hi, u_prior):
+    """A bound on the unmeasured ``w`` of every plant with a second pole, at the odometry's stamp.
+
+    ``w`` is a low-pass of ``k*u`` (``w' = (k*u - w)/tau``), so over a hold it is a convex
+    combination of its start and of ``k*u`` of the commands in force then, with the start's weight
+    ``exp(-dt/tau)`` in ``[e_lo, e_hi]``: the bound at this tick follows from the last tick's
+    (``REAL_W_NOW``, pushed with the command); between two ticks ``w`` stays below the larger of
+    the older bound and ``k_hi`` times the commands possibly in force since."""
+    w_unknown = k_hi * u_prior  # before arming: commands <= u_prior (docs/design.md 10.3)
+    spread = int(math.ceil(d_hi / dt))
+    y = k_hi * _largest_sent(mem, spread + 1, u_prior)
+    w_prev = _back(mem, REAL_W, 1, w_unknown)
+    e = math.exp(-dt / tau_hi) if w_prev >= y else math.exp(-dt / tau_lo)
+    w_now = y + e * (w_prev - y)
+    mem[REAL_W_NOW] = w_now
+    if age <= 0.0:
+        return w_now
+    m = int(math.ceil(age / dt))
+    w_old = _back(mem, REAL_W, m, w_unknown)
+    y_since = k_hi * _largest_sent(mem, m + spread + 1, u_prior)
+    return max(w_old, y_since)
+
+
+@kernel_inline
+def real_row(mem, p, v, p_f, v_f, w_v, w_p, tau_lo, tau_hi, k_lo, k_hi):
+    """This tick's bound ``h`` (``REAL_BOUND``), its code (``REAL_LAST``) and whether the start of
+    the trajectory is shown safe (``REAL_START_OK``). Returns False when the tick is invalid input
+    (the odometry's age out of bounds, a box or a bound that is not finite)."""
+    age = mem[MEASUREMENT_AGE]
+    if not (age >= 0.0 and age <= mem[REAL_AGE_MAX] + AGE_TOLERANCE):  # NaN fails both
+        mem[REAL_LAST] = REAL_STALE
+        return False
+    if not (tau_lo > 0.0 and tau_hi >= tau_lo and k_lo > 0.0 and k_hi >= k_lo and math.isfinite(tau_hi)
+            and math.isfinite(k_hi)):
+        return False
+    dt = mem[DT]
+    u_min = mem[U_MIN]
+    if math.isnan(mem[REAL_PRIOR]):
+        # the commands in force before arming: in U, or the robot cruising at its measured speed
+        mem[REAL_PRIOR] = max(mem[U_MAX], (v + w_v) / k_lo)
+    u_prior = mem[REAL_PRIOR]
+    d_lo = mem[REAL_DELAY_LO]
+    d_hi = mem[REAL_DELAY_HI]
+    tau2 = mem[REAL_TAU2]
+    decel = mem[REAL_DECEL]
+    v_f_pos = v_f if v_f > 0.0 else 0.0  # A2: v_f >= 0
+    # the worst rest point at the stamp (Lemma B): P = p + tau2*v + tau*w, largest at tau_hi, tau2_max
+    v_hi = max(v + w_v, 0.0)
+    w_s = v_hi  # tau2 = 0: w = v
+    if tau2 > 0.0:
+        w_s = max(w_s, _w_bound(mem, age, dt, d_hi, tau_lo, tau_hi, k_hi, u_prior))
+    gap = p_f - p - w_p
+    rest = tau2 * v_hi + tau_hi * w_s - gap + mem[DELTA] / mem[XI]  # P - p_f + delta/xi, before the commands
+    margin = MARGIN_RELATIVE * (1.0 + abs(gap) + abs(rest) + k_hi * u_prior * (d_hi + age + dt))
+    held = mem[REAL_HELD] != 0.0
+    bound = math.inf
+    start_short = 0.0  # by how much the start (u-independent) misses, when not shown safe before
+    k_dt = k_hi * dt
+    # the candidate delays: the ends and the breakpoints of G(d + age) in between (section 10.3)
+    d = d_lo
+    j = int(math.floor((d_lo + age) / dt)) + 1
+    while True:
+        sent = k_hi * _integral_sent(mem, d + age, dt, u_prior)
+        room = front_travel(d + dt, v_f_pos, decel) - rest - sent - margin
+        h_d = room / k_dt
+        if h_d < bound:
+            bound = h_d
+        if not held:
+            short = rest + sent + margin - front_travel(d, v_f_pos, decel)
+            if short > start_short:
+                start_short = short
+        if d >= d_hi:
+            break
+        d = j * dt - age
+        j += 1
+        if d >= d_hi:
+            d = d_hi
+    code = REAL_OK
+    if u_min > 0.0:
+        bound = min(bound, 0.0)  # the backup never stops (Lemma C): slack >= u_min
+        code = REAL_NO_STOP
+    elif start_short > 0.0:
+        bound = min(bound, u_min - start_short / k_dt)
+        code = REAL_START
+    if not math.isfinite(bound):
+        return False
+    mem[REAL_BOUND] = bound
+    mem[REAL_START_OK] = 1.0 if (held or start_short <= 0.0) else 0.0
+    mem[REAL_LAST] = code
+    return True
+
+
+@kernel_inline
+def fold_real_row(mem, work):
+    """``h_j <- min(h_j, g_j*h)`` in every row of the mode (``g_j > 0``)."""
+    bound = mem[REAL_BOUND]
+    for j in range(work.shape[1]):
+        limit = work[0, j] * bound
+        if limit < work[1, j]:
+            work[1, j] = limit
+
+
+@kernel_inline
+def real_sent(mem, u, valid):
+    """After every tick: push the command sent (the fallback of an invalid tick too) with this
+    tick's bound on ``w``; a valid tick whose command met the bound from a start shown safe
+    makes the trajectory from then on one the rows have shown safe (``REAL_HELD``)."""
+    if valid and mem[REAL_START_OK] != 0.0 and u <= mem[REAL_BOUND]:
+        mem[REAL_HELD] = 1.0
+    head = (int(mem[REAL_HEAD]) + 1) % COMMAND_HISTORY
+    mem[REAL_U + head] = u
+    mem[REAL_W + head] = mem[REAL_W_NOW] if valid else math.nan
+    mem[REAL_W_NOW] = math.nan
+    mem[REAL_HEAD] = head
+
+
+@kernel
+def sent(mem, u, valid):
+    """:func:`real_sent` from Python (the OSQP backend)."""
+    real_sent(mem, u, valid)
