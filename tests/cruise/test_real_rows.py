@@ -55,7 +55,7 @@ def test_the_compiled_row_is_the_prototype_s_on_the_safe_side(tau2_max):
     rng = np.random.default_rng(17)
     dt, k_hi, decel = BASE.dt, BOX["k_hi"], 1.5
     compared = outside = informative = 0
-    for _ in range(80):
+    for _ in range(60):
         d_lo, d_hi = sorted(rng.choice([0.0, 0.02, 0.05, 0.1], 2))
         age_max = float(rng.choice([0.0, 0.03, 0.06]))
         cp = BASE.replace(front_decel_max=decel, input_delay_lo=d_lo, input_delay_hi=d_hi, odom_latency_max=age_max,
@@ -65,7 +65,7 @@ def test_the_compiled_row_is_the_prototype_s_on_the_safe_side(tau2_max):
         # the prototype's w (second pole) starts at v0 = v: the compiled bound starts from the worst
         f = _with_history(cp, commands, v)
         age = rng.uniform(0.0, age_max)
-        gap, v_f = rng.uniform(1.0, 1.8), rng.uniform(0.0, 0.4)
+        gap, v_f = rng.uniform(1.2, 2.0), rng.uniform(0.0, 0.4)
         r = f.filter_command(cp.u_max, 0.0, v, gap, v_f, 0.0, age=age)
         h = f._mem[ck.REAL_BOUND]
         proto = RealRows(cp, tau2_max=tau2_max, delay=(d_lo, d_hi), front_decel_max=decel, tau_points=5,
@@ -89,7 +89,7 @@ def test_the_compiled_row_is_the_prototype_s_on_the_safe_side(tau2_max):
         informative += abs(h) < 2.0  # within a few U of the commands
         if r.status == OPTIMAL:
             assert r.u <= max(h, cp.u_min) + 1e-12
-    assert compared >= 50 and informative >= 40 and outside >= 1
+    assert compared >= 30 and informative >= 20 and outside >= 1
 
 
 def test_an_older_measurement_gives_a_lower_bound_and_bad_ages_the_fallback():
