@@ -40,6 +40,11 @@ safety_filter:
     graded_blocks: 0             # > 0: that many inputs held 1, 2, 4, .. ticks, then blocks of block ticks
     horizon_rows: "gap"          # "rate" with sampling "exact": the plan meets the rows' own rate (README)
     horizon_caution: 0.0         # adaptive: first hold's cost averaged over the learned gain interval
+    front_decel_max: 0.0         # m/s^2; > 0: the real robot's row (docs/design.md 10), the front may brake this hard
+    input_delay_lo: 0.0          # s; real row: the command delay's interval
+    input_delay_hi: 0.0
+    tau2_max: 0.0                # s; real row: the largest second pole
+    odom_latency_max: 0.0        # s; real row: the oldest odometry accepted
     mode: "paper"
     backend: "numba"
     ego_odom_topic: "/limo_1/odometry/filtered"

@@ -35,6 +35,10 @@ PRESETS = {
     "learned": ("adaptive", dict(sampling="exact", alpha1=30.0, **_PRIOR_BOX, **_PLAN, horizon_caution=1.0)),
     "learned_cruise": ("adaptive", dict(sampling="exact", alpha1=30.0, **_PRIOR_BOX, **_PLAN, horizon_caution=1.0,
                                         invariant="braking")),
+    # the real robot's row (docs/design.md section 10) on the prior box: a LIMO's delay, second pole,
+    # odometry age and a front braking to a stop; u_min = 0 (a U without a stop is never safe there)
+    "real": ("robust", dict(sampling="exact", alpha1=30.0, **_PRIOR_BOX, **_PLAN, u_min=0.0, front_decel_max=1.5,
+                            input_delay_lo=0.0, input_delay_hi=0.1, tau2_max=0.05, odom_latency_max=0.06)),
 }
 
 

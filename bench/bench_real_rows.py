@@ -1,0 +1,106 @@
+"""The real robot's row (``front_decel_max > 0``, safefilter/cruise/real_rows.py) on the adaptive tick.
+
+Groups (ratios to the row marked ``baseline``, bench/report.py):
+
+- ``real-rows-py``  : ``CruiseFilter.step`` from Python; baseline the adaptive exact tick without the row.
+- ``real-rows-loop``: ``run_ticks`` in a compiled loop, per tick; baseline the same without the row.
+
+Each filter replays its own closed-loop run on the paper plant (0.1, 1.4) with 2 mm/s and 2 mm of
+noise behind a front whose speed varies (the estimator gets a consistent sample every tick; the
+replay reproduces the run's commands, checked below). With the row: told a delay of 0-0.1 s, a
+second pole up to 0.05 s, odometry 0.03 s old (up to 0.06 s), the front braking at most 1.5 m/s^2.
+The issue's target: the adaptive compiled loop <= 300 ns per tick with the row off.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from _common import run
+from safefilter import PAPER, CruiseFilter
+from safefilter.cruise import tick as ck
+
+TICKS = 200_000
+OFF = PAPER.params.replace(tau_lo=0.05, tau_hi=0.5, k_lo=0.8, k_hi=2.0, u_min=0.0, u_max=0.4, sampling="exact",
+                           v_noise_bound=0.002, p_noise_bound=0.002)
+ON = OFF.replace(front_decel_max=1.5, input_delay_hi=0.1, tau2_max=0.05, odom_latency_max=0.06)
+AGE = 0.03
+PLANT = (0.1, 1.4)
+
+
+def closed_loop(params, n, seed=0):
+    """A closed-loop adaptive run: ``(mem0, arrays, u)``, arrays the measurements ``(s, p, v, p_f, v_f, a_f)``."""
+    f = CruiseFilter(params, mode="adaptive")
+    f.reset(0.5)
+    if params.real_rows:
+        f._mem[ck.MEASUREMENT_AGE] = AGE
+    mem0 = f._mem.copy()
+    rng = np.random.default_rng(seed)
+    tau, k = PLANT
+    dt = params.dt
+    a = math.exp(-dt / tau)
+    s = (np.arange(n) % 150) * dt
+    out = np.empty((6, n))
+    u_out = np.empty(n)
+    p, v, p_f = 0.0, 0.5, 4.0
+    for i in range(n):
+        t = i * dt
+        v_f = 0.2 + 0.1 * math.sin(0.05 * t)
+        a_f = 0.005 * math.cos(0.05 * t)
+        row = (s[i], p + rng.uniform(-0.002, 0.002), v + rng.uniform(-0.002, 0.002), p_f, v_f, a_f)
+        u = ck.tick(f._mem, f._work, *row)[0]
+        out[:, i] = row
+        u_out[i] = u
+        p, v = p + k * u * dt + tau * (1 - a) * (v - k * u), k * u + a * (v - k * u)
+        p_f += v_f * dt + 0.5 * a_f * dt * dt
+    assert not f.model_falsified
+    return mem0, tuple(np.ascontiguousarray(x) for x in out), u_out
+
+
+@pytest.fixture(scope="module", params=["off", "on"])
+def replay(request):
+    params = ON if request.param == "on" else OFF
+    return request.param, params, closed_loop(params, TICKS)
+
+
+def test_real_rows_python(benchmark, replay):
+    which, params, (mem0, arrays, _u) = replay
+    f = CruiseFilter(params, mode="adaptive")
+    f._mem[:] = mem0
+    start = f._mem.copy()
+    rows = list(zip(*(a.tolist() for a in arrays)))
+    age = AGE if params.real_rows else 0.0
+    step = f.step
+    state = {"i": 0}
+
+    def call():
+        i = state["i"]
+        if i == len(rows):  # wrap: back to the state the replay starts from
+            f._mem[:] = start
+            i = 0
+        state["i"] = i + 1
+        return step(*rows[i], age)
+
+    run(benchmark, call, group="real-rows-py", what=f"CruiseFilter.step (adaptive, exact, real rows {which})",
+        baseline=which == "off")
+
+
+def test_real_rows_compiled_loop(benchmark, replay):
+    which, params, (mem0, arrays, u_run) = replay
+    f = CruiseFilter(params, mode="adaptive")
+    mem, work = f._mem, f._work
+    out_u, out_status = np.zeros(TICKS), np.zeros(TICKS, dtype=np.int64)
+    mem[:] = mem0
+    ck.run_ticks(mem, work, *arrays, out_u, out_status)
+    np.testing.assert_array_equal(out_u, u_run)  # the replay is the run
+    assert not ck.falsified(mem)
+
+    def call():
+        mem[:] = mem0
+        return ck.run_ticks(mem, work, *arrays, out_u, out_status)
+
+    run(benchmark, call, group="real-rows-loop", rounds=20, iterations=1, warmup=2,
+        what=f"run_ticks (adaptive, exact, real rows {which}), per tick", per=TICKS, baseline=which == "off")
