@@ -104,6 +104,14 @@ class StepResult(NamedTuple):
 
 _make = StepResult._make
 
+_AGE = _ck.MEASUREMENT_AGE
+
+
+def _real_number(x) -> float:
+    """``x`` as a float when it is a real number (Python or numpy), else NaN (invalid input)."""
+    return float(x) if isinstance(x, numbers.Real) and not isinstance(x, bool) else math.nan
+
+
 _REAL_ROW_NAMES = {_real_rows.REAL_OK: "bound", _real_rows.REAL_START: "outside", _real_rows.REAL_NO_STOP: "no stop",
                    _real_rows.REAL_STALE: "stale"}
 
@@ -273,14 +281,6 @@ class CruiseFilter:
             # the real row predicts with the commands in force: the worst of U when not known
             self._mem[_ck.REAL_U + int(self._mem[_ck.REAL_HEAD])] = u if math.isfinite(u) else self.params.u_max
 
-    def _with_age(self, p, age):
-        """Write the odometry's ``age`` for the real row; ``p`` as NaN when the tick must be invalid
-        input for it (an age other than 0 without the real rows)."""
-        if not self._real_rows:
-            return math.nan
-        self._mem[_ck.MEASUREMENT_AGE] = age if isinstance(age, numbers.Real) else math.nan
-        return p
-
     def step(self, s, p, v, p_f, v_f, a_f, age=0.0) -> StepResult:
         """One tick: time ``s`` [s] since arming, ego ``p`` [m], ``v`` [m/s],
         front ``p_f`` [m], ``v_f`` [m/s], ``a_f`` [m/s^2]. Never raises on values.
@@ -289,8 +289,10 @@ class CruiseFilter:
         robot's rows, ``front_decel_max > 0``): the row predicts from it with the commands in force
         since. Negative (a stamp in the future), above ``odom_latency_max`` or NaN: the fallback,
         ``INVALID_INPUT``, ``real_row == "stale"``. Without the real rows only 0 is valid."""
-        if age != 0.0 or self._real_rows:
-            p = self._with_age(p, age)
+        if self._real_rows:
+            self._mem[_AGE] = age if type(age) is float else _real_number(age)
+        elif age != 0.0:
+            p = math.nan  # an age is understood only by the real rows: invalid input
         if self._qp is None:
             try:
                 return _make(self._tick(self._mem, self._work, s, p, v, p_f, v_f, a_f))
@@ -305,8 +307,10 @@ class CruiseFilter:
     def filter_command(self, u_cmd, p, v, p_f, v_f, a_f, age=0.0) -> StepResult:
         """Filter an external nominal command ``u_cmd`` (clamped to ``U``) instead of the PMP law
         (``age``: as in :meth:`step`)."""
-        if age != 0.0 or self._real_rows:
-            p = self._with_age(p, age)
+        if self._real_rows:
+            self._mem[_AGE] = age if type(age) is float else _real_number(age)
+        elif age != 0.0:
+            p = math.nan  # an age is understood only by the real rows: invalid input
         if self._qp is None:
             try:
                 return _make(self._tick_command(self._mem, self._work, u_cmd, p, v, p_f, v_f, a_f))

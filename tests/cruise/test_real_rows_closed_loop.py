@@ -71,6 +71,22 @@ def test_no_crossing_and_not_stuck(condition):
         assert f.real_row in ("bound", "outside")
 
 
+#: Each condition at its worst, for the tight runs below.
+WORST = {"command_delay": dict(cmd_delay=0.1), "second_pole": dict(tau2=0.05), "odometry_latency": dict(odom_latency=0.06),
+         "all": dict(cmd_delay=0.1, tau2=0.05, odom_latency=0.06), "front_braking": {}}
+
+
+@pytest.mark.parametrize("condition", sorted(WORST))
+@pytest.mark.parametrize("t_brake", [10.0, 10.05])
+def test_no_crossing_with_the_plant_at_the_box_s_worst_corner(condition, t_brake):
+    """The plant ``(tau_hi, k_hi)``, no noise (the rows' margins are then their own), the front at
+    0.3 m/s 2 m ahead braking at ``front_decel_max`` at a tick or inside a hold: the tight case."""
+    sc = Scenario(params=TOLD, tau_hat=BOX["tau_hi"], k_hat=BOX["k_hi"], v0=0.3, **WORST[condition],
+                  front=FrontCar(profile="braking", p0=2.0, v0=0.3, t_brake=t_brake, decel=1.5))
+    tr, _f = run(sc)
+    assert -0.01 < tr.max_c_between <= 0.0 and tr.c[-1] > -0.01
+
+
 def test_the_adaptive_mode_s_learned_box_behind_braking_fronts():
     for i in range(RUNS):
         tr, f = run(scenario("front_braking", i), mode="adaptive")
