@@ -239,7 +239,8 @@ class CruiseFilter:
         ``INVALID_INPUT`` tick): one per corner of ``parameter_box()`` in ``robust`` and ``adaptive``
         mode (in no promised order), the model's in ``hocbf``, the tangency row in ``paper``; with
         ``invariant="braking"`` the bound ``u <= u_bar`` in every row unless it fell back to the lag
-        rows (docs/design.md, sections 3 to 5)."""
+        rows; with the real robot's row (``front_decel_max > 0``) its bound ``h`` folded into each,
+        ``h_j <- min(h_j, g_j*h)`` (docs/design.md, sections 3 to 5 and 10)."""
         return self._work[0].copy(), self._work[1].copy()
 
     def model_estimate(self) -> tuple[float, float]:
