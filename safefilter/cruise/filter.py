@@ -77,6 +77,7 @@ from typing import NamedTuple
 import numpy as np
 
 from safefilter.cruise import family as _family
+from safefilter.cruise import real_rows as _real_rows
 from safefilter.cruise import tick as _ck
 from safefilter.cruise.estimation import set_membership as _sm
 from safefilter.cruise.prediction import work as _horizon_work
@@ -106,6 +107,17 @@ class StepResult(NamedTuple):
 
 _make = StepResult._make
 
+_AGE = _ck.MEASUREMENT_AGE
+
+
+def _real_number(x) -> float:
+    """``x`` as a float when it is a real number (Python or numpy), else NaN (invalid input)."""
+    return float(x) if isinstance(x, numbers.Real) and not isinstance(x, bool) else math.nan
+
+
+_REAL_ROW_NAMES = {_real_rows.REAL_OK: "bound", _real_rows.REAL_START: "outside", _real_rows.REAL_NO_STOP: "no stop",
+                   _real_rows.REAL_STALE: "stale"}
+
 
 def _all_real(*values) -> bool:
     """Whether every value is a real number (Python or numpy), i.e. a valid argument type."""
@@ -129,8 +141,12 @@ class CruiseFilter:
         if backend not in BACKENDS:
             raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
         warn_unsafe_mode(params, mode)  # adaptive without exact rows: UnsafeModeWarning (docs/presets.md)
+        if params.real_rows and mode == "paper":
+            raise ValueError("front_decel_max must be 0 in mode 'paper' (the paper's law has no rows to add "
+                             "the real robot's row to), got front_decel_max=" + repr(params.front_decel_max))
         self.params = params
         self.mode = mode
+        self._real_rows = params.real_rows
         self.backend = backend
         code = _ck.MODES[mode]
         m = _ck.rows_of(code)
@@ -189,6 +205,18 @@ class CruiseFilter:
         return {_ck.BRAKING_BOUND: "bound", _ck.BRAKING_BACKUP: "backup"}.get(int(self._mem[_ck.BRAKING_LAST]), "lag")
 
     @property
+    def real_row(self) -> str:
+        """The real robot's row (``front_decel_max > 0``, docs/design.md section 10) at the last tick:
+        ``"bound"`` (its bound ``u <= h`` in every row), ``"outside"`` (not even the start of the
+        trajectory, fixed by the commands already sent, shown safe: ``u_min``, ``RELAXED``),
+        ``"no stop"`` (``u_min > 0``: no command is safe behind a front that may stop: ``u_min``,
+        ``RELAXED``), ``"stale"`` (the odometry's age was negative, above ``odom_latency_max`` or NaN:
+        the fallback, ``INVALID_INPUT``), ``"off"`` (the rows off, or no tick yet)."""
+        if not self.params.real_rows:
+            return "off"
+        return _REAL_ROW_NAMES.get(int(self._mem[_ck.REAL_LAST]), "off")
+
+    @property
     def v0(self) -> float:
         """``v(0)`` of the open-loop plan (NaN before arming)."""
         return float(self._mem[_ck.W0] + self.params.v_ref) if self.armed else math.nan
@@ -199,6 +227,8 @@ class CruiseFilter:
         if not math.isfinite(v0):
             raise ValueError(f"v0 must be finite, got {v0!r}")
         _ck.arm(self._mem, v0)
+        if self.params.real_rows:
+            _ck.rearm_real(self._mem)
 
     def parameter_box(self) -> tuple[float, float, float, float]:
         """``(tau_lo, tau_hi, k_lo, k_hi)`` of the plants the rows are safe for: in
@@ -212,7 +242,8 @@ class CruiseFilter:
         ``INVALID_INPUT`` tick): one per corner of ``parameter_box()`` in ``robust`` and ``adaptive``
         mode (in no promised order), the model's in ``hocbf``, the tangency row in ``paper``; with
         ``invariant="braking"`` the bound ``u <= u_bar`` in every row unless it fell back to the lag
-        rows (docs/design.md, sections 3 to 5)."""
+        rows; with the real robot's row (``front_decel_max > 0``) its bound ``h`` folded into each,
+        ``h_j <- min(h_j, g_j*h)`` (docs/design.md, sections 3 to 5 and 10)."""
         return self._work[0].copy(), self._work[1].copy()
 
     def model_estimate(self) -> tuple[float, float]:
@@ -281,10 +312,22 @@ class CruiseFilter:
             _ck.record(self._mem, u)
         else:
             self._mem[_ck.PREV_VALID] = 0.0
+        if self.params.real_rows:
+            # the real row predicts with the commands in force: the worst of U when not known
+            self._mem[_ck.REAL_U + int(self._mem[_ck.REAL_HEAD])] = u if math.isfinite(u) else self.params.u_max
 
-    def step(self, s, p, v, p_f, v_f, a_f) -> StepResult:
+    def step(self, s, p, v, p_f, v_f, a_f, age=0.0) -> StepResult:
         """One tick: time ``s`` [s] since arming, ego ``p`` [m], ``v`` [m/s],
-        front ``p_f`` [m], ``v_f`` [m/s], ``a_f`` [m/s^2]. Never raises on values."""
+        front ``p_f`` [m], ``v_f`` [m/s], ``a_f`` [m/s^2]. Never raises on values.
+
+        ``age`` [s]: how old the odometry ``p, v`` is (the tick's time minus its stamp; with the real
+        robot's rows, ``front_decel_max > 0``): the row predicts from it with the commands in force
+        since. Negative (a stamp in the future), above ``odom_latency_max`` or NaN: the fallback,
+        ``INVALID_INPUT``, ``real_row == "stale"``. Without the real rows only 0 is valid."""
+        if self._real_rows:
+            self._mem[_AGE] = age if type(age) is float else _real_number(age)
+        elif age != 0.0:
+            p = math.nan  # an age is understood only by the real rows: invalid input
         if self._qp is None:
             try:
                 return _make(self._tick(self._mem, self._work, s, p, v, p_f, v_f, a_f))
@@ -296,8 +339,13 @@ class CruiseFilter:
                 return self._invalid()
         return self._step_osqp(s, p, v, p_f, v_f, a_f, False, 0.0)
 
-    def filter_command(self, u_cmd, p, v, p_f, v_f, a_f) -> StepResult:
-        """Filter an external nominal command ``u_cmd`` (clamped to ``U``) instead of the PMP law."""
+    def filter_command(self, u_cmd, p, v, p_f, v_f, a_f, age=0.0) -> StepResult:
+        """Filter an external nominal command ``u_cmd`` (clamped to ``U``) instead of the PMP law
+        (``age``: as in :meth:`step`)."""
+        if self._real_rows:
+            self._mem[_AGE] = age if type(age) is float else _real_number(age)
+        elif age != 0.0:
+            p = math.nan  # an age is understood only by the real rows: invalid input
         if self._qp is None:
             try:
                 return _make(self._tick_command(self._mem, self._work, u_cmd, p, v, p_f, v_f, a_f))
@@ -309,7 +357,14 @@ class CruiseFilter:
 
     def _invalid(self) -> StepResult:
         fb = float(self._mem[_ck.FALLBACK])
+        self._sent(fb, False)
         return StepResult(fb, fb, INVALID_INPUT, 0.0, 0.0, 0.0)
+
+    def _sent(self, u, valid) -> None:
+        """The real row's history, where the compiled tick did not write it (the OSQP backend, a
+        refused argument type)."""
+        if self.params.real_rows:
+            _real_rows.sent(self._mem, u, valid)
 
     def _step_osqp(self, s, p, v, p_f, v_f, a_f, use_ext, u_ext):
         raw = (s, p, v, p_f, v_f, a_f, u_ext)
@@ -322,13 +377,16 @@ class CruiseFilter:
         fb = float(self._mem[_ck.FALLBACK])
         if not valid:
             self._mem[_ck.PREV_VALID] = 0.0
+            self._sent(fb, False)
             return StepResult(fb, fb, INVALID_INPUT, 0.0, 0.0, 0.0)
         self._u_nom[0] = u_nom
         u, status, slack = self._qp.solve(self._u_nom, self._lb, self._ub, self._G, self._h)
         u = float(np.asarray(u).reshape(-1)[0])
         if status == INVALID_INPUT or not math.isfinite(u):
             self._mem[_ck.PREV_VALID] = 0.0
+            self._sent(fb, False)
             return StepResult(fb, fb, INVALID_INPUT, 0.0, 0.0, 0.0)
         _ck.record(self._mem, u)
+        self._sent(u, True)
         worst = float(np.max(slack)) if np.size(slack) else 0.0
         return StepResult(u, u_nom, int(status), c, c_dot, max(worst, 0.0))
