@@ -60,20 +60,20 @@ _harness = numba.njit(nogil=True, _nrt=False)
 
 
 @_harness
-def _reduce_loop(count, ranges, beams, motion, config, best, info):
+def _reduce_loop(count, ranges, beams, motion, config, best, info, extra):
     total = 0
     for _ in range(count):
-        total += ot.reduce_scan(ranges, beams, 0.05, 8.0, motion, config, best, info)
+        total += ot.reduce_scan(ranges, beams, 0.05, 8.0, motion, config, best, info, extra)
     return total
 
 
 @_harness
 def _tick_loop(count, u_nom, velocity, ranges, beams, motion, config, lb, ub, best, G, h, u, slack, dual, fwork,
-               iwork, info):
+               iwork, info, extra):
     total = 0
     for _ in range(count):
         total += ot.tick(u_nom, velocity, ranges, beams, 0.05, 8.0, motion, config, lb, ub, best, G, h, u, slack,
-                         dual, fwork, iwork, info)
+                         dual, fwork, iwork, info, extra)
     return total
 
 
@@ -103,10 +103,10 @@ def _setup(ranges):
 def test_reduce_compiled(benchmark):
     ranges = room_scan()
     config, beams, work = _setup(ranges)
-    motion = np.zeros(3)
-    per = _per_call(_reduce_loop, 20000, ranges, beams, motion, config, work.best, work.info)
+    motion, extra = np.zeros(3), np.zeros(len(ranges))
+    per = _per_call(_reduce_loop, 20000, ranges, beams, motion, config, work.best, work.info, extra)
     benchmark.extra_info["per_call_compiled_s"] = per
-    run(benchmark, lambda: _reduce_loop(1000, ranges, beams, motion, config, work.best, work.info),
+    run(benchmark, lambda: _reduce_loop(1000, ranges, beams, motion, config, work.best, work.info, extra),
         group="obstacle-reduce-720", rounds=50, iterations=1, warmup=2, what="reduce_scan x1000 in a compiled loop",
         baseline=True)
 
@@ -114,8 +114,8 @@ def test_reduce_compiled(benchmark):
 def test_reduce_python(benchmark):
     ranges = room_scan()
     config, beams, work = _setup(ranges)
-    motion = np.zeros(3)
-    run(benchmark, lambda: ot.reduce_scan(ranges, beams, 0.05, 8.0, motion, config, work.best, work.info),
+    motion, extra = np.zeros(3), np.zeros(len(ranges))
+    run(benchmark, lambda: ot.reduce_scan(ranges, beams, 0.05, 8.0, motion, config, work.best, work.info, extra),
         group="obstacle-reduce-720", what="reduce_scan from Python")
 
 
@@ -123,13 +123,14 @@ def _tick_args():
     ranges = ring_scan()
     config, beams, work = _setup(ranges)
     return (np.array([0.5, 0.3]), np.array([0.2, 0.0]), ranges, beams, np.zeros(3), config, np.zeros(2),
-            np.zeros(2), work.best, work.G, work.h, work.u, work.slack, work.dual, work.fwork, work.iwork, work.info)
+            np.zeros(2), work.best, work.G, work.h, work.u, work.slack, work.dual, work.fwork, work.iwork, work.info,
+            np.zeros(len(ranges)))
 
 
 def test_tick_compiled(benchmark):
     args = _tick_args()
     _tick_loop(1, *args)
-    assert args[-1][ot.INFO_ROWS] >= 60
+    assert args[-2][ot.INFO_ROWS] >= 60
     benchmark.extra_info["per_call_compiled_s"] = _per_call(_tick_loop, 5000, *args)
     run(benchmark, lambda: _tick_loop(1000, *args), group="obstacle-tick-64", rounds=30, iterations=1, warmup=2,
         what="tick (reduce 720 beams + 64 rows + projection) x1000 in a compiled loop")
@@ -149,7 +150,7 @@ def test_daqp_same_rows(benchmark, what):
     args = _tick_args()
     _tick_loop(1, *args)
     work_G, work_h = args[9], args[10]
-    rows = int(args[-1][ot.INFO_ROWS])
+    rows = int(args[-2][ot.INFO_ROWS])
     G, h = np.ascontiguousarray(work_G[:rows]), np.ascontiguousarray(work_h[:rows])
     lb, ub = np.array([PARAMS.v_min, -PARAMS.omega_max]), np.array([PARAMS.v_max, PARAMS.omega_max])
     problem = (np.eye(2), -np.array([0.5, 0.3]), G, np.concatenate([ub, h]), np.concatenate([lb, np.full(rows, -1e30)]),
@@ -163,7 +164,7 @@ def test_daqp_same_rows(benchmark, what):
 def test_rows_and_projection_compiled(benchmark):
     args = _tick_args()
     _tick_loop(1, *args)
-    (u_nom, velocity, _, _, _, config, lb, ub, best, G, h, u, slack, dual, fwork, iwork, info) = args
+    (u_nom, velocity, _, _, _, config, lb, ub, best, G, h, u, slack, dual, fwork, iwork, info, _) = args
     loop_args = (best, int(config[ot.CONFIG_SECTORS]), velocity, config, u_nom, lb, ub, G, h, u, slack, dual, fwork,
                  iwork)
     benchmark.extra_info["per_call_compiled_s"] = _per_call(_rows_loop, 20000, *loop_args)

@@ -5,7 +5,8 @@
 - ``approach``: the command is simulated forward from the robot's pose in steps of
   ``simulation_time_step`` up to ``time_before_collision`` (``Polygon::getCollisionTime``:
   project one step, then count the points inside the footprint); the first step with
-  ``min_points`` inside gives the collision time ``t``, and the command is scaled by
+  ``min_points`` inside gives the collision time ``t`` (0 when they are inside the footprint as it
+  stands), and the command is scaled by
   ``t / time_before_collision`` when that is below 1.
 
 Points are the scan's, in the base frame now (the emulator moves them by odometry, as the
@@ -68,6 +69,8 @@ class Approach:
         near = points[np.hypot(points[:, 0], points[:, 1]) <= travel]
         if len(near) < self.min_points:
             return -1.0
+        if np.count_nonzero(_inside(self.outline, near)) >= self.min_points:
+            return 0.0  # nav2 checks the footprint where it stands first: inside already, the stop
         x = y = theta = 0.0
         time = 0.0
         while time <= self.time_before_collision:

@@ -64,6 +64,9 @@ class ObstacleFilter:
         self._ub = np.zeros(2)
         self.beams = None
         self.geometry = None
+        self.extra = None  # each beam's margin beyond delta (moving points), for the tick
+        self.moving_points = None  # the classifier (params.detects_moving)
+        self._classified_stamp = None
 
     def set_scan_geometry(self, angle_min: float, angle_increment: float, count: int,
                           range_min: float, range_max: float) -> None:
@@ -81,6 +84,14 @@ class ObstacleFilter:
             raise ValueError(f"count must be >= 1 (an empty scan has no geometry), got {count!r}")
         self.geometry = (float(angle_min), float(angle_increment), int(count), float(range_min), float(range_max))
         self.beams = _tick.beam_table(angle_min, angle_increment, int(count), self.sensor_pose[2])
+        self.extra = np.zeros(int(count))
+        self.moving_points = None
+        self._classified_stamp = None
+        if self.params.detects_moving:
+            from safefilter.obstacle.moving import MovingPoints
+
+            self.moving_points = MovingPoints(self.params, self.beams, self.sensor_pose)
+            self.extra = self.moving_points.extra.copy()  # until a scan is classified: every point moving
 
     def matches(self, angle_min, angle_increment, count, range_min, range_max) -> bool:
         """Whether a scan has the geometry set last (else call :meth:`set_scan_geometry`)."""
@@ -93,12 +104,16 @@ class ObstacleFilter:
         self.work.u[1] = 0.0
         return FilterResult((0.0, 0.0), INVALID_INPUT, 0, 0, reason)
 
-    def filter(self, u_nom, velocity, ranges, age: float = 0.0, motion=(0.0, 0.0, 0.0)) -> FilterResult:
+    def filter(self, u_nom, velocity, ranges, age: float = 0.0, motion=(0.0, 0.0, 0.0), scan_stamp=None,
+               scan_pose=None) -> FilterResult:
         """The command nearest ``u_nom = (v, omega)`` that keeps the footprint clear.
 
         ``velocity``: the measured ``(v, omega)`` (odometry); ``ranges``: the scan (float64,
         the geometry of :meth:`set_scan_geometry`); ``age``: now minus the scan's stamp (s);
-        ``motion``: the base's pose now in the base frame of the scan's time."""
+        ``motion``: the base's pose now in the base frame of the scan's time. With moving-point
+        detection (``static_window > 0``), ``scan_stamp`` and ``scan_pose`` (the odometry pose
+        ``(x, y, yaw)`` at the scan's time) classify each new scan; without them every point is
+        taken as moving."""
         if self.beams is None:
             return self.stop(REASON_NO_SCAN)
         if not age <= self.params.max_scan_age:  # NaN too
@@ -106,6 +121,8 @@ class ObstacleFilter:
         if age < -FUTURE_TOLERANCE:
             return self.stop(REASON_FUTURE)
         ranges = np.asarray(ranges, dtype=np.float64)
+        if self.moving_points is not None:
+            self.extra = self._margins(ranges, scan_stamp, scan_pose)
         self._u_nom[0], self._u_nom[1] = u_nom
         self._velocity[0], self._velocity[1] = velocity
         self._motion[0], self._motion[1], self._motion[2] = motion
@@ -113,10 +130,27 @@ class ObstacleFilter:
         _, _, _, range_min, range_max = self.geometry
         status = _tick.tick(self._u_nom, self._velocity, ranges, self.beams, range_min, range_max, self._motion,
                             self.config, self._lb, self._ub, work.best, work.G, work.h, work.u, work.slack,
-                            work.dual, work.fwork, work.iwork, work.info)
+                            work.dual, work.fwork, work.iwork, work.info, self.extra)
         info = work.info
         return FilterResult((float(work.u[0]), float(work.u[1])), int(status), int(info[_tick.INFO_ROWS]),
                             int(info[_tick.INFO_INVALID]), REASONS[int(info[_tick.INFO_REASON])])
+
+    def _margins(self, ranges, scan_stamp, scan_pose) -> np.ndarray:
+        """Each beam's extra margin: from the classification of this scan, or every point moving when the
+        scan cannot be classified (no stamp or pose, a pose not finite, a size not the geometry's)."""
+        all_moving = np.full(len(self.beams), self.moving_points.extra_moving)
+        if scan_stamp is None or scan_pose is None or len(ranges) != len(self.beams):
+            self._classified_stamp = None
+            return all_moving
+        if scan_stamp == self._classified_stamp:
+            return self.extra
+        pose = np.asarray(scan_pose, dtype=float)
+        if pose.shape != (3,) or not np.all(np.isfinite(pose)) or not np.isfinite(scan_stamp):
+            self._classified_stamp = None
+            return all_moving
+        _, _, _, range_min, range_max = self.geometry
+        self._classified_stamp = scan_stamp
+        return self.moving_points.classify(ranges, range_min, range_max, float(scan_stamp), pose)
 
     def active_rows(self) -> list[tuple[float, float, float]]:
         """The last tick's rows ``(G_v, G_omega, h)`` (for diagnostics)."""

@@ -89,6 +89,7 @@ class Derived(NamedTuple):
     delta: float  #: the total margin (m)
     parts: dict  #: its parts, by name (m)
     cutoff: float  #: points farther than this from the look-ahead point cannot bind (m)
+    moving_extra: float  #: the margin a point classified moving gets beyond delta (m; 0 without detection)
 
 
 @dataclass(frozen=True)
@@ -117,6 +118,9 @@ class ObstacleParams:
     obstacle_speed: float = parameter(0.0, unit="m/s", check="nonnegative", description="bound on the speed of moving obstacles (0: static world)")
     max_scan_age: float = parameter(0.2, unit="s", check="positive", description="largest age of a scan that is used; older: the fallback stop")
     sectors: int = parameter(64, check="count", description="angular sectors of the scan reduction: at most this many rows")
+    static_window: float = parameter(0.0, unit="s", check="nonnegative", description="moving-point detection: a point is static if it lies within static_tolerance of the scans static_window/3, 2/3 and 1x ago; others get the obstacle_speed margin (0: every point gets it)")
+    static_tolerance: float = parameter(0.06, unit="m", check="positive", description="how far a point may lie from an earlier scan's outline and still count as static (range noise, odometry drift)")
+    moving_extent: float = parameter(0.4, unit="m", check="nonnegative", description="points within this distance of a moving point are moving too (the size of a moving obstacle)")
     max_invalid_fraction: float = parameter(0.5, check="nonnegative", description="largest fraction of NaN / below-range_min beams in a scan; more: the fallback stop")
 
     def __post_init__(self):
@@ -172,6 +176,18 @@ class ObstacleParams:
             "velocity_noise": tau_max * self.velocity_noise * (1.0 + l),
             "moving_obstacles": self.obstacle_speed * (self.max_scan_age + horizon),
         }
+        moving_extra = 0.0
+        if self.detects_moving:
+            # every point keeps the margin of an obstacle too slow to be told from a static one
+            slow = min(self.obstacle_speed, self.static_tolerance / self.static_window)
+            full = parts["moving_obstacles"]
+            parts["moving_obstacles"] = slow * (self.max_scan_age + horizon)
+            moving_extra = full - parts["moving_obstacles"]
         delta = float(sum(parts.values()))
-        cutoff = rho + delta + (c + tau_max) * speed
-        return Derived(rho, c, speed, sector_width, delta, parts, cutoff)
+        cutoff = rho + delta + moving_extra + (c + tau_max) * speed
+        return Derived(rho, c, speed, sector_width, delta, parts, cutoff, moving_extra)
+
+    @property
+    def detects_moving(self) -> bool:
+        """Whether points are classified moving or static (docs/design.md, section 11, "Moving points")."""
+        return self.obstacle_speed > 0.0 and self.static_window > 0.0

@@ -17,10 +17,15 @@ from safefilter.obstacle.world import World
 RESOLUTION = 0.05
 
 
-def plan(world: World, start, goal, inflation: float = 0.4, size=(6.0, 4.0)) -> np.ndarray | None:
-    """A path ``(n, 2)`` from ``start`` to ``goal`` through cells at least ``inflation`` from a wall, or None."""
+def plan(world: World, start, goal, inflation: float = 0.4, size=(6.0, 4.0), seen=None) -> np.ndarray | None:
+    """A path ``(n, 2)`` from ``start`` to ``goal`` through cells at least ``inflation`` from a wall (and from
+    the points ``seen``, ``(k, 2)`` in the world: the obstacles a scan showed, as nav2's obstacle layer), or None."""
     nx, ny = int(round(size[0] / RESOLUTION)), int(round(size[1] / RESOLUTION))
     occupied = np.zeros((nx, ny), dtype=bool)
+    if seen is not None and len(seen):
+        cells = np.floor(np.asarray(seen) / RESOLUTION).astype(int)
+        inside = (cells[:, 0] >= 0) & (cells[:, 0] < nx) & (cells[:, 1] >= 0) & (cells[:, 1] < ny)
+        occupied[cells[inside, 0], cells[inside, 1]] = True
     for x1, y1, x2, y2 in world.segments:
         steps = int(math.hypot(x2 - x1, y2 - y1) / (RESOLUTION / 2)) + 2
         xs = np.clip((np.linspace(x1, x2, steps) / RESOLUTION).astype(int), 0, nx - 1)
@@ -32,8 +37,13 @@ def plan(world: World, start, goal, inflation: float = 0.4, size=(6.0, 4.0)) -> 
         return (min(max(int(point[0] / RESOLUTION), 0), nx - 1), min(max(int(point[1] / RESOLUTION), 0), ny - 1))
 
     source, target = cell(start), cell(goal)
-    if not (free[source] and free[target]):
+    if not free[target]:
         return None
+    if not free[source]:  # starting close to something seen: leave it by the nearest free cell
+        options = np.argwhere(free)
+        if not len(options):
+            return None
+        source = tuple(options[int(np.argmin(np.hypot(*(options - source).T)))])
     moves = [(dx, dy, math.hypot(dx, dy)) for dx in (-1, 0, 1) for dy in (-1, 0, 1) if dx or dy]
     cost = {source: 0.0}
     parent = {source: None}

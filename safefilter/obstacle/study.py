@@ -48,19 +48,41 @@ def _wrap(angle):
 
 
 class GoalDriver:
-    """nav2's stand-in: an A* path on the static map (``inflation`` from walls) followed by pure pursuit;
-    blind to the moving obstacle and to the footprint's corners."""
+    """nav2's stand-in: an A* path on the static map (``inflation`` from walls) followed by pure pursuit,
+    blind to the footprint's corners. As nav2's planner does with its obstacle layer, it replans with the
+    obstacles the last scan shows when the robot made no ``DEADLOCK_PROGRESS`` for ``replan_after`` s."""
 
-    def __init__(self, params: ObstacleParams, world: World, inflation: float = 0.4):
+    def __init__(self, params: ObstacleParams, world: World, inflation: float = 0.4, replan_after: float = 2.0):
+        self.params, self.world, self.inflation, self.replan_after = params, world, inflation, replan_after
+        self.follow = self._plan(world.start, None)
+        self._best, self._since = math.inf, 0.0
+
+    def _plan(self, start, seen):
         from safefilter.obstacle.planner import PurePursuit, plan
 
-        path = plan(world, world.start, world.goal, inflation)
-        if path is None:  # no path at this inflation: straight at the goal
-            path = np.array([world.start[:2], world.goal])
-        self.follow = PurePursuit(path, params.v_max, params.omega_max)
+        path = None
+        # as nav2's costmap: the inflation is a preference; a narrower passage before none (the footprint's
+        # circumscribed radius is 0.196 m)
+        for clearance in (self.inflation, 0.3, 0.22):
+            path = plan(self.world, start, self.world.goal, clearance, seen=seen)
+            if path is not None:
+                break
+        if path is None:  # no path at all: straight at the goal, sampled finely for pure pursuit
+            path = np.linspace(start[:2], self.world.goal, 60)
+        return PurePursuit(path, self.params.v_max, self.params.omega_max)
 
     def __call__(self, emulator: Emulator, rng):
-        return self.follow(*emulator.pose)
+        x, y, theta = emulator.pose
+        distance = math.hypot(x - self.world.goal[0], y - self.world.goal[1])
+        if distance < self._best - DEADLOCK_PROGRESS:
+            self._best, self._since = distance, emulator.time
+        elif emulator.time - self._since >= self.replan_after and self.replan_after > 0.0:
+            points = emulator.scan_points()  # base frame now: into the world
+            c, s = math.cos(theta), math.sin(theta)
+            seen = np.column_stack([x + c * points[:, 0] - s * points[:, 1], y + s * points[:, 0] + c * points[:, 1]])
+            self.follow = self._plan((x, y), seen)
+            self._since = emulator.time
+        return self.follow(x, y, theta)
 
 
 class TeleopDriver:
@@ -94,12 +116,17 @@ class RandomDriver:
         return self._command
 
 
-def filter_params(model: LimoModel, world: World) -> ObstacleParams:
+#: The filter's moving-point detection in the study (``ObstacleParams.static_window``; 0: off).
+STATIC_WINDOW = 1.0
+
+
+def filter_params(model: LimoModel, world: World, static_window: float = STATIC_WINDOW) -> ObstacleParams:
     """The filter's parameters for the emulated robot: its bounds on the lag and the noise."""
     speed = max((disc.speed for disc in world.discs if disc.to is not None), default=0.0)
     return ObstacleParams(dt=model.dt, footprint=LIMO_FOOTPRINT, tau_min=model.tau_min, tau_max=model.tau_max,
                           range_noise=2.0 * model.range_noise, velocity_noise=model.velocity_noise,
-                          obstacle_speed=speed, max_scan_age=model.scan_period + model.dt + 1e-6, margin=0.02)
+                          obstacle_speed=speed, max_scan_age=model.scan_period + model.dt + 1e-6, margin=0.02,
+                          static_window=static_window)
 
 
 def run(layer: str, driver: str, world: World, world_index: int, seed: int, model: LimoModel | None = None,
@@ -137,7 +164,8 @@ def run(layer: str, driver: str, world: World, world_index: int, seed: int, mode
         if layer == "filter":
             scan = emulator.scan
             result = safety.filter(u_nom, emulator.measured_velocity(), scan.ranges, age=emulator.time - scan.stamp,
-                                   motion=emulator.motion_since_scan())
+                                   motion=emulator.motion_since_scan(), scan_stamp=scan.stamp,
+                                   scan_pose=emulator.scan_pose)
             u = result.u
             relaxed += result.status == 1
             fallbacks += result.status == 2

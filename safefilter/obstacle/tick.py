@@ -2,7 +2,7 @@
 
 ``reduce_scan`` turns a scan into at most ``sectors`` points, the nearest to the
 look-ahead point per sector of directions around it; ``build_rows`` writes one row
-``c * [n_x, l * n_y] @ u <= r - rho - delta - tau_max * max(n . w, 0)`` per point;
+``c * [n_x, l * n_y] @ u <= r - rho - delta - extra - tau_max * max(n . w, 0)`` per point;
 ``tick`` does both and the projection (:func:`safefilter.core.kernels.project_into`).
 Nothing allocates; nothing raises: bad data is a status.
 
@@ -80,7 +80,7 @@ class Work:
     """The arrays one tick writes (allocated once)."""
 
     def __init__(self):
-        self.best = np.empty((M_MAX, 3))  # per sector: r, d_x, d_y (from the look-ahead point)
+        self.best = np.empty((M_MAX, 4))  # per sector: r, d_x, d_y (from the look-ahead point), its extra margin
         self.G = np.empty((M_MAX, 2))
         self.h = np.empty(M_MAX)
         self.u = np.empty(2)
@@ -113,12 +113,17 @@ def _sector(dx, dy, sectors):
 
 
 @_kernel
-def reduce_scan(ranges, beams, range_min, range_max, motion, config, best, info):
+def reduce_scan(ranges, beams, range_min, range_max, motion, config, best, info, extra):
     """The nearest point to the look-ahead point per sector; returns the sector count used.
+
+    ``extra`` (count,): each beam's margin beyond ``delta`` (a moving point's, from
+    :mod:`safefilter.obstacle.moving`; zeros: every point has ``delta``). "Nearest" is then the
+    least ``r - extra`` (docs/design.md, section 11: the point moved ``extra`` toward the
+    look-ahead point, the same sector); ``best[k, 3]`` keeps the chosen point's extra.
 
     ``ranges`` (count,), ``beams`` (count, 2) from :func:`beam_table`; ``motion = (dx, dy, dyaw)``:
     the base's pose now in the base frame of the scan's time (odometry), so the points are
-    moved to now. ``best[k] = (r, d_x, d_y)``, ``r = inf`` for an empty sector. NaN ranges and
+    moved to now. ``best[k] = (r, d_x, d_y, extra)``, ``r = inf`` for an empty sector. NaN ranges and
     ranges below ``range_min`` are invalid (counted in ``info[INFO_INVALID]``); ``+inf`` and ranges
     above ``range_max`` are no return; ``-inf`` is an object nearer than ``range_min`` (REP 117).
     """
@@ -158,13 +163,21 @@ def reduce_scan(ranges, beams, range_min, range_max, motion, config, best, info)
             continue
         points += 1
         k = _sector(dx, dy, sectors)
-        if d2 < best[k, 0]:
-            best[k, 0] = d2
+        e = extra[i]
+        # the key: (r - e) |r - e|, monotone in r - e; r^2 itself when e = 0 (no square root per beam)
+        if e == 0.0:
+            key = d2
+        else:
+            key = np.sqrt(d2) - e
+            key = key * abs(key)
+        if key < best[k, 0]:
+            best[k, 0] = key
             best[k, 1] = dx
             best[k, 2] = dy
+            best[k, 3] = e
     for k in range(sectors):
         if best[k, 0] < np.inf:
-            best[k, 0] = np.sqrt(best[k, 0])
+            best[k, 0] = np.sqrt(best[k, 1] * best[k, 1] + best[k, 2] * best[k, 2])
     info[INFO_INVALID] = invalid
     info[INFO_POINTS] = points
     return sectors
@@ -198,7 +211,7 @@ def build_rows(best, sectors, velocity, config, G, h):
             approach = 0.0
         G[rows, 0] = c * gx
         G[rows, 1] = c * gy
-        h[rows] = r - rho - delta - tau * approach
+        h[rows] = r - rho - delta - best[k, 3] - tau * approach
         rows += 1
     return rows
 
@@ -215,7 +228,7 @@ def _stop(config, u):
 
 @_kernel
 def tick(u_nom, velocity, ranges, beams, range_min, range_max, motion, config, lb, ub,
-         best, G, h, u, slack, dual, fwork, iwork, info):
+         best, G, h, u, slack, dual, fwork, iwork, info, extra):
     """Scan to rows to command: the status (OPTIMAL / RELAXED / INVALID_INPUT), ``u`` written,
     ``info`` (``INFO_*``) filled. ``lb, ub`` (2,) are the box (written here from ``config``).
 
@@ -229,7 +242,8 @@ def tick(u_nom, velocity, ranges, beams, range_min, range_max, motion, config, l
     sectors = int(config[CONFIG_SECTORS]) if config.shape[0] >= CONFIG_SIZE else 0
     if (config.shape[0] < CONFIG_SIZE or u.shape[0] != 2 or u_nom.shape[0] != 2 or velocity.shape[0] != 2
             or motion.shape[0] != 3 or beams.shape[0] != ranges.shape[0] or beams.shape[1] != 2
-            or sectors < 1 or sectors > M_MAX or best.shape[0] < sectors or G.shape[0] < sectors
+            or extra.shape[0] != ranges.shape[0]
+            or sectors < 1 or sectors > M_MAX or best.shape[0] < sectors or best.shape[1] < 4 or G.shape[0] < sectors
             or h.shape[0] < sectors or slack.shape[0] < sectors or dual.shape[0] < sectors + 2
             or lb.shape[0] != 2 or ub.shape[0] != 2 or info.shape[0] < INFO_SIZE):
         info[INFO_REASON] = REASON_SIZES
@@ -246,7 +260,7 @@ def tick(u_nom, velocity, ranges, beams, range_min, range_max, motion, config, l
         info[INFO_REASON] = REASON_SCAN
         _stop(config, u)
         return INVALID_INPUT
-    reduce_scan(ranges, beams, range_min, range_max, motion, config, best, info)
+    reduce_scan(ranges, beams, range_min, range_max, motion, config, best, info, extra)
     count = ranges.shape[0]
     if count == 0 or info[INFO_INVALID] > config[CONFIG_MAX_INVALID] * count:
         info[INFO_REASON] = REASON_SCAN
