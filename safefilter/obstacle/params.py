@@ -79,10 +79,24 @@ def _contains(points: np.ndarray, x: float, y: float) -> bool:
     return inside
 
 
+def _halves(polygon: np.ndarray, split: float) -> tuple[np.ndarray, np.ndarray]:
+    """The vertices of ``polygon`` clipped to ``x >= split`` and to ``x <= split`` (with the crossings)."""
+    front, rear = [], []
+    count = len(polygon)
+    for i in range(count):
+        (x1, y1), (x2, y2) = polygon[i], polygon[(i + 1) % count]
+        (front if x1 >= split else rear).append((x1, y1))
+        if (x1 - split) * (x2 - split) < 0.0:
+            crossing = (split, y1 + (split - x1) * (y2 - y1) / (x2 - x1))
+            front.append(crossing)
+            rear.append(crossing)
+    return np.array(front or [(split, 0.0)]), np.array(rear or [(split, 0.0)])
+
+
 class Derived(NamedTuple):
     """What the rows use (docs/design.md, "The planar obstacle filter")."""
 
-    rho: float  #: radius of the disc around the look-ahead point covering the footprint (m)
+    rho: float  #: radius of the disc around the look-ahead point covering the footprint (its front part with two discs) (m)
     c: float  #: row coefficient: dt + tau_max - phi_min (s)
     speed_bound: float  #: S: the largest speed of the look-ahead point (m/s)
     sector_width: float  #: the widest sector of the scan reduction (rad)
@@ -90,6 +104,8 @@ class Derived(NamedTuple):
     parts: dict  #: its parts, by name (m)
     cutoff: float  #: points farther than this from the look-ahead point cannot bind (m)
     moving_extra: float  #: the margin a point classified moving gets beyond delta (m; 0 without detection)
+    rho_rear: float  #: radius of the rear disc around (-rear_look_ahead, 0) (m; 0: one disc)
+    split: float  #: x in the base frame dividing the footprint between the two discs (m)
 
 
 @dataclass(frozen=True)
@@ -105,6 +121,7 @@ class ObstacleParams:
 
     dt: float = parameter(0.05, unit="s", check="positive", description="control period: a command is held this long")
     look_ahead: float = parameter(0.1, unit="m", check="positive", description="distance l of the look-ahead point ahead of the base frame's origin")
+    rear_look_ahead: float = parameter(0.0, unit="m", check="nonnegative", description="a second point this far behind the origin: two discs cover the footprint's front and rear halves, half the sectors each (0: one disc)")
     footprint: str = parameter("", check="string", description="robot footprint polygon \"[[x, y], ...]\" in the base frame (nav2's footprint); empty: a circle of radius")
     radius: float = parameter(0.2, unit="m", check="positive", description="robot radius when no footprint polygon is given (nav2's robot_radius)")
     margin: float = parameter(0.05, unit="m", check="nonnegative", description="clearance kept between the footprint and every obstacle point")
@@ -136,6 +153,8 @@ class ObstacleParams:
             raise ValueError(f"sectors must be <= {M_MAX}, got {self.sectors!r}")
         if self.sectors % 4:
             raise ValueError(f"sectors must be a multiple of 4 (sectors per quadrant), got {self.sectors!r}")
+        if self.rear_look_ahead > 0.0 and self.sectors % 8:
+            raise ValueError(f"sectors must be a multiple of 8 with rear_look_ahead > 0 (two discs), got {self.sectors!r}")
         if self.max_invalid_fraction > 1.0:
             raise ValueError(f"max_invalid_fraction must be <= 1, got {self.max_invalid_fraction!r}")
 
@@ -155,7 +174,14 @@ class ObstacleParams:
 
     def derived(self) -> Derived:
         l = self.look_ahead
-        if self.vertices:
+        rho_rear, split = 0.0, 0.0
+        if self.rear_look_ahead > 0.0:
+            split = 0.5 * (l - self.rear_look_ahead)
+            front, rear = _halves(self.outline(72), split)
+            rho = max(math.hypot(x - l, y) for x, y in front)
+            rho_rear = max(math.hypot(x + self.rear_look_ahead, y) for x, y in rear)
+            l = max(l, self.rear_look_ahead)  # the margins below take the faster of the two points
+        elif self.vertices:
             rho = max(math.hypot(x - l, y) for x, y in self.vertices)
         else:
             rho = self.radius + l
@@ -166,7 +192,7 @@ class ObstacleParams:
         c = dt + tau_max - max(phi_min, 0.0)
         speed = max(-self.v_min, self.v_max) + l * self.omega_max
         # pseudo-angle sectors: the widest is 2x the quadrant's width in pseudo-angle units (4/sectors per unit)
-        sector_width = 8.0 / self.sectors
+        sector_width = 8.0 / (self.sectors // 2 if self.rear_look_ahead > 0.0 else self.sectors)
         horizon = dt + tau_max
         parts = {
             "margin": self.margin,
@@ -184,8 +210,8 @@ class ObstacleParams:
             parts["moving_obstacles"] = slow * (self.max_scan_age + horizon)
             moving_extra = full - parts["moving_obstacles"]
         delta = float(sum(parts.values()))
-        cutoff = rho + delta + moving_extra + (c + tau_max) * speed
-        return Derived(rho, c, speed, sector_width, delta, parts, cutoff, moving_extra)
+        cutoff = max(rho, rho_rear) + delta + moving_extra + (c + tau_max) * speed
+        return Derived(rho, c, speed, sector_width, delta, parts, cutoff, moving_extra, rho_rear, split)
 
     @property
     def detects_moving(self) -> bool:

@@ -118,15 +118,18 @@ class RandomDriver:
 
 #: The filter's moving-point detection in the study (``ObstacleParams.static_window``; 0: off).
 STATIC_WINDOW = 1.0
+#: The filter's two discs in the study (``look_ahead``, ``rear_look_ahead``; rear 0: one disc).
+DISCS = (0.08, 0.08)
 
 
-def filter_params(model: LimoModel, world: World, static_window: float = STATIC_WINDOW) -> ObstacleParams:
+def filter_params(model: LimoModel, world: World, static_window: float = STATIC_WINDOW,
+                  discs: tuple = DISCS) -> ObstacleParams:
     """The filter's parameters for the emulated robot: its bounds on the lag and the noise."""
     speed = max((disc.speed for disc in world.discs if disc.to is not None), default=0.0)
     return ObstacleParams(dt=model.dt, footprint=LIMO_FOOTPRINT, tau_min=model.tau_min, tau_max=model.tau_max,
                           range_noise=2.0 * model.range_noise, velocity_noise=model.velocity_noise,
                           obstacle_speed=speed, max_scan_age=model.scan_period + model.dt + 1e-6, margin=0.02,
-                          static_window=static_window)
+                          static_window=static_window, look_ahead=discs[0], rear_look_ahead=discs[1])
 
 
 def run(layer: str, driver: str, world: World, world_index: int, seed: int, model: LimoModel | None = None,

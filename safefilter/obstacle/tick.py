@@ -34,7 +34,10 @@ CONFIG_V_MAX = 9
 CONFIG_OMEGA_MAX = 10
 CONFIG_MAX_INVALID = 11
 CONFIG_SECTORS = 12
-CONFIG_SIZE = 13
+CONFIG_REAR = 13  #: the rear point's x in the base frame (-rear_look_ahead); used with CONFIG_DISCS = 2
+CONFIG_RHO_REAR = 14
+CONFIG_DISCS = 15  #: 1 or 2 points (discs); with 2, sectors / 2 per disc
+CONFIG_SIZE = 16
 
 # the integer outputs of a tick (``info``)
 INFO_ROWS = 0  #: rows built (sectors with a point within the cutoff)
@@ -67,6 +70,9 @@ def pack_config(params: ObstacleParams, sensor_x: float = 0.0, sensor_y: float =
     config[CONFIG_OMEGA_MAX] = params.omega_max
     config[CONFIG_MAX_INVALID] = params.max_invalid_fraction
     config[CONFIG_SECTORS] = params.sectors
+    config[CONFIG_REAR] = -params.rear_look_ahead
+    config[CONFIG_RHO_REAR] = derived.rho_rear
+    config[CONFIG_DISCS] = 2.0 if params.rear_look_ahead > 0.0 else 1.0
     return config
 
 
@@ -130,15 +136,18 @@ def reduce_scan(ranges, beams, range_min, range_max, motion, config, best, info,
     sectors = int(config[CONFIG_SECTORS])
     for k in range(sectors):
         best[k, 0] = np.inf
+    discs = int(config[CONFIG_DISCS])
+    per_disc = sectors // discs
     l = config[CONFIG_LOOK_AHEAD]
     sx = config[CONFIG_SENSOR_X]
     sy = config[CONFIG_SENSOR_Y]
     cutoff2 = config[CONFIG_CUTOFF] * config[CONFIG_CUTOFF]
     cos_yaw = np.cos(motion[2])
     sin_yaw = np.sin(motion[2])
-    # the sensor's origin and the look-ahead point, now, in the scan-time base frame
+    # the sensor's origin now, in the scan-time base frame, relative to the look-ahead point (and to the rear one)
     ox = cos_yaw * (sx - motion[0]) + sin_yaw * (sy - motion[1])
     oy = -sin_yaw * (sx - motion[0]) + cos_yaw * (sy - motion[1])
+    ox_rear = ox - config[CONFIG_REAR]
     ox -= l
     invalid = 0
     points = 0
@@ -156,25 +165,29 @@ def reduce_scan(ranges, beams, range_min, range_max, motion, config, best, info,
         # the beam's point, rotated into the base frame now, relative to the look-ahead point
         bx = r * beams[i, 0]
         by = r * beams[i, 1]
-        dx = cos_yaw * bx + sin_yaw * by + ox
+        rx = cos_yaw * bx + sin_yaw * by
         dy = -sin_yaw * bx + cos_yaw * by + oy
-        d2 = dx * dx + dy * dy
-        if d2 > cutoff2:
-            continue
-        points += 1
-        k = _sector(dx, dy, sectors)
         e = extra[i]
-        # the key: (r - e) |r - e|, monotone in r - e; r^2 itself when e = 0 (no square root per beam)
-        if e == 0.0:
-            key = d2
-        else:
-            key = np.sqrt(d2) - e
-            key = key * abs(key)
-        if key < best[k, 0]:
-            best[k, 0] = key
-            best[k, 1] = dx
-            best[k, 2] = dy
-            best[k, 3] = e
+        near = False
+        for j in range(discs):
+            dx = rx + (ox if j == 0 else ox_rear)
+            d2 = dx * dx + dy * dy
+            if d2 > cutoff2:
+                continue
+            near = True
+            k = _sector(dx, dy, per_disc) + j * per_disc
+            # the key: (r - e) |r - e|, monotone in r - e; r^2 itself when e = 0 (no square root per beam)
+            if e == 0.0:
+                key = d2
+            else:
+                key = np.sqrt(d2) - e
+                key = key * abs(key)
+            if key < best[k, 0]:
+                best[k, 0] = key
+                best[k, 1] = dx
+                best[k, 2] = dy
+                best[k, 3] = e
+        points += near
     for k in range(sectors):
         if best[k, 0] < np.inf:
             best[k, 0] = np.sqrt(best[k, 1] * best[k, 1] + best[k, 2] * best[k, 2])
@@ -188,13 +201,19 @@ def build_rows(best, sectors, velocity, config, G, h):
     """One row per non-empty sector (docs/design.md): ``c * [n_x, l*n_y] @ u <= r - rho - delta
     - tau_max * max(n_x v + l n_y omega, 0)`` with ``(v, omega) = velocity`` measured; returns
     the row count."""
-    l = config[CONFIG_LOOK_AHEAD]
-    rho = config[CONFIG_RHO]
     delta = config[CONFIG_DELTA]
     c = config[CONFIG_C]
     tau = config[CONFIG_TAU_MAX]
+    per_disc = sectors // int(config[CONFIG_DISCS])
     rows = 0
     for k in range(sectors):
+        # the front point (the look-ahead point) or the rear one: its x in the base frame and its disc
+        if k < per_disc:
+            l = config[CONFIG_LOOK_AHEAD]
+            rho = config[CONFIG_RHO]
+        else:
+            l = config[CONFIG_REAR]
+            rho = config[CONFIG_RHO_REAR]
         r = best[k, 0]
         if r == np.inf:
             continue
