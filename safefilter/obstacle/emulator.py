@@ -65,6 +65,7 @@ class Emulator:
         self.scan_pose = None  # odometry pose at the last scan
         self._next_scan = 0.0
         self.collided = False
+        self.collided_static = False  # touched a static obstacle (not only a moving one)
         self._take_scan()
 
     def measured_velocity(self) -> np.ndarray:
@@ -122,6 +123,8 @@ class Emulator:
             self._next_scan += m.scan_period
             self._take_scan()
         self.collided |= hit
+        if hit and not self.collided_static:
+            self.collided_static = self.world.collides(self.outline, poses, self.time - m.dt + t[checks], moving=False)
         return hit
 
     def scan_points(self) -> np.ndarray:

@@ -90,7 +90,7 @@ class ObstacleFilter:
         if self.params.detects_moving:
             from safefilter.obstacle.moving import MovingPoints
 
-            self.moving_points = MovingPoints(self.params, self.beams, self.sensor_pose)
+            self.moving_points = MovingPoints(self.params, self.beams, self.sensor_pose, angle_min, angle_increment)
             self.extra = self.moving_points.extra.copy()  # until a scan is classified: every point moving
 
     def matches(self, angle_min, angle_increment, count, range_min, range_max) -> bool:

@@ -2,9 +2,11 @@
 
 A point is static when it lies within ``static_tolerance`` of the outline of each of three
 earlier scans, taken ``static_window / 3``, ``2/3`` and ``1x`` before it (outline: the scan's points
-joined where neighbours are closer than ``LINK``), all in the odometry frame. Any other point is
-moving, and so is every point within ``moving_extent`` of a moving one (the rest of a moving
-obstacle whose sides slide along themselves). Until three such scans exist every point is moving.
+joined where neighbours are closer than ``LINK``), all in the odometry frame, and it is not within
+``static_tolerance + obstacle_speed * age`` of a point found moving in a scan of that age within the
+window (a reversing obstacle). Any other point is moving, and so is every point within
+``moving_extent`` of a moving one (the rest of a moving obstacle whose sides slide along
+themselves). Until three such scans exist every point is moving.
 :meth:`MovingPoints.classify` returns each beam's extra margin for the tick.
 """
 
@@ -27,9 +29,12 @@ LAGS = (1.0 / 3.0, 2.0 / 3.0, 1.0)
 class _Outline:
     """One scan's valid points in the odometry frame, with the links between neighbours."""
 
-    def __init__(self, stamp: float, points: np.ndarray):
+    def __init__(self, stamp: float, points: np.ndarray, origin=(0.0, 0.0), heading: float = 0.0, free=None):
         self.stamp = stamp
         self.points = points
+        self.moving = np.zeros((0, 2))  # its points seen to enter free space
+        self.origin, self.heading = origin, heading  # the sensor's position and beam 0's direction, odometry frame
+        self.free = free  # per beam: how far the beam saw free space (0: unknown)
         self.tree = cKDTree(points) if len(points) else None
         gaps = np.hypot(*(np.roll(points, -1, axis=0) - points).T) if len(points) else np.zeros(0)
         self.linked_next = gaps <= LINK  # point i to point i + 1 (cyclic)
@@ -58,11 +63,18 @@ class _Outline:
 class MovingPoints:
     """Per-beam extra margins from the moving/static classification of each new scan."""
 
-    def __init__(self, params: ObstacleParams, beams: np.ndarray, sensor_pose=(0.0, 0.0, 0.0)):
+    def __init__(self, params: ObstacleParams, beams: np.ndarray, sensor_pose=(0.0, 0.0, 0.0), angle_min=0.0,
+                 angle_increment=0.0):
         self.params = params
         self.beams = beams  # (count, 2): cos, sin in the base frame (sensor yaw included)
         self.sensor = (float(sensor_pose[0]), float(sensor_pose[1]))
-        self.extra_moving = params.derived().moving_extra
+        self.first_beam = float(angle_min) + float(sensor_pose[2])  # beam 0's direction in the base frame
+        self.increment = float(angle_increment)
+        derived = params.derived()
+        self.extra_moving = derived.moving_extra
+        # beyond this from the base no point can bind (the cutoff), nor make one that can moving (the extent):
+        # those points are not classified (taken as moving: it changes no row)
+        self.reach = derived.cutoff + max(params.look_ahead, params.rear_look_ahead) + params.moving_extent
         self.history: deque[_Outline] = deque()
         self.extra = np.full(len(beams), self.extra_moving)
         self.moving = np.ones(len(beams), dtype=bool)
@@ -86,6 +98,8 @@ class MovingPoints:
             self.history.clear()
         window = self.params.static_window
         moving = np.ones(len(ranges), dtype=bool)
+        stored = world[valid]  # every point, for later scans' references
+        valid &= np.hypot(world[:, 0] - pose[0], world[:, 1] - pose[1]) <= self.reach
         query = world[valid]
         references = [self._reference(stamp - lag * window) for lag in LAGS]
         if len(query) and all(reference is not None for reference in references):
@@ -94,17 +108,57 @@ class MovingPoints:
             for reference in references:
                 static &= reference.distance(query) <= tolerance
             moved = ~static
-            if moved.any() and self.params.moving_extent > 0.0:
-                near, _ = cKDTree(query[moved]).query(query, distance_upper_bound=self.params.moving_extent)
+            # a point where an earlier scan saw free space entered it: an obstacle moved there. Other unmatched
+            # points may be surface newly in view (behind an edge, at grazing incidence): moving, not spread
+            entered = moved & np.logical_or.reduce([self._in_free_space(r, query) for r in references])
+            primary = query[entered]  # remembered: points seen to move (not those the memory or the extent add)
+            # memory: near where a point was moving within the window (as far as it can have gone since), moving;
+            # a reversing obstacle comes back to where it was and is not told from static by the references alone
+            past = [(o.moving, tolerance + self.params.obstacle_speed * (stamp - o.stamp)) for o in self.history
+                    if len(o.moving) and stamp - o.stamp <= window]
+            if past:
+                centres = np.concatenate([points for points, _ in past])
+                radii = np.concatenate([np.full(len(points), radius) for points, radius in past])
+                for found in cKDTree(query).query_ball_point(centres, radii):
+                    moved[found] = True
+                    entered[found] = True
+            if entered.any() and self.params.moving_extent > 0.0:
+                near, _ = cKDTree(query[entered]).query(query, distance_upper_bound=self.params.moving_extent)
                 moved |= np.isfinite(near)
             moving[valid] = moved
-        self.history.append(_Outline(stamp, query))
+        c, s = math.cos(pose[2]), math.sin(pose[2])
+        origin = (pose[0] + c * self.sensor[0] - s * self.sensor[1], pose[1] + s * self.sensor[0] + c * self.sensor[1])
+        free = np.where(np.isnan(ranges) | (ranges < range_min), 0.0, np.minimum(ranges, range_max))
+        outline = _Outline(stamp, stored, origin, pose[2] + self.first_beam, free)
+        if len(query) and all(reference is not None for reference in references):
+            outline.moving = primary
+        self.history.append(outline)
         # keep the newest scan at least the window old, and every one after it
         while len(self.history) > 1 and self.history[1].stamp <= stamp - window:
             self.history.popleft()
         self.moving = moving
         self.extra = np.where(moving, self.extra_moving, 0.0)
         return self.extra
+
+    def _in_free_space(self, reference: _Outline, query: np.ndarray) -> np.ndarray:
+        """Whether ``reference``'s beams toward each point (that beam and its two neighbours) saw free space
+        ``static_tolerance`` beyond it."""
+        count = len(reference.free)
+        if self.increment == 0.0 or count == 0:
+            return np.zeros(len(query), dtype=bool)
+        dx, dy = query[:, 0] - reference.origin[0], query[:, 1] - reference.origin[1]
+        # the beam index of each point's direction, from beam 0 in the beams' sense, in [0, 2 pi / |increment|)
+        bearing = np.mod((np.arctan2(dy, dx) - reference.heading) * np.sign(self.increment), 2.0 * math.pi)
+        index = np.rint(bearing / abs(self.increment)).astype(np.int64)
+        if abs(self.increment) * count >= 2.0 * math.pi - 1e-6:  # all around: neighbours wrap
+            covered = np.ones(len(query), dtype=bool)
+            index %= count
+        else:
+            covered = (index >= 1) & (index <= count - 2)
+            index = np.clip(index, 1, count - 2) if count >= 3 else np.zeros_like(index)
+        seen = np.minimum(np.minimum(reference.free[(index - 1) % count], reference.free[index % count]),
+                          reference.free[(index + 1) % count])
+        return covered & (seen > np.hypot(dx, dy) + self.params.static_tolerance)
 
     def _reference(self, latest: float):
         """The newest stored scan stamped at or before ``latest``."""

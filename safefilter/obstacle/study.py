@@ -22,7 +22,9 @@ from safefilter.obstacle.emulator import Emulator, LimoModel
 from safefilter.obstacle.params import LIMO_FOOTPRINT, ObstacleParams
 from safefilter.obstacle.world import World, random_world
 
-DRIVERS = ("goal", "teleop", "random")
+DRIVERS = ("goal", "teleop", "random", "direct")
+#: Drivers with a goal (time to goal and deadlocks are reported for them).
+GOAL_DRIVERS = ("goal", "direct")
 LAYERS = ("filter", "approach", "stop_slowdown", "none")
 GOAL_TOLERANCE = 0.25
 DEADLOCK_TIME = 10.0
@@ -41,6 +43,8 @@ class RunResult:
     command_change: float  # mean |u - u_nom| per tick
     relaxed: int  # ticks the filter answered RELAXED
     fallbacks: int  # ticks the filter stopped for bad input (a stale scan, too many invalid beams)
+    kind: str = ""  # the world's kind (random_world)
+    static_collision: bool = False  # the footprint touched a static obstacle (collided: any, the moving disc too)
 
 
 def _wrap(angle):
@@ -83,6 +87,19 @@ class GoalDriver:
             self.follow = self._plan((x, y), seen)
             self._since = emulator.time
         return self.follow(x, y, theta)
+
+
+class DirectDriver:
+    """Straight at the goal, no map (a go-to-goal script or a user steering at it): the heading controller of
+    :class:`~safefilter.obstacle.planner.PurePursuit` with the goal as its target."""
+
+    def __init__(self, params: ObstacleParams, world: World):
+        from safefilter.obstacle.planner import PurePursuit
+
+        self.follow = PurePursuit(np.array([world.goal]), params.v_max, params.omega_max)
+
+    def __call__(self, emulator: Emulator, rng):
+        return self.follow(*emulator.pose)
 
 
 class TeleopDriver:
@@ -146,6 +163,9 @@ def run(layer: str, driver: str, world: World, world_index: int, seed: int, mode
     if driver == "goal":
         nominal = GoalDriver(params, world)
         duration = goal_timeout
+    elif driver == "direct":
+        nominal = DirectDriver(params, world)
+        duration = goal_timeout
     elif driver == "teleop":
         nominal = TeleopDriver(params, world, rng)
     else:
@@ -181,7 +201,7 @@ def run(layer: str, driver: str, world: World, world_index: int, seed: int, mode
         emulator.step(u)
         if trace is not None:
             trace.append((emulator.time, *emulator.pose, *u_nom, *u))
-        if driver == "goal":
+        if driver in GOAL_DRIVERS:
             distance = math.hypot(emulator.pose[0] - world.goal[0], emulator.pose[1] - world.goal[1])
             if distance < GOAL_TOLERANCE:
                 reached, time_to_goal = True, emulator.time
@@ -192,7 +212,7 @@ def run(layer: str, driver: str, world: World, world_index: int, seed: int, mode
                 deadlock = True
                 break
     return RunResult(layer, driver, world_index, emulator.collided, reached, time_to_goal, deadlock,
-                     change / max(ticks, 1), relaxed, fallbacks)
+                     change / max(ticks, 1), relaxed, fallbacks, world.kind, emulator.collided_static)
 
 
 def study(worlds: int = 10, seed: int = 0, layers=LAYERS, drivers=DRIVERS, model: LimoModel | None = None,
@@ -219,28 +239,33 @@ def load_runs(path) -> list[RunResult]:
 
     kinds = {"layer": str, "driver": str, "world": int, "collided": lambda t: t == "True",
              "reached": lambda t: t == "True", "time_to_goal": float, "deadlock": lambda t: t == "True",
-             "command_change": float, "relaxed": int, "fallbacks": int}
+             "command_change": float, "relaxed": int, "fallbacks": int, "kind": str,
+             "static_collision": lambda t: t == "True"}
     with open(path, newline="") as stream:
         return [RunResult(**{k: kinds[k](v) for k, v in row.items()}) for row in csv.DictReader(stream)]
 
 
 def summarise(results: list[RunResult]) -> dict:
-    """Per layer: runs, collisions, and for the goal driver reached, median time to goal, deadlocks; per driver
-    the mean command change."""
+    """Per layer: runs, collisions, the mean command change per driver, and per goal driver (``GOAL_DRIVERS``)
+    the runs, goals reached, the median time to goal (``inf`` for a goal not reached) and deadlocks."""
     table = {}
     for layer in dict.fromkeys(r.layer for r in results):
         mine = [r for r in results if r.layer == layer]
-        goal = [r for r in mine if r.driver == "goal"]
-        times = [r.time_to_goal for r in goal]
+        goals = {}
+        for driver in GOAL_DRIVERS:
+            runs = [r for r in mine if r.driver == driver]
+            if not runs:
+                continue
+            times = [r.time_to_goal for r in runs]
+            reached = [t for t in times if math.isfinite(t)]
+            goals[driver] = {"runs": len(runs), "reached": len(reached), "median_time_to_goal": float(np.median(times)),
+                             "median_time_to_goal_reached": float(np.median(reached)) if reached else math.nan,
+                             "deadlocks": sum(r.deadlock for r in runs)}
         table[layer] = {
             "runs": len(mine),
             "collision_runs": sum(r.collided for r in mine),
-            "goal_runs": len(goal),
-            "reached": sum(r.reached for r in goal),
-            "median_time_to_goal": float(np.median(times)) if times else math.nan,
-            "median_time_to_goal_reached": float(np.median([t for t in times if math.isfinite(t)]))
-            if any(math.isfinite(t) for t in times) else math.nan,
-            "deadlocks": sum(r.deadlock for r in goal),
+            "static_collision_runs": sum(r.static_collision for r in mine),
+            "goal_drivers": goals,
             "command_change": {d: float(np.mean([r.command_change for r in mine if r.driver == d]))
                                for d in dict.fromkeys(r.driver for r in mine)},
             "relaxed_ticks": sum(r.relaxed for r in mine),
@@ -249,15 +274,42 @@ def summarise(results: list[RunResult]) -> dict:
     return table
 
 
-def format_summary(table: dict) -> str:
-    lines = ["| layer | runs | runs with a collision | goal reached | median time to goal (s) | "
-             "median over reached (s) | deadlocks | mean |u - u_nom| goal / teleop / random |",
-             "|---|---|---|---|---|---|---|---|"]
+def time_ratio(results: list[RunResult], layer: str, baseline: str, driver: str) -> tuple[float, int]:
+    """The median over the worlds where both reached the goal of ``baseline``'s time over ``layer``'s, and how
+    many worlds that is (NaN, 0 if none)."""
+    times = {(r.layer, r.world): r.time_to_goal for r in results if r.driver == driver}
+    ratios = [times[(baseline, w)] / times[(layer, w)] for (name, w), t in times.items()
+              if name == layer and math.isfinite(t) and math.isfinite(times.get((baseline, w), math.inf))]
+    return (float(np.median(ratios)) if ratios else math.nan), len(ratios)
+
+
+def format_summary(table: dict, results: list[RunResult] | None = None) -> str:
+    drivers = [d for d in DRIVERS if any(d in row["command_change"] for row in table.values())]
+    lines = ["| layer | runs | runs with a collision | of which with a static obstacle | mean |u - u_nom| "
+             + " / ".join(drivers) + " |", "|---|---|---|---|---|"]
     for layer, row in table.items():
-        change = " / ".join(f"{row['command_change'].get(d, math.nan):.3f}" for d in DRIVERS)
-        lines.append(f"| {layer} | {row['runs']} | {row['collision_runs']} | {row['reached']}/{row['goal_runs']} | "
-                     f"{row['median_time_to_goal']:.2f} | {row['median_time_to_goal_reached']:.2f} | "
-                     f"{row['deadlocks']} | {change} |")
+        change = " / ".join(f"{row['command_change'].get(d, math.nan):.3f}" for d in drivers)
+        lines.append(f"| {layer} | {row['runs']} | {row['collision_runs']} | {row['static_collision_runs']} | {change} |")
+    lines += ["", "| layer | goal driver | goal reached | median time to goal (s) | median over reached (s) | "
+              "deadlocks | approach's time / this layer's (median, worlds both reached) |", "|---|---|---|---|---|---|---|"]
+    for layer, row in table.items():
+        for driver, goal in row["goal_drivers"].items():
+            ratio = ""
+            if results is not None and layer != "approach" and "approach" in table:
+                value, count = time_ratio(results, layer, "approach", driver)
+                ratio = f"{value:.2f} ({count})"
+            lines.append(f"| {layer} | {driver} | {goal['reached']}/{goal['runs']} | {goal['median_time_to_goal']:.2f} | "
+                         f"{goal['median_time_to_goal_reached']:.2f} | {goal['deadlocks']} | {ratio} |")
+    kinds = [k for k in ("clutter", "corridor", "doorway", "moving") if any(r.kind == k for r in results or [])]
+    if kinds:
+        lines += ["", "| layer | " + " | ".join(f"{k}: collisions / deadlocks" for k in kinds) + " |",
+                  "|---|" + "---|" * len(kinds)]
+        for layer in table:
+            cells = []
+            for k in kinds:
+                runs = [r for r in results if r.layer == layer and r.kind == k]
+                cells.append(f"{sum(r.collided for r in runs)} / {sum(r.deadlock for r in runs)} ({len(runs)} runs)")
+            lines.append(f"| {layer} | " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
 
 
@@ -297,7 +349,7 @@ def main(args) -> int:
         finally:
             if stream is not None:
                 stream.close()
-    text = format_summary(summarise(results))
+    text = format_summary(summarise(results), results)
     print(text)
     if args.out and not args.summarise:
         (Path(args.out) / "summary.md").write_text(text)

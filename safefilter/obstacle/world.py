@@ -45,6 +45,7 @@ class World:
     discs: list = field(default_factory=list)
     start: tuple = (0.0, 0.0, 0.0)
     goal: tuple | None = None
+    kind: str = ""  #: what random_world drew (clutter, corridor, doorway, moving); "" from YAML
 
     @classmethod
     def from_dict(cls, data: dict) -> "World":
@@ -102,15 +103,16 @@ class World:
                           self.segments, self._discs_at(time), float(max_range), out)
         return out
 
-    def collides(self, outline: np.ndarray, poses: np.ndarray, time=0.0) -> bool:
+    def collides(self, outline: np.ndarray, poses: np.ndarray, time=0.0, moving: bool = True) -> bool:
         """Whether the footprint ``outline`` (k, 2, base frame) at any pose of ``poses`` (p, 3) touches an obstacle.
 
-        ``time``: a scalar or one time per pose (moving discs)."""
+        ``time``: a scalar or one time per pose (moving discs); ``moving=False``: the static obstacles only."""
         poses = np.ascontiguousarray(np.atleast_2d(poses), dtype=float)
         times = np.broadcast_to(np.asarray(time, dtype=float), (len(poses),))
-        centers = np.array([[disc.position(t) for disc in self.discs] for t in times], dtype=float)
-        centers = centers.reshape(len(poses), len(self.discs), 2)
-        radii = np.array([disc.radius for disc in self.discs], dtype=float)
+        discs = self.discs if moving else [disc for disc in self.discs if disc.to is None or disc.speed <= 0.0]
+        centers = np.array([[disc.position(t) for disc in discs] for t in times], dtype=float)
+        centers = centers.reshape(len(poses), len(discs), 2)
+        radii = np.array([disc.radius for disc in discs], dtype=float)
         return bool(geometry.collides(np.ascontiguousarray(outline, dtype=float), poses, self.segments, centers, radii))
 
 
@@ -145,4 +147,6 @@ def random_world(rng: np.random.Generator, kind: str | None = None) -> World:
     if kind == "moving":
         y0 = float(rng.uniform(0.8, 3.2))
         discs.append({"center": [3.0, y0], "radius": 0.15, "to": [3.0, 4.0 - y0], "speed": float(rng.uniform(0.1, 0.3))})
-    return World.from_dict({"walls": walls, "boxes": boxes, "discs": discs, "start": start, "goal": goal})
+    world = World.from_dict({"walls": walls, "boxes": boxes, "discs": discs, "start": start, "goal": goal})
+    world.kind = kind
+    return world

@@ -46,6 +46,6 @@ def test_the_summary_counts_the_runs():
     world = random_world(np.random.default_rng([7, 0]), kind="doorway")
     results = [run(layer, "goal", world, 0, seed=3) for layer in ("filter", "none")]
     table = summarise(results)
-    assert table["filter"]["runs"] == 1 and table["none"]["goal_runs"] == 1
-    assert table["filter"]["reached"] == int(results[0].reached)
+    assert table["filter"]["runs"] == 1 and table["none"]["goal_drivers"]["goal"]["runs"] == 1
+    assert table["filter"]["goal_drivers"]["goal"]["reached"] == int(results[0].reached)
     assert table["filter"]["collision_runs"] == int(results[0].collided)

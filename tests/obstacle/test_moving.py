@@ -1,0 +1,112 @@
+"""Moving or static points (docs/design.md, section 11, "Moving points"): the emulated lidar in worlds with and
+without a moving disc; the moving margin where a disc drives at the robot."""
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+
+from safefilter.obstacle import LIMO_FOOTPRINT, ObstacleFilter
+from safefilter.obstacle.emulator import Emulator, LimoModel
+from safefilter.obstacle.study import filter_params
+from safefilter.obstacle.world import World
+
+MODEL = LimoModel()
+ROOM = [[0, 0, 6, 0], [6, 0, 6, 4], [6, 4, 0, 4], [0, 4, 0, 0]]
+
+
+def _drive(world, command, duration, seed=0, params=None, on_tick=None):
+    """The filter in front of ``command(emulator)`` for ``duration`` s; ``on_tick(emulator, filter)`` after each
+    tick, before the hold."""
+    params = params or filter_params(MODEL, world)
+    emulator = Emulator(world, MODEL, params.outline(), np.random.default_rng(seed))
+    f = ObstacleFilter(params, sensor_pose=(MODEL.sensor_x, 0.0, 0.0))
+    scan = emulator.scan
+    f.set_scan_geometry(scan.angle_min, scan.angle_increment, len(scan.ranges), scan.range_min, scan.range_max)
+    while emulator.time < duration:
+        scan = emulator.scan
+        result = f.filter(command(emulator), emulator.measured_velocity(), scan.ranges, age=emulator.time - scan.stamp,
+                          motion=emulator.motion_since_scan(), scan_stamp=scan.stamp, scan_pose=emulator.scan_pose)
+        assert result.status != 2, result.reason
+        if on_tick is not None:
+            on_tick(emulator, f)
+        emulator.step(result.u)
+    return emulator, f
+
+
+def _on_disc(emulator, disc, slack=0.03):
+    """The beams of the last scan that hit ``disc`` (at the scan's time)."""
+    scan = emulator.scan
+    x, y, theta = emulator.pose if emulator.scan.stamp == emulator.time else (None, None, None)
+    if x is None:
+        return None
+    origin = (x + MODEL.sensor_x * math.cos(theta), y + MODEL.sensor_x * math.sin(theta))
+    angles = emulator.angles + theta
+    px, py = origin[0] + scan.ranges * np.cos(angles), origin[1] + scan.ranges * np.sin(angles)
+    centre = disc.position(scan.stamp)
+    valid = np.isfinite(scan.ranges) & (scan.ranges >= scan.range_min)
+    return valid & (np.hypot(px - centre[0], py - centre[1]) <= disc.radius + slack)
+
+
+def test_a_static_room_is_static_while_the_robot_drives_and_turns():
+    world = World.from_dict({"walls": ROOM, "boxes": [{"center": [2.5, 1.6], "size": [0.5, 0.4], "yaw": 0.4},
+                                                      {"center": [2.2, 2.9], "size": [0.3, 0.6]}],
+                             "start": [1.0, 2.0, 0.0]})
+    shares = []
+
+    def record(emulator, f):
+        if emulator.scan.stamp == emulator.time and emulator.time > 1.2:
+            ranges = emulator.scan.ranges
+            # the points it classifies (beyond its reach no point can bind: those are left moving)
+            near = np.isfinite(ranges) & (ranges >= MODEL.range_min) & (ranges + MODEL.sensor_x < f.moving_points.reach)
+            if near.sum() >= 10:
+                shares.append(np.mean(f.moving_points.moving[near]))
+
+    params = dataclasses.replace(filter_params(MODEL, world), obstacle_speed=0.3)
+    _drive(world, lambda e: (0.3, 0.6 * math.sin(e.time)), 6.0, params=params, on_tick=record)
+    assert len(shares) >= 20
+    assert np.median(shares) <= 0.02 and max(shares) <= 0.15, (len(shares), np.median(shares), max(shares))
+
+
+@pytest.mark.parametrize("speed", [0.1, 0.3])
+def test_every_beam_on_a_moving_disc_is_moving_through_its_reversals(speed):
+    """The disc goes back and forth (reversing every 1.2 m / speed); after the first window every beam that hits it
+    is moving, at every scan, reversals included."""
+    world = World.from_dict({"walls": ROOM, "discs": [{"center": [2.5, 1.4], "radius": 0.15, "to": [2.5, 2.6],
+                                                       "speed": speed}], "start": [1.0, 2.0, 0.0]})
+    disc = world.discs[0]
+    seen = []
+
+    def record(emulator, f):
+        hit = _on_disc(emulator, disc)
+        if hit is not None and emulator.time > 1.2 and hit.any():
+            seen.append(bool(np.all(f.moving_points.moving[hit])))
+
+    _drive(world, lambda e: (0.0, 0.0), 1.2 / speed * 2.2, on_tick=record)
+    assert len(seen) >= 20 and all(seen), seen.count(False)
+
+
+def _footprint_gap(pose, centre, radius):
+    x, y, theta = pose
+    c, s = math.cos(theta), math.sin(theta)
+    dx, dy = centre[0] - x, centre[1] - y
+    px, py = abs(c * dx + s * dy) - 0.161, abs(-s * dx + c * dy) - 0.11
+    return math.hypot(max(px, 0.0), max(py, 0.0)) + min(max(px, py), 0.0) - radius
+
+
+def test_pushing_at_a_disc_that_comes_at_the_robot_keeps_the_margin():
+    """A disc drives at the robot (0.3 m/s, head-on) while the command pushes at it at full speed. Head-on with
+    omega = 0 the rows need neither the rotation nor the sector part of delta (section 11), so the footprint keeps
+    at least `margin` plus those two from the disc; a filter that drops the moving margin of the disc's points
+    meets it nearer than that."""
+    world = World.from_dict({"walls": ROOM, "discs": [{"center": [4.0, 2.0], "radius": 0.15, "to": [2.2, 2.0],
+                                                       "speed": 0.3}], "start": [1.0, 2.0, 0.0]})
+    params = filter_params(MODEL, world)
+    parts = params.derived().parts
+    disc = world.discs[0]
+    gaps = []
+    _drive(world, lambda e: (params.v_max, 0.0), 7.0, params=params,
+           on_tick=lambda e, f: gaps.append(_footprint_gap(e.pose, disc.position(e.time), disc.radius)))
+    assert min(gaps) >= params.margin + parts["rotation"] + parts["sectors"], min(gaps)
+    assert min(gaps) <= 0.3  # it did drive up to the disc
