@@ -8,7 +8,9 @@ obstacle_filter:
   ros__parameters:
     # --- the problem (safefilter.obstacle.ObstacleParams) ---
     dt: 0.05                 # [s] period of the commands in (nav2's controller_frequency 20 Hz)
-    look_ahead: 0.1          # [m] the point ahead of base_link whose distance the rows keep
+    look_ahead: 0.08         # [m] the point ahead of base_link whose distance the rows keep
+    rear_look_ahead: 0.08    # [m] a second point behind base_link: two discs of 0.137 m cover the
+                             #     LIMO's halves (0: one disc of 0.283 m around look_ahead)
     # nav2's footprint convention; the LIMO body is 0.322 m x 0.220 m around base_link
     footprint: "[[0.161, 0.11], [0.161, -0.11], [-0.161, -0.11], [-0.161, 0.11]]"
     radius: 0.2              # [m] used only when footprint is ""
@@ -21,7 +23,11 @@ obstacle_filter:
     range_noise: 0.03        # [m] bound on a beam's range error (EAI X2L: ~2 cm)
     velocity_noise: 0.02     # [m/s] bound on the odometry's velocity error
     obstacle_speed: 0.0      # [m/s] bound on moving obstacles' speed (people: ~1.0); 0: static
-    sectors: 64              # rows: at most one per sector of directions (<= 64, a multiple of 4)
+    static_window: 1.0       # [s] with obstacle_speed > 0: points that match the scans 1/3, 2/3 and
+                             #     1 window ago are static, the others get the moving margin (0: all do)
+    static_tolerance: 0.06   # [m] range noise + odometry drift over the window
+    moving_extent: 0.4       # [m] points this near a point seen moving are moving too
+    sectors: 64              # rows: at most one per sector of directions (<= 64, a multiple of 4; of 8 with two discs)
     max_invalid_fraction: 0.5  # more NaN / below-range_min beams than this: the stop
     # --- the node (nav2 collision monitor's names) ---
     cmd_vel_in_topic: "cmd_vel_smoothed"

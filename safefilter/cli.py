@@ -381,7 +381,7 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--worlds", type=int, default=4, help="random worlds (default 4); runs = worlds x drivers x layers")
     p.add_argument("--seed", type=int, default=0, help="world i is random_world(default_rng([seed, i]))")
     p.add_argument("--layers", nargs="+", default=None, help="filter approach stop_slowdown none (default: all)")
-    p.add_argument("--drivers", nargs="+", default=None, help="goal teleop random direct (default: all)")
+    p.add_argument("--drivers", nargs="+", default=None, help="goal teleop random direct tight (default: all)")
     p.add_argument("--first", type=int, default=0, help="index of the first world (to split a study)")
     p.add_argument("--out", default=None, help="write the runs (CSV, as they finish) and the summary (markdown) here")
     p.add_argument("--summarise", default=None, metavar="RUNS_CSV", help="only summarise the runs of a runs.csv")

@@ -22,9 +22,12 @@ from safefilter.obstacle.emulator import Emulator, LimoModel
 from safefilter.obstacle.params import LIMO_FOOTPRINT, ObstacleParams
 from safefilter.obstacle.world import World, random_world
 
-DRIVERS = ("goal", "teleop", "random", "direct")
+DRIVERS = ("goal", "teleop", "random", "direct", "tight")
 #: Drivers with a goal (time to goal and deadlocks are reported for them).
-GOAL_DRIVERS = ("goal", "direct")
+GOAL_DRIVERS = ("goal", "direct", "tight")
+#: The planner's clearance from walls for ``goal`` and for ``tight`` (a costmap inflated little more than the
+#: footprint's circumscribed radius, 0.196 m).
+INFLATION = {"goal": 0.4, "tight": 0.25}
 LAYERS = ("filter", "approach", "stop_slowdown", "none")
 GOAL_TOLERANCE = 0.25
 DEADLOCK_TIME = 10.0
@@ -67,7 +70,7 @@ class GoalDriver:
         path = None
         # as nav2's costmap: the inflation is a preference; a narrower passage before none (the footprint's
         # circumscribed radius is 0.196 m)
-        for clearance in (self.inflation, 0.3, 0.22):
+        for clearance in sorted({self.inflation, min(self.inflation, 0.3), 0.22}, reverse=True):
             path = plan(self.world, start, self.world.goal, clearance, seen=seen)
             if path is not None:
                 break
@@ -160,8 +163,8 @@ def run(layer: str, driver: str, world: World, world_index: int, seed: int, mode
     outline = params.outline()
     emulator = Emulator(world, model, outline, np.random.default_rng(seed + 1))
     driver_rng = np.random.default_rng(seed + 2)
-    if driver == "goal":
-        nominal = GoalDriver(params, world)
+    if driver in INFLATION:
+        nominal = GoalDriver(params, world, INFLATION[driver])
         duration = goal_timeout
     elif driver == "direct":
         nominal = DirectDriver(params, world)

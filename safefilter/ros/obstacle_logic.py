@@ -111,12 +111,18 @@ class ObstacleLogic:
         self.odom_stamp = float(stamp)
         self._poses.append((float(stamp), float(x), float(y), float(yaw)))
 
+    def pose_at(self, stamp: float):
+        """The odometry pose ``(x, y, yaw)`` nearest ``stamp`` (None without odometry)."""
+        if not self._poses:
+            return None
+        times = np.array([p[0] for p in self._poses])
+        return self._poses[int(np.argmin(np.abs(times - stamp)))][1:]
+
     def motion_since(self, stamp: float) -> tuple[float, float, float]:
         """The latest odometry pose in the base frame of the pose at ``stamp`` (the sample nearest it)."""
         if len(self._poses) < 2:
             return (0.0, 0.0, 0.0)
-        times = np.array([p[0] for p in self._poses])
-        _, x0, y0, t0 = self._poses[int(np.argmin(np.abs(times - stamp)))]
+        x0, y0, t0 = self.pose_at(stamp)
         _, x1, y1, t1 = self._poses[-1]
         c, s = math.cos(t0), math.sin(t0)
         return (c * (x1 - x0) + s * (y1 - y0), -s * (x1 - x0) + c * (y1 - y0),
@@ -137,7 +143,8 @@ class ObstacleLogic:
             result = self.filter.stop("odometry missing or older than source_timeout")
         else:
             result = self.filter.filter((v_nom, omega_nom), self.velocity, self.ranges, age=now - self.scan_stamp,
-                                        motion=self.motion_since(self.scan_stamp))
+                                        motion=self.motion_since(self.scan_stamp), scan_stamp=self.scan_stamp,
+                                        scan_pose=self.pose_at(self.scan_stamp))
         self.last = result
         return result.u, result
 

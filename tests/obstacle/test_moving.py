@@ -71,19 +71,21 @@ def test_a_static_room_is_static_while_the_robot_drives_and_turns():
 
 @pytest.mark.parametrize("speed", [0.1, 0.3])
 def test_every_beam_on_a_moving_disc_is_moving_through_its_reversals(speed):
-    """The disc goes back and forth (reversing every 1.2 m / speed); after the first window every beam that hits it
-    is moving, at every scan, reversals included."""
-    world = World.from_dict({"walls": ROOM, "discs": [{"center": [2.5, 1.4], "radius": 0.15, "to": [2.5, 2.6],
-                                                       "speed": speed}], "start": [1.0, 2.0, 0.0]})
+    """The disc goes back and forth 0.6 to 0.85 m from the robot (reversing every 1.0 m / speed); after the first
+    window every beam that hits it is moving, at every scan, reversals included."""
+    world = World.from_dict({"walls": ROOM, "discs": [{"center": [2.4, 1.5], "radius": 0.15, "to": [2.4, 2.5],
+                                                       "speed": speed}], "start": [1.8, 2.0, 0.0]})
     disc = world.discs[0]
     seen = []
 
     def record(emulator, f):
         hit = _on_disc(emulator, disc)
         if hit is not None and emulator.time > 1.2 and hit.any():
+            # within the classifier's reach (beyond it every point is left moving: that would prove nothing)
+            assert np.all(emulator.scan.ranges[hit] + MODEL.sensor_x < f.moving_points.reach)
             seen.append(bool(np.all(f.moving_points.moving[hit])))
 
-    _drive(world, lambda e: (0.0, 0.0), 1.2 / speed * 2.2, on_tick=record)
+    _drive(world, lambda e: (0.0, 0.0), 1.0 / speed * 2.2, on_tick=record)
     assert len(seen) >= 20 and all(seen), seen.count(False)
 
 
@@ -110,3 +112,27 @@ def test_pushing_at_a_disc_that_comes_at_the_robot_keeps_the_margin():
            on_tick=lambda e, f: gaps.append(_footprint_gap(e.pose, disc.position(e.time), disc.radius)))
     assert min(gaps) >= params.margin + parts["rotation"] + parts["sectors"], min(gaps)
     assert min(gaps) <= 0.3  # it did drive up to the disc
+
+
+def test_a_sector_keeps_the_point_with_the_least_distance_less_its_extra_margin():
+    """Two points in one sector: a static one 0.30 m from the look-ahead point and a moving one at 0.31 m with an
+    extra 0.08 m. The row is the moving point's (0.31 - 0.08 < 0.30), with its extra in the right side; without the
+    extra, the static one's."""
+    params = filter_params(MODEL, World.from_dict({"walls": ROOM}))
+    from tests.obstacle.scans import geometry, scan_of_points
+
+    f = geometry(ObstacleFilter(params))
+    points = [(params.look_ahead + 0.30, 0.0), (params.look_ahead + 0.31 * math.cos(0.05), 0.31 * math.sin(0.05))]
+    ranges = scan_of_points(points)
+    beams = np.flatnonzero(np.isfinite(ranges))
+    assert len(beams) == 2
+    moving_beam = beams[np.argmax(ranges[beams])]
+    f.filter((0.0, 0.0), (0.0, 0.0), ranges)
+    (plain,) = f.active_rows()
+    f.extra[moving_beam] = 0.08
+    f.filter((0.0, 0.0), (0.0, 0.0), ranges)
+    (row,) = f.active_rows()
+    derived = params.derived()
+    # the scan's beams quantise the bearings: distances to a few mm
+    assert row[2] == pytest.approx(0.31 - derived.rho - derived.delta - 0.08, abs=3e-3)
+    assert plain[2] == pytest.approx(0.30 - derived.rho - derived.delta, abs=3e-3)
