@@ -1,7 +1,8 @@
 """The compiled scan reduction and tick of the obstacle filter (docs/design.md, "The planar obstacle filter").
 
 ``reduce_scan`` turns a scan into at most ``sectors`` points, the nearest to the
-look-ahead point per sector of directions around it; ``build_rows`` writes one row
+look-ahead point per sector of directions around it (with two discs, ``sectors / 2`` around
+each of the two points); ``build_rows`` writes one row
 ``c * [n_x, l * n_y] @ u <= r - rho - delta - extra - tau_max * max(n . w, 0)`` per point;
 ``tick`` does both and the projection (:func:`safefilter.core.kernels.project_into`).
 Nothing allocates; nothing raises: bad data is a status.
