@@ -119,6 +119,85 @@ def _sector(dx, dy, sectors):
     return k
 
 
+@_kernel_inline
+def _keep(best, k, d2, dx, dy, e):
+    """Keep ``(dx, dy)`` in sector ``k`` if it is nearer, by ``r - e``: the key ``(r - e) |r - e|`` is monotone in
+    ``r - e`` and is ``r^2`` itself when ``e = 0`` (no square root per beam)."""
+    if e == 0.0:
+        key = d2
+    else:
+        key = np.sqrt(d2) - e
+        key = key * abs(key)
+    if key < best[k, 0]:
+        best[k, 0] = key
+        best[k, 1] = dx
+        best[k, 2] = dy
+        best[k, 3] = e
+
+
+@_kernel_inline
+def _reduce_one(ranges, beams, range_min, range_max, cos_yaw, sin_yaw, ox, oy, cutoff2, sectors, best, extra):
+    """One disc: each beam's point relative to the look-ahead point ``(ox, oy)`` is the sensor's origin there."""
+    invalid = 0
+    points = 0
+    for i in range(ranges.shape[0]):
+        r = ranges[i]
+        if r != r or r < range_min:
+            if r == -np.inf:
+                r = range_min
+            else:
+                invalid += 1
+                continue
+        if r > range_max:
+            continue
+        # the beam's point, rotated into the base frame now, relative to the look-ahead point
+        bx = r * beams[i, 0]
+        by = r * beams[i, 1]
+        dx = cos_yaw * bx + sin_yaw * by + ox
+        dy = -sin_yaw * bx + cos_yaw * by + oy
+        d2 = dx * dx + dy * dy
+        if d2 > cutoff2:
+            continue
+        points += 1
+        _keep(best, _sector(dx, dy, sectors), d2, dx, dy, extra[i])
+    return invalid, points
+
+
+@_kernel_inline
+def _reduce_two(ranges, beams, range_min, range_max, cos_yaw, sin_yaw, ox, ox_rear, oy, cutoff2, per_disc, best,
+                extra):
+    """Two discs: sectors ``[0, per_disc)`` around the look-ahead point, ``[per_disc, 2 per_disc)`` around the rear one."""
+    invalid = 0
+    points = 0
+    for i in range(ranges.shape[0]):
+        r = ranges[i]
+        if r != r or r < range_min:
+            if r == -np.inf:
+                r = range_min
+            else:
+                invalid += 1
+                continue
+        if r > range_max:
+            continue
+        bx = r * beams[i, 0]
+        by = r * beams[i, 1]
+        rx = cos_yaw * bx + sin_yaw * by
+        dy = -sin_yaw * bx + cos_yaw * by + oy
+        dx = rx + ox
+        d2 = dx * dx + dy * dy
+        near = False
+        if d2 <= cutoff2:
+            near = True
+            _keep(best, _sector(dx, dy, per_disc), d2, dx, dy, extra[i])
+        dx = rx + ox_rear
+        d2 = dx * dx + dy * dy
+        if d2 <= cutoff2:
+            near = True
+            _keep(best, _sector(dx, dy, per_disc) + per_disc, d2, dx, dy, extra[i])
+        points += near
+    return invalid, points
+
+
 @_kernel
 def reduce_scan(ranges, beams, range_min, range_max, motion, config, best, info, extra):
     """The nearest point to the look-ahead point per sector; returns the sector count used.
@@ -149,46 +228,12 @@ def reduce_scan(ranges, beams, range_min, range_max, motion, config, best, info,
     ox = cos_yaw * (sx - motion[0]) + sin_yaw * (sy - motion[1])
     oy = -sin_yaw * (sx - motion[0]) + cos_yaw * (sy - motion[1])
     ox_rear = ox - config[CONFIG_REAR]
-    ox -= l
-    invalid = 0
-    points = 0
-    count = ranges.shape[0]
-    for i in range(count):
-        r = ranges[i]
-        if r != r or r < range_min:
-            if r == -np.inf:
-                r = range_min
-            else:
-                invalid += 1
-                continue
-        if r > range_max:
-            continue
-        # the beam's point, rotated into the base frame now, relative to the look-ahead point
-        bx = r * beams[i, 0]
-        by = r * beams[i, 1]
-        rx = cos_yaw * bx + sin_yaw * by
-        dy = -sin_yaw * bx + cos_yaw * by + oy
-        e = extra[i]
-        near = False
-        for j in range(discs):
-            dx = rx + (ox if j == 0 else ox_rear)
-            d2 = dx * dx + dy * dy
-            if d2 > cutoff2:
-                continue
-            near = True
-            k = _sector(dx, dy, per_disc) + j * per_disc
-            # the key: (r - e) |r - e|, monotone in r - e; r^2 itself when e = 0 (no square root per beam)
-            if e == 0.0:
-                key = d2
-            else:
-                key = np.sqrt(d2) - e
-                key = key * abs(key)
-            if key < best[k, 0]:
-                best[k, 0] = key
-                best[k, 1] = dx
-                best[k, 2] = dy
-                best[k, 3] = e
-        points += near
+    if discs == 1:
+        invalid, points = _reduce_one(ranges, beams, range_min, range_max, cos_yaw, sin_yaw, ox - l, oy, cutoff2,
+                                      sectors, best, extra)
+    else:
+        invalid, points = _reduce_two(ranges, beams, range_min, range_max, cos_yaw, sin_yaw, ox - l, ox_rear, oy,
+                                      cutoff2, per_disc, best, extra)
     for k in range(sectors):
         if best[k, 0] < np.inf:
             best[k, 0] = np.sqrt(best[k, 1] * best[k, 1] + best[k, 2] * best[k, 2])
