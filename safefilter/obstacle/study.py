@@ -22,7 +22,12 @@ from safefilter.obstacle.emulator import Emulator, LimoModel
 from safefilter.obstacle.params import LIMO_FOOTPRINT, ObstacleParams
 from safefilter.obstacle.world import World, random_world
 
-DRIVERS = ("goal", "teleop", "random")
+DRIVERS = ("goal", "teleop", "random", "direct", "tight")
+#: Drivers with a goal (time to goal and deadlocks are reported for them).
+GOAL_DRIVERS = ("goal", "direct", "tight")
+#: The planner's clearance from walls for ``goal`` and for ``tight`` (a costmap inflated little more than the
+#: footprint's circumscribed radius, 0.196 m).
+INFLATION = {"goal": 0.4, "tight": 0.25}
 LAYERS = ("filter", "approach", "stop_slowdown", "none")
 GOAL_TOLERANCE = 0.25
 DEADLOCK_TIME = 10.0
@@ -41,6 +46,8 @@ class RunResult:
     command_change: float  # mean |u - u_nom| per tick
     relaxed: int  # ticks the filter answered RELAXED
     fallbacks: int  # ticks the filter stopped for bad input (a stale scan, too many invalid beams)
+    kind: str = ""  # the world's kind (random_world)
+    static_collision: bool = False  # the footprint touched a static obstacle (collided: any, the moving disc too)
 
 
 def _wrap(angle):
@@ -48,16 +55,51 @@ def _wrap(angle):
 
 
 class GoalDriver:
-    """nav2's stand-in: an A* path on the static map (``inflation`` from walls) followed by pure pursuit;
-    blind to the moving obstacle and to the footprint's corners."""
+    """nav2's stand-in: an A* path on the static map (``inflation`` from walls) followed by pure pursuit,
+    blind to the footprint's corners. As nav2's planner does with its obstacle layer, it replans with the
+    obstacles the last scan shows when the robot made no ``DEADLOCK_PROGRESS`` for ``replan_after`` s."""
 
-    def __init__(self, params: ObstacleParams, world: World, inflation: float = 0.4):
+    def __init__(self, params: ObstacleParams, world: World, inflation: float = 0.4, replan_after: float = 2.0):
+        self.params, self.world, self.inflation, self.replan_after = params, world, inflation, replan_after
+        self.follow = self._plan(world.start, None)
+        self._best, self._since = math.inf, 0.0
+
+    def _plan(self, start, seen):
         from safefilter.obstacle.planner import PurePursuit, plan
 
-        path = plan(world, world.start, world.goal, inflation)
-        if path is None:  # no path at this inflation: straight at the goal
-            path = np.array([world.start[:2], world.goal])
-        self.follow = PurePursuit(path, params.v_max, params.omega_max)
+        path = None
+        # as nav2's costmap: the inflation is a preference; a narrower passage before none (the footprint's
+        # circumscribed radius is 0.196 m)
+        for clearance in sorted({self.inflation, min(self.inflation, 0.3), 0.22}, reverse=True):
+            path = plan(self.world, start, self.world.goal, clearance, seen=seen)
+            if path is not None:
+                break
+        if path is None:  # no path at all: straight at the goal, sampled finely for pure pursuit
+            path = np.linspace(start[:2], self.world.goal, 60)
+        return PurePursuit(path, self.params.v_max, self.params.omega_max)
+
+    def __call__(self, emulator: Emulator, rng):
+        x, y, theta = emulator.pose
+        distance = math.hypot(x - self.world.goal[0], y - self.world.goal[1])
+        if distance < self._best - DEADLOCK_PROGRESS:
+            self._best, self._since = distance, emulator.time
+        elif emulator.time - self._since >= self.replan_after and self.replan_after > 0.0:
+            points = emulator.scan_points()  # base frame now: into the world
+            c, s = math.cos(theta), math.sin(theta)
+            seen = np.column_stack([x + c * points[:, 0] - s * points[:, 1], y + s * points[:, 0] + c * points[:, 1]])
+            self.follow = self._plan((x, y), seen)
+            self._since = emulator.time
+        return self.follow(x, y, theta)
+
+
+class DirectDriver:
+    """Straight at the goal, no map (a go-to-goal script or a user steering at it): the heading controller of
+    :class:`~safefilter.obstacle.planner.PurePursuit` with the goal as its target."""
+
+    def __init__(self, params: ObstacleParams, world: World):
+        from safefilter.obstacle.planner import PurePursuit
+
+        self.follow = PurePursuit(np.array([world.goal]), params.v_max, params.omega_max)
 
     def __call__(self, emulator: Emulator, rng):
         return self.follow(*emulator.pose)
@@ -94,12 +136,20 @@ class RandomDriver:
         return self._command
 
 
-def filter_params(model: LimoModel, world: World) -> ObstacleParams:
+#: The filter's moving-point detection in the study (``ObstacleParams.static_window``; 0: off).
+STATIC_WINDOW = 1.0
+#: The filter's two discs in the study (``look_ahead``, ``rear_look_ahead``; rear 0: one disc).
+DISCS = (0.08, 0.08)
+
+
+def filter_params(model: LimoModel, world: World, static_window: float = STATIC_WINDOW,
+                  discs: tuple = DISCS) -> ObstacleParams:
     """The filter's parameters for the emulated robot: its bounds on the lag and the noise."""
     speed = max((disc.speed for disc in world.discs if disc.to is not None), default=0.0)
     return ObstacleParams(dt=model.dt, footprint=LIMO_FOOTPRINT, tau_min=model.tau_min, tau_max=model.tau_max,
                           range_noise=2.0 * model.range_noise, velocity_noise=model.velocity_noise,
-                          obstacle_speed=speed, max_scan_age=model.scan_period + model.dt + 1e-6, margin=0.02)
+                          obstacle_speed=speed, max_scan_age=model.scan_period + model.dt + 1e-6, margin=0.02,
+                          static_window=static_window, look_ahead=discs[0], rear_look_ahead=discs[1])
 
 
 def run(layer: str, driver: str, world: World, world_index: int, seed: int, model: LimoModel | None = None,
@@ -113,8 +163,11 @@ def run(layer: str, driver: str, world: World, world_index: int, seed: int, mode
     outline = params.outline()
     emulator = Emulator(world, model, outline, np.random.default_rng(seed + 1))
     driver_rng = np.random.default_rng(seed + 2)
-    if driver == "goal":
-        nominal = GoalDriver(params, world)
+    if driver in INFLATION:
+        nominal = GoalDriver(params, world, INFLATION[driver])
+        duration = goal_timeout
+    elif driver == "direct":
+        nominal = DirectDriver(params, world)
         duration = goal_timeout
     elif driver == "teleop":
         nominal = TeleopDriver(params, world, rng)
@@ -137,7 +190,8 @@ def run(layer: str, driver: str, world: World, world_index: int, seed: int, mode
         if layer == "filter":
             scan = emulator.scan
             result = safety.filter(u_nom, emulator.measured_velocity(), scan.ranges, age=emulator.time - scan.stamp,
-                                   motion=emulator.motion_since_scan())
+                                   motion=emulator.motion_since_scan(), scan_stamp=scan.stamp,
+                                   scan_pose=emulator.scan_pose)
             u = result.u
             relaxed += result.status == 1
             fallbacks += result.status == 2
@@ -150,7 +204,7 @@ def run(layer: str, driver: str, world: World, world_index: int, seed: int, mode
         emulator.step(u)
         if trace is not None:
             trace.append((emulator.time, *emulator.pose, *u_nom, *u))
-        if driver == "goal":
+        if driver in GOAL_DRIVERS:
             distance = math.hypot(emulator.pose[0] - world.goal[0], emulator.pose[1] - world.goal[1])
             if distance < GOAL_TOLERANCE:
                 reached, time_to_goal = True, emulator.time
@@ -161,7 +215,7 @@ def run(layer: str, driver: str, world: World, world_index: int, seed: int, mode
                 deadlock = True
                 break
     return RunResult(layer, driver, world_index, emulator.collided, reached, time_to_goal, deadlock,
-                     change / max(ticks, 1), relaxed, fallbacks)
+                     change / max(ticks, 1), relaxed, fallbacks, world.kind, emulator.collided_static)
 
 
 def study(worlds: int = 10, seed: int = 0, layers=LAYERS, drivers=DRIVERS, model: LimoModel | None = None,
@@ -188,28 +242,33 @@ def load_runs(path) -> list[RunResult]:
 
     kinds = {"layer": str, "driver": str, "world": int, "collided": lambda t: t == "True",
              "reached": lambda t: t == "True", "time_to_goal": float, "deadlock": lambda t: t == "True",
-             "command_change": float, "relaxed": int, "fallbacks": int}
+             "command_change": float, "relaxed": int, "fallbacks": int, "kind": str,
+             "static_collision": lambda t: t == "True"}
     with open(path, newline="") as stream:
         return [RunResult(**{k: kinds[k](v) for k, v in row.items()}) for row in csv.DictReader(stream)]
 
 
 def summarise(results: list[RunResult]) -> dict:
-    """Per layer: runs, collisions, and for the goal driver reached, median time to goal, deadlocks; per driver
-    the mean command change."""
+    """Per layer: runs, collisions, the mean command change per driver, and per goal driver (``GOAL_DRIVERS``)
+    the runs, goals reached, the median time to goal (``inf`` for a goal not reached) and deadlocks."""
     table = {}
     for layer in dict.fromkeys(r.layer for r in results):
         mine = [r for r in results if r.layer == layer]
-        goal = [r for r in mine if r.driver == "goal"]
-        times = [r.time_to_goal for r in goal]
+        goals = {}
+        for driver in GOAL_DRIVERS:
+            runs = [r for r in mine if r.driver == driver]
+            if not runs:
+                continue
+            times = [r.time_to_goal for r in runs]
+            reached = [t for t in times if math.isfinite(t)]
+            goals[driver] = {"runs": len(runs), "reached": len(reached), "median_time_to_goal": float(np.median(times)),
+                             "median_time_to_goal_reached": float(np.median(reached)) if reached else math.nan,
+                             "deadlocks": sum(r.deadlock for r in runs)}
         table[layer] = {
             "runs": len(mine),
             "collision_runs": sum(r.collided for r in mine),
-            "goal_runs": len(goal),
-            "reached": sum(r.reached for r in goal),
-            "median_time_to_goal": float(np.median(times)) if times else math.nan,
-            "median_time_to_goal_reached": float(np.median([t for t in times if math.isfinite(t)]))
-            if any(math.isfinite(t) for t in times) else math.nan,
-            "deadlocks": sum(r.deadlock for r in goal),
+            "static_collision_runs": sum(r.static_collision for r in mine),
+            "goal_drivers": goals,
             "command_change": {d: float(np.mean([r.command_change for r in mine if r.driver == d]))
                                for d in dict.fromkeys(r.driver for r in mine)},
             "relaxed_ticks": sum(r.relaxed for r in mine),
@@ -218,15 +277,42 @@ def summarise(results: list[RunResult]) -> dict:
     return table
 
 
-def format_summary(table: dict) -> str:
-    lines = ["| layer | runs | runs with a collision | goal reached | median time to goal (s) | "
-             "median over reached (s) | deadlocks | mean |u - u_nom| goal / teleop / random |",
-             "|---|---|---|---|---|---|---|---|"]
+def time_ratio(results: list[RunResult], layer: str, baseline: str, driver: str) -> tuple[float, int]:
+    """The median over the worlds where both reached the goal of ``baseline``'s time over ``layer``'s, and how
+    many worlds that is (NaN, 0 if none)."""
+    times = {(r.layer, r.world): r.time_to_goal for r in results if r.driver == driver}
+    ratios = [times[(baseline, w)] / times[(layer, w)] for (name, w), t in times.items()
+              if name == layer and math.isfinite(t) and math.isfinite(times.get((baseline, w), math.inf))]
+    return (float(np.median(ratios)) if ratios else math.nan), len(ratios)
+
+
+def format_summary(table: dict, results: list[RunResult] | None = None) -> str:
+    drivers = [d for d in DRIVERS if any(d in row["command_change"] for row in table.values())]
+    lines = ["| layer | runs | runs with a collision | of which with a static obstacle | mean |u - u_nom| "
+             + " / ".join(drivers) + " |", "|---|---|---|---|---|"]
     for layer, row in table.items():
-        change = " / ".join(f"{row['command_change'].get(d, math.nan):.3f}" for d in DRIVERS)
-        lines.append(f"| {layer} | {row['runs']} | {row['collision_runs']} | {row['reached']}/{row['goal_runs']} | "
-                     f"{row['median_time_to_goal']:.2f} | {row['median_time_to_goal_reached']:.2f} | "
-                     f"{row['deadlocks']} | {change} |")
+        change = " / ".join(f"{row['command_change'].get(d, math.nan):.3f}" for d in drivers)
+        lines.append(f"| {layer} | {row['runs']} | {row['collision_runs']} | {row['static_collision_runs']} | {change} |")
+    lines += ["", "| layer | goal driver | goal reached | median time to goal (s) | median over reached (s) | "
+              "deadlocks | approach's time / this layer's (median, worlds both reached) |", "|---|---|---|---|---|---|---|"]
+    for layer, row in table.items():
+        for driver, goal in row["goal_drivers"].items():
+            ratio = ""
+            if results is not None and layer != "approach" and "approach" in table:
+                value, count = time_ratio(results, layer, "approach", driver)
+                ratio = f"{value:.2f} ({count})"
+            lines.append(f"| {layer} | {driver} | {goal['reached']}/{goal['runs']} | {goal['median_time_to_goal']:.2f} | "
+                         f"{goal['median_time_to_goal_reached']:.2f} | {goal['deadlocks']} | {ratio} |")
+    kinds = [k for k in ("clutter", "corridor", "doorway", "moving") if any(r.kind == k for r in results or [])]
+    if kinds:
+        lines += ["", "| layer | " + " | ".join(f"{k}: collisions / deadlocks" for k in kinds) + " |",
+                  "|---|" + "---|" * len(kinds)]
+        for layer in table:
+            cells = []
+            for k in kinds:
+                runs = [r for r in results if r.layer == layer and r.kind == k]
+                cells.append(f"{sum(r.collided for r in runs)} / {sum(r.deadlock for r in runs)} ({len(runs)} runs)")
+            lines.append(f"| {layer} | " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
 
 
@@ -266,7 +352,7 @@ def main(args) -> int:
         finally:
             if stream is not None:
                 stream.close()
-    text = format_summary(summarise(results))
+    text = format_summary(summarise(results), results)
     print(text)
     if args.out and not args.summarise:
         (Path(args.out) / "summary.md").write_text(text)

@@ -1,8 +1,9 @@
 """The compiled scan reduction and tick of the obstacle filter (docs/design.md, "The planar obstacle filter").
 
 ``reduce_scan`` turns a scan into at most ``sectors`` points, the nearest to the
-look-ahead point per sector of directions around it; ``build_rows`` writes one row
-``c * [n_x, l * n_y] @ u <= r - rho - delta - tau_max * max(n . w, 0)`` per point;
+look-ahead point per sector of directions around it (with two discs, ``sectors / 2`` around
+each of the two points); ``build_rows`` writes one row
+``c * [n_x, l * n_y] @ u <= r - rho - delta - extra - tau_max * max(n . w, 0)`` per point;
 ``tick`` does both and the projection (:func:`safefilter.core.kernels.project_into`).
 Nothing allocates; nothing raises: bad data is a status.
 
@@ -34,7 +35,10 @@ CONFIG_V_MAX = 9
 CONFIG_OMEGA_MAX = 10
 CONFIG_MAX_INVALID = 11
 CONFIG_SECTORS = 12
-CONFIG_SIZE = 13
+CONFIG_REAR = 13  #: the rear point's x in the base frame (-rear_look_ahead); used with CONFIG_DISCS = 2
+CONFIG_RHO_REAR = 14
+CONFIG_DISCS = 15  #: 1 or 2 points (discs); with 2, sectors / 2 per disc
+CONFIG_SIZE = 16
 
 # the integer outputs of a tick (``info``)
 INFO_ROWS = 0  #: rows built (sectors with a point within the cutoff)
@@ -67,6 +71,9 @@ def pack_config(params: ObstacleParams, sensor_x: float = 0.0, sensor_y: float =
     config[CONFIG_OMEGA_MAX] = params.omega_max
     config[CONFIG_MAX_INVALID] = params.max_invalid_fraction
     config[CONFIG_SECTORS] = params.sectors
+    config[CONFIG_REAR] = -params.rear_look_ahead
+    config[CONFIG_RHO_REAR] = derived.rho_rear
+    config[CONFIG_DISCS] = 2.0 if params.rear_look_ahead > 0.0 else 1.0
     return config
 
 
@@ -80,7 +87,7 @@ class Work:
     """The arrays one tick writes (allocated once)."""
 
     def __init__(self):
-        self.best = np.empty((M_MAX, 3))  # per sector: r, d_x, d_y (from the look-ahead point)
+        self.best = np.empty((M_MAX, 4))  # per sector: r, d_x, d_y (from the look-ahead point), its extra margin
         self.G = np.empty((M_MAX, 2))
         self.h = np.empty(M_MAX)
         self.u = np.empty(2)
@@ -112,33 +119,28 @@ def _sector(dx, dy, sectors):
     return k
 
 
-@_kernel
-def reduce_scan(ranges, beams, range_min, range_max, motion, config, best, info):
-    """The nearest point to the look-ahead point per sector; returns the sector count used.
+@_kernel_inline
+def _keep(best, k, d2, dx, dy, e):
+    """Keep ``(dx, dy)`` in sector ``k`` if it is nearer, by ``r - e``: the key ``(r - e) |r - e|`` is monotone in
+    ``r - e`` and is ``r^2`` itself when ``e = 0`` (no square root per beam)."""
+    if e == 0.0:
+        key = d2
+    else:
+        key = np.sqrt(d2) - e
+        key = key * abs(key)
+    if key < best[k, 0]:
+        best[k, 0] = key
+        best[k, 1] = dx
+        best[k, 2] = dy
+        best[k, 3] = e
 
-    ``ranges`` (count,), ``beams`` (count, 2) from :func:`beam_table`; ``motion = (dx, dy, dyaw)``:
-    the base's pose now in the base frame of the scan's time (odometry), so the points are
-    moved to now. ``best[k] = (r, d_x, d_y)``, ``r = inf`` for an empty sector. NaN ranges and
-    ranges below ``range_min`` are invalid (counted in ``info[INFO_INVALID]``); ``+inf`` and ranges
-    above ``range_max`` are no return; ``-inf`` is an object nearer than ``range_min`` (REP 117).
-    """
-    sectors = int(config[CONFIG_SECTORS])
-    for k in range(sectors):
-        best[k, 0] = np.inf
-    l = config[CONFIG_LOOK_AHEAD]
-    sx = config[CONFIG_SENSOR_X]
-    sy = config[CONFIG_SENSOR_Y]
-    cutoff2 = config[CONFIG_CUTOFF] * config[CONFIG_CUTOFF]
-    cos_yaw = np.cos(motion[2])
-    sin_yaw = np.sin(motion[2])
-    # the sensor's origin and the look-ahead point, now, in the scan-time base frame
-    ox = cos_yaw * (sx - motion[0]) + sin_yaw * (sy - motion[1])
-    oy = -sin_yaw * (sx - motion[0]) + cos_yaw * (sy - motion[1])
-    ox -= l
+
+@_kernel_inline
+def _reduce_one(ranges, beams, range_min, range_max, cos_yaw, sin_yaw, ox, oy, cutoff2, sectors, best, extra):
+    """One disc: each beam's point relative to the look-ahead point ``(ox, oy)`` is the sensor's origin there."""
     invalid = 0
     points = 0
-    count = ranges.shape[0]
-    for i in range(count):
+    for i in range(ranges.shape[0]):
         r = ranges[i]
         if r != r or r < range_min:
             if r == -np.inf:
@@ -157,14 +159,84 @@ def reduce_scan(ranges, beams, range_min, range_max, motion, config, best, info)
         if d2 > cutoff2:
             continue
         points += 1
-        k = _sector(dx, dy, sectors)
-        if d2 < best[k, 0]:
-            best[k, 0] = d2
-            best[k, 1] = dx
-            best[k, 2] = dy
+        _keep(best, _sector(dx, dy, sectors), d2, dx, dy, extra[i])
+    return invalid, points
+
+
+@_kernel_inline
+def _reduce_two(ranges, beams, range_min, range_max, cos_yaw, sin_yaw, ox, ox_rear, oy, cutoff2, per_disc, best,
+                extra):
+    """Two discs: sectors ``[0, per_disc)`` around the look-ahead point, ``[per_disc, 2 per_disc)`` around the rear one."""
+    invalid = 0
+    points = 0
+    for i in range(ranges.shape[0]):
+        r = ranges[i]
+        if r != r or r < range_min:
+            if r == -np.inf:
+                r = range_min
+            else:
+                invalid += 1
+                continue
+        if r > range_max:
+            continue
+        bx = r * beams[i, 0]
+        by = r * beams[i, 1]
+        rx = cos_yaw * bx + sin_yaw * by
+        dy = -sin_yaw * bx + cos_yaw * by + oy
+        dx = rx + ox
+        d2 = dx * dx + dy * dy
+        near = False
+        if d2 <= cutoff2:
+            near = True
+            _keep(best, _sector(dx, dy, per_disc), d2, dx, dy, extra[i])
+        dx = rx + ox_rear
+        d2 = dx * dx + dy * dy
+        if d2 <= cutoff2:
+            near = True
+            _keep(best, _sector(dx, dy, per_disc) + per_disc, d2, dx, dy, extra[i])
+        points += near
+    return invalid, points
+
+
+@_kernel
+def reduce_scan(ranges, beams, range_min, range_max, motion, config, best, info, extra):
+    """The nearest point to the look-ahead point per sector; returns the sector count used.
+
+    ``extra`` (count,): each beam's margin beyond ``delta`` (a moving point's, from
+    :mod:`safefilter.obstacle.moving`; zeros: every point has ``delta``). "Nearest" is then the
+    least ``r - extra`` (docs/design.md, section 11: the point moved ``extra`` toward the
+    look-ahead point, the same sector); ``best[k, 3]`` keeps the chosen point's extra.
+
+    ``ranges`` (count,), ``beams`` (count, 2) from :func:`beam_table`; ``motion = (dx, dy, dyaw)``:
+    the base's pose now in the base frame of the scan's time (odometry), so the points are
+    moved to now. ``best[k] = (r, d_x, d_y, extra)``, ``r = inf`` for an empty sector. NaN ranges and
+    ranges below ``range_min`` are invalid (counted in ``info[INFO_INVALID]``); ``+inf`` and ranges
+    above ``range_max`` are no return; ``-inf`` is an object nearer than ``range_min`` (REP 117).
+    """
+    sectors = int(config[CONFIG_SECTORS])
+    for k in range(sectors):
+        best[k, 0] = np.inf
+    discs = int(config[CONFIG_DISCS])
+    per_disc = sectors // discs
+    l = config[CONFIG_LOOK_AHEAD]
+    sx = config[CONFIG_SENSOR_X]
+    sy = config[CONFIG_SENSOR_Y]
+    cutoff2 = config[CONFIG_CUTOFF] * config[CONFIG_CUTOFF]
+    cos_yaw = np.cos(motion[2])
+    sin_yaw = np.sin(motion[2])
+    # the sensor's origin now, in the scan-time base frame, relative to the look-ahead point (and to the rear one)
+    ox = cos_yaw * (sx - motion[0]) + sin_yaw * (sy - motion[1])
+    oy = -sin_yaw * (sx - motion[0]) + cos_yaw * (sy - motion[1])
+    ox_rear = ox - config[CONFIG_REAR]
+    if discs == 1:
+        invalid, points = _reduce_one(ranges, beams, range_min, range_max, cos_yaw, sin_yaw, ox - l, oy, cutoff2,
+                                      sectors, best, extra)
+    else:
+        invalid, points = _reduce_two(ranges, beams, range_min, range_max, cos_yaw, sin_yaw, ox - l, ox_rear, oy,
+                                      cutoff2, per_disc, best, extra)
     for k in range(sectors):
         if best[k, 0] < np.inf:
-            best[k, 0] = np.sqrt(best[k, 0])
+            best[k, 0] = np.sqrt(best[k, 1] * best[k, 1] + best[k, 2] * best[k, 2])
     info[INFO_INVALID] = invalid
     info[INFO_POINTS] = points
     return sectors
@@ -175,13 +247,19 @@ def build_rows(best, sectors, velocity, config, G, h):
     """One row per non-empty sector (docs/design.md): ``c * [n_x, l*n_y] @ u <= r - rho - delta
     - tau_max * max(n_x v + l n_y omega, 0)`` with ``(v, omega) = velocity`` measured; returns
     the row count."""
-    l = config[CONFIG_LOOK_AHEAD]
-    rho = config[CONFIG_RHO]
     delta = config[CONFIG_DELTA]
     c = config[CONFIG_C]
     tau = config[CONFIG_TAU_MAX]
+    per_disc = sectors // int(config[CONFIG_DISCS])
     rows = 0
     for k in range(sectors):
+        # the front point (the look-ahead point) or the rear one: its x in the base frame and its disc
+        if k < per_disc:
+            l = config[CONFIG_LOOK_AHEAD]
+            rho = config[CONFIG_RHO]
+        else:
+            l = config[CONFIG_REAR]
+            rho = config[CONFIG_RHO_REAR]
         r = best[k, 0]
         if r == np.inf:
             continue
@@ -198,7 +276,7 @@ def build_rows(best, sectors, velocity, config, G, h):
             approach = 0.0
         G[rows, 0] = c * gx
         G[rows, 1] = c * gy
-        h[rows] = r - rho - delta - tau * approach
+        h[rows] = r - rho - delta - best[k, 3] - tau * approach
         rows += 1
     return rows
 
@@ -215,7 +293,7 @@ def _stop(config, u):
 
 @_kernel
 def tick(u_nom, velocity, ranges, beams, range_min, range_max, motion, config, lb, ub,
-         best, G, h, u, slack, dual, fwork, iwork, info):
+         best, G, h, u, slack, dual, fwork, iwork, info, extra):
     """Scan to rows to command: the status (OPTIMAL / RELAXED / INVALID_INPUT), ``u`` written,
     ``info`` (``INFO_*``) filled. ``lb, ub`` (2,) are the box (written here from ``config``).
 
@@ -229,7 +307,8 @@ def tick(u_nom, velocity, ranges, beams, range_min, range_max, motion, config, l
     sectors = int(config[CONFIG_SECTORS]) if config.shape[0] >= CONFIG_SIZE else 0
     if (config.shape[0] < CONFIG_SIZE or u.shape[0] != 2 or u_nom.shape[0] != 2 or velocity.shape[0] != 2
             or motion.shape[0] != 3 or beams.shape[0] != ranges.shape[0] or beams.shape[1] != 2
-            or sectors < 1 or sectors > M_MAX or best.shape[0] < sectors or G.shape[0] < sectors
+            or extra.shape[0] != ranges.shape[0]
+            or sectors < 1 or sectors > M_MAX or best.shape[0] < sectors or best.shape[1] < 4 or G.shape[0] < sectors
             or h.shape[0] < sectors or slack.shape[0] < sectors or dual.shape[0] < sectors + 2
             or lb.shape[0] != 2 or ub.shape[0] != 2 or info.shape[0] < INFO_SIZE):
         info[INFO_REASON] = REASON_SIZES
@@ -246,7 +325,7 @@ def tick(u_nom, velocity, ranges, beams, range_min, range_max, motion, config, l
         info[INFO_REASON] = REASON_SCAN
         _stop(config, u)
         return INVALID_INPUT
-    reduce_scan(ranges, beams, range_min, range_max, motion, config, best, info)
+    reduce_scan(ranges, beams, range_min, range_max, motion, config, best, info, extra)
     count = ranges.shape[0]
     if count == 0 or info[INFO_INVALID] > config[CONFIG_MAX_INVALID] * count:
         info[INFO_REASON] = REASON_SCAN
