@@ -13,6 +13,8 @@ The method, the stages and where each piece lives: docs/core.md ("Implementation
 """
 
 import numpy as np
+from numba import types
+from numba.extending import overload
 
 # Every kernel: compiled and cached, the GIL released, no zero-division check, no reference
 # counting (why: safefilter/_numba/__init__.py)
@@ -243,6 +245,20 @@ def project_into(u_nom, lb, ub, G, h, u, slack, dual, fwork, iwork):
 
 
 @_kernel
+def project_into_shared(u_nom, lb, ub, G, h, u, slack, dual, fwork, iwork):
+    """:func:`project_into`, the same answers bit for bit, with the two-input solve called
+    (the one compiled function the other entries share) instead of inlined, and one input
+    left to :func:`_project` (which tries the same one-input solve first): for compiled
+    callers whose problems mostly have ``n > 2`` (the horizon QP), where the inlined copies
+    only cost first compilation (measured: N s)."""
+    if u_nom.shape[0] == 2 and _sizes_consistent(u_nom, lb, ub, G, h, u, slack, dual, fwork, iwork):
+        status = _planar(u_nom, lb, ub, G, h, u, slack, dual, iwork)
+        if status >= 0:
+            return status
+    return _project(u_nom, lb, ub, G, h, u, slack, dual, fwork, iwork, False)
+
+
+@_kernel
 def project_warm_into(u_nom, lb, ub, G, h, u, slack, dual, fwork, iwork):
     """:func:`project_into` that first tries the active set of the previous
     call with the same ``iwork`` (``fast_path.warm_project``): the same
@@ -333,10 +349,7 @@ def _project(u_nom, lb, ub, G, h, u, slack, dual, fwork, iwork, warm_start):
     active = iwork[_IOFF_ACT:_IOFF_FLAG]
     flags = iwork[_IOFF_FLAG:_IOFF_ROWMAP]
     warm = iwork[_IOFF_WARM:IWORK_SIZE]
-    if warm_start:
-        if warm_project(u_nom, lb, ub, G, h, u, dual, lean, active, flags, warm):
-            return OPTIMAL
-    elif fast_project(u_nom, lb, ub, G, h, u, dual, lean, active, flags, warm):
+    if _lean(warm_start, u_nom, lb, ub, G, h, u, dual, lean, active, flags, warm):
         return OPTIMAL
 
     A, J, R, b, norm, lam, y0, y, d, z, rv, h2, u1, act, flag, rowmap = _views(fwork, iwork)
@@ -476,6 +489,29 @@ def _project(u_nom, lb, ub, G, h, u, slack, dual, fwork, iwork, warm_start):
         q = -1
     _write_slack(G, h, u, slack)
     return _classify(G, h, u, slack, dual, q, act, lam, rowmap, norm, n, m)
+
+
+def _lean(warm_start, u_nom, lb, ub, G, h, u, dual, lean, active, flags, warm):
+    """The lean solve of :func:`_project`: ``warm_project`` (the previous active set first)
+    or ``fast_project`` (cold)."""
+    if warm_start:
+        return warm_project(u_nom, lb, ub, G, h, u, dual, lean, active, flags, warm)
+    return fast_project(u_nom, lb, ub, G, h, u, dual, lean, active, flags, warm)
+
+
+@overload(_lean, inline="always", prefer_literal=True)
+def _lean_compiled(warm_start, u_nom, lb, ub, G, h, u, dual, lean, active, flags, warm):
+    # A constant warm_start (the entry points pass True or False) picks one lean solve at
+    # compile time: the cold entries do not compile warm_project (measured: -N s of the
+    # first compilation of project_into).
+    if isinstance(warm_start, types.BooleanLiteral):
+        chosen = warm_project if warm_start.literal_value else fast_project
+
+        def constant(warm_start, u_nom, lb, ub, G, h, u, dual, lean, active, flags, warm):
+            return chosen(u_nom, lb, ub, G, h, u, dual, lean, active, flags, warm)
+
+        return constant
+    return _lean
 
 
 @_kernel

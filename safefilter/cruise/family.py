@@ -179,10 +179,19 @@ class Family:
                 dispatcher.disable_compile()  # as an explicit signature: numbers convert, nothing recompiles
 
     def ready(self) -> Family:
-        """Compile ``tick`` and ``tick_command`` (once; from the cache when it has them)."""
+        """Compile ``tick`` (once; from the cache when it has it)."""
         if self.tick is None:
-            self._compile("tick", (self._tick, self._tick_command), TICK_SIGNATURE)
-            self.tick, self.tick_command = self._tick, self._tick_command
+            self._compile("tick", (self._tick,), TICK_SIGNATURE)
+            self.tick = self._tick
+        return self
+
+    def ready_command(self) -> Family:
+        """Compile ``tick_command`` (once; from the cache when it has it): apart from ``tick``, as
+        most users never filter an external command and it is a second compilation of the
+        stages (~40% of a family's, measured for ``hocbf``: 3.8 of 9.4 s)."""
+        if self.tick_command is None:
+            self._compile("command tick", (self._tick_command,), TICK_SIGNATURE)
+            self.tick_command = self._tick_command
         return self
 
     def ready_prepare(self) -> Family:
@@ -239,6 +248,6 @@ def of_params(params, mode: str) -> Family:
 
 
 def of_mem(mem) -> Family:
-    """The compiled family of a ``mem`` of :func:`safefilter.cruise.memory.make_mem`."""
+    """The family of a ``mem`` of :func:`safefilter.cruise.memory.make_mem` (its tick compiled)."""
     return get(*_memory.family_of(mem)).ready()
 

@@ -136,10 +136,11 @@ class CruiseFilter:
         self._family = _family.of_params(params, mode)
         self._qp = None
         if backend == "numba" or mode == "paper":
-            # compiled here (or loaded from the cache), never in the control loop
+            # compiled here (or loaded from the cache), never in the control loop; the tick of
+            # filter_command on its first call (most users never call it; the node warms it up)
             self._family.ready()
             self._tick = self._family.tick
-            self._tick_command = self._family.tick_command
+            self._tick_command = None
         else:
             from safefilter.qp import OsqpProjector
 
@@ -263,8 +264,13 @@ class CruiseFilter:
         return self._step_osqp(s, p, v, p_f, v_f, a_f, False, 0.0)
 
     def filter_command(self, u_cmd, p, v, p_f, v_f, a_f) -> StepResult:
-        """Filter an external nominal command ``u_cmd`` (clamped to ``U``) instead of the PMP law."""
+        """Filter an external nominal command ``u_cmd`` (clamped to ``U``) instead of the PMP law.
+
+        Its compiled tick is compiled (or loaded from the cache) on the first call, announced
+        on stderr: call it once before a control loop that needs it (the node does)."""
         if self._qp is None:
+            if self._tick_command is None:
+                self._tick_command = self._family.ready_command().tick_command
             try:
                 return _make(self._tick_command(self._mem, self._work, u_cmd, p, v, p_f, v_f, a_f))
             except TypeError:

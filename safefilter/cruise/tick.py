@@ -222,7 +222,7 @@ def tick(mem, work, s, p, v, p_f, v_f, a_f):
 def tick_command(mem, work, u_cmd, p, v, p_f, v_f, a_f):
     """One tick filtering an external command ``u_cmd`` (clamped to ``U`` as ``u_nom``; in ``paper``
     mode it replaces the unconstrained arc before the latch)."""
-    return _family(mem).tick_command(mem, work, u_cmd, p, v, p_f, v_f, a_f)
+    return _family(mem).ready_command().tick_command(mem, work, u_cmd, p, v, p_f, v_f, a_f)
 
 
 def run_ticks(mem, work, s, p, v, p_f, v_f, a_f, out_u, out_status):

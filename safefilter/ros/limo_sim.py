@@ -262,7 +262,9 @@ class LimoSim(Node):
             if (
                 self.count_publishers(g["cmd_vel_topic"]) > 0
                 and self.ego_pub.get_subscription_count() > 0
-                and self.front_pub.get_subscription_count() > 0
+                # the front as the node reads it: its odometry, or the lidar (front_source: scan; also
+                # when this run publishes no scan, the node's subscription is there)
+                and (self.front_pub.get_subscription_count() > 0 or self.count_subscribers(g["scan_topic"]) > 0)
                 and self.clock_pub.get_subscription_count() > 0
                 # the arm is sent once: a volatile subscription must be matched before it
                 and (not g["arm"] or self.arm_pub.get_subscription_count() > 0)

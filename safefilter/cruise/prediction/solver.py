@@ -15,7 +15,7 @@ import math
 import numpy as np
 
 from safefilter._numba import kernel
-from safefilter.core.kernels import INVALID_INPUT, OPTIMAL, project_into
+from safefilter.core.kernels import INVALID_INPUT, OPTIMAL, project_into_shared
 from safefilter.cruise.prediction.horizon import build
 from safefilter.cruise.prediction.work import (
     RELAXED_COUNT,
@@ -264,7 +264,7 @@ def solve(pw, tau, k, s, p, v, p_f, v_f, a_f, tau_rows=0.0, k_spread=0.0):
         status = OPTIMAL
         pw[WARM_HITS] += 1.0
     else:
-        status = project_into(w_nom, lb, ub, Gw, hv, w, pw[_OFF_SLACK:_OFF_SLACK + m], dual,
+        status = project_into_shared(w_nom, lb, ub, Gw, hv, w, pw[_OFF_SLACK:_OFF_SLACK + m], dual,
                               pw[_OFF_FWORK:_OFF_IWORK], pw[_OFF_IWORK:WORK_SIZE].view(np.int64))
     pw[STATUS] = status
     if status != OPTIMAL:
