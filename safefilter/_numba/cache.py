@@ -152,7 +152,10 @@ def drop_stale_cache(package_root: Path, cache_dir: str | None) -> bool:
         for path in files:
             path.unlink(missing_ok=True)
         stamp.parent.mkdir(parents=True, exist_ok=True)
-        stamp.write_text(digest + "\n")
+        # written whole or not at all: another process (a test worker, a node) may read it now
+        partial = stamp.with_name(f"{stamp.name}.{os.getpid()}.tmp")
+        partial.write_text(digest + "\n")
+        os.replace(partial, stamp)
         return bool(files)
     except OSError:
         return False

@@ -48,9 +48,10 @@ TICK_SIGNATURE = _RESULT(types.float64[::1], types.float64[:, ::1], *([types.flo
 PREPARE_SIGNATURE = types.Tuple((types.boolean, types.float64, types.float64, types.float64))(
     types.float64[::1], types.float64[:, ::1], *([types.float64] * 6), types.boolean, types.float64)
 
-# Seconds of a first compilation (CPU seconds measured by bench/first_compile.py): the two
-# entry points of a family, and the separate kernels it links when they are not cached yet.
-_SECONDS_TICKS = 10
+# Seconds of a first compilation (CPU seconds measured by bench/first_compile.py): an entry
+# point of a family (tick, command tick), and the separate kernels it links when they are not
+# cached yet.
+_SECONDS_TICK = 6
 _SECONDS_ADAPTIVE = 5
 _SECONDS_BRAKING = 5
 _SECONDS_HORIZON = 55
@@ -156,7 +157,7 @@ class Family:
         return "/".join(parts)
 
     def _seconds(self) -> int:
-        seconds = _SECONDS_TICKS
+        seconds = _SECONDS_TICK
         if self.mode == MODE_ADAPTIVE and not _cached(_sm.update):
             seconds += _SECONDS_ADAPTIVE
         if self.braking_invariant and not _cached(_braking.screen):
