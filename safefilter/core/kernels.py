@@ -244,7 +244,7 @@ def project_into(u_nom, lb, ub, G, h, u, slack, dual, fwork, iwork):
     return _project(u_nom, lb, ub, G, h, u, slack, dual, fwork, iwork, False)
 
 
-@_kernel
+@_kernel_inline
 def project_into_shared(u_nom, lb, ub, G, h, u, slack, dual, fwork, iwork):
     """:func:`project_into`, the same answers bit for bit, with the two-input solve called
     (the one compiled function the other entries share) instead of inlined, and one input
