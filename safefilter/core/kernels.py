@@ -10,6 +10,7 @@ then nearest ``u_nom``). One input takes :mod:`safefilter.core.interval`, two
 caller passes work arrays, :func:`workspace`); nothing raises.
 
 The method, the stages and where each piece lives: docs/core.md ("Implementation notes").
+(Past 500 lines: the entry points and the stages of one solve, read together.)
 """
 
 import numpy as np
@@ -250,7 +251,8 @@ def project_into_shared(u_nom, lb, ub, G, h, u, slack, dual, fwork, iwork):
     (the one compiled function the other entries share) instead of inlined, and one input
     left to :func:`_project` (which tries the same one-input solve first): for compiled
     callers whose problems mostly have ``n > 2`` (the horizon QP), where the inlined copies
-    only cost first compilation (measured: N s)."""
+    only cost first compilation (``project_into``'s own part measured 15-18 s CPU; the
+    shared two-input solve 5-7 s). Inlined itself: as a kernel it re-optimised all it links."""
     if u_nom.shape[0] == 2 and _sizes_consistent(u_nom, lb, ub, G, h, u, slack, dual, fwork, iwork):
         status = _planar(u_nom, lb, ub, G, h, u, slack, dual, iwork)
         if status >= 0:
@@ -502,8 +504,9 @@ def _lean(warm_start, u_nom, lb, ub, G, h, u, dual, lean, active, flags, warm):
 @overload(_lean, inline="always", prefer_literal=True)
 def _lean_compiled(warm_start, u_nom, lb, ub, G, h, u, dual, lean, active, flags, warm):
     # A constant warm_start (the entry points pass True or False) picks one lean solve at
-    # compile time: the cold entries do not compile warm_project (measured: -N s of the
-    # first compilation of project_into).
+    # compile time, so the cold entries do not compile warm_project (7-9 s CPU of the first
+    # compilation of project_into, numba's compile events; numba does not prune a branch on
+    # a literal argument, hence the overload). A run-time warm_start compiles both, as before.
     if isinstance(warm_start, types.BooleanLiteral):
         chosen = warm_project if warm_start.literal_value else fast_project
 
