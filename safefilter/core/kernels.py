@@ -10,9 +10,12 @@ then nearest ``u_nom``). One input takes :mod:`safefilter.core.interval`, two
 caller passes work arrays, :func:`workspace`); nothing raises.
 
 The method, the stages and where each piece lives: docs/core.md ("Implementation notes").
+(Past 500 lines: the entry points and the stages of one solve, read together.)
 """
 
 import numpy as np
+from numba import types
+from numba.extending import overload
 
 # Every kernel: compiled and cached, the GIL released, no zero-division check, no reference
 # counting (why: safefilter/_numba/__init__.py)
@@ -242,6 +245,21 @@ def project_into(u_nom, lb, ub, G, h, u, slack, dual, fwork, iwork):
     return _project(u_nom, lb, ub, G, h, u, slack, dual, fwork, iwork, False)
 
 
+@_kernel_inline
+def project_into_shared(u_nom, lb, ub, G, h, u, slack, dual, fwork, iwork):
+    """:func:`project_into`, the same answers bit for bit, with the two-input solve called
+    (the one compiled function the other entries share) instead of inlined, and one input
+    left to :func:`_project` (which tries the same one-input solve first): for compiled
+    callers whose problems mostly have ``n > 2`` (the horizon QP), where the inlined copies
+    only cost first compilation (``project_into``'s own part measured 15-18 s CPU; the
+    shared two-input solve 5-7 s). Inlined itself: as a kernel it re-optimised all it links."""
+    if u_nom.shape[0] == 2 and _sizes_consistent(u_nom, lb, ub, G, h, u, slack, dual, fwork, iwork):
+        status = _planar(u_nom, lb, ub, G, h, u, slack, dual, iwork)
+        if status >= 0:
+            return status
+    return _project(u_nom, lb, ub, G, h, u, slack, dual, fwork, iwork, False)
+
+
 @_kernel
 def project_warm_into(u_nom, lb, ub, G, h, u, slack, dual, fwork, iwork):
     """:func:`project_into` that first tries the active set of the previous
@@ -333,10 +351,7 @@ def _project(u_nom, lb, ub, G, h, u, slack, dual, fwork, iwork, warm_start):
     active = iwork[_IOFF_ACT:_IOFF_FLAG]
     flags = iwork[_IOFF_FLAG:_IOFF_ROWMAP]
     warm = iwork[_IOFF_WARM:IWORK_SIZE]
-    if warm_start:
-        if warm_project(u_nom, lb, ub, G, h, u, dual, lean, active, flags, warm):
-            return OPTIMAL
-    elif fast_project(u_nom, lb, ub, G, h, u, dual, lean, active, flags, warm):
+    if _lean(warm_start, u_nom, lb, ub, G, h, u, dual, lean, active, flags, warm):
         return OPTIMAL
 
     A, J, R, b, norm, lam, y0, y, d, z, rv, h2, u1, act, flag, rowmap = _views(fwork, iwork)
@@ -476,6 +491,30 @@ def _project(u_nom, lb, ub, G, h, u, slack, dual, fwork, iwork, warm_start):
         q = -1
     _write_slack(G, h, u, slack)
     return _classify(G, h, u, slack, dual, q, act, lam, rowmap, norm, n, m)
+
+
+def _lean(warm_start, u_nom, lb, ub, G, h, u, dual, lean, active, flags, warm):
+    """The lean solve of :func:`_project`: ``warm_project`` (the previous active set first)
+    or ``fast_project`` (cold)."""
+    if warm_start:
+        return warm_project(u_nom, lb, ub, G, h, u, dual, lean, active, flags, warm)
+    return fast_project(u_nom, lb, ub, G, h, u, dual, lean, active, flags, warm)
+
+
+@overload(_lean, inline="always", prefer_literal=True)
+def _lean_compiled(warm_start, u_nom, lb, ub, G, h, u, dual, lean, active, flags, warm):
+    # A constant warm_start (the entry points pass True or False) picks one lean solve at
+    # compile time, so the cold entries do not compile warm_project (7-9 s CPU of the first
+    # compilation of project_into, numba's compile events; numba does not prune a branch on
+    # a literal argument, hence the overload). A run-time warm_start compiles both, as before.
+    if isinstance(warm_start, types.BooleanLiteral):
+        chosen = warm_project if warm_start.literal_value else fast_project
+
+        def constant(warm_start, u_nom, lb, ub, G, h, u, dual, lean, active, flags, warm):
+            return chosen(u_nom, lb, ub, G, h, u, dual, lean, active, flags, warm)
+
+        return constant
+    return _lean
 
 
 @_kernel

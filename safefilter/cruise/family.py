@@ -48,9 +48,10 @@ TICK_SIGNATURE = _RESULT(types.float64[::1], types.float64[:, ::1], *([types.flo
 PREPARE_SIGNATURE = types.Tuple((types.boolean, types.float64, types.float64, types.float64))(
     types.float64[::1], types.float64[:, ::1], *([types.float64] * 6), types.boolean, types.float64)
 
-# Seconds of a first compilation (CPU seconds measured by bench/first_compile.py): the two
-# entry points of a family, and the separate kernels it links when they are not cached yet.
-_SECONDS_TICKS = 10
+# Seconds of a first compilation (CPU seconds measured by bench/first_compile.py): an entry
+# point of a family (tick, command tick), and the separate kernels it links when they are not
+# cached yet.
+_SECONDS_TICK = 6
 _SECONDS_ADAPTIVE = 5
 _SECONDS_BRAKING = 5
 _SECONDS_HORIZON = 55
@@ -159,7 +160,7 @@ class Family:
         return "/".join(parts)
 
     def _seconds(self) -> int:
-        seconds = _SECONDS_TICKS
+        seconds = _SECONDS_TICK
         if self.mode == MODE_ADAPTIVE and not _cached(_sm.update):
             seconds += _SECONDS_ADAPTIVE
         if self.braking_invariant and not _cached(_braking.screen):
@@ -182,10 +183,19 @@ class Family:
                 dispatcher.disable_compile()  # as an explicit signature: numbers convert, nothing recompiles
 
     def ready(self) -> Family:
-        """Compile ``tick`` and ``tick_command`` (once; from the cache when it has them)."""
+        """Compile ``tick`` (once; from the cache when it has it)."""
         if self.tick is None:
-            self._compile("tick", (self._tick, self._tick_command), TICK_SIGNATURE)
-            self.tick, self.tick_command = self._tick, self._tick_command
+            self._compile("tick", (self._tick,), TICK_SIGNATURE)
+            self.tick = self._tick
+        return self
+
+    def ready_command(self) -> Family:
+        """Compile ``tick_command`` (once; from the cache when it has it): apart from ``tick``, as
+        most users never filter an external command and it is a second compilation of the
+        stages (~40% of a family's, measured for ``hocbf``: 3.8 of 9.4 s)."""
+        if self.tick_command is None:
+            self._compile("command tick", (self._tick_command,), TICK_SIGNATURE)
+            self.tick_command = self._tick_command
         return self
 
     def ready_prepare(self) -> Family:
@@ -247,6 +257,6 @@ def of_params(params, mode: str) -> Family:
 
 
 def of_mem(mem) -> Family:
-    """The compiled family of a ``mem`` of :func:`safefilter.cruise.memory.make_mem`."""
+    """The family of a ``mem`` of :func:`safefilter.cruise.memory.make_mem` (its tick compiled)."""
     return get(*_memory.family_of(mem)).ready()
 

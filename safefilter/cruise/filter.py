@@ -155,10 +155,11 @@ class CruiseFilter:
         self._family = _family.of_params(params, mode)
         self._qp = None
         if backend == "numba" or mode == "paper":
-            # compiled here (or loaded from the cache), never in the control loop
+            # compiled here (or loaded from the cache), never in the control loop; the tick of
+            # filter_command on its first call (most users never call it; the node warms it up)
             self._family.ready()
             self._tick = self._family.tick
-            self._tick_command = self._family.tick_command
+            self._tick_command = None
         else:
             from safefilter.qp import OsqpProjector
 
@@ -341,12 +342,17 @@ class CruiseFilter:
 
     def filter_command(self, u_cmd, p, v, p_f, v_f, a_f, age=0.0) -> StepResult:
         """Filter an external nominal command ``u_cmd`` (clamped to ``U``) instead of the PMP law
-        (``age``: as in :meth:`step`)."""
+        (``age``: as in :meth:`step`).
+
+        Its compiled tick is compiled (or loaded from the cache) on the first call, announced
+        on stderr: call it once before a control loop that needs it (the node does)."""
         if self._real_rows:
             self._mem[_AGE] = age if type(age) is float else _real_number(age)
         elif age != 0.0:
             p = math.nan  # an age is understood only by the real rows: invalid input
         if self._qp is None:
+            if self._tick_command is None:
+                self._tick_command = self._family.ready_command().tick_command
             try:
                 return _make(self._tick_command(self._mem, self._work, u_cmd, p, v, p_f, v_f, a_f))
             except TypeError:
