@@ -277,11 +277,17 @@ class SafetyLogic:
                 return out(fallback, OK, "waiting for arm")
 
         s = (now_ns - self.arm_ns) * 1e-9
+        # The real robot's row predicts the ego from its odometry's stamp (the same robot's clock)
+        # to now; the front's stamp is another robot's and is not used: a front measurement taken
+        # earlier only lowers the worst front under front_decel_max (docs/ros.md).
+        age = (now_ns - self.ego.stamp_ns) * 1e-9 if cfg.params.real_rows else 0.0
+        if cfg.params.real_rows:
+            values["odom_age"] = age
         if external:
-            res = self.filter.filter_command(self.nominal.u, self.ego.p, self.ego.v, p_f, v_f, a_f)
+            res = self.filter.filter_command(self.nominal.u, self.ego.p, self.ego.v, p_f, v_f, a_f, age)
             msg = self.nominal.msg
         else:
-            res = self.filter.step(s, self.ego.p, self.ego.v, p_f, v_f, a_f)
+            res = self.filter.step(s, self.ego.p, self.ego.v, p_f, v_f, a_f, age)
             msg = None
         u, status = float(res.u), int(res.status)
         slack = _max_slack(res.slack)
@@ -301,6 +307,11 @@ class SafetyLogic:
                 return out(fallback, ERROR, "ego speed inconsistent with every plant of the learned set (an outlier?): "
                            f"sample dropped, fallback command; {cfg.params.falsify_after} falsify the model",
                            status, s)
+        if cfg.params.real_rows:
+            values["real_row"] = self.filter.real_row
+            if self.filter.real_row == "stale":
+                return out(fallback, ERROR, f"ego odometry stamped {age:.3g} s before now (outside 0..odom_latency_max "
+                           f"{cfg.params.odom_latency_max:.3g} s: a clock not in step?): fallback command", status, s)
         if status == INVALID_INPUT or not math.isfinite(u):
             return out(fallback, ERROR, "filter rejected the input: fallback command", status, s)
         recovered = adaptive and values["model_recoveries"] > self._recoveries_seen

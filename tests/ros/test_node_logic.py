@@ -339,3 +339,42 @@ def test_braking_invariant_from_the_parameters_and_its_fallbacks_in_the_diagnost
         r = ref.step(i * 0.1, 0.1 * i, 0.5, 0.1 * i + 1.3, v_f, 0.0)
         assert out.u == r.u
         assert out.values["braking_fallbacks"] == min(i + 1, 3) == ref.braking_fallbacks
+
+
+# --------------------------------------------------------------------------- the real robot's row: the odometry's age
+def test_real_rows_get_the_ego_odometry_age_from_its_stamp_and_a_bad_stamp_is_the_fallback():
+    """With ``front_decel_max > 0`` the tick's age is now minus the ego odometry's header stamp:
+    the command equals a filter told that age; a stamp in the future or older than
+    ``odom_latency_max`` is the fallback with an ERROR naming the age, and a good stamp recovers."""
+    lg = _logic(preset="real", fallback_command=0.0)
+    cfg = lg.config
+    ref = CruiseFilter(cfg.params, mode=cfg.mode)
+    t = 3 * S
+    lg.on_ego(0.0, 0.2, t, t)
+    lg.on_front(3.0, 0.2, t, t)
+    lg.request_arm(True)
+    lg.tick(t)
+    ref.reset(v0=0.2)
+    ref.step(0.0, 0.0, 0.2, 3.0, 0.2, 0.0)
+    ages = [0.04, 0.0, 0.03]
+    for i, age in enumerate(ages):
+        ti = t + (i + 1) * DT_NS
+        stamp = ti - int(round(age * 1e9))
+        lg.on_ego(0.02 * (i + 1), 0.2, stamp, ti)
+        lg.on_front(3.0 + 0.02 * (i + 1), 0.2, ti, ti)
+        out = lg.tick(ti)
+        r = ref.step((i + 1) * 0.1, 0.02 * (i + 1), 0.2, 3.0 + 0.02 * (i + 1), 0.2, 0.0, age=(ti - stamp) * 1e-9)
+        assert out.u == r.u and out.values["odom_age"] == pytest.approx(age, abs=1e-9)
+        assert out.values["real_row"] == ref.real_row == "bound"
+    for i, age in enumerate((-0.01, cfg.params.odom_latency_max + 0.01)):
+        ti = t + (10 + i) * DT_NS
+        lg.on_ego(0.1, 0.2, ti - int(round(age * 1e9)), ti)
+        lg.on_front(3.1, 0.2, ti, ti)
+        out = lg.tick(ti)
+        assert out.u == 0.0 and out.level == ERROR and out.values["real_row"] == "stale"
+        assert "ego odometry stamped" in out.message
+    ti = t + 12 * DT_NS
+    lg.on_ego(0.1, 0.2, ti, ti)
+    lg.on_front(3.1, 0.2, ti, ti)
+    out = lg.tick(ti)
+    assert out.level != ERROR and out.values["real_row"] != "stale"
