@@ -161,13 +161,17 @@ def simulate(
     filt = CruiseFilter(cp, mode=mode, backend=backend)
     filt.reset(v0=scenario.v0)
 
-    def tick(t_i, p_m, v_m, pf_i, vf_i, af_i):
+    def tick(t_i, p_m, v_m, pf_i, vf_i, af_i, stamp=None):
+        # the real robot's row is told the odometry's age, as the node tells it from the stamp
+        age = 0.0 if stamp is None else t_i - stamp
         if nominal is None:
-            return filt.step(t_i, p_m, v_m, pf_i, vf_i, af_i)
-        return filt.filter_command(nominal(t_i), p_m, v_m, pf_i, vf_i, af_i)
+            return filt.step(t_i, p_m, v_m, pf_i, vf_i, af_i, age)
+        return filt.filter_command(nominal(t_i), p_m, v_m, pf_i, vf_i, af_i, age)
 
-    run = _run_true_plant if scenario.realistic else _run_ideal
-    out = run(scenario, cp, n, filt, tick)
+    if scenario.realistic:
+        out = _run_true_plant(scenario, cp, n, filt, tick, with_stamp=cp.real_rows)
+    else:
+        out = _run_ideal(scenario, cp, n, filt, tick)
     return Trajectory(
         t=out["t"],
         p=out["p"],

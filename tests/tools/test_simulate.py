@@ -219,3 +219,21 @@ def test_bad_scenario_raises():
         simulate(PAPER.params)
     with pytest.raises(ValueError, match="tau_hat"):
         simulate(PAPER.replace(tau_hat=-0.1))
+
+
+@pytest.mark.parametrize("latency, stale", [(0.05, False), (0.08, True)])
+def test_simulate_tells_the_real_robot_s_row_the_odometry_s_age(latency, stale):
+    """With the real robot's row (preset ``real``, ``odom_latency_max = 0.06``) the simulation
+    passes the odometry's age (tick time minus stamp) as the node does: 50 ms old odometry is
+    accepted and the run stays behind the line; 80 ms old is the fallback (INVALID_INPUT) at
+    every tick after the first messages arrive."""
+    from safefilter.cruise.presets import preset
+    from safefilter.names import INVALID_INPUT
+
+    chosen = preset("real", T=3.0)
+    sc = PAPER.replace(params=chosen.params, tau_hat=0.3, k_hat=1.2, v0=0.2, odom_latency=latency,
+                       front=FrontCar(p0=3.0, v0=0.2))
+    tr = simulate(sc, mode=chosen.mode, params=chosen.params)
+    invalid = np.asarray(tr.status[5:]) == INVALID_INPUT
+    assert invalid.all() if stale else not invalid.any()
+    assert tr.max_c <= 0.0 and tr.max_c_between <= 0.0
