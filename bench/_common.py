@@ -2,6 +2,11 @@
 
 from __future__ import annotations
 
+import os
+import signal
+import subprocess
+import sys
+
 import numpy as np
 
 #: calls per timed round for sub-10-us functions: the round mean hides the
@@ -44,3 +49,39 @@ def instance_1d():
     G = np.array([[4.0]])  # xi*k/tau
     h = np.array([1.0])  # row limit u <= 0.25
     return u_nom, lb, ub, G, h
+
+
+# --------------------------------------------------------------------------- node processes (the e2e benches)
+def ros_env(domain: int) -> dict:
+    """The environment of a node under test: loopback discovery only, its own domain."""
+    env = dict(os.environ)
+    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    env["ROS_DOMAIN_ID"] = str(domain)
+    env.setdefault("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp")
+    env["PYTHONUNBUFFERED"] = "1"
+    return env
+
+
+def start_node(command: list, params: dict, domain: int, log_path):
+    """Start ``python command --ros-args -p k:=v ...`` with its output in ``log_path``; stop it with :func:`stop_node`."""
+    args = ["--ros-args"]
+    for k, v in params.items():
+        args += ["-p", f"{k}:={'true' if v is True else 'false' if v is False else v}"]
+    log = open(log_path, "w")
+    proc = subprocess.Popen([sys.executable, *command, *args], env=ros_env(domain), stdout=log,
+                            stderr=subprocess.STDOUT)
+    proc._log = log
+    return proc
+
+
+def stop_node(proc) -> int:
+    """SIGINT (the node's own shutdown), then kill after 10 s; returns the exit code."""
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGINT)
+        try:
+            proc.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait(timeout=5)
+    proc._log.close()
+    return proc.returncode

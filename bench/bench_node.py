@@ -32,8 +32,6 @@ from __future__ import annotations
 import math
 import os
 import signal
-import subprocess
-import sys
 import time
 from pathlib import Path
 
@@ -46,6 +44,8 @@ from nav_msgs.msg import Odometry  # noqa: E402
 from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rosgraph_msgs.msg import Clock  # noqa: E402
 from std_msgs.msg import Bool  # noqa: E402
+
+from _common import start_node, stop_node  # noqa: E402
 
 from safefilter.ros.node import ARM_QOS  # noqa: E402
 
@@ -66,36 +66,8 @@ CONFIGS = {  # name: (node kind, params, benchmark group, group baseline)
 DOMAIN_BASE = 171
 
 
-def _env(domain):
-    env = dict(os.environ)
-    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-    env["ROS_DOMAIN_ID"] = str(domain)
-    env.setdefault("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp")
-    env["PYTHONUNBUFFERED"] = "1"
-    return env
-
-
 def _start(kind, executor, params, domain, log_path):
-    args = ["--ros-args"]
-    for k, v in params.items():
-        args += ["-p", f"{k}:={'true' if v is True else 'false' if v is False else v}"]
-    log = open(log_path, "w")
-    proc = subprocess.Popen([sys.executable, str(HERE / "e2e_nodes.py"), kind, executor, *args],
-                            env=_env(domain), stdout=log, stderr=subprocess.STDOUT)
-    proc._log = log
-    return proc
-
-
-def _stop(proc):
-    if proc.poll() is None:
-        proc.send_signal(signal.SIGINT)
-        try:
-            proc.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait(timeout=5)
-    proc._log.close()
-    return proc.returncode
+    return start_node([str(HERE / "e2e_nodes.py"), kind, executor], params, domain, log_path)
 
 
 class Driver:
@@ -206,5 +178,5 @@ def test_e2e(benchmark, tmp_path, config, executor):
     finally:
         if drv is not None:
             drv.close()
-        rc = _stop(proc)
+        rc = stop_node(proc)
     assert rc in (0, -signal.SIGINT), (tmp_path / "node.log").read_text()

@@ -15,8 +15,6 @@ from __future__ import annotations
 import math
 import os
 import signal
-import subprocess
-import sys
 import time
 
 import numpy as np
@@ -30,6 +28,8 @@ from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.qos import qos_profile_sensor_data  # noqa: E402
 from sensor_msgs.msg import LaserScan  # noqa: E402
 
+from _common import start_node, stop_node  # noqa: E402
+
 ROUNDS = int(os.environ.get("BENCH_E2E_ROUNDS", "500"))
 WARMUP = 100
 BEAMS = 720
@@ -37,36 +37,8 @@ CONFIGS = {"passthrough": {"enabled": False}, "filter": {"enabled": True}}
 DOMAIN_BASE = 191
 
 
-def _env(domain):
-    env = dict(os.environ)
-    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-    env["ROS_DOMAIN_ID"] = str(domain)
-    env.setdefault("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp")
-    env["PYTHONUNBUFFERED"] = "1"
-    return env
-
-
 def _start(params, domain, log_path):
-    args = ["--ros-args"]
-    for k, v in params.items():
-        args += ["-p", f"{k}:={'true' if v is True else 'false' if v is False else v}"]
-    log = open(log_path, "w")
-    proc = subprocess.Popen([sys.executable, "-m", "safefilter.ros.obstacle_node", *args], env=_env(domain),
-                            stdout=log, stderr=subprocess.STDOUT)
-    proc._log = log
-    return proc
-
-
-def _stop(proc):
-    if proc.poll() is None:
-        proc.send_signal(signal.SIGINT)
-        try:
-            proc.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait(timeout=5)
-    proc._log.close()
-    return proc.returncode
+    return start_node(["-m", "safefilter.ros.obstacle_node"], params, domain, log_path)
 
 
 def _ranges():
@@ -168,5 +140,5 @@ def test_obstacle_e2e(benchmark, tmp_path, config):
     finally:
         if drv is not None:
             drv.close()
-        rc = _stop(proc)
+        rc = stop_node(proc)
     assert rc in (0, -signal.SIGINT), (tmp_path / "node.log").read_text()
