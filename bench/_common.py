@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import os
 import signal
 import subprocess
@@ -85,3 +86,39 @@ def stop_node(proc) -> int:
             proc.wait(timeout=5)
     proc._log.close()
     return proc.returncode
+
+
+# --------------------------------------------------------------------------- the adaptive tick's replay (bench_adaptive, bench_real_rows)
+def adaptive_closed_loop(params, n, plant=(0.1, 1.4), seed=0, age=0.0):
+    """A closed-loop ``adaptive`` run of ``n`` ticks on the first-order ``plant``, noise 2 mm / 2 mm/s,
+    a front with a slow sine speed: ``(mem0, arrays, u)``, ``mem0`` the filter's state after arming,
+    ``arrays`` the measurements ``(s, p, v, p_f, v_f, a_f)`` of each tick, ``u`` its commands. ``age``:
+    the odometry's age told to the real robot's row (``params.real_rows``)."""
+    from safefilter import CruiseFilter
+    from safefilter.cruise import tick as ck
+
+    f = CruiseFilter(params, mode="adaptive")
+    f.reset(0.5)
+    if params.real_rows:
+        f._mem[ck.MEASUREMENT_AGE] = age
+    mem0 = f._mem.copy()
+    rng = np.random.default_rng(seed)
+    tau, k = plant
+    dt = params.dt
+    a = math.exp(-dt / tau)
+    s = (np.arange(n) % 150) * dt
+    out = np.empty((6, n))
+    u_out = np.empty(n)
+    p, v, p_f = 0.0, 0.5, 4.0
+    for i in range(n):
+        t = i * dt
+        v_f = 0.2 + 0.1 * math.sin(0.05 * t)
+        a_f = 0.005 * math.cos(0.05 * t)
+        row = (s[i], p + rng.uniform(-0.002, 0.002), v + rng.uniform(-0.002, 0.002), p_f, v_f, a_f)
+        u = ck.tick(f._mem, f._work, *row)[0]
+        out[:, i] = row
+        u_out[i] = u
+        p, v = p + k * u * dt + tau * (1 - a) * (v - k * u), k * u + a * (v - k * u)
+        p_f += v_f * dt + 0.5 * a_f * dt * dt
+    assert not f.model_falsified
+    return mem0, tuple(np.ascontiguousarray(x) for x in out), u_out

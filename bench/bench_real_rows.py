@@ -14,12 +14,11 @@ The issue's target: the adaptive compiled loop <= 300 ns per tick with the row o
 
 from __future__ import annotations
 
-import math
 
 import numpy as np
 import pytest
 
-from _common import run
+from _common import adaptive_closed_loop, run
 from safefilter import PAPER, CruiseFilter
 from safefilter.cruise import tick as ck
 
@@ -32,32 +31,8 @@ PLANT = (0.1, 1.4)
 
 
 def closed_loop(params, n, seed=0):
-    """A closed-loop adaptive run: ``(mem0, arrays, u)``, arrays the measurements ``(s, p, v, p_f, v_f, a_f)``."""
-    f = CruiseFilter(params, mode="adaptive")
-    f.reset(0.5)
-    if params.real_rows:
-        f._mem[ck.MEASUREMENT_AGE] = AGE
-    mem0 = f._mem.copy()
-    rng = np.random.default_rng(seed)
-    tau, k = PLANT
-    dt = params.dt
-    a = math.exp(-dt / tau)
-    s = (np.arange(n) % 150) * dt
-    out = np.empty((6, n))
-    u_out = np.empty(n)
-    p, v, p_f = 0.0, 0.5, 4.0
-    for i in range(n):
-        t = i * dt
-        v_f = 0.2 + 0.1 * math.sin(0.05 * t)
-        a_f = 0.005 * math.cos(0.05 * t)
-        row = (s[i], p + rng.uniform(-0.002, 0.002), v + rng.uniform(-0.002, 0.002), p_f, v_f, a_f)
-        u = ck.tick(f._mem, f._work, *row)[0]
-        out[:, i] = row
-        u_out[i] = u
-        p, v = p + k * u * dt + tau * (1 - a) * (v - k * u), k * u + a * (v - k * u)
-        p_f += v_f * dt + 0.5 * a_f * dt * dt
-    assert not f.model_falsified
-    return mem0, tuple(np.ascontiguousarray(x) for x in out), u_out
+    """A closed-loop adaptive run on ``PLANT``, the odometry ``AGE`` old (:func:`_common.adaptive_closed_loop`)."""
+    return adaptive_closed_loop(params, n, PLANT, seed, AGE)
 
 
 @pytest.fixture(scope="module", params=["off", "on"])
