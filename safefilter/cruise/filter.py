@@ -327,8 +327,8 @@ class CruiseFilter:
         ``INVALID_INPUT``, ``real_row == "stale"``. Without the real rows only 0 is valid."""
         if self._real_rows:
             self._mem[_AGE] = age if type(age) is float else _real_number(age)
-        elif age != 0.0:
-            p = math.nan  # an age is understood only by the real rows: invalid input
+        elif (age if type(age) is float else _real_number(age)) != 0.0:
+            p = math.nan  # an age is understood only by the real rows: invalid input (an array too)
         if self._qp is None:
             try:
                 return _make(self._tick(self._mem, self._work, s, p, v, p_f, v_f, a_f))
@@ -348,8 +348,8 @@ class CruiseFilter:
         on stderr: call it once before a control loop that needs it (the node does)."""
         if self._real_rows:
             self._mem[_AGE] = age if type(age) is float else _real_number(age)
-        elif age != 0.0:
-            p = math.nan  # an age is understood only by the real rows: invalid input
+        elif (age if type(age) is float else _real_number(age)) != 0.0:
+            p = math.nan  # an age is understood only by the real rows: invalid input (an array too)
         if self._qp is None:
             if self._tick_command is None:
                 self._tick_command = self._family.ready_command().tick_command

@@ -42,6 +42,10 @@ def test_the_rows_are_off_by_default_and_their_family_is_apart():
     assert f.real_row == "off"
     # without the real rows an age other than 0 is not understood: invalid input, never an exception
     assert f.step(0.1, 0.0, 0.4, 3.0, 0.3, 0.0, age=0.02).status == INVALID_INPUT
+    for age in (np.array([0.0, 0.1]), [0.0], None, math.nan, True):
+        assert f.step(0.1, 0.0, 0.4, 3.0, 0.3, 0.0, age=age).status == INVALID_INPUT
+        assert f.filter_command(0.3, 0.0, 0.4, 3.0, 0.3, 0.0, age=age).status == INVALID_INPUT
+    assert f.step(0.1, 0.0, 0.4, 3.0, 0.3, 0.0, age=np.float64(0.0)).status != INVALID_INPUT
 
 
 @pytest.mark.parametrize("tau2_max", [0.0, 0.05])
