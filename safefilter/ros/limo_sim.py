@@ -149,10 +149,7 @@ class LimoSim(Node):
         for name in ("dt", "tau_hat", "k_hat"):
             if not (isinstance(g[name], float) and math.isfinite(g[name]) and g[name] > 0.0):
                 raise ValueError(f"{name} must be a positive number, got {g[name]!r}")
-        for name in ("odom_noise_v", "odom_noise_p"):
-            if not (math.isfinite(g[name]) and g[name] >= 0.0):
-                raise ValueError(f"{name} must be a finite number >= 0, got {g[name]!r}")
-        for name in ("cmd_delay", "tau2", "odom_latency", "odom_rate"):
+        for name in ("odom_noise_v", "odom_noise_p", "cmd_delay", "tau2", "odom_latency", "odom_rate"):
             if not (math.isfinite(g[name]) and g[name] >= 0.0):
                 raise ValueError(f"{name} must be a finite number >= 0, got {g[name]!r}")
         self.rng = np.random.default_rng(None if g["seed"] < 0 else g["seed"])

@@ -67,6 +67,9 @@ def test_limo_sim_odometry_noise_is_uniform_bounded_and_seeded(tmp_path):
 def test_limo_sim_refuses_a_negative_noise_bound(tmp_path):
     rc, text, _ = _sim_alone(tmp_path, "bad", {"odom_noise_v": -0.1})
     assert rc == 2 and "odom_noise_v must be a finite number >= 0" in text
+    # the real robot's conditions are checked the same way
+    rc, text, _ = _sim_alone(tmp_path, "bad_delay", {"cmd_delay": -0.01})
+    assert rc == 2 and "cmd_delay must be a finite number >= 0" in text
 
 
 def test_limo_sim_logs_and_summarises_non_finite_commands(ros, tmp_path):
