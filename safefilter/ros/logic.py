@@ -280,9 +280,9 @@ class SafetyLogic:
         # The real robot's row predicts the ego from its odometry's stamp (the same robot's clock)
         # to now; the front's stamp is another robot's and is not used: a front measurement taken
         # earlier only lowers the worst front under front_decel_max (docs/ros.md).
-        age = (now_ns - self.ego.stamp_ns) * 1e-9 if cfg.params.real_rows else 0.0
+        age = 0.0
         if cfg.params.real_rows:
-            values["odom_age"] = age
+            age = values["odom_age"] = (now_ns - self.ego.stamp_ns) * 1e-9
         if external:
             res = self.filter.filter_command(self.nominal.u, self.ego.p, self.ego.v, p_f, v_f, a_f, age)
             msg = self.nominal.msg
