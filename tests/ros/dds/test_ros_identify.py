@@ -76,8 +76,17 @@ def test_limo_sim_logs_and_summarises_non_finite_commands(ros, tmp_path):
     """Defect 6: a non-finite command was counted and applied as 0 without any report."""
     from geometry_msgs.msg import Twist
 
+    from nav_msgs.msg import Odometry
+    from rosgraph_msgs.msg import Clock
+
     node, ex = ros
     pub = node.create_publisher(Twist, "/limo_1/cmd_vel", 10)
+    # limo-sim waits until it sees this publisher and a reader of its odometry and clock, so that
+    # no tick runs before discovery has matched the command (on a loaded machine that can take
+    # longer than the whole run)
+    readers = [node.create_subscription(Odometry, topic, lambda _msg: None, 10)
+               for topic in ("/nan_test/ego_odom", "/nan_test/front_odom")]
+    readers.append(node.create_subscription(Clock, "/clock", lambda _msg: None, 10))
     done = threading.Event()
     sent = []
 
@@ -95,11 +104,16 @@ def test_limo_sim_logs_and_summarises_non_finite_commands(ros, tmp_path):
     thread = threading.Thread(target=send, daemon=True)
     thread.start()
     try:
-        rc, text, log = _sim_alone(tmp_path, "nan", {"real_time_factor": 1.0, "duration": 2.0, "start_time": 0.5})
+        rc, text, log = _sim_alone(tmp_path, "nan", {"real_time_factor": 1.0, "duration": 2.0, "start_time": 0.5,
+                                                     "wait_for_node": True, "arm": False,
+                                                     "ego_odom_topic": "/nan_test/ego_odom",
+                                                     "front_odom_topic": "/nan_test/front_odom"})
     finally:
         done.set()
         thread.join()
         node.destroy_publisher(pub)
+        for reader in readers:
+            node.destroy_subscription(reader)
     assert rc == 0, text
     assert re.search(r"non-finite command nan on /limo_1/cmd_vel: applying 0\.0", text), text
     m = re.search(r"run summary: \d+ scenario ticks, \d+ without a fresh command, (\d+) non-finite command", text)
