@@ -4,6 +4,9 @@ Under pytest-xdist (the README's test command runs two workers) each worker's RO
 get their own domain ids: worker ``gwN`` adds ``30 N`` to ``SAFEFILTER_TEST_DOMAIN_OFFSET``
 (tests/ros/dds/helpers.py; the tests' own ids span 60-81).
 
+With two or more workers the controller first compiles the cruise families the tests use, in
+one process per worker (tests/compile_ahead.py), so that no family is compiled twice at once.
+
 Under CI (``CI`` set) hypothesis runs derandomized: the same examples every
 run, so a landing never depends on the draw. Locally it explores new ones
 (run with more examples via ``SAFEFILTER_HYPOTHESIS_EXAMPLES``) and keeps its
@@ -11,6 +14,9 @@ examples in ``~/.cache/safefilter/hypothesis``, not in the checkout.
 """
 
 import os
+import subprocess
+import sys
+import time
 from pathlib import Path
 
 from hypothesis import settings
@@ -26,3 +32,27 @@ _DATABASE = DirectoryBasedExampleDatabase(str(Path.home() / ".cache" / "safefilt
 settings.register_profile("local", database=_DATABASE)
 settings.register_profile("ci", derandomize=True, print_blob=True, database=None)
 settings.load_profile("ci" if os.environ.get("CI") else "local")
+
+
+def pytest_configure(config):
+    workers = getattr(config.option, "numprocesses", None)  # pytest-xdist's -n
+    if _WORKER or not isinstance(workers, int) or workers < 2 or config.option.collectonly:
+        return
+    script = Path(__file__).with_name("compile_ahead.py")
+    start = time.monotonic()
+    procs = [subprocess.Popen([sys.executable, str(script), str(k), str(workers)], stdout=subprocess.DEVNULL,
+                              stderr=subprocess.PIPE, text=True) for k in range(workers)]
+    failed = []
+    for proc in procs:
+        try:
+            _, err = proc.communicate(timeout=1800)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            _, err = proc.communicate()
+        if proc.returncode != 0:
+            failed.append(err.strip().splitlines()[-1:] or [f"exit code {proc.returncode}"])
+    # not an error: a family that is not compiled here is compiled by the first test that needs it
+    line = f"compiled the cruise families ahead in {workers} processes: {time.monotonic() - start:.0f} s"
+    if failed:
+        line += f" (a share failed: {failed})"
+    sys.stderr.write(line + "\n")
