@@ -39,6 +39,9 @@ def pytest_configure(config):
     if _WORKER or not isinstance(workers, int) or workers < 2 or config.option.collectonly:
         return
     script = Path(__file__).with_name("compile_ahead.py")
+    sys.stderr.write(f"compiling the cruise families the tests use, once each, in {workers} processes "
+                     "(minutes on an empty numba cache, seconds on a warm one)\n")
+    sys.stderr.flush()
     start = time.monotonic()
     procs = [subprocess.Popen([sys.executable, str(script), str(k), str(workers)], stdout=subprocess.DEVNULL,
                               stderr=subprocess.PIPE, text=True) for k in range(workers)]
