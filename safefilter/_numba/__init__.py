@@ -18,6 +18,8 @@ from safefilter._numba import cache
 
 # before any kernel below is decorated: numba must find a writable cache (a read-only install)
 cache.ensure_writable_cache(cache.PACKAGE_ROOT)
+# and two processes compiling overloads of one function at once must not overwrite each other's index
+cache.lock_index_writes()
 
 from numba import njit  # noqa: E402
 

@@ -17,13 +17,21 @@ tick stale. :func:`drop_stale_cache` therefore keeps a digest of every
 numba-compiled source file of the package next to the cache and empties the
 package's cache when it changed (a developer's edit; a pip upgrade rewrites
 every file and numba notices by itself).
+
+numba also reads a function's cache index, adds an overload and writes it back
+without a lock, and a family's entry points are overloads of one function: two
+processes compiling at once (the test workers, a node and limo-sim) could lose
+each other's entries or give two overloads one data file, and then load the
+wrong one's code. :func:`lock_index_writes` serialises them.
 """
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
-import re
+import importlib.util
 import os
+import re
 import tempfile
 from pathlib import Path
 
@@ -159,3 +167,50 @@ def drop_stale_cache(package_root: Path, cache_dir: str | None) -> bool:
         return bool(files)
     except OSError:
         return False
+
+
+@contextlib.contextmanager
+def _flock(path: str, exclusive: bool):
+    import fcntl
+
+    try:
+        handle = open(path, "a")
+    except OSError:  # a cache folder we may read but not write: numba's own checks apply
+        yield
+        return
+    with handle:
+        fcntl.flock(handle, fcntl.LOCK_EX if exclusive else fcntl.LOCK_SH)
+        try:
+            yield
+        finally:
+            fcntl.flock(handle, fcntl.LOCK_UN)
+
+
+def lock_index_writes() -> bool:
+    """Hold an advisory lock (``fcntl.flock`` on ``<index>.lock`` next to numba's index file)
+    around each save into numba's cache (exclusive: read the index, add the overload, write the
+    index and the data) and each load (shared). Returns False where it cannot (no ``fcntl``, a
+    numba without the methods), leaving numba as it is."""
+    if importlib.util.find_spec("fcntl") is None:  # POSIX only
+        return False
+    try:
+        from numba.core.caching import IndexDataCacheFile
+    except ImportError:
+        return False
+    if getattr(IndexDataCacheFile, "_safefilter_locked", False):
+        return True
+    save, load = getattr(IndexDataCacheFile, "save", None), getattr(IndexDataCacheFile, "load", None)
+    if save is None or load is None:
+        return False
+
+    def locked_save(self, key, data):
+        with _flock(self._index_path + ".lock", exclusive=True):
+            return save(self, key, data)
+
+    def locked_load(self, key):
+        with _flock(self._index_path + ".lock", exclusive=False):
+            return load(self, key)
+
+    IndexDataCacheFile.save, IndexDataCacheFile.load = locked_save, locked_load
+    IndexDataCacheFile._safefilter_locked = True
+    return True

@@ -103,3 +103,60 @@ def test_a_module_a_kernel_imports_is_in_the_digest_and_one_it_does_not_is_not(t
     assert not _numba_cache.drop_stale_cache(root, None) and all(f.exists() for f in files)
     (root / "offsets.py").write_text("A = 2\n")
     assert _numba_cache.drop_stale_cache(root, None) and not any(f.exists() for f in files)
+
+
+_TWIN = "from numba import njit\n\n\n@njit(cache=True)\ndef twin(x):\n    return x + 1\n"
+_SAVER = r"""
+import sys, time
+from pathlib import Path
+sys.path.insert(0, sys.argv[1])
+import safefilter._numba  # noqa: F401 (the package's kernels import it first: it installs the lock)
+from numba.core import caching
+if sys.argv[2] == "slow":
+    original = caching.IndexDataCacheFile._save_index
+    def slow(self, overloads):
+        Path(sys.argv[1], "reading").touch()  # the index is read; it is written back in 2 s
+        time.sleep(2.0)
+        return original(self, overloads)
+    caching.IndexDataCacheFile._save_index = slow
+import twin_module
+twin_module.twin(1 if sys.argv[2] == "slow" else 1.5)
+"""
+_LOADER = r"""
+import sys
+sys.path.insert(0, sys.argv[1])
+import safefilter._numba  # noqa: F401
+import twin_module
+twin_module.twin(1), twin_module.twin(1.5)
+print(twin_module.twin.stats.cache_hits.total(), twin_module.twin.stats.cache_misses.total())
+"""
+
+
+def test_two_processes_saving_overloads_of_one_function_keep_both(tmp_path):
+    """numba reads a function's index, adds an overload and writes the index back: a process that
+    saves while another is between the two steps must wait for it (safefilter._numba.cache
+    lock_index_writes), or one of the two overloads is lost from the index."""
+    import os
+    import subprocess
+    import sys
+    import time
+
+    (tmp_path / "twin_module.py").write_text(_TWIN)
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "cache"))
+    run = [sys.executable, "-c"]
+    slow = subprocess.Popen([*run, _SAVER, str(tmp_path), "slow"], env=env)
+    try:
+        deadline = time.monotonic() + 120
+        while not (tmp_path / "reading").exists():
+            assert slow.poll() is None and time.monotonic() < deadline, "the slow saver never reached its save"
+            time.sleep(0.05)
+        fast = subprocess.run([*run, _SAVER, str(tmp_path), "fast"], env=env, timeout=120)
+        assert fast.returncode == 0
+        assert slow.wait(timeout=120) == 0
+    finally:
+        slow.kill()
+        slow.wait()
+    done = subprocess.run([*run, _LOADER, str(tmp_path)], env=env, capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    hits, misses = (int(x) for x in done.stdout.split())
+    assert (hits, misses) == (2, 0)  # both overloads are in the cache
