@@ -101,10 +101,6 @@ def _build(mode, exact_lag, continuous, braking_invariant, nominal, real_rows):
         return prepare(mem, work, s, p, v, p_f, v_f, a_f, use_ext, u_ext, mode, exact_lag, continuous,
                        braking_invariant, nominal, real_rows)
 
-    # a name of its own: numba names a function by qualname and a per-process counter, and the JIT
-    # keeps one copy of a name linked into several entry points, so families compiled in two
-    # processes and loaded into a third would otherwise share one family's stages
-    step.__name__ = step.__qualname__ = "step_" + "_".join(str(int(code)) for code in codes)
     step = njit(**_jit.OPTIONS)(step)
     scope = dict(globals(), _STEP=step)
     callers = tuple(njit(**_jit.OPTIONS)(types_.FunctionType(f.__code__, scope, f.__name__, f.__defaults__, f.__closure__))

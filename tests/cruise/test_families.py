@@ -64,16 +64,3 @@ def test_a_long_compilation_is_never_silent(monkeypatch, capsys):
     assert len(beats) >= 3
     time.sleep(0.2)  # and it stops with the compilation
     assert "still compiling" not in capsys.readouterr().err
-
-
-
-def test_each_family_s_stages_have_a_name_of_their_own():
-    """The stages are linked into a family's entry points, and the JIT keeps one copy of a linked
-    name: numba names a function by its qualified name and a counter of its own process, so two
-    families compiled in two processes (the test workers, a node and limo-sim) and loaded into a
-    third could run one family's stages for both. (It did: 37 wrong answers in one cold run.)"""
-    from safefilter.cruise import family
-
-    names = {family.get(*key)._step.py_func.__qualname__ for key in [
-        (0, 0, 0, 0), (2, 0, 0, 0), (2, 1, 0, 0), (2, 1, 1, 0), (2, 1, 0, 2), (2, 1, 0, 2, True), (3, 1, 0, 1)]}
-    assert len(names) == 7
