@@ -51,15 +51,10 @@ FAMILIES = {
 }
 
 #: CPU seconds of a first compilation, for balancing the shares (bench/first_compile.py's order
-#: of magnitude): each entry point (the command tick only calls the stages the tick compiled), and
-#: the horizon QP every predictive family links (compiled once per process, so the predictive
-#: families go together).
-_ENTRY_SECONDS = {"tick": 10, "command tick": 1, "rows": 6, "tick loop": 10}
+#: of magnitude): an entry point, and the horizon QP every predictive family links (compiled once
+#: per process, so the predictive families go together).
+_ENTRY_SECONDS = 8
 _HORIZON_SECONDS = 55
-
-
-def _seconds(name: str) -> float:
-    return sum(_ENTRY_SECONDS[entry] for entry in FAMILIES[name])
 
 
 def codes(name: str) -> tuple:
@@ -79,11 +74,11 @@ def shares(n: int) -> list[list[str]]:
     load = [0.0] * n
     predictive = [name for name in FAMILIES if "predictive" in name]
     out[0] = list(predictive)
-    load[0] = _HORIZON_SECONDS + sum(_seconds(name) for name in predictive)
-    for name in sorted((name for name in FAMILIES if name not in predictive), key=lambda x: -_seconds(x)):
+    load[0] = _HORIZON_SECONDS + _ENTRY_SECONDS * sum(len(FAMILIES[name]) for name in predictive)
+    for name in sorted((name for name in FAMILIES if name not in predictive), key=lambda x: -len(FAMILIES[x])):
         k = min(range(n), key=load.__getitem__)
         out[k].append(name)
-        load[k] += _seconds(name)
+        load[k] += _ENTRY_SECONDS * len(FAMILIES[name])
     return out
 
 

@@ -17,7 +17,6 @@ import contextlib
 import sys
 import threading
 import time
-import types as types_
 
 from numba import njit, types
 
@@ -48,42 +47,26 @@ _RESULT = types.Tuple((types.float64, types.float64, types.int64, types.float64,
 TICK_SIGNATURE = _RESULT(types.float64[::1], types.float64[:, ::1], *([types.float64] * 6))
 PREPARE_SIGNATURE = types.Tuple((types.boolean, types.float64, types.float64, types.float64))(
     types.float64[::1], types.float64[:, ::1], *([types.float64] * 6), types.boolean, types.float64)
-STEP_SIGNATURE = _RESULT(types.float64[::1], types.float64[:, ::1], *([types.float64] * 6), types.boolean, types.float64)
 
-# Seconds of a first compilation (CPU seconds measured by bench/first_compile.py): a family's
-# stages (step), an entry point that calls them, and the separate kernels they link when those
-# are not cached yet.
+# Seconds of a first compilation (CPU seconds measured by bench/first_compile.py): an entry
+# point of a family (tick, command tick), and the separate kernels it links when they are not
+# cached yet.
 _SECONDS_TICK = 6
-_SECONDS_CALLER = 1  # an entry point once ``step`` is compiled
 _SECONDS_ADAPTIVE = 5
 _SECONDS_BRAKING = 5
 _SECONDS_HORIZON = 55
 
 
 def _build(mode, exact_lag, continuous, braking_invariant, nominal, real_rows):
-    """The family's compiled entry points (not compiled yet): step, tick, tick_command, run_ticks, prepare.
-
-    ``step`` compiles the stages once (``use_ext`` a run-time flag); ``tick`` and ``tick_command``
-    call it, so the second of them compiles in well under a second instead of inlining the stages
-    again (8-10 s). ``run_ticks`` inlines the stages itself: a call would cost a cheap tick ~12 ns
-    in a compiled loop (robust: 60 -> 72 ns per tick), while from Python it is under the noise.
-    The callers find ``step`` as a global of their own (``_STEP``), not as a closure cell: numba's
-    cache key includes the cells' pickled contents, and a dispatcher's pickle differs from process
-    to process; their one cell holds the family's codes, which keep the key of each family apart."""
-
-    codes = (mode, exact_lag, continuous, braking_invariant, nominal, real_rows)
-
-    def step(mem, work, s, p, v, p_f, v_f, a_f, use_ext, u_ext):
-        return tick_core(mem, work, s, p, v, p_f, v_f, a_f, use_ext, u_ext, mode, exact_lag, continuous,
-                         braking_invariant, nominal, real_rows)
+    """The family's compiled entry points (not compiled yet): tick, tick_command, run_ticks, prepare."""
 
     def tick(mem, work, s, p, v, p_f, v_f, a_f):
-        codes  # noqa: B018 (a closure cell: numba's cache key, apart for each family)
-        return _STEP(mem, work, s, p, v, p_f, v_f, a_f, False, 0.0)
+        return tick_core(mem, work, s, p, v, p_f, v_f, a_f, False, 0.0, mode, exact_lag, continuous,
+                         braking_invariant, nominal, real_rows)
 
     def tick_command(mem, work, u_cmd, p, v, p_f, v_f, a_f):
-        codes  # noqa: B018 (a closure cell: numba's cache key, apart for each family)
-        return _STEP(mem, work, 0.0, p, v, p_f, v_f, a_f, True, u_cmd)
+        return tick_core(mem, work, 0.0, p, v, p_f, v_f, a_f, True, u_cmd, mode, exact_lag, continuous,
+                         braking_invariant, nominal, real_rows)
 
     def run_ticks(mem, work, s, p, v, p_f, v_f, a_f, out_u, out_status):
         worst = 0.0
@@ -101,11 +84,7 @@ def _build(mode, exact_lag, continuous, braking_invariant, nominal, real_rows):
         return prepare(mem, work, s, p, v, p_f, v_f, a_f, use_ext, u_ext, mode, exact_lag, continuous,
                        braking_invariant, nominal, real_rows)
 
-    step = njit(**_jit.OPTIONS)(step)
-    scope = dict(globals(), _STEP=step)
-    callers = tuple(njit(**_jit.OPTIONS)(types_.FunctionType(f.__code__, scope, f.__name__, f.__defaults__, f.__closure__))
-                    for f in (tick, tick_command))
-    return (step, *callers, *(njit(**_jit.OPTIONS)(f) for f in (run_ticks, prepare_rows)))
+    return tuple(njit(**_jit.OPTIONS)(f) for f in (tick, tick_command, run_ticks, prepare_rows))
 
 
 def _cached(dispatcher, signature=None) -> bool:
@@ -161,7 +140,7 @@ class Family:
         exact_lag = mode != MODE_PAPER and sampling == SAMPLING_EXACT
         continuous = mode != MODE_PAPER and sampling == SAMPLING_CONTINUOUS
         self.braking_invariant = exact_lag and invariant == INVARIANT_BRAKING
-        self._step, self._tick, self._tick_command, self._run_ticks, self._prepare = _build(
+        self._tick, self._tick_command, self._run_ticks, self._prepare = _build(
             mode, exact_lag, continuous, self.braking_invariant, nominal, self.real_rows)
         self.tick = self.tick_command = None
 
@@ -180,9 +159,7 @@ class Family:
             parts.append("real")
         return "/".join(parts)
 
-    def _seconds(self, stages: bool) -> int:
-        if not stages:
-            return _SECONDS_CALLER
+    def _seconds(self) -> int:
         seconds = _SECONDS_TICK
         if self.mode == MODE_ADAPTIVE and not _cached(_sm.update):
             seconds += _SECONDS_ADAPTIVE
@@ -192,26 +169,15 @@ class Family:
             seconds += _SECONDS_HORIZON
         return seconds
 
-    def _step_cached(self) -> bool:
-        return bool(self._step.signatures) or _cached(self._step, STEP_SIGNATURE)
+    def _announce(self, what, dispatcher):
+        _say(f"compiling the {self.name} {what} once (~{self._seconds()} s); cached in {_cache_dir(dispatcher)}")
 
-    def _announce(self, what, dispatcher, stages=True):
-        _say(f"compiling the {self.name} {what} once (~{self._seconds(stages)} s); cached in {_cache_dir(dispatcher)}")
-
-    def _ready_step(self):
-        """Compile ``step``, the stages (once; from the cache when it has it): the entry points call it."""
-        if not self._step.signatures:
-            self._step.compile(STEP_SIGNATURE)
-            self._step.disable_compile()  # the callers' literal flags convert to this signature
-
-    def _compile(self, what, dispatchers, signature, calls_step=True):
+    def _compile(self, what, dispatchers, signature):
         """Compile ``dispatchers`` for ``signature`` (one line on stderr first when not cached)."""
         cached = all(_cached(d, signature) for d in dispatchers)
         if not cached:
-            self._announce(what, dispatchers[0], stages=not (calls_step and self._step_cached()))
+            self._announce(what, dispatchers[0])
         with contextlib.nullcontext() if cached else _Heartbeat():
-            if not cached and calls_step:
-                self._ready_step()
             for dispatcher in dispatchers:
                 dispatcher.compile(signature)
                 dispatcher.disable_compile()  # as an explicit signature: numbers convert, nothing recompiles
@@ -225,7 +191,8 @@ class Family:
 
     def ready_command(self) -> Family:
         """Compile ``tick_command`` (once; from the cache when it has it): apart from ``tick``, as
-        most users never filter an external command (a call of ``step``: under a second)."""
+        most users never filter an external command and it is a second compilation of the
+        stages (~40% of a family's, measured for ``hocbf``: 3.8 of 9.4 s)."""
         if self.tick_command is None:
             self._compile("command tick", (self._tick_command,), TICK_SIGNATURE)
             self.tick_command = self._tick_command
@@ -234,7 +201,7 @@ class Family:
     def ready_prepare(self) -> Family:
         """Compile :meth:`prepare` (once; from the cache when it has it)."""
         if not self._prepare.signatures:
-            self._compile("rows", (self._prepare,), PREPARE_SIGNATURE, calls_step=False)
+            self._compile("rows", (self._prepare,), PREPARE_SIGNATURE)
         return self
 
     def prepare(self, mem, work, s, p, v, p_f, v_f, a_f, use_ext, u_ext):
@@ -272,8 +239,6 @@ def key(mode, sampling, invariant, nominal, real_rows=False):
 
 
 _FAMILIES: dict[tuple, Family] = {}
-#: Each family's entry points find their family's ``step`` under this name in a scope of their own (:func:`_build`).
-_STEP = None
 
 
 def get(mode, sampling, invariant, nominal, real_rows=False) -> Family:
