@@ -98,9 +98,9 @@ def compile_family(name: str) -> None:
         elif entry == "rows":
             f.ready_prepare()
         elif entry == "tick loop":
-            # no ticks: only the types matter for the compilation
+            # no ticks: only the types matter for the compilation (six inputs and out_u: float64[::1])
             empty = np.zeros(0)
-            f.run_ticks(np.zeros(1), np.zeros((3, 1)), *([empty] * 6), np.zeros(0), np.zeros(0, dtype=np.int64))
+            f.run_ticks(np.zeros(1), np.zeros((3, 1)), *([empty] * 7), np.zeros(0, dtype=np.int64))
         else:
             raise ValueError(f"unknown entry point {entry!r} of {name}")
 

@@ -4,8 +4,9 @@ Under pytest-xdist (the README's test command runs two workers) each worker's RO
 get their own domain ids: worker ``gwN`` adds ``30 N`` to ``SAFEFILTER_TEST_DOMAIN_OFFSET``
 (tests/ros/dds/helpers.py; the tests' own ids span 60-81).
 
-With two or more workers the controller first compiles the cruise families the tests use, in
-one process per worker (tests/compile_ahead.py), so that no family is compiled twice at once.
+With two or more workers on the whole suite the controller first compiles the cruise families
+the tests use, in one process per worker (tests/compile_ahead.py), so that no family is compiled
+twice at once.
 
 Under CI (``CI`` set) hypothesis runs derandomized: the same examples every
 run, so a landing never depends on the draw. Locally it explores new ones
@@ -34,9 +35,17 @@ settings.register_profile("ci", derandomize=True, print_blob=True, database=None
 settings.load_profile("ci" if os.environ.get("CI") else "local")
 
 
+def _runs_the_whole_suite(config) -> bool:
+    """Whether the run's arguments include this folder itself (the README's command, or the
+    ``testpaths`` default): a run of some files compiles only what those files need."""
+    here = Path(__file__).resolve().parent
+    return any(Path(arg.split("::")[0]).resolve() == here for arg in config.args)
+
+
 def pytest_configure(config):
     workers = getattr(config.option, "numprocesses", None)  # pytest-xdist's -n
-    if _WORKER or not isinstance(workers, int) or workers < 2 or config.option.collectonly:
+    if (_WORKER or not isinstance(workers, int) or workers < 2 or config.option.collectonly
+            or not _runs_the_whole_suite(config)):
         return
     script = Path(__file__).with_name("compile_ahead.py")
     sys.stderr.write(f"compiling the cruise families the tests use, once each, in {workers} processes "

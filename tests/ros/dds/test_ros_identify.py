@@ -75,7 +75,6 @@ def test_limo_sim_refuses_a_negative_noise_bound(tmp_path):
 def test_limo_sim_logs_and_summarises_non_finite_commands(ros, tmp_path):
     """Defect 6: a non-finite command was counted and applied as 0 without any report."""
     from geometry_msgs.msg import Twist
-
     from nav_msgs.msg import Odometry
     from rosgraph_msgs.msg import Clock
 
