@@ -122,3 +122,43 @@ def adaptive_closed_loop(params, n, plant=(0.1, 1.4), seed=0, age=0.0):
         p_f += v_f * dt + 0.5 * a_f * dt * dt
     assert not f.model_falsified
     return mem0, tuple(np.ascontiguousarray(x) for x in out), u_out
+
+
+def replay_step(f, arrays, *extra):
+    """A call of ``f.step`` on the next row of ``arrays`` (and ``extra`` arguments), back to ``f``'s
+    state of now after the last row, so that every round replays the same run."""
+    start = f._mem.copy()
+    rows = list(zip(*(a.tolist() for a in arrays)))
+    step = f.step
+    state = {"i": 0}
+
+    def call():
+        i = state["i"]
+        if i == len(rows):  # wrap: back to the state the replay starts from
+            f._mem[:] = start
+            i = 0
+        state["i"] = i + 1
+        return step(*rows[i], *extra)
+
+    return call
+
+
+def replay_loop(f, start, arrays, u_run=None):
+    """A call of ``run_ticks`` over all of ``arrays`` from the state ``start``; with ``u_run`` (the
+    run's commands) the replay is checked first to be the run, not falsified."""
+    from safefilter.cruise import tick as ck
+
+    mem, work = f._mem, f._work
+    n = len(arrays[0])
+    out_u, out_status = np.zeros(n), np.zeros(n, dtype=np.int64)
+    if u_run is not None:
+        mem[:] = start
+        ck.run_ticks(mem, work, *arrays, out_u, out_status)
+        np.testing.assert_array_equal(out_u, u_run)  # the replay is the run
+        assert not ck.falsified(mem)
+
+    def call():
+        mem[:] = start
+        return ck.run_ticks(mem, work, *arrays, out_u, out_status)
+
+    return call

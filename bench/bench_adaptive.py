@@ -16,12 +16,10 @@ The issue's targets: <= 1.5 us from Python, <= 200 ns in a compiled loop.
 from __future__ import annotations
 
 
-import numpy as np
 import pytest
 
-from _common import adaptive_closed_loop, run
+from _common import adaptive_closed_loop, replay_loop, replay_step, run
 from safefilter import PAPER, CruiseFilter
-from safefilter.cruise import tick as ck
 
 TICKS = 200_000
 PARAMS = PAPER.params.replace(tau_lo=0.05, tau_hi=0.5, k_lo=0.8, k_hi=2.0, u_min=0.0, u_max=0.4,
@@ -46,18 +44,7 @@ def test_adaptive_python(benchmark, replay, mode, sampling):
     if mode == "adaptive":
         f._mem[:] = mem0  # the replay's initial state: its commands are the run's
     f.reset(0.5)
-    start = f._mem.copy()
-    rows = list(zip(*(a.tolist() for a in arrays)))
-    step = f.step
-    state = {"i": 0}
-
-    def call():
-        i = state["i"]
-        if i == len(rows):  # wrap: back to the state the replay starts from
-            f._mem[:] = start
-            i = 0
-        state["i"] = i + 1
-        return step(*rows[i])
+    call = replay_step(f, arrays)
 
     run(benchmark, call, group="adaptive-py", what=f"CruiseFilter.step ({mode}, {sampling})",
         baseline=mode == "hocbf")
@@ -69,17 +56,7 @@ def test_adaptive_compiled_loop(benchmark, replay, mode, sampling):
     f = CruiseFilter(PARAMS.replace(sampling=sampling), mode=mode)
     f.reset(0.5)
     start = mem0.copy() if mode == "adaptive" else f._mem.copy()
-    mem, work = f._mem, f._work
-    out_u, out_status = np.zeros(TICKS), np.zeros(TICKS, dtype=np.int64)
-    if mode == "adaptive":
-        mem[:] = start
-        ck.run_ticks(mem, work, *arrays, out_u, out_status)
-        np.testing.assert_array_equal(out_u, u_run)  # the replay is the run
-        assert not ck.falsified(mem)
-
-    def call():
-        mem[:] = start
-        return ck.run_ticks(mem, work, *arrays, out_u, out_status)
+    call = replay_loop(f, start, arrays, u_run if mode == "adaptive" else None)
 
     run(benchmark, call, group="adaptive-loop", rounds=20, iterations=1, warmup=2,
         what=f"run_ticks ({mode}, {sampling}), per tick", per=TICKS, baseline=mode == "hocbf")

@@ -15,12 +15,10 @@ The issue's target: the adaptive compiled loop <= 300 ns per tick with the row o
 from __future__ import annotations
 
 
-import numpy as np
 import pytest
 
-from _common import adaptive_closed_loop, run
+from _common import adaptive_closed_loop, replay_loop, replay_step, run
 from safefilter import PAPER, CruiseFilter
-from safefilter.cruise import tick as ck
 
 TICKS = 200_000
 OFF = PAPER.params.replace(tau_lo=0.05, tau_hi=0.5, k_lo=0.8, k_hi=2.0, u_min=0.0, u_max=0.4, sampling="exact",
@@ -45,19 +43,7 @@ def test_real_rows_python(benchmark, replay):
     which, params, (mem0, arrays, _u) = replay
     f = CruiseFilter(params, mode="adaptive")
     f._mem[:] = mem0
-    start = f._mem.copy()
-    rows = list(zip(*(a.tolist() for a in arrays)))
-    age = AGE if params.real_rows else 0.0
-    step = f.step
-    state = {"i": 0}
-
-    def call():
-        i = state["i"]
-        if i == len(rows):  # wrap: back to the state the replay starts from
-            f._mem[:] = start
-            i = 0
-        state["i"] = i + 1
-        return step(*rows[i], age)
+    call = replay_step(f, arrays, AGE if params.real_rows else 0.0)
 
     run(benchmark, call, group="real-rows-py", what=f"CruiseFilter.step (adaptive, exact, real rows {which})",
         baseline=which == "off")
@@ -66,16 +52,7 @@ def test_real_rows_python(benchmark, replay):
 def test_real_rows_compiled_loop(benchmark, replay):
     which, params, (mem0, arrays, u_run) = replay
     f = CruiseFilter(params, mode="adaptive")
-    mem, work = f._mem, f._work
-    out_u, out_status = np.zeros(TICKS), np.zeros(TICKS, dtype=np.int64)
-    mem[:] = mem0
-    ck.run_ticks(mem, work, *arrays, out_u, out_status)
-    np.testing.assert_array_equal(out_u, u_run)  # the replay is the run
-    assert not ck.falsified(mem)
-
-    def call():
-        mem[:] = mem0
-        return ck.run_ticks(mem, work, *arrays, out_u, out_status)
+    call = replay_loop(f, mem0, arrays, u_run)
 
     run(benchmark, call, group="real-rows-loop", rounds=20, iterations=1, warmup=2,
         what=f"run_ticks (adaptive, exact, real rows {which}), per tick", per=TICKS, baseline=which == "off")
