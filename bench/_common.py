@@ -7,6 +7,7 @@ import os
 import signal
 import subprocess
 import sys
+import time
 
 import numpy as np
 
@@ -86,6 +87,16 @@ def stop_node(proc) -> int:
             proc.wait(timeout=5)
     proc._log.close()
     return proc.returncode
+
+
+def spin_until(executor, done, timeout: float) -> bool:
+    """Spin ``executor`` until ``done()`` holds (True) or ``timeout`` seconds have passed (False)."""
+    end = time.monotonic() + timeout
+    while not done():
+        if time.monotonic() > end:
+            return False
+        executor.spin_once(timeout_sec=0.05)
+    return True
 
 
 # --------------------------------------------------------------------------- the adaptive tick's replay (bench_adaptive, bench_real_rows)

@@ -32,7 +32,6 @@ from __future__ import annotations
 import math
 import os
 import signal
-import time
 from pathlib import Path
 
 import pytest
@@ -45,7 +44,7 @@ from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rosgraph_msgs.msg import Clock  # noqa: E402
 from std_msgs.msg import Bool  # noqa: E402
 
-from _common import start_node, stop_node  # noqa: E402
+from _common import spin_until, start_node, stop_node  # noqa: E402
 
 from safefilter.ros.node import ARM_QOS  # noqa: E402
 
@@ -119,23 +118,16 @@ class Driver:
         self.ego_pub.publish(self.ego)
         self.clock.clock.sec, self.clock.clock.nanosec = divmod(self.t_ns, 1_000_000_000)
         self.clock_pub.publish(self.clock)
-        end = time.monotonic() + timeout
-        while self.got < want:
-            self.ex.spin_once(timeout_sec=0.05)
-            if time.monotonic() > end:
-                self.misses += 1
-                return
+        if not spin_until(self.ex, lambda: self.got >= want, timeout):
+            self.misses += 1
+            return
         # nothing else may arrive for this tick
         self.got = want
 
     def wait_connected(self, timeout=30.0):
-        end = time.monotonic() + timeout
-        while time.monotonic() < end:
-            self.ex.spin_once(timeout_sec=0.05)
-            # the arm is sent once: the node's (volatile) arm subscription must be matched before it
-            if self.node.count_subscribers(EGO) > 0 and self.node.count_publishers(CMD) > 0 and self.arm_pub.get_subscription_count() > 0:
-                return True
-        return False
+        # the arm is sent once: the node's (volatile) arm subscription must be matched before it
+        return spin_until(self.ex, lambda: self.node.count_subscribers(EGO) > 0 and self.node.count_publishers(CMD) > 0
+                          and self.arm_pub.get_subscription_count() > 0, timeout)
 
     def close(self):
         self.node.destroy_node()

@@ -28,7 +28,7 @@ from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.qos import qos_profile_sensor_data  # noqa: E402
 from sensor_msgs.msg import LaserScan  # noqa: E402
 
-from _common import start_node, stop_node  # noqa: E402
+from _common import spin_until, start_node, stop_node  # noqa: E402
 
 ROUNDS = int(os.environ.get("BENCH_E2E_ROUNDS", "500"))
 WARMUP = 100
@@ -89,21 +89,14 @@ class Driver:
         self.scan_pub.publish(self.scan)
         self.odom_pub.publish(self.odom)
         self.cmd_pub.publish(self.cmd)
-        end = time.monotonic() + timeout
-        while self.got < want:
-            self.ex.spin_once(timeout_sec=0.05)
-            if time.monotonic() > end:
-                self.misses += 1
-                return
+        if not spin_until(self.ex, lambda: self.got >= want, timeout):
+            self.misses += 1
+            return
         self.got = want
 
     def wait_connected(self, timeout=60.0):
-        end = time.monotonic() + timeout
-        while time.monotonic() < end:
-            self.ex.spin_once(timeout_sec=0.05)
-            if self.cmd_pub.get_subscription_count() > 0 and self.node.count_publishers("cmd_vel") > 0:
-                return True
-        return False
+        return spin_until(self.ex, lambda: self.cmd_pub.get_subscription_count() > 0
+                          and self.node.count_publishers("cmd_vel") > 0, timeout)
 
     def close(self):
         self.node.destroy_node()
