@@ -3,11 +3,10 @@
 from __future__ import annotations
 
 import math
-import os
-import signal
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -54,39 +53,22 @@ def instance_1d():
 
 
 # --------------------------------------------------------------------------- node processes (the e2e benches)
-def ros_env(domain: int) -> dict:
-    """The environment of a node under test: loopback discovery only, its own domain."""
-    env = dict(os.environ)
-    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-    env["ROS_DOMAIN_ID"] = str(domain)
-    env.setdefault("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp")
-    env["PYTHONUNBUFFERED"] = "1"
-    return env
+# the ROS tests' own process helpers: loopback discovery, a domain of its own, SIGINT then kill
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests" / "ros" / "dds"))
+from helpers import ros_args, ros_env, stop  # noqa: E402
+
+#: Stop a node of :func:`start_node`: SIGINT (its own shutdown), kill after 10 s; returns the exit code.
+stop_node = stop
 
 
 def start_node(command: list, params: dict, domain: int, log_path):
-    """Start ``python command --ros-args -p k:=v ...`` with its output in ``log_path``; stop it with :func:`stop_node`."""
-    args = ["--ros-args"]
-    for k, v in params.items():
-        args += ["-p", f"{k}:={'true' if v is True else 'false' if v is False else v}"]
+    """Start ``python command --ros-args -p k:=v ...`` with its output in ``log_path``; stop it with
+    :func:`stop_node` (``tests/ros/dds/helpers.py``'s ``start``, for a script as well as a module)."""
     log = open(log_path, "w")
-    proc = subprocess.Popen([sys.executable, *command, *args], env=ros_env(domain), stdout=log,
+    proc = subprocess.Popen([sys.executable, *command, *ros_args(params)], env=ros_env(domain), stdout=log,
                             stderr=subprocess.STDOUT)
-    proc._log = log
+    proc._log_file = log  # closed by stop_node
     return proc
-
-
-def stop_node(proc) -> int:
-    """SIGINT (the node's own shutdown), then kill after 10 s; returns the exit code."""
-    if proc.poll() is None:
-        proc.send_signal(signal.SIGINT)
-        try:
-            proc.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait(timeout=5)
-    proc._log.close()
-    return proc.returncode
 
 
 def spin_until(executor, done, timeout: float) -> bool:

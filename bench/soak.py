@@ -31,7 +31,7 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT / "tests" / "ros"))
+sys.path.insert(0, str(ROOT / "tests" / "ros" / "dds"))
 from helpers import PY, ros_args, ros_env, stop  # noqa: E402
 
 import subprocess  # noqa: E402
