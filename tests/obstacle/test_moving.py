@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from safefilter.obstacle import LIMO_FOOTPRINT, ObstacleFilter
+from safefilter.obstacle import ObstacleFilter
 from safefilter.obstacle.emulator import Emulator, LimoModel
 from safefilter.obstacle.study import filter_params
 from safefilter.obstacle.world import World

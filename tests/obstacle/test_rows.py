@@ -11,6 +11,7 @@ from hypothesis import strategies as st
 
 from safefilter.core.kernels import OPTIMAL
 from safefilter.obstacle import ObstacleFilter, ObstacleParams
+from tests.obstacle.motion import lagged_poses
 from tests.obstacle.scans import geometry, scan_of_points
 
 PARAMS = ObstacleParams(radius=0.15, margin=0.03, range_noise=0.0, velocity_noise=0.0, v_min=-0.3, v_max=0.6,
@@ -22,23 +23,11 @@ def closest_approach(params, point, velocity, command, tau, hold_steps=400, stop
     held for dt and then the stop, the velocity following the lag ``tau`` (both wheels; ``tau_stop`` for the
     stop if given: the lag may change between holds) from ``velocity``."""
     l = params.look_ahead
-    x = y = theta = 0.0
-    v, omega = velocity
+    phases = [(command, params.dt, params.dt / hold_steps, tau), ((0.0, 0.0), stop_time, params.dt / 40, tau_stop or tau)]
     least = math.inf
-    for target, duration, lag in ((command, params.dt, tau), ((0.0, 0.0), stop_time, tau_stop or tau)):
-        step = duration / hold_steps if duration == params.dt else params.dt / 40
-        for _ in range(int(round(duration / step))):
-            # exact lag over the step, the pose by the midpoint rule
-            decay = math.exp(-step / lag)
-            v_next = target[0] + (v - target[0]) * decay
-            omega_next = target[1] + (omega - target[1]) * decay
-            mid_theta = theta + 0.5 * step * (omega + omega_next) / 2
-            x += step * 0.5 * (v + v_next) * math.cos(mid_theta)
-            y += step * 0.5 * (v + v_next) * math.sin(mid_theta)
-            theta += step * 0.5 * (omega + omega_next)
-            v, omega = v_next, omega_next
-            px, py = x + l * math.cos(theta), y + l * math.sin(theta)
-            least = min(least, math.hypot(point[0] - px, point[1] - py))
+    for x, y, theta in lagged_poses(velocity, phases):
+        px, py = x + l * math.cos(theta), y + l * math.sin(theta)
+        least = min(least, math.hypot(point[0] - px, point[1] - py))
     return least
 
 

@@ -10,6 +10,7 @@ from hypothesis import strategies as st
 
 from safefilter.core.kernels import OPTIMAL
 from safefilter.obstacle import LIMO_FOOTPRINT, ObstacleFilter, ObstacleParams
+from tests.obstacle.motion import lagged_poses
 from tests.obstacle.scans import geometry, scan_of_points
 
 PARAMS = ObstacleParams(footprint=LIMO_FOOTPRINT, look_ahead=0.08, rear_look_ahead=0.08, margin=0.03,
@@ -33,22 +34,9 @@ def footprint_distance(point, pose) -> float:
 def least_clearance(params, point, velocity, command, tau, stop_time=2.0):
     """The least footprint distance to ``point`` while ``command`` is held for dt then the stop, the velocity
     following the lag ``tau`` from ``velocity`` (exact lag per step, pose by the midpoint rule)."""
-    x = y = theta = 0.0
-    v, omega = velocity
-    least = math.inf
-    for target, duration in ((command, params.dt), ((0.0, 0.0), stop_time)):
-        step = params.dt / 100
-        for _ in range(int(round(duration / step))):
-            decay = math.exp(-step / tau)
-            v_next = target[0] + (v - target[0]) * decay
-            omega_next = target[1] + (omega - target[1]) * decay
-            mid_theta = theta + 0.5 * step * (omega + omega_next) / 2
-            x += step * 0.5 * (v + v_next) * math.cos(mid_theta)
-            y += step * 0.5 * (v + v_next) * math.sin(mid_theta)
-            theta += step * 0.5 * (omega + omega_next)
-            v, omega = v_next, omega_next
-            least = min(least, footprint_distance(point, (x, y, theta)))
-    return least
+    step = params.dt / 100
+    phases = [(command, params.dt, step, tau), ((0.0, 0.0), stop_time, step, tau)]
+    return min(footprint_distance(point, pose) for pose in lagged_poses(velocity, phases))
 
 
 def test_the_discs_are_smaller_and_cover_the_footprint():
