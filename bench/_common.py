@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import os
 import subprocess
 import sys
 import time
@@ -69,6 +70,29 @@ def start_node(command: list, params: dict, domain: int, log_path):
                             stderr=subprocess.STDOUT)
     proc._log_file = log  # closed by stop_node
     return proc
+
+
+class Participant:
+    """The bench's own ROS 2 participant in ``domain`` on loopback: ``node`` and ``ex`` (a
+    single-threaded executor) in a context of their own; :meth:`close` cleans up."""
+
+    def __init__(self, domain: int, name: str):
+        import rclpy
+        from rclpy.executors import SingleThreadedExecutor
+
+        os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+        self.ctx = rclpy.Context()
+        rclpy.init(context=self.ctx, domain_id=domain)
+        self.node = rclpy.create_node(name, context=self.ctx)
+        self.ex = SingleThreadedExecutor(context=self.ctx)
+        self.ex.add_node(self.node)
+
+    def close(self):
+        import rclpy
+
+        self.node.destroy_node()
+        self.ex.shutdown()
+        rclpy.shutdown(context=self.ctx)
 
 
 def spin_until(executor, done, timeout: float) -> bool:

@@ -40,11 +40,10 @@ rclpy = pytest.importorskip("rclpy")
 
 from geometry_msgs.msg import Twist  # noqa: E402
 from nav_msgs.msg import Odometry  # noqa: E402
-from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rosgraph_msgs.msg import Clock  # noqa: E402
 from std_msgs.msg import Bool  # noqa: E402
 
-from _common import spin_until, start_node, stop_node  # noqa: E402
+from _common import Participant, spin_until, start_node, stop_node  # noqa: E402
 
 from safefilter.ros.node import ARM_QOS  # noqa: E402
 
@@ -69,16 +68,11 @@ def _start(kind, executor, params, domain, log_path):
     return start_node([str(HERE / "e2e_nodes.py"), kind, executor], params, domain, log_path)
 
 
-class Driver:
+class Driver(Participant):
     """The measuring side: publishes odometry and /clock, receives cmd_vel (own context, own domain)."""
 
     def __init__(self, domain):
-        os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-        self.ctx = rclpy.Context()
-        rclpy.init(context=self.ctx, domain_id=domain)
-        self.node = rclpy.create_node("e2e_driver", context=self.ctx)
-        self.ex = SingleThreadedExecutor(context=self.ctx)
-        self.ex.add_node(self.node)
+        super().__init__(domain, "e2e_driver")
         self.ego_pub = self.node.create_publisher(Odometry, EGO, 10)
         self.front_pub = self.node.create_publisher(Odometry, FRONT, 10)
         self.clock_pub = self.node.create_publisher(Clock, "/clock", 10)
@@ -128,11 +122,6 @@ class Driver:
         # the arm is sent once: the node's (volatile) arm subscription must be matched before it
         return spin_until(self.ex, lambda: self.node.count_subscribers(EGO) > 0 and self.node.count_publishers(CMD) > 0
                           and self.arm_pub.get_subscription_count() > 0, timeout)
-
-    def close(self):
-        self.node.destroy_node()
-        self.ex.shutdown()
-        rclpy.shutdown(context=self.ctx)
 
 
 @pytest.mark.parametrize("executor", ["single", "events"])

@@ -24,11 +24,10 @@ rclpy = pytest.importorskip("rclpy")
 
 from geometry_msgs.msg import Twist  # noqa: E402
 from nav_msgs.msg import Odometry  # noqa: E402
-from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.qos import qos_profile_sensor_data  # noqa: E402
 from sensor_msgs.msg import LaserScan  # noqa: E402
 
-from _common import spin_until, start_node, stop_node  # noqa: E402
+from _common import Participant, spin_until, start_node, stop_node  # noqa: E402
 
 ROUNDS = int(os.environ.get("BENCH_E2E_ROUNDS", "500"))
 WARMUP = 100
@@ -52,14 +51,9 @@ def _ranges():
     return [float(r) for r in np.minimum(walls, box)]
 
 
-class Driver:
+class Driver(Participant):
     def __init__(self, domain):
-        os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-        self.ctx = rclpy.Context()
-        rclpy.init(context=self.ctx, domain_id=domain)
-        self.node = rclpy.create_node("obstacle_e2e_driver", context=self.ctx)
-        self.ex = SingleThreadedExecutor(context=self.ctx)
-        self.ex.add_node(self.node)
+        super().__init__(domain, "obstacle_e2e_driver")
         self.scan_pub = self.node.create_publisher(LaserScan, "scan", qos_profile_sensor_data)
         self.odom_pub = self.node.create_publisher(Odometry, "odom", 10)
         self.cmd_pub = self.node.create_publisher(Twist, "cmd_vel_smoothed", 10)
@@ -97,11 +91,6 @@ class Driver:
     def wait_connected(self, timeout=60.0):
         return spin_until(self.ex, lambda: self.cmd_pub.get_subscription_count() > 0
                           and self.node.count_publishers("cmd_vel") > 0, timeout)
-
-    def close(self):
-        self.node.destroy_node()
-        self.ex.shutdown()
-        rclpy.shutdown(context=self.ctx)
 
 
 @pytest.mark.parametrize("config", list(CONFIGS))
