@@ -53,8 +53,8 @@ FAMILIES = {
 #: CPU seconds of a first compilation, for balancing the shares (bench/first_compile.py's order
 #: of magnitude): an entry point, and the horizon QP every predictive family links (compiled once
 #: per process, so the predictive families go together).
-_ENTRY_SECONDS = 8
-_HORIZON_SECONDS = 55
+_ENTRY_SECONDS = 3
+_HORIZON_SECONDS = 40
 
 
 def codes(name: str) -> tuple:

@@ -14,12 +14,14 @@ under ``_nrt=False``, so this cannot silently leak. The option is private
 to numba (hence the ``numba < 0.70`` pin in pyproject.toml).
 """
 
-from safefilter._numba import cache
+from safefilter._numba import cache, inlining
 
 # before any kernel below is decorated: numba must find a writable cache (a read-only install)
 cache.ensure_writable_cache(cache.PACKAGE_ROOT)
 # and two processes compiling overloads of one function at once must not overwrite each other's index
 cache.lock_index_writes()
+# numba's IR inlining, without the two copies of each freshly built callee it throws away
+inlining.skip_fresh_copies()
 
 from numba import njit  # noqa: E402
 

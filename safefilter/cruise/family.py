@@ -51,10 +51,10 @@ PREPARE_SIGNATURE = types.Tuple((types.boolean, types.float64, types.float64, ty
 # Seconds of a first compilation (CPU seconds measured by bench/first_compile.py): an entry
 # point of a family (tick, command tick), and the separate kernels it links when they are not
 # cached yet.
-_SECONDS_TICK = 6
-_SECONDS_ADAPTIVE = 5
-_SECONDS_BRAKING = 5
-_SECONDS_HORIZON = 55
+_SECONDS_TICK = 3
+_SECONDS_ADAPTIVE = 3
+_SECONDS_BRAKING = 3
+_SECONDS_HORIZON = 40
 
 
 def _build(mode, exact_lag, continuous, braking_invariant, nominal, real_rows):
