@@ -18,15 +18,18 @@ from helpers import PY, domain, ros_env
 DOMAIN = domain(67)
 
 SCRIPT = textwrap.dedent("""
-    import os, signal, sys
+    import os, signal, sys, time
     from safefilter.ros import runtime
 
     def make_node():
         if {interrupt}:
             try:
                 os.kill(os.getpid(), signal.SIGINT)
-                for _ in range(100000):  # the handler runs between bytecodes
-                    pass
+                # wait for the Python handler (behind rclpy's, which runs first): on a loaded
+                # machine it once had not run within a fixed loop of 100000 bytecodes
+                deadline = time.monotonic() + 20.0
+                while time.monotonic() < deadline:
+                    time.sleep(0.01)
             except KeyboardInterrupt:
                 pass
         raise RuntimeError("Unable to convert call argument '0' to Python object")
