@@ -61,6 +61,21 @@ def parse_footprint(value) -> tuple[tuple[float, float], ...]:
     return vertices
 
 
+def sector_chords(sectors: int) -> np.ndarray:
+    """The chord ``|n_q - n_p|`` of the widest pair of directions in each of ``sectors`` pseudo-angle sectors.
+
+    The reduction's sector of a direction ``(x, y)`` is its pseudo-angle ``p`` (``|y| / (|x| + |y|)``
+    mirrored into ``[0, 4)``, :func:`safefilter.obstacle.tick._sector`) times ``sectors / 4``. In
+    quadrant ``q`` the angle is ``theta(p) = q pi/2 + atan2(p - q, 1 - (p - q))``, monotone in ``p``,
+    so a sector spans ``theta(p_end) - theta(p_start)``: from ``4 / sectors`` rad at the axes to
+    ``8 / sectors`` at the diagonals. Two unit vectors within an angle ``a`` differ by at most ``2 sin(a/2)``."""
+    ends = np.arange(sectors + 1) * (4.0 / sectors)
+    quadrant = np.minimum(np.floor(ends), 3.0)
+    t = ends - quadrant
+    theta = quadrant * (math.pi / 2.0) + np.arctan2(t, 1.0 - t)
+    return 2.0 * np.sin(np.diff(theta) / 2.0)
+
+
 def _segments_cross(a, b, c, d) -> bool:
     def side(p, q, r):
         return (q[0] - p[0]) * (r[1] - p[1]) - (q[1] - p[1]) * (r[0] - p[0])
@@ -99,13 +114,16 @@ class Derived(NamedTuple):
     rho: float  #: radius of the disc around the look-ahead point covering the footprint (its front part with two discs) (m)
     c: float  #: row coefficient: dt + tau_max - phi_min (s)
     speed_bound: float  #: S: the largest speed of the look-ahead point (m/s)
-    sector_width: float  #: the widest sector of the scan reduction (rad)
+    sector_width: float  #: the chord of the widest sector of the scan reduction (rad, of the unit circle)
     delta: float  #: the total margin (m)
     parts: dict  #: its parts, by name (m)
     cutoff: float  #: points farther than this from the look-ahead point cannot bind (m)
     moving_extra: float  #: the margin a point classified moving gets beyond delta (m; 0 without detection)
     rho_rear: float  #: radius of the rear disc around (-rear_look_ahead, 0) (m; 0: one disc)
     split: float  #: x in the base frame dividing the footprint between the two discs (m)
+    #: per sector of one disc: how much of ``parts["sectors"]`` its row does not need, its directions
+    #: spanning a narrower chord than the widest sector's (m)
+    sector_relief: tuple = ()
 
 
 @dataclass(frozen=True)
@@ -191,14 +209,17 @@ class ObstacleParams:
         phi_min = float(np.min(tau_max - (tau_max - taus) * (1.0 - np.exp(-dt / taus))))
         c = dt + tau_max - max(phi_min, 0.0)
         speed = max(-self.v_min, self.v_max) + l * self.omega_max
-        # pseudo-angle sectors: the widest is 2x the quadrant's width in pseudo-angle units (4/sectors per unit)
-        sector_width = 8.0 / (self.sectors // 2 if self.rear_look_ahead > 0.0 else self.sectors)
+        # the terms that multiply the look-ahead point's velocity w = (v, l omega) by a vector take its
+        # Euclidean norm (the cutoff keeps the larger |v| + l |omega|)
+        norm_speed = math.hypot(max(-self.v_min, self.v_max), l * self.omega_max)
+        chords = sector_chords(self.sectors // 2 if self.rear_look_ahead > 0.0 else self.sectors)
+        sector_width = float(chords.max())
         horizon = dt + tau_max
         parts = {
             "margin": self.margin,
             "range_noise": self.range_noise,
-            "rotation": speed * self.omega_max * horizon * horizon / 2.0,
-            "sectors": (c + tau_max) * sector_width * speed,
+            "rotation": norm_speed * self.omega_max * horizon * horizon / 2.0,
+            "sectors": (c + tau_max) * sector_width * norm_speed,
             "velocity_noise": tau_max * self.velocity_noise * (1.0 + l),
             "moving_obstacles": self.obstacle_speed * (self.max_scan_age + horizon),
         }
@@ -211,7 +232,8 @@ class ObstacleParams:
             moving_extra = full - parts["moving_obstacles"]
         delta = float(sum(parts.values()))
         cutoff = max(rho, rho_rear) + delta + moving_extra + (c + tau_max) * speed
-        return Derived(rho, c, speed, sector_width, delta, parts, cutoff, moving_extra, rho_rear, split)
+        relief = tuple(float(x) for x in (c + tau_max) * norm_speed * (sector_width - chords))
+        return Derived(rho, c, speed, sector_width, delta, parts, cutoff, moving_extra, rho_rear, split, relief)
 
     @property
     def detects_moving(self) -> bool:

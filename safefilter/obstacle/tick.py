@@ -3,7 +3,7 @@
 ``reduce_scan`` turns a scan into at most ``sectors`` points, the nearest to the
 look-ahead point per sector of directions around it (with two discs, ``sectors / 2`` around
 each of the two points); ``build_rows`` writes one row
-``c * [n_x, l * n_y] @ u <= r - rho - delta - extra - tau_max * max(n . w, 0)`` per point;
+``c * [n_x, l * n_y] @ u <= r - rho - (delta - relief) - extra - tau_max * max(n . w, 0)`` per point;
 ``tick`` does both and the projection (:func:`safefilter.core.kernels.project_into`).
 Nothing allocates; nothing raises: bad data is a status.
 
@@ -38,7 +38,8 @@ CONFIG_SECTORS = 12
 CONFIG_REAR = 13  #: the rear point's x in the base frame (-rear_look_ahead); used with CONFIG_DISCS = 2
 CONFIG_RHO_REAR = 14
 CONFIG_DISCS = 15  #: 1 or 2 points (discs); with 2, sectors / 2 per disc
-CONFIG_SIZE = 16
+CONFIG_RELIEF = 16  #: M_MAX entries: per sector of a disc, the part of delta's sector term its row does not need
+CONFIG_SIZE = CONFIG_RELIEF + M_MAX
 
 # the integer outputs of a tick (``info``)
 INFO_ROWS = 0  #: rows built (sectors with a point within the cutoff)
@@ -74,6 +75,8 @@ def pack_config(params: ObstacleParams, sensor_x: float = 0.0, sensor_y: float =
     config[CONFIG_REAR] = -params.rear_look_ahead
     config[CONFIG_RHO_REAR] = derived.rho_rear
     config[CONFIG_DISCS] = 2.0 if params.rear_look_ahead > 0.0 else 1.0
+    config[CONFIG_RELIEF:] = 0.0
+    config[CONFIG_RELIEF:CONFIG_RELIEF + len(derived.sector_relief)] = derived.sector_relief
     return config
 
 
@@ -244,9 +247,9 @@ def reduce_scan(ranges, beams, range_min, range_max, motion, config, best, info,
 
 @_kernel
 def build_rows(best, sectors, velocity, config, G, h):
-    """One row per non-empty sector (docs/design.md): ``c * [n_x, l*n_y] @ u <= r - rho - delta
-    - tau_max * max(n_x v + l n_y omega, 0)`` with ``(v, omega) = velocity`` measured; returns
-    the row count."""
+    """One row per non-empty sector (docs/design.md): ``c * [n_x, l*n_y] @ u <= r - rho - (delta - relief_k)
+    - tau_max * max(n_x v + l n_y omega, 0)`` with ``(v, omega) = velocity`` measured and ``relief_k``
+    the sector's (narrower sectors need less of delta's sector term); returns the row count."""
     delta = config[CONFIG_DELTA]
     c = config[CONFIG_C]
     tau = config[CONFIG_TAU_MAX]
@@ -257,9 +260,11 @@ def build_rows(best, sectors, velocity, config, G, h):
         if k < per_disc:
             l = config[CONFIG_LOOK_AHEAD]
             rho = config[CONFIG_RHO]
+            relief = config[CONFIG_RELIEF + k]
         else:
             l = config[CONFIG_REAR]
             rho = config[CONFIG_RHO_REAR]
+            relief = config[CONFIG_RELIEF + k - per_disc]
         r = best[k, 0]
         if r == np.inf:
             continue
@@ -276,7 +281,7 @@ def build_rows(best, sectors, velocity, config, G, h):
             approach = 0.0
         G[rows, 0] = c * gx
         G[rows, 1] = c * gy
-        h[rows] = r - rho - delta - best[k, 3] - tau * approach
+        h[rows] = r - rho - (delta - relief) - best[k, 3] - tau * approach
         rows += 1
     return rows
 

@@ -39,3 +39,13 @@ def wall_scan(distance: float, yaw: float = 0.0) -> np.ndarray:
 def geometry(f):
     f.set_scan_geometry(ANGLE_MIN, INCREMENT, BEAMS, RANGE_MIN, RANGE_MAX)
     return f
+
+
+def row_margin(params, dx: float, dy: float) -> float:
+    """The margin the row of a point in direction ``(dx, dy)`` from the (front) look-ahead point keeps:
+    ``delta`` less its sector's relief (the sector from the reduction's own pseudo-angle)."""
+    from safefilter.obstacle.tick import _sector
+
+    derived = params.derived()
+    per_disc = params.sectors // 2 if params.rear_look_ahead > 0.0 else params.sectors
+    return derived.delta - derived.sector_relief[_sector(dx, dy, per_disc)]

@@ -119,7 +119,7 @@ def test_a_sector_keeps_the_point_with_the_least_distance_less_its_extra_margin(
     extra 0.08 m. The row is the moving point's (0.31 - 0.08 < 0.30), with its extra in the right side; without the
     extra, the static one's."""
     params = filter_params(MODEL, World.from_dict({"walls": ROOM}))
-    from tests.obstacle.scans import geometry, scan_of_points
+    from tests.obstacle.scans import geometry, row_margin, scan_of_points
 
     f = geometry(ObstacleFilter(params))
     points = [(params.look_ahead + 0.30, 0.0), (params.look_ahead + 0.31 * math.cos(0.05), 0.31 * math.sin(0.05))]
@@ -133,6 +133,8 @@ def test_a_sector_keeps_the_point_with_the_least_distance_less_its_extra_margin(
     f.filter((0.0, 0.0), (0.0, 0.0), ranges)
     (row,) = f.active_rows()
     derived = params.derived()
+    margin = row_margin(params, 1.0, 0.0)  # both points lie in the sector straight ahead
+    assert row_margin(params, math.cos(0.05), math.sin(0.05)) == margin
     # the scan's beams quantise the bearings: distances to a few mm
-    assert row[2] == pytest.approx(0.31 - derived.rho - derived.delta - 0.08, abs=3e-3)
-    assert plain[2] == pytest.approx(0.30 - derived.rho - derived.delta, abs=3e-3)
+    assert row[2] == pytest.approx(0.31 - derived.rho - margin - 0.08, abs=3e-3)
+    assert plain[2] == pytest.approx(0.30 - derived.rho - margin, abs=3e-3)

@@ -12,7 +12,7 @@ from hypothesis import strategies as st
 from safefilter.core.kernels import OPTIMAL
 from safefilter.obstacle import ObstacleFilter, ObstacleParams
 from tests.obstacle.motion import lagged_poses
-from tests.obstacle.scans import geometry, scan_of_points
+from tests.obstacle.scans import geometry, row_margin, scan_of_points
 
 PARAMS = ObstacleParams(radius=0.15, margin=0.03, range_noise=0.0, velocity_noise=0.0, v_min=-0.3, v_max=0.6,
                         omega_max=1.5, tau_min=0.03, tau_max=0.2, dt=0.05)
@@ -97,14 +97,15 @@ def test_straight_ahead_the_row_is_safe_and_tight(v0, gap_factor, tau_end):
     derived = PARAMS.derived()
     need = derived.rho + _straight_ahead_margin(PARAMS)
     gap = gap_factor * PARAMS.tau_max * v0
-    point = (PARAMS.look_ahead + need + derived.parts["rotation"] + derived.parts["sectors"] + gap, 0.0)
+    # what the row keeps beyond the need: the rotation and sector parts, less the straight-ahead sector's relief
+    slack = row_margin(PARAMS, 1.0, 0.0) - _straight_ahead_margin(PARAMS)
+    point = (PARAMS.look_ahead + need + slack + gap, 0.0)
     f = geometry(ObstacleFilter(PARAMS))
     result = f.filter((PARAMS.v_max, 0.0), (v0, 0.0), scan_of_points([point]))
     assert result.status == OPTIMAL
     tau = PARAMS.tau_max if tau_end == "max" else PARAMS.tau_min
     tau_stop = PARAMS.tau_max if tau_end == "fast hold, slow stop" else tau
     least = closest_approach(PARAMS, point, (v0, 0.0), result.u, tau, tau_stop=tau_stop)
-    slack = derived.parts["rotation"] + derived.parts["sectors"]
     assert least >= need + slack - 1e-3, (result.u, least)
     if tau_end == "max" and gap_factor == 1.0:
         # the row asks for the stop (a_c = 0); at tau_max the stop ends at the row's edge
@@ -116,8 +117,9 @@ def test_an_obstacle_beside_the_look_ahead_point_forbids_turning_toward_it_only(
     """Turning toward a point beside the look-ahead point moves that point toward it: at the margin, the filter
     keeps omega from turning that way and leaves the other way free."""
     derived = PARAMS.derived()
-    point = (PARAMS.look_ahead, side * (derived.rho + derived.delta))
-    f = geometry(ObstacleFilter(PARAMS))
+    # the sensor at the look-ahead point, so that a beam (at +-90 degrees) sees the point exactly beside it
+    point = (0.0, side * (derived.rho + row_margin(PARAMS, 0.0, side)))
+    f = geometry(ObstacleFilter(PARAMS, sensor_pose=(PARAMS.look_ahead, 0.0, 0.0)))
     toward = f.filter((0.0, side * 1.0), (0.0, 0.0), scan_of_points([point]))
     assert toward.status == OPTIMAL and side * toward.u[1] <= 1e-6, toward
     away = f.filter((0.0, -side * 1.0), (0.0, 0.0), scan_of_points([point]))

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from safefilter.obstacle import ObstacleFilter, ObstacleParams
-from tests.obstacle.scans import BEAMS, INCREMENT, beam_points, geometry, scan_of_points, wall_scan
+from tests.obstacle.scans import ANGLE_MIN, BEAMS, INCREMENT, beam_points, geometry, row_margin, scan_of_points, wall_scan
 
 PARAMS = ObstacleParams(radius=0.15, margin=0.03, sectors=32, v_min=-0.3, v_max=0.6, omega_max=1.5)
 
@@ -58,7 +58,9 @@ def test_at_most_sectors_rows_and_the_nearest_point_per_direction():
     h = np.array(f.active_rows())[:, 2]
     derived = PARAMS.derived()
     # the scan's beams quantise the bearing: the point's distance from the look-ahead point to the beam spacing
-    assert abs(h.min() - (0.42 - derived.rho - derived.delta)) < 0.42 * INCREMENT
+    margin = row_margin(PARAMS, math.cos(bearing), math.sin(bearing))
+    assert margin < derived.delta  # a sector near the axis: less than the widest sector's part
+    assert abs(h.min() - (0.42 - derived.rho - margin)) < 0.42 * INCREMENT
 
 
 def test_motion_moves_the_scan_to_now():
@@ -87,3 +89,64 @@ def test_beams_by_rep117():
     ranges[BEAMS // 2] = -np.inf  # nearer than range_min, straight ahead: an obstacle inside the footprint
     blocked = f.filter((0.3, 0.0), (0.0, 0.0), ranges)
     assert blocked.rows == 1 and blocked.status == 1  # RELAXED: a point inside the margin
+
+
+
+@pytest.mark.parametrize("sectors", [6, 16, 32, 64])
+def test_each_sector_s_directions_lie_within_its_chord(sectors):
+    """The per-sector relief rests on sector_chords: every two directions the reduction puts in one
+    sector differ by at most that sector's chord (and its widest pair comes near it)."""
+    from safefilter.obstacle.params import sector_chords
+    from safefilter.obstacle.tick import _sector
+
+    chords = sector_chords(sectors)
+    angles = np.linspace(-math.pi, math.pi, 12000, endpoint=False) + 1e-7
+    directions = np.column_stack([np.cos(angles), np.sin(angles)])
+    index = np.array([_sector(x, y, sectors) for x, y in directions])
+    assert set(index) == set(range(sectors))
+    for k in range(sectors):
+        inside = directions[index == k]
+        widest = math.sqrt(max(0.0, 2.0 - 2.0 * float(np.min(inside @ inside.T))))
+        assert widest <= chords[k] + 1e-9, (k, widest, chords[k])
+        assert widest >= chords[k] - 2e-3, (k, widest, chords[k])
+    assert chords.max() <= 8.0 / sectors  # never more than the uniform bound it replaces
+
+
+@pytest.mark.parametrize("side", [1.0, -1.0])
+def test_two_points_at_a_narrow_sector_s_edges_are_both_kept_clear(side):
+    """The sharp case of the per-sector relief: a sector beside the look-ahead point (from 90 degrees toward
+    the front, or from -90 degrees), a point at its edge on the axis and a second one as far, at its other
+    edge, the robot driving at v_max. Driving forward closes on the second point faster than on the first by
+    the sector's chord times the speed, during the hold and the stop. The row of the nearer point must imply
+    the other's for every command in the box: the sector's relief must not exceed what its chord saves
+    (planted 20% more, this fails; the beams and the box keep the rest of the bound from being reached)."""
+    from safefilter.obstacle.params import sector_chords
+
+    l = PARAMS.look_ahead
+    derived = PARAMS.derived()
+    quarter = PARAMS.sectors // 4
+    k = quarter - 1 if side > 0 else 3 * quarter  # the sector ending at 90 degrees, or starting at 270
+    width = 2.0 * math.asin(sector_chords(PARAMS.sectors)[k] / 2.0)
+    axis = side * math.pi / 2
+    # on beams (the sensor at the look-ahead point, so a beam's angle is the direction from it), just inside
+    beam = round((axis - ANGLE_MIN) / INCREMENT) - (side > 0)  # +90 degrees itself opens the next sector
+    inner = beam - side * math.floor(width / INCREMENT - 1.0 - 1e-6)
+    a, b = ANGLE_MIN + INCREMENT * beam, ANGLE_MIN + INCREMENT * inner
+    # the nearer point's row just binds (the worst command is then inside the box)
+    distance = derived.rho + row_margin(PARAMS, math.cos(a), math.sin(a)) + 1e-3
+    points = np.array([[distance * math.cos(a), distance * math.sin(a)],
+                       [(distance + 1e-4) * math.cos(b), (distance + 1e-4) * math.sin(b)]])
+    f = geometry(ObstacleFilter(PARAMS, sensor_pose=(l, 0.0, 0.0)))
+    velocity = (PARAMS.v_max, 0.0)
+    f.filter((0.0, 0.0), velocity, scan_of_points(points))
+    rows = np.array(f.active_rows())
+    assert len(rows) == 1  # one sector: one row
+    G_all, h_all = point_rows(PARAMS, points + [l, 0.0], velocity)
+    assert len(h_all) == 2
+    rng = np.random.default_rng(5)
+    u = np.column_stack([rng.uniform(PARAMS.v_min, PARAMS.v_max, 40000),
+                         rng.uniform(-PARAMS.omega_max, PARAMS.omega_max, 40000)])
+    u = np.vstack([u, [[PARAMS.v_max, w] for w in np.linspace(-PARAMS.omega_max, PARAMS.omega_max, 301)]])
+    kept = np.all(u @ rows[:, :2].T <= rows[:, 2] + 1e-12, axis=1)
+    assert kept.sum() > 100
+    assert np.max(u[kept] @ G_all.T - h_all) <= 1e-12
