@@ -1,8 +1,9 @@
-"""The compiled set-membership polygon in ``theta = (a, b)``; see :mod:`safefilter.cruise.estimation`.
+"""The compiled set-membership estimator in ``theta = (a, b)``; see :mod:`safefilter.cruise.estimation`.
 
-State layout (one float64 array, :func:`new_state`): a header (slots below),
-then the vertices ``a`` and ``b`` (``capacity`` each, counter-clockwise),
-then a scratch list of ``capacity + 1`` vertices the clipping writes into.
+One float64 array holds it (:func:`new_state`; the slots: :mod:`safefilter.cruise.estimation.layout`):
+each sample's slab cuts the polygon of :mod:`safefilter.cruise.estimation.polygon`; a sample that
+would empty it is an outlier until ``confirm`` of them falsify the model, and a falsification
+restarts from the prior with a larger disturbance bound when ``recover`` is set.
 """
 
 from __future__ import annotations
@@ -12,49 +13,40 @@ import math
 import numpy as np
 
 from safefilter._numba import kernel
+from safefilter.cruise.estimation.layout import (
+    BOX,
+    CAPACITY,
+    CONFIRM,
+    CONSISTENT_RUN,
+    DEFAULT_CAPACITY,
+    DT,
+    EST_AB,
+    EST_TAU_K,
+    HEADER,
+    LAST_RECOVERED,
+    LAST_REJECTED,
+    NEED_RUN,
+    N_SAMPLES,
+    N_VERT,
+    PRIOR,
+    RECOVER,
+    RECOVERIES,
+    REJECTED,
+    REJECT_RUN,
+    SKIPPED,
+    S_UU,
+    S_UY,
+    S_VU,
+    S_VV,
+    S_VY,
+    W_DIST,
+    W_DIST_CONFIG,
+    W_DIST_MAX,
+    W_NEEDED,
+    state_size,
+)
+from safefilter.cruise.estimation.polygon import cut, prior_quadrilateral, refresh
 
-DEFAULT_CAPACITY = 64
-
-_EPS = 2.220446049250313e-16
-# Outward margin of every cut, in ulps of the terms of n . theta - d (module docstring).
-_CUT_ULPS = 32.0
-# Relative inflation of the prior quadrilateral and outward rounding of the (tau, k) box.
-_PRIOR_ULPS = 32.0
-_BOX_ULPS = 4.0
-# Below this relative determinant the normal equations do not determine (a, b).
-_LS_CONDITION = 1e-10
-
-# header slots
-N_VERT = 0  # vertices of the polygon; 0 = empty (model falsified)
-CAPACITY = 1
-DT = 2
-PRIOR = 3  # 4 slots: tau_lo, tau_hi, k_lo, k_hi
-B_MAX = 7  # the largest b of the prior (scale of the cut margin)
-S_VV = 8  # least-squares sums: v*v, v*u, u*u, v*v_next, u*v_next
-S_VU = 9
-S_UU = 10
-S_VY = 11
-S_UY = 12
-N_SAMPLES = 13
-SKIPPED = 14  # cuts skipped for lack of capacity
-BOX = 15  # 4 slots: the (tau, k) box of the polygon, clipped to the prior
-EST_AB = 19  # 2 slots: the point estimate (a, b)
-EST_TAU_K = 21  # 2 slots: the same as (tau, k)
-CONFIRM = 23  # inconsistent samples that falsify the model (1: the first one does)
-REJECT_RUN = 24  # inconsistent samples so far, none OUTLIER_MEMORY consistent ones after the last
-REJECTED = 25  # inconsistent samples dropped since the last reset
-LAST_REJECTED = 26  # 1.0 when the last update dropped its sample
-CONSISTENT_RUN = 27  # consistent samples since the last inconsistent one
-# --- the process-disturbance bound and the falsification recovery (docs/design.md 6.4) ---
-W_DIST = 28  # the disturbance bound in use: |v+ - a*v - b*u| <= W_DIST on top of the noise
-W_DIST_CONFIG = 29  # the configured bound (restart() returns to it)
-W_DIST_MAX = 30  # the largest bound a recovery may grow to; beyond it the model is falsified
-RECOVER = 31  # 1.0: a falsification restarts from the prior with a larger bound (0.0: it latches)
-RECOVERIES = 32  # recoveries since new_state
-W_NEEDED = 33  # at the last falsification: the bound with which a plant of the set explained the data
-NEED_RUN = 34  # the largest bound the inconsistent samples since the last restart needed
-LAST_RECOVERED = 35  # 1.0 when the last update recovered from a falsification
-HEADER = 36
 #: Consistent samples after which earlier inconsistent ones are forgotten (10 s at 10 Hz).
 OUTLIER_MEMORY = 100
 #: A recovery sets the bound to this times the one that would have covered the data (at least
@@ -111,11 +103,6 @@ def new_state(dt, tau_lo, tau_hi, k_lo, k_hi, capacity=DEFAULT_CAPACITY, confirm
     return state
 
 
-def state_size(capacity=DEFAULT_CAPACITY) -> int:
-    """Slots of a state array: the header, the vertices and the scratch list."""
-    return HEADER + 4 * capacity + 2
-
-
 @kernel
 def restart(state):
     """:func:`reset`, and the disturbance bound back to the configured one."""
@@ -127,29 +114,7 @@ def restart(state):
 def reset(state):
     """Back to the prior quadrilateral; the data seen so far are forgotten (the disturbance bound,
     the recovery count and the last needed bound are kept)."""
-    cap = int(state[CAPACITY])
-    dt = state[DT]
-    tau_lo, tau_hi, k_lo, k_hi = state[PRIOR], state[PRIOR + 1], state[PRIOR + 2], state[PRIOR + 3]
-    one_minus_a_lo = -math.expm1(-dt / tau_lo)  # 1 - a without cancellation
-    one_minus_a_hi = -math.expm1(-dt / tau_hi)
-    # Inflate along the edges: a outwards by a few ulps, the slanted edges
-    # b = k*(1 - a) evaluated at the moved a and then shifted outwards by a few
-    # ulps of the largest b (scaling the vertices would tilt those edges inwards).
-    a_lo = math.exp(-dt / tau_lo)
-    a_hi = math.exp(-dt / tau_hi)
-    da_lo = _PRIOR_ULPS * _EPS * a_lo
-    da_hi = _PRIOR_ULPS * _EPS * a_hi
-    b_max = k_hi * (one_minus_a_lo + da_lo)
-    db = _PRIOR_ULPS * _EPS * b_max
-    A = HEADER
-    B = HEADER + cap
-    # counter-clockwise: bottom edge b = k_lo*(1 - a) left to right, then the top edge back
-    state[A + 0], state[B + 0] = a_lo - da_lo, k_lo * (one_minus_a_lo + da_lo) - db
-    state[A + 1], state[B + 1] = a_hi + da_hi, k_lo * (one_minus_a_hi - da_hi) - db
-    state[A + 2], state[B + 2] = a_hi + da_hi, k_hi * (one_minus_a_hi - da_hi) + db
-    state[A + 3], state[B + 3] = a_lo - da_lo, k_hi * (one_minus_a_lo + da_lo) + db
-    state[N_VERT] = 4.0
-    state[B_MAX] = b_max + db
+    prior_quadrilateral(state)
     for j in range(S_VV, N_SAMPLES + 2):  # LS sums, sample and skip counters
         state[j] = 0.0
     state[REJECT_RUN] = 0.0
@@ -158,7 +123,7 @@ def reset(state):
     state[CONSISTENT_RUN] = 0.0
     state[NEED_RUN] = 0.0
     state[LAST_RECOVERED] = 0.0
-    _refresh(state)
+    refresh(state)
 
 
 @kernel
@@ -201,154 +166,6 @@ def _recover(state):
 
 
 @kernel
-def _cut(state, na, nb, d):
-    """Clip the polygon by ``na*a + nb*b <= d`` (plus the rounding margin). Returns True if it changed."""
-    n = int(state[N_VERT])
-    if n == 0:
-        return False
-    cap = int(state[CAPACITY])
-    A = HEADER
-    B = HEADER + cap
-    SA = HEADER + 2 * cap
-    SB = SA + cap + 1
-    d = d + _CUT_ULPS * _EPS * (abs(na) + abs(nb) * state[B_MAX] + abs(d))
-    inside = True
-    for i in range(n):
-        if na * state[A + i] + nb * state[B + i] > d:
-            inside = False
-            break
-    if inside:  # the usual case once the set is small: nothing to do
-        return False
-    m = 0
-    for i in range(n):
-        j = i + 1 if i + 1 < n else 0
-        ai, bi, aj, bj = state[A + i], state[B + i], state[A + j], state[B + j]
-        fi = na * ai + nb * bi - d
-        fj = na * aj + nb * bj - d
-        if fi <= 0.0:
-            if m <= cap:
-                state[SA + m] = ai
-                state[SB + m] = bi
-            m += 1
-        if (fi < 0.0 and fj > 0.0) or (fi > 0.0 and fj < 0.0):
-            t = fi / (fi - fj)
-            if m <= cap:
-                state[SA + m] = ai + t * (aj - ai)
-                state[SB + m] = bi + t * (bj - bi)
-            m += 1
-    if m > cap:  # keep the larger polygon: a superset never excludes the plant
-        state[SKIPPED] += 1.0
-        return False
-    # m == 0 (the set is empty) leaves the vertex list untouched: update() relies on it
-    for i in range(m):
-        state[A + i] = state[SA + i]
-        state[B + i] = state[SB + i]
-    state[N_VERT] = float(m)
-    return True
-
-
-@kernel
-def _project(state, a, b):
-    """The point of the polygon nearest ``(a, b)`` (Euclidean)."""
-    n = int(state[N_VERT])
-    cap = int(state[CAPACITY])
-    A = HEADER
-    B = HEADER + cap
-    inside = n >= 3
-    for i in range(n):
-        j = i + 1 if i + 1 < n else 0
-        cross = (state[A + j] - state[A + i]) * (b - state[B + i]) - (state[B + j] - state[B + i]) * (a - state[A + i])
-        if cross < 0.0:
-            inside = False
-            break
-    if inside:
-        return a, b
-    best = math.inf
-    pa, pb = state[A], state[B]
-    for i in range(n):
-        j = i + 1 if i + 1 < n else 0
-        ea = state[A + j] - state[A + i]
-        eb = state[B + j] - state[B + i]
-        length2 = ea * ea + eb * eb
-        t = 0.0
-        if length2 > 0.0:
-            t = ((a - state[A + i]) * ea + (b - state[B + i]) * eb) / length2
-            t = min(max(t, 0.0), 1.0)
-        qa = state[A + i] + t * ea
-        qb = state[B + i] + t * eb
-        dist2 = (qa - a) * (qa - a) + (qb - b) * (qb - b)
-        if dist2 < best:
-            best = dist2
-            pa, pb = qa, qb
-    return pa, pb
-
-
-@kernel
-def _refresh(state, polygon_changed=True):
-    """Recompute the (tau, k) box (when the polygon changed) and the point estimate."""
-    n = int(state[N_VERT])
-    if n == 0:
-        for j in range(BOX, EST_TAU_K + 2):  # box and estimate
-            state[j] = math.nan
-        return
-    cap = int(state[CAPACITY])
-    dt = state[DT]
-    A = HEADER
-    B = HEADER + cap
-    if polygon_changed:
-        a_min = math.inf
-        a_max = -math.inf
-        k_min = math.inf
-        k_max = -math.inf
-        for i in range(n):
-            a = state[A + i]
-            b = state[B + i]
-            a_min = min(a_min, a)
-            a_max = max(a_max, a)
-            kk = b / (1.0 - a)
-            k_min = min(k_min, kk)
-            k_max = max(k_max, kk)
-        down = 1.0 - _BOX_ULPS * _EPS
-        up = 1.0 + _BOX_ULPS * _EPS
-        tau_lo = -dt / math.log(a_min) * down if a_min > 0.0 else 0.0
-        tau_hi = -dt / math.log(a_max) * up if a_max < 1.0 else math.inf
-        k_min *= down
-        k_max *= up
-        p_tau_lo, p_tau_hi, p_k_lo, p_k_hi = state[PRIOR], state[PRIOR + 1], state[PRIOR + 2], state[PRIOR + 3]
-        # the true plant is in the prior box, so the prior bounds are valid bounds too
-        tau_hi = min(tau_hi, p_tau_hi)
-        tau_lo = min(max(tau_lo, p_tau_lo), tau_hi)
-        k_max = min(k_max, p_k_hi)
-        k_min = min(max(k_min, p_k_lo), k_max)
-        state[BOX] = tau_lo
-        state[BOX + 1] = tau_hi
-        state[BOX + 2] = k_min
-        state[BOX + 3] = k_max
-    tau_lo, tau_hi, k_min, k_max = state[BOX], state[BOX + 1], state[BOX + 2], state[BOX + 3]
-    # point estimate: least squares, else the vertex centroid, projected onto the polygon
-    s_vv, s_vu, s_uu = state[S_VV], state[S_VU], state[S_UU]
-    det = s_vv * s_uu - s_vu * s_vu
-    if state[N_SAMPLES] >= 2.0 and det > _LS_CONDITION * s_vv * s_uu and math.isfinite(det):
-        a = (s_uu * state[S_VY] - s_vu * state[S_UY]) / det
-        b = (s_vv * state[S_UY] - s_vu * state[S_VY]) / det
-    else:
-        a = 0.0
-        b = 0.0
-        for i in range(n):
-            a += state[A + i]
-            b += state[B + i]
-        a /= n
-        b /= n
-    a, b = _project(state, a, b)
-    state[EST_AB] = a
-    state[EST_AB + 1] = b
-    tau = -dt / math.log(a) if 0.0 < a < 1.0 else tau_hi
-    k = b / (1.0 - a) if a < 1.0 else k_max
-    state[EST_TAU_K] = min(max(tau, tau_lo), tau_hi)
-    state[EST_TAU_K + 1] = min(max(k, k_min), k_max)
-
-
-@kernel
 def update(state, v, u, v_next, w):
     """Cut the set with one sample: speed ``v`` [m/s], command ``u`` held for ``dt``, next speed ``v_next``.
 
@@ -371,12 +188,12 @@ def update(state, v, u, v_next, w):
     # the slab's half-width in v: the noise's w on each end, the disturbance bound once (design.md 6.1)
     half = w + state[W_DIST]
     # v_next - a*v - b*u <= (1 + a)*w + W_DIST   and   v_next - a*v - b*u >= -(1 + a)*w - W_DIST
-    changed = _cut(state, -(v + w), -u, half - v_next)
+    changed = cut(state, -(v + w), -u, half - v_next)
     shrunk = changed and state[N_VERT] > 0.0  # the vertex list was rewritten
     n_list = n  # the vertices the emptying cut (if any) acted on
     if state[N_VERT] > 0.0:
         n_list = int(state[N_VERT])
-        changed = _cut(state, v - w, u, v_next + half) or changed
+        changed = cut(state, v - w, u, v_next + half) or changed
     if state[N_VERT] == 0.0:
         state[NEED_RUN] = max(state[NEED_RUN], _needed(state, n_list, v, u, v_next, w))
         state[REJECTED] += 1.0
@@ -392,7 +209,7 @@ def update(state, v, u, v_next, w):
             return True
         if _recover(state):  # the prior box again, a larger bound: this sample is dropped
             return True
-        _refresh(state)  # falsified: box and estimate NaN
+        refresh(state)  # falsified: box and estimate NaN
         return False
     state[CONSISTENT_RUN] += 1.0
     if state[CONSISTENT_RUN] >= OUTLIER_MEMORY:
@@ -403,7 +220,7 @@ def update(state, v, u, v_next, w):
     state[S_VY] += v * v_next
     state[S_UY] += u * v_next
     state[N_SAMPLES] += 1.0
-    _refresh(state, changed)
+    refresh(state, changed)
     return state[N_VERT] > 0.0
 
 
