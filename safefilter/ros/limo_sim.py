@@ -430,7 +430,8 @@ def main(argv=None) -> int:
         print(f"limo-sim: bad parameter: {exc}", file=sys.stderr)
         rc = 2
     except RuntimeError:
-        if not watch.interrupted:
+        watch.quiet = True  # a pending SIGINT's handler, run by settle(), then records and does not raise
+        if not watch.settle():
             raise
     finally:
         watch.restore()

@@ -53,10 +53,18 @@ class InterruptWatch:
     Installed before ``rclpy.init``, so rclpy's own handler (which wakes the executor) still
     runs first and chains to this one, which records and raises ``KeyboardInterrupt`` as
     Python's default does. Off the main thread (no handler can be set there), or when SIGINT is
-    ignored, it records nothing."""
+    ignored, it records nothing.
+
+    rclpy's handler also shuts the contexts down, from a thread of its own, after passing the
+    signal on. The main thread can then meet the shut-down context (``RCLError``, a
+    ``RuntimeError``) before it has run the Python handler, which runs only between bytecodes
+    (seen in CI: limo-sim exited 1 on a clean stop). :meth:`settle` runs a pending handler first:
+    set ``quiet`` (a plain attribute store, which runs no Python code), then call it; the
+    handler records the interrupt and does not raise."""
 
     def __init__(self):
         self.interrupted = False
+        self.quiet = False
         self._previous = None
         # only over a Python handler (Python's default raises KeyboardInterrupt); an ignored
         # SIGINT (a process started in the background) stays ignored
@@ -66,8 +74,16 @@ class InterruptWatch:
 
     def _handler(self, signum, frame):
         self.interrupted = True
+        if self.quiet:
+            return
         self._previous(signum, frame)
         raise KeyboardInterrupt  # if the previous handler returned
+
+    def settle(self) -> bool:
+        """Whether SIGINT arrived, a pending one's handler run first (CPython runs pending signal
+        handlers at the start of a Python call: this one). Set ``quiet`` before calling it."""
+        self.quiet = True
+        return self.interrupted
 
     def restore(self):
         if self._previous is not None:
@@ -109,7 +125,8 @@ def run_node(make_node, args, executor_kind=None, on_ready=None) -> int:
         print(f"safety_filter: bad parameter: {exc}", file=sys.stderr)
         return 2
     except RuntimeError:
-        if not watch.interrupted:
+        watch.quiet = True  # a pending SIGINT's handler, run by settle(), then records and does not raise
+        if not watch.settle():
             raise
     finally:
         watch.restore()

@@ -23,6 +23,10 @@ SCRIPT = textwrap.dedent("""
 
     def make_node():
         if {interrupt}:
+            # what the process started with (printed, for a failure's message)
+            print("SIGINT", signal.getsignal(signal.SIGINT), "blocked", signal.pthread_sigmask(signal.SIG_BLOCK, []),
+                  file=sys.stderr)
+            start = time.monotonic()
             try:
                 os.kill(os.getpid(), signal.SIGINT)
                 # wait for the Python handler (behind rclpy's, which runs first): on a loaded
@@ -30,8 +34,9 @@ SCRIPT = textwrap.dedent("""
                 deadline = time.monotonic() + 20.0
                 while time.monotonic() < deadline:
                     time.sleep(0.01)
+                print("no KeyboardInterrupt within 20 s", file=sys.stderr)
             except KeyboardInterrupt:
-                pass
+                print(f"KeyboardInterrupt after {{time.monotonic() - start:.3f}} s", file=sys.stderr)
         raise RuntimeError("Unable to convert call argument '0' to Python object")
 
     sys.exit(runtime.run_node(make_node, []))
