@@ -43,11 +43,12 @@ def _inline_function(self, caller_ir, block, i, function, arg_typs=None):
     # numba's InlineWorker.inline_function, with the copies of the fresh callee IR skipped
     callee_ir = self.run_untyped_passes(function)
     freevars = function.__code__.co_freevars
+    previous = getattr(_state, "fresh", False)
     _state.fresh = True
     try:
         return self.inline_ir(caller_ir, block, i, callee_ir, freevars, arg_typs=arg_typs)
     finally:
-        _state.fresh = False
+        _state.fresh = previous
 
 
 #: The names numba's own ``inline_function`` uses: the patch replaces only that body.
