@@ -33,7 +33,7 @@ from std_msgs.msg import Bool
 
 from safefilter.names import DEFAULT_TOPICS
 from safefilter.cruise.params import PAPER, FrontCar
-from safefilter.ros.runtime import ARM_QOS, InterruptWatch, shutdown_rclpy
+from safefilter.ros.runtime import ARM_QOS, InterruptWatch, shutdown_rclpy, stopped_from_outside
 from safefilter.cruise.plant import front_state, zoh_step
 from safefilter.cruise.true_plant import TruePlant
 
@@ -430,8 +430,8 @@ def main(argv=None) -> int:
         print(f"limo-sim: bad parameter: {exc}", file=sys.stderr)
         rc = 2
     except RuntimeError:
-        watch.quiet = True  # a pending SIGINT's handler, run by settle(), then records and does not raise
-        if not watch.settle():
+        watch.quiet = True  # before any Python call: a pending SIGINT's handler then records, not raises
+        if not stopped_from_outside(watch):
             raise
     finally:
         watch.restore()

@@ -91,6 +91,16 @@ class InterruptWatch:
             self._previous = None
 
 
+def stopped_from_outside(watch: InterruptWatch) -> bool:
+    """Called on a ``RuntimeError`` out of the spin: whether it is a stop from outside, not a bug.
+    Either SIGINT reached Python's handler (:class:`InterruptWatch`, a pending one run first), or
+    rclpy's own handler, which also answers SIGINT and SIGTERM where Python ignores SIGINT (a
+    process started in the background), has shut the default context down, so that the spin met a
+    context no longer valid (``RCLError``). Set ``watch.quiet`` before calling it: CPython runs a
+    pending handler at the start of a Python call, this one's too."""
+    return watch.settle() or not rclpy.ok()
+
+
 def shutdown_rclpy():
     """Shut the default context down unless it already is. rclpy's own SIGINT handling shuts it
     down from a thread of its own, so it can happen between ``rclpy.ok()`` and
@@ -125,8 +135,8 @@ def run_node(make_node, args, executor_kind=None, on_ready=None) -> int:
         print(f"safety_filter: bad parameter: {exc}", file=sys.stderr)
         return 2
     except RuntimeError:
-        watch.quiet = True  # a pending SIGINT's handler, run by settle(), then records and does not raise
-        if not watch.settle():
+        watch.quiet = True  # before any Python call: a pending SIGINT's handler then records, not raises
+        if not stopped_from_outside(watch):
             raise
     finally:
         watch.restore()

@@ -13,28 +13,31 @@ from __future__ import annotations
 import subprocess
 import textwrap
 
+import pytest
+
 from helpers import PY, domain, ros_env
 
 DOMAIN = domain(67)
 
 SCRIPT = textwrap.dedent("""
     import os, signal, sys, time
+    import rclpy
     from safefilter.ros import runtime
+
+    # as the process was started: from a terminal (Python's handler) or in the background (ignored)
+    signal.signal(signal.SIGINT, {disposition})
 
     def make_node():
         if {interrupt}:
-            # what the process started with (printed, for a failure's message)
-            print("SIGINT", signal.getsignal(signal.SIGINT), "blocked", signal.pthread_sigmask(signal.SIG_BLOCK, []),
-                  file=sys.stderr)
             start = time.monotonic()
             try:
                 os.kill(os.getpid(), signal.SIGINT)
-                # wait for the Python handler (behind rclpy's, which runs first): on a loaded
-                # machine it once had not run within a fixed loop of 100000 bytecodes
+                # until Python's handler raises (behind rclpy's, which runs first) or rclpy's has
+                # shut the context down (its own thread)
                 deadline = time.monotonic() + 20.0
-                while time.monotonic() < deadline:
+                while time.monotonic() < deadline and rclpy.ok():
                     time.sleep(0.01)
-                print("no KeyboardInterrupt within 20 s", file=sys.stderr)
+                print(f"context shut down: {{not rclpy.ok()}}", file=sys.stderr)
             except KeyboardInterrupt:
                 print(f"KeyboardInterrupt after {{time.monotonic() - start:.3f}} s", file=sys.stderr)
         raise RuntimeError("Unable to convert call argument '0' to Python object")
@@ -42,14 +45,19 @@ SCRIPT = textwrap.dedent("""
     sys.exit(runtime.run_node(make_node, []))
 """)
 
-
-def _run(interrupt: bool) -> subprocess.CompletedProcess:
-    return subprocess.run([PY, "-c", SCRIPT.format(interrupt=interrupt)], env=ros_env(DOMAIN),
-                          capture_output=True, text=True, timeout=60)
+DEFAULT, IGNORED = "signal.default_int_handler", "signal.SIG_IGN"
 
 
-def test_runtime_error_after_sigint_is_a_clean_stop():
-    done = _run(interrupt=True)
+def _run(interrupt: bool, disposition: str = DEFAULT) -> subprocess.CompletedProcess:
+    return subprocess.run([PY, "-c", SCRIPT.format(interrupt=interrupt, disposition=disposition)],
+                          env=ros_env(DOMAIN), capture_output=True, text=True, timeout=60)
+
+
+@pytest.mark.parametrize("disposition", [DEFAULT, IGNORED])
+def test_runtime_error_after_sigint_is_a_clean_stop(disposition):
+    """With Python's handler the watch records the interrupt; with SIGINT ignored by Python, rclpy's
+    handler still shuts the context down, and a RuntimeError then is the stop too."""
+    done = _run(interrupt=True, disposition=disposition)
     assert done.returncode == 0, done.stderr
 
 
