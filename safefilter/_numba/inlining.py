@@ -1,21 +1,12 @@
 """numba's IR inlining without its two throw-away copies of the callee.
 
-Most of a family's first compilation is numba inlining the ``inline="always"`` stages into the
-tick (docs/architecture.md, "Compile time"). For each call site numba builds the callee's IR
-afresh from its bytecode (``InlineWorker.run_untyped_passes``) and then ``inline_ir`` deep-copies
-it twice, block by block: once to mutate it, once to return the unmutated original. The untyped
-inlining pass (``InlineInlinables``, the only caller of ``inline_function``) drops the original,
-and the IR it mutates was built for this call alone, so both copies are pure cost. The stages
-nest (tick -> prepare -> rows -> helpers), so a family copies the same statements many times
-over: about two thirds of its compilation.
-
-:func:`skip_fresh_copies` makes ``inline_function`` run ``inline_ir`` with ``copy.deepcopy``
-returning its argument. The inlined IR is the same statements in the same order, so the code is
-the same (the golden ticks check it bit for bit). Every other deep copy in numba is untouched:
-``inline_ir`` called by the typed overload inliner copies IR that numba keeps and reuses, so it
-still copies. The patch is applied only to the numba whose ``inline_function`` it was written
-against (the version pin in pyproject.toml); on another it does nothing and compiling is slower,
-not wrong.
+For each call of an ``inline="always"`` function numba builds the callee's IR afresh and then
+``inline_ir`` deep-copies it twice: once to mutate it, once to return an original that the untyped
+inlining pass drops. With the tick's nested stages that was most of a family's first compilation
+(16 of the 20 CPU seconds of ``robust`` / exact's two entry points). :func:`skip_fresh_copies`
+skips those two copies and nothing else; the compiled code is the same, and on a numba whose
+``inline_function`` differs the patch stands down (slower, not wrong). docs/architecture.md,
+"Compiled code and its cache".
 """
 
 from __future__ import annotations
