@@ -67,8 +67,9 @@ def sector_chords(sectors: int) -> np.ndarray:
     The reduction's sector of a direction ``(x, y)`` is its pseudo-angle ``p`` (``|y| / (|x| + |y|)``
     mirrored into ``[0, 4)``, :func:`safefilter.obstacle.tick._sector`) times ``sectors / 4``. In
     quadrant ``q`` the angle is ``theta(p) = q pi/2 + atan2(p - q, 1 - (p - q))``, monotone in ``p``,
-    so a sector spans ``theta(p_end) - theta(p_start)``: from ``4 / sectors`` rad at the axes to
-    ``8 / sectors`` at the diagonals. Two unit vectors within an angle ``a`` differ by at most ``2 sin(a/2)``."""
+    so a sector spans ``theta(p_end) - theta(p_start)``: about ``4.5 / sectors`` rad next to the axes,
+    ``7.8 / sectors`` at the diagonals (never more than the ``8 / sectors`` of the steepest slope).
+    Two unit vectors within an angle ``a`` differ by at most ``2 sin(a/2)``."""
     ends = np.arange(sectors + 1) * (4.0 / sectors)
     quadrant = np.minimum(np.floor(ends), 3.0)
     t = ends - quadrant
