@@ -50,12 +50,6 @@ FAMILIES = {
     "robust/receding": ("tick",),
 }
 
-#: CPU seconds of a first compilation, for balancing the shares (bench/first_compile.py's order
-#: of magnitude): an entry point, and the horizon QP every predictive family links (compiled once
-#: per process, so the predictive families go together).
-_ENTRY_SECONDS = 3
-_HORIZON_SECONDS = 40
-
 
 def codes(name: str) -> tuple:
     """The family codes ``(mode, sampling, invariant, nominal, real_rows)`` of a family name."""
@@ -70,15 +64,19 @@ def codes(name: str) -> tuple:
 def shares(n: int) -> list[list[str]]:
     """The families split into ``n`` shares of about equal compilation time, the predictive ones in
     the first share (their horizon QP is compiled once there)."""
+    # the notice's estimates: an entry point, and the horizon QP every predictive family links
+    # (compiled once per process, so the predictive families go together)
+    from safefilter.cruise.family import SECONDS_ENTRY, SECONDS_HORIZON
+
     out = [[] for _ in range(n)]
     load = [0.0] * n
     predictive = [name for name in FAMILIES if "predictive" in name]
     out[0] = list(predictive)
-    load[0] = _HORIZON_SECONDS + _ENTRY_SECONDS * sum(len(FAMILIES[name]) for name in predictive)
+    load[0] = SECONDS_HORIZON + SECONDS_ENTRY * sum(len(FAMILIES[name]) for name in predictive)
     for name in sorted((name for name in FAMILIES if name not in predictive), key=lambda x: -len(FAMILIES[x])):
         k = min(range(n), key=load.__getitem__)
         out[k].append(name)
-        load[k] += _ENTRY_SECONDS * len(FAMILIES[name])
+        load[k] += SECONDS_ENTRY * len(FAMILIES[name])
     return out
 
 

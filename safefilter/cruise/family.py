@@ -48,13 +48,13 @@ TICK_SIGNATURE = _RESULT(types.float64[::1], types.float64[:, ::1], *([types.flo
 PREPARE_SIGNATURE = types.Tuple((types.boolean, types.float64, types.float64, types.float64))(
     types.float64[::1], types.float64[:, ::1], *([types.float64] * 6), types.boolean, types.float64)
 
-# Seconds of a first compilation (CPU seconds measured by bench/first_compile.py): an entry
-# point of a family (tick, command tick), and the separate kernels it links when they are not
-# cached yet.
-_SECONDS_TICK = 3
-_SECONDS_ADAPTIVE = 3
-_SECONDS_BRAKING = 3
-_SECONDS_HORIZON = 40
+#: Seconds of a first compilation (CPU seconds measured by bench/first_compile.py): an entry
+#: point of a family (tick, command tick), and the separate kernels it links when they are not
+#: cached yet (the notice's estimate; tests/compile_ahead.py balances its shares by them).
+SECONDS_ENTRY = 3
+SECONDS_ADAPTIVE = 3
+SECONDS_BRAKING = 3
+SECONDS_HORIZON = 40
 
 
 def _build(mode, exact_lag, continuous, braking_invariant, nominal, real_rows):
@@ -160,13 +160,13 @@ class Family:
         return "/".join(parts)
 
     def _seconds(self) -> int:
-        seconds = _SECONDS_TICK
+        seconds = SECONDS_ENTRY
         if self.mode == MODE_ADAPTIVE and not _cached(_sm.update):
-            seconds += _SECONDS_ADAPTIVE
+            seconds += SECONDS_ADAPTIVE
         if self.braking_invariant and not _cached(_braking.screen):
-            seconds += _SECONDS_BRAKING
+            seconds += SECONDS_BRAKING
         if self.nominal == NOMINAL_PREDICTIVE and not _cached(_horizon_solver.solve):
-            seconds += _SECONDS_HORIZON
+            seconds += SECONDS_HORIZON
         return seconds
 
     def _announce(self, what, dispatcher):
