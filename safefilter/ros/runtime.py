@@ -81,8 +81,8 @@ class InterruptWatch:
 
     def settle(self) -> bool:
         """Whether SIGINT arrived, a pending one's handler run first (CPython runs pending signal
-        handlers at the start of a Python call: this one). Set ``quiet`` before calling it."""
-        self.quiet = True
+        handlers at the start of a Python call: this one, before its body, so ``quiet`` must be
+        set by the caller)."""
         return self.interrupted
 
     def restore(self):
