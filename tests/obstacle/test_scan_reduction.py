@@ -26,6 +26,21 @@ def point_rows(params, points, velocity):
     return G, h
 
 
+def _box_commands(seed, count):
+    """``count`` commands drawn uniformly in the box."""
+    rng = np.random.default_rng(seed)
+    return np.column_stack([rng.uniform(PARAMS.v_min, PARAMS.v_max, count),
+                            rng.uniform(-PARAMS.omega_max, PARAMS.omega_max, count)])
+
+
+def _worst_implied(rows, G_all, h_all, u):
+    """The largest violation of the points' own rows ``G_all u <= h_all`` over the commands ``u`` the
+    reduced rows (``(g_x, g_y, h)`` each) admit; at least 100 of them must be admitted."""
+    kept = np.all(u @ rows[:, :2].T <= rows[:, 2] + 1e-12, axis=1)
+    assert kept.sum() > 100
+    return np.max(u[kept] @ G_all.T - h_all)
+
+
 @pytest.mark.parametrize("distance,yaw", [(0.55, 0.0), (0.6, 0.7), (0.5, -1.2), (0.5, 2.5)])
 def test_the_reduced_rows_imply_every_points_row(distance, yaw):
     f = geometry(ObstacleFilter(PARAMS))
@@ -36,13 +51,7 @@ def test_the_reduced_rows_imply_every_points_row(distance, yaw):
     assert 0 < len(rows) <= PARAMS.sectors
     G_all, h_all = point_rows(PARAMS, beam_points(ranges), velocity)
     assert len(h_all) > len(rows)  # the reduction dropped points
-    rng = np.random.default_rng(3)
-    u = np.column_stack([rng.uniform(PARAMS.v_min, PARAMS.v_max, 20000),
-                         rng.uniform(-PARAMS.omega_max, PARAMS.omega_max, 20000)])
-    kept = np.all(u @ rows[:, :2].T <= rows[:, 2] + 1e-12, axis=1)
-    assert kept.sum() > 100
-    worst = np.max(u[kept] @ G_all.T - h_all)
-    assert worst <= 1e-12
+    assert _worst_implied(rows, G_all, h_all, _box_commands(3, 20000)) <= 1e-12
 
 
 def test_at_most_sectors_rows_and_the_nearest_point_per_direction():
@@ -143,10 +152,6 @@ def test_two_points_at_a_narrow_sector_s_edges_are_both_kept_clear(side):
     assert len(rows) == 1  # one sector: one row
     G_all, h_all = point_rows(PARAMS, points + [l, 0.0], velocity)
     assert len(h_all) == 2
-    rng = np.random.default_rng(5)
-    u = np.column_stack([rng.uniform(PARAMS.v_min, PARAMS.v_max, 40000),
-                         rng.uniform(-PARAMS.omega_max, PARAMS.omega_max, 40000)])
-    u = np.vstack([u, [[PARAMS.v_max, w] for w in np.linspace(-PARAMS.omega_max, PARAMS.omega_max, 301)]])
-    kept = np.all(u @ rows[:, :2].T <= rows[:, 2] + 1e-12, axis=1)
-    assert kept.sum() > 100
-    assert np.max(u[kept] @ G_all.T - h_all) <= 1e-12
+    u = np.vstack([_box_commands(5, 40000),
+                   [[PARAMS.v_max, w] for w in np.linspace(-PARAMS.omega_max, PARAMS.omega_max, 301)]])
+    assert _worst_implied(rows, G_all, h_all, u) <= 1e-12
