@@ -68,20 +68,45 @@ def _solve(P, q, A, lo, hi, eps=None):
     return res, res.info.status_val
 
 
-def true_optimum(scenario: Scenario, params: CruiseParams | None = None) -> Optimum:
+def true_optimum(scenario: Scenario, params: CruiseParams | None = None, front_decel_max: float = 0.0) -> Optimum:
     """Solve Problem 1 on ``scenario``'s plant (module docstring). ``params`` defaults to
-    ``scenario.params`` (its ``tau, k`` are not used: this controller knows the plant)."""
+    ``scenario.params`` (its ``tau, k`` are not used: this controller knows the plant).
+
+    ``front_decel_max = D > 0`` gives the *braking floor*: the optimum among the controllers that
+    could still keep ``c <= 0`` if the front began braking at ``D`` right after any tick (the front
+    this run meets is still ``scenario.front``). Such a controller has sent ``u_0 .. u_i`` by then
+    and can at best send ``u = 0`` from the next tick, so each tick ``i`` adds the row
+
+        xi * (R_i + k * sum_{j <= i} u_j * s_ij) <= xi * (p_f(t_i) + v_f(t_i)^2 / (2 D)) - delta,
+
+    where ``R = p + tau2*v + tau*w`` is the rest point of the true plant (``R' = k*u``), and
+    ``s_ij = clip((j + 1 - i)*dt + d, 0, dt)`` the time ``u_j`` is still in force after ``t_i``
+    under the command delay ``d``: where the ego comes to rest must be behind where that front
+    stops. The rows only ask the final gap, so the floor is a lower bound on the cost of every
+    causal controller that is safe against such a front (docs/realism.md). It needs ``u_min = 0``
+    and a feasible start (``ValueError`` otherwise).
+    """
     cp = controller_params(scenario, None, params)
     n = int(round(cp.T / cp.dt))
     if n < 1:
         raise ValueError(f"T must be at least one sample time dt={cp.dt!r}, got T={cp.T!r}")
+    front_decel_max = float(front_decel_max)
+    if not (math.isfinite(front_decel_max) and front_decel_max >= 0.0):
+        raise ValueError(f"front_decel_max must be a finite number >= 0, got {front_decel_max!r}")
+    if front_decel_max > 0.0 and cp.u_min != 0.0:
+        raise ValueError(f"front_decel_max > 0 needs u_min = 0 (a stop), got u_min={cp.u_min!r}")
     t = np.arange(n + 1) * cp.dt
-    p_f, _, _ = front_trajectory(scenario.front, t)
-    build = _true_plant_problem if (scenario.cmd_delay > 0.0 or scenario.tau2 > 0.0) else _first_order_problem
+    p_f, v_f, _ = front_trajectory(scenario.front, t)
+    braking_floor = front_decel_max > 0.0
+    build = (_true_plant_problem if (scenario.cmd_delay > 0.0 or scenario.tau2 > 0.0 or braking_floor)
+             else _first_order_problem)
     P, qvec, eq, eq_rhs, safe, safe_hi, box = build(scenario, cp, n, p_f)
+    if braking_floor:
+        stop, stop_hi = _stopping_rows(scenario, cp, n, p_f, v_f, front_decel_max)
+        safe, safe_hi = sp.vstack([safe, stop]).tocsr(), np.concatenate([safe_hi, stop_hi])
     x0 = np.array([scenario.p0, scenario.v0])
     A_all = sp.vstack([eq.tocsr(), safe, box])
-    lo = np.concatenate([eq_rhs, np.full(n, -np.inf), np.full(n, cp.u_min)])
+    lo = np.concatenate([eq_rhs, np.full(safe_hi.size, -np.inf), np.full(n, cp.u_min)])
     hi = np.concatenate([eq_rhs, safe_hi, np.full(n, cp.u_max)])
 
     res, status = _solve(P, qvec, A_all, lo, hi)
@@ -94,6 +119,9 @@ def true_optimum(scenario: Scenario, params: CruiseParams | None = None) -> Opti
         osqp.SolverStatus.OSQP_PRIMAL_INFEASIBLE,
         osqp.SolverStatus.OSQP_PRIMAL_INFEASIBLE_INACCURATE,
     ) or c0 > 0.0:
+        if braking_floor:
+            raise ValueError(f"the braking floor is infeasible on {scenario.name!r}: the start is inside the gap "
+                             f"a front braking at {front_decel_max} m/s^2 needs (OSQP: {status_name})")
         u = _least_violation(scenario, P, qvec, eq.tocsr(), eq_rhs, safe, safe_hi, box, cp, n, p_f)
     else:
         raise RuntimeError(f"OSQP did not solve the horizon QP: status {status_name}")
@@ -272,3 +300,31 @@ def _true_plant_problem(scenario, cp, n, p_f):
     safe_hi = cp.xi * p_f[1:] - cp.delta
     box = sp.csr_matrix((np.ones(n), (np.arange(n), np.arange(n))), shape=(n, nz))
     return P, qvec, eq, eq_rhs, safe, safe_hi, box
+
+
+def _stopping_rows(scenario, cp, n, p_f, v_f, decel):
+    """The braking floor's rows (:func:`true_optimum`), ticks ``0 .. n - 1``, on
+    :func:`_true_plant_problem`'s variables ``z = [u_0 .. u_{n-1}, x_1 .. x_n]``, ``x = [p, w, v]``."""
+    dt, d = cp.dt, scenario.cmd_delay
+    tau, k, tau2 = scenario.tau_hat, scenario.k_hat, scenario.tau2
+    rest = np.array([1.0, tau, tau2])  # R = p + tau*w + tau2*v
+    u_before = scenario.v0 / scenario.k_hat
+    x0 = np.array([scenario.p0, scenario.v0, scenario.v0])
+    rows, cols, vals = [], [], []
+    hi = cp.xi * (p_f[:n] + v_f[:n] ** 2 / (2.0 * decel)) - cp.delta
+    for i in range(n):
+        if i == 0:
+            hi[i] -= cp.xi * float(rest @ x0)
+        else:
+            for j in range(3):
+                rows.append(i), cols.append(n + 3 * (i - 1) + j), vals.append(cp.xi * rest[j])
+        # every command sent by t_i that is still to act: j from the first still in force
+        for j in range(i - int(math.ceil(d / dt)) - 1, i + 1):
+            still = min(max((j + 1 - i) * dt + d, 0.0), dt)
+            if still <= 0.0:
+                continue
+            if j < 0:
+                hi[i] -= cp.xi * k * still * u_before
+            else:
+                rows.append(i), cols.append(j), vals.append(cp.xi * k * still)
+    return sp.csr_matrix((vals, (rows, cols)), shape=(n, 4 * n)), hi

@@ -54,3 +54,52 @@ def test_the_first_order_optimum_ignoring_the_delay_crosses_on_the_delayed_plant
     ideal = true_optimum(BASE)
     p, _, _ = rollout(sc, ideal.u)
     assert np.max(PARAMS.delta - PARAMS.xi * (ideal.p_f - p)) > 1e-4
+
+
+def _final_gaps_after_a_stop(sc, u, decel):
+    """For every tick ``i``: ``p_f``'s stop behind a front braking at ``decel`` from ``t_i``, less where
+    the true plant comes to rest after ``u_0 .. u_i`` and ``u = 0`` from ``t_{i+1}`` (simulated)."""
+    import copy
+
+    from safefilter.cruise.plant import front_trajectory
+    from safefilter.cruise.true_plant import TruePlant
+
+    dt = sc.params.dt
+    t = np.arange(u.size + 1) * dt
+    p_f, v_f, _ = front_trajectory(sc.front, t)
+    plant = TruePlant(sc.tau_hat, sc.k_hat, sc.tau2, sc.cmd_delay, sc.p0, sc.v0)
+    gaps = []
+    for i in range(u.size):
+        plant.command(t[i], float(u[i]))
+        stopped = copy.deepcopy(plant)
+        stopped.command(t[i] + dt, 0.0)
+        stopped.advance(t[i] + 60.0)
+        gaps.append(p_f[i] + v_f[i] ** 2 / (2.0 * decel) - stopped.x[0])
+        plant.advance(t[i + 1])
+    return np.array(gaps)
+
+
+@pytest.mark.parametrize("delay, tau2", [(0.0, 0.0), (0.083, 0.02), (0.15, 0.0)])
+def test_the_braking_floor_keeps_a_stop_behind_a_braking_front_from_every_tick(delay, tau2):
+    """The floor's rows are exactly the stopping condition: from every tick, ``u = 0`` from the next one
+    leaves the ego at rest ``delta/xi`` or more behind where a front braking at ``D`` stops, with
+    equality where it binds; the optimum without the rows does not keep it, and costs less."""
+    D = 1.5
+    sc = BASE.replace(cmd_delay=delay, tau2=tau2, params=PARAMS.replace(T=10.0))
+    floor = true_optimum(sc, front_decel_max=D)
+    star = true_optimum(sc)
+    assert floor.feasible and star.feasible
+    need = PARAMS.delta / PARAMS.xi
+    gaps = _final_gaps_after_a_stop(sc, floor.u, D)
+    assert gaps.min() >= need - 1e-6
+    assert gaps.min() <= need + 1e-4  # binds: the rows ask no more than the stop
+    assert _final_gaps_after_a_stop(sc, star.u, D).min() < need - 1e-3
+    assert floor.J > star.J
+
+
+def test_the_braking_floor_refuses_a_floor_without_a_stop_and_bad_decelerations():
+    with pytest.raises(ValueError, match="u_min"):
+        true_optimum(BASE.replace(params=PARAMS.replace(u_min=0.1)), front_decel_max=1.5)
+    for bad in (-1.0, float("nan"), float("inf")):
+        with pytest.raises(ValueError, match="front_decel_max"):
+            true_optimum(BASE, front_decel_max=bad)
