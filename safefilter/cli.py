@@ -251,11 +251,16 @@ def realism_table(summary: dict) -> str:
     lines = ["| condition, law | runs with c > 0 (samples) | (and 20 points per hold) | largest c [m] | falsified "
              "| recovered | ticks sending the fallback | stuck | J_act/J* median | p90 |",
              "|---|---|---|---|---|---|---|---|---|---|"]
+    floor = any(math.isfinite(s.get("floor_median", math.nan)) for s in summary.values())
+    if floor:  # told front_decel_max: the cost over the braking floor too
+        lines[0] += " J_act/J_floor median | p90 |"
+        lines[1] += "---|---|"
     for name, s in summary.items():
         lines.append(f"| {name} | {s['runs_violating']}/{s['runs']} | {s['runs_violating_between']}/{s['runs']} "
                      f"| {s['max_c_between']:+.4f} | {s['falsified']}/{s['runs']} | {s['recovered']}/{s['runs']} "
                      f"| {100.0 * s['fallback_share']:.0f} % "
-                     f"| {s['stuck']}/{s['runs']} | {s['median']:.2f} | {s['p90']:.2f} |")
+                     f"| {s['stuck']}/{s['runs']} | {s['median']:.2f} | {s['p90']:.2f} |"
+                     + (f" {s['floor_median']:.2f} | {s['floor_p90']:.2f} |" if floor else ""))
     return "\n".join(lines)
 
 

@@ -52,6 +52,9 @@ REAL_STALE = 3  #: the odometry's age is negative (a stamp in the future), above
 
 #: The margin of the bound [m], relative to the scale of its terms (:func:`real_row`).
 MARGIN_RELATIVE = 1e-12
+#: A new command in force for less than this share of ``dt`` (``d0 - d1 = dt``) adds no row: its
+#: condition is the start's at ``t + d0``.
+SPAN_MIN = 1e-9
 #: Ages up to ``odom_latency_max + AGE_TOLERANCE`` are accepted (a stamp rounded to the ns).
 AGE_TOLERANCE = 1e-9
 
@@ -88,16 +91,18 @@ def _largest_sent(mem, ticks, u_prior):
 
 
 @kernel_inline
-def _integral_sent(mem, x, dt, u_prior):
-    """``G(x)``: the integral of the commands sent over the last ``x`` seconds before the tick
-    (the command sent ``j`` ticks ago covers ``((j - 1)*dt, j*dt]``)."""
+def _lead(mem, age, dt, d_lo, d_hi, u_prior):
+    """``L``: the in-flight commands' worst lead, ``sum_j (u_j - u_{j+1})*max(0, age - j*dt + d_j)``
+    over the switches that may come after the stamp (``u_j`` sent ``j`` ticks ago, ``d_j`` its own
+    delay: ``d_lo`` for a rise, ``d_hi`` for a fall). The commands in force from the stamp to a time
+    ``s`` after the last switch integrate to at most ``u_1*(s - stamp) - L`` (docs/design.md 10.3)."""
     total = 0.0
-    rest = x
     j = 1
-    while rest > 0.0 and j < COMMAND_HISTORY:
-        piece = dt if rest > dt else rest
-        total += _back(mem, REAL_U, j, u_prior) * piece
-        rest -= dt
+    while j * dt < d_hi + age and j < COMMAND_HISTORY - 1:
+        rise = _back(mem, REAL_U, j, u_prior) - _back(mem, REAL_U, j + 1, u_prior)
+        late = age - j * dt + (d_lo if rise > 0.0 else d_hi)
+        if late > 0.0:
+            total += rise * late
         j += 1
     return total
 
@@ -160,32 +165,33 @@ def real_row(mem, p, v, p_f, v_f, w_v, w_p, tau_lo, tau_hi, k_lo, k_hi):
     held = mem[REAL_HELD] != 0.0
     bound = math.inf
     start_short = 0.0  # by how much the start (u-independent) misses, when not shown safe before
-    k_dt = k_hi * dt
-    # the candidate delays: the ends and the breakpoints of G(d + age) in between (section 10.3)
-    d = d_lo
-    j = int(math.floor((d_lo + age) / dt)) + 1
-    while True:
-        sent = k_hi * _integral_sent(mem, d + age, dt, u_prior)
-        room = front_travel(d + dt, v_f_pos, decel) - rest - sent - margin
-        h_d = room / k_dt
-        if h_d < bound:
-            bound = h_d
+    # each command has its own delay in [d_lo, d_hi] (kept in order: d_hi - d_lo <= dt); the new
+    # command switches in at t + d0, the stop after it at t + dt + d1: the worst of both at the
+    # interval's ends (section 10.3), the in-flight switches at their own worst (_lead)
+    u_last = _back(mem, REAL_U, 1, u_prior)
+    lead = _lead(mem, age, dt, d_lo, d_hi, u_prior)
+    for a in range(2):
+        d0 = d_lo if a == 0 else d_hi
+        sent = k_hi * (u_last * (d0 + age) - lead)  # P's rise from the stamp to t + d0
         if not held:
-            short = rest + sent + margin - front_travel(d, v_f_pos, decel)
+            short = rest + sent + margin - front_travel(d0, v_f_pos, decel)
             if short > start_short:
                 start_short = short
-        if d >= d_hi:
-            break
-        d = j * dt - age
-        j += 1
-        if d >= d_hi:
-            d = d_hi
+        for b in range(2):
+            d1 = d_lo if b == 0 else d_hi
+            span = dt + d1 - d0  # how long the new command is in force
+            if span <= SPAN_MIN * dt:
+                continue  # never in force: the start at t + d0 above
+            room = front_travel(dt + d1, v_f_pos, decel) - rest - sent - margin
+            h_d = room / (k_hi * span)
+            if h_d < bound:
+                bound = h_d
     code = REAL_OK
     if u_min > 0.0:
         bound = min(bound, 0.0)  # the backup never stops (Lemma C): slack >= u_min
         code = REAL_NO_STOP
     elif start_short > 0.0:
-        bound = min(bound, u_min - start_short / k_dt)
+        bound = min(bound, u_min - start_short / (k_hi * dt))
         code = REAL_START
     if not math.isfinite(bound):
         return False

@@ -46,7 +46,7 @@ __all__ = ["CONDITIONS", "StudyConfig", "draw_scenario", "study_laws", "run_plan
 CSV_COLUMNS = ("seed", "plant", "tau_hat", "k_hat", "front_v", "front_p0", "v_noise", "p_noise", "noise_seed", "law",
                "mode", "nominal", "max_c", "n_c_pos", "n_relaxed", "horizon_fallbacks", "braking_fallbacks", "J_act", "J_star", "J_ratio", "optimum_feasible",
                "condition", "cmd_delay", "tau2", "odom_latency", "front_decel", "max_c_between", "falsified",
-               "fallback_ticks", "ticks", "stuck", "recoveries")
+               "fallback_ticks", "ticks", "stuck", "recoveries", "J_floor", "J_floor_ratio")
 
 #: The real robot's conditions (docs/realism.md): each run of a plant under each asked for.
 #: ``ideal``: the paper's plant measured at the tick; ``command_delay``, ``second_pole``,
@@ -245,6 +245,7 @@ def run_plant(config: StudyConfig, i: int) -> list[dict]:
     for condition in config.conditions:
         sc = draw_scenario(config, i, condition)
         star = true_optimum(sc)  # of the true plant: the delay and the second pole included
+        floor = _braking_floor(sc, config.params.front_decel_max)
         for law, mode, nominal in study_laws(config):
             params = config.controller_params(nominal, (sc.tau_hat, sc.k_hat), mode)
             command = params.u_max if condition == "front_braking_pushy" else None
@@ -262,9 +263,24 @@ def run_plant(config: StudyConfig, i: int) -> list[dict]:
                 front_decel=sc.front.decel if sc.front.profile == "braking" else 0.0,
                 max_c_between=tr.max_c_between, falsified=bool(tr.falsified),
                 fallback_ticks=int(np.count_nonzero(tr.status == INVALID_INPUT)), ticks=int(tr.u.size),
-                stuck=bool(stuck), recoveries=int(tr.recoveries),
+                stuck=bool(stuck), recoveries=int(tr.recoveries), J_floor=floor,
+                J_floor_ratio=tr.J_act / floor if floor > 0.0 else math.nan,
             ))
     return rows
+
+
+def _braking_floor(scenario: Scenario, front_decel_max: float) -> float:
+    """The cost floor of a filter told ``front_decel_max > 0`` (``true_optimum(..., front_decel_max)``:
+    no causal controller that could stop behind such a front costs less); NaN without the bound or
+    where the floor is infeasible."""
+    from safefilter.tools.optimum import true_optimum
+
+    if not front_decel_max > 0.0:
+        return math.nan
+    try:
+        return true_optimum(scenario, front_decel_max=front_decel_max).J
+    except ValueError:
+        return math.nan
 
 
 def _run_plant_args(args):
@@ -294,7 +310,9 @@ def summarise(rows: list[dict]) -> dict[str, dict]:
     ``p90`` of ``J_act/J*``, the largest ``max_c`` (and between samples, ``max_c_between``), the
     number of runs with ``c > 0`` at a sample (``runs_violating``) and at a sample or between
     (``runs_violating_between``), the RELAXED ticks, horizon and braking fallbacks in all, the runs
-    falsified (at the end) and recovered from a falsification (``recovered``) and stuck, the share of ticks sending the fallback, and the number of runs."""
+    falsified (at the end) and recovered from a falsification (``recovered``) and stuck, the share of ticks sending the fallback, and the number of runs;
+    ``floor_median``, ``floor_p90`` of ``J_act/J_floor`` where the filter is told ``front_decel_max``
+    (the braking floor, :func:`_braking_floor`), else NaN."""
     out = {}
 
     def key(r):
@@ -305,12 +323,16 @@ def summarise(rows: list[dict]) -> dict[str, dict]:
         mine = [r for r in rows if key(r) == name]
         ratio = np.array([r["J_ratio"] for r in mine], dtype=float)
         ratio = ratio[np.isfinite(ratio)]
+        floor = np.array([r.get("J_floor_ratio", math.nan) for r in mine], dtype=float)
+        floor = floor[np.isfinite(floor)]
         between = [r.get("max_c_between", r["max_c"]) for r in mine]
         ticks = sum(r.get("ticks", 0) for r in mine)
         out[name] = dict(
             runs=len(mine),
             median=float(np.median(ratio)) if ratio.size else math.nan,
             p90=float(np.percentile(ratio, 90)) if ratio.size else math.nan,
+            floor_median=float(np.median(floor)) if floor.size else math.nan,
+            floor_p90=float(np.percentile(floor, 90)) if floor.size else math.nan,
             max_c=max(r["max_c"] for r in mine),
             max_c_between=max(between),
             runs_violating=sum(r["max_c"] > 0.0 for r in mine),

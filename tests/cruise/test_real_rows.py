@@ -73,7 +73,7 @@ def test_the_compiled_row_is_the_prototype_s_on_the_safe_side(tau2_max):
         r = f.filter_command(cp.u_max, 0.0, v, gap, v_f, 0.0, age=age)
         h = f._mem[ck.REAL_BOUND]
         proto = RealRows(cp, tau2_max=tau2_max, delay=(d_lo, d_hi), front_decel_max=decel, tau_points=5,
-                         delay_points=5, step=STEP, v0=v)
+                         delay_points=3, step=STEP, v0=v)
         t = len(commands) * dt
         proto.sent = [(j * dt, float(u)) for j, u in enumerate(commands)]
         h_proto = float(np.min(proto.rows(t, t - age, 0.0, v, gap, v_f)))

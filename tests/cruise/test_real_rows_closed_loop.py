@@ -112,3 +112,34 @@ def test_the_real_preset_holds_the_line_on_the_simulated_robot():
     for i in range(2):
         tr, f = run(scenario("all", i), params, mode)
         assert tr.max_c_between <= 0.0 and tr.c[-1] > -0.01 and f.real_row in ("bound", "outside")
+
+
+@pytest.fixture
+def adversarial_delays(monkeypatch):
+    """A robot whose every command has its own delay in ``[0, 0.1]`` s (the told interval), chosen
+    against the ego: a rise comes into force at once, a fall after the whole 0.1 s."""
+    from safefilter.cruise import true_plant
+
+    send = true_plant.TruePlant.command
+
+    def command(self, t, u):
+        last = getattr(self, "_last_u", None)
+        self.cmd_delay = 0.0 if last is None or u > last else 0.1
+        self._last_u = u
+        send(self, t, u)
+
+    monkeypatch.setattr(true_plant.TruePlant, "command", command)
+
+
+def test_no_crossing_when_every_command_has_its_own_delay(adversarial_delays):
+    """The rows take each in-flight switch at its own worst end of the interval. Rows that give all
+    of them one delay (the interval's worst single delay) cross here by up to 0.7 mm."""
+    crossings = []
+    for tau, k, front_v, gap, decel in [(0.45, 1.83, 0.13, 3.6, 1.03), (0.24, 1.56, 0.12, 3.2, 0.97),
+                                        (0.49, 1.81, 0.24, 4.2, 0.76), (0.50, 1.98, 0.09, 5.1, 0.68)]:
+        sc = Scenario(params=TOLD, tau_hat=tau, k_hat=k, v0=0.5, cmd_delay=0.05, v_noise=0.002, p_noise=0.002,
+                      seed=3, front=FrontCar(profile="braking", p0=gap, v0=front_v, t_brake=5.0, decel=decel))
+        tr, _f = run(sc)
+        crossings.append(tr.max_c_between)
+        assert tr.v_f[-1] == 0.0 and tr.c[-1] > -0.01
+    assert max(crossings) <= 0.0, crossings

@@ -15,8 +15,11 @@ NOISY = StudyConfig(plants=4, params=PARAMS, v_noise=0.002, p_noise=0.002, front
 HARD = StudyConfig(plants=2, params=PARAMS, front_decel=(1.5, 1.5), front_gap=(2.5, 2.5), front_speed=(0.3, 0.3))
 
 
+# The simulated plants here keep one delay for the run: the prototype checks that model alone
+# (``per_command=False``, a third of the time); tests/cruise/test_real_rows.py compares the
+# compiled row with its per-command check.
 def _prototype(sc, cp):
-    return RealRows(cp, tau2_max=0.05, delay=(0.0, 0.1), front_decel_max=1.5, v0=sc.v0)
+    return RealRows(cp, tau2_max=0.05, delay=(0.0, 0.1), front_decel_max=1.5, v0=sc.v0, per_command=False)
 
 
 @pytest.mark.parametrize("config, i, condition, today", [
@@ -63,10 +66,10 @@ def test_the_rows_predict_over_the_delay():
     the state the command will meet hold the line; rows on the state at the tick (delay 0) cross."""
     sc = draw_scenario(HARD, 1, "front_braking_pushy").replace(cmd_delay=0.1)
     cp = HARD.controller_params("receding")
-    law = RealRows(cp, delay=(0.0, 0.1), front_decel_max=1.5, v0=sc.v0)
+    law = RealRows(cp, delay=(0.0, 0.1), front_decel_max=1.5, v0=sc.v0, per_command=False)
     tr = simulate_law(sc, law, cp)
     assert tr.max_c_between <= 0.0 and law.relaxed == 0
-    blind = simulate_law(sc, RealRows(cp, delay=(0.0, 0.0), front_decel_max=1.5, v0=sc.v0), cp)
+    blind = simulate_law(sc, RealRows(cp, delay=(0.0, 0.0), front_decel_max=1.5, v0=sc.v0, per_command=False), cp)
     assert blind.max_c_between > 0.01
 
 

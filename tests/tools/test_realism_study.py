@@ -68,3 +68,21 @@ def test_the_study_command_prints_the_per_condition_table(tmp_path, capsys):
     assert [r["condition"] for r in rows] == ["ideal", "odometry_latency"] * 2
     assert {float(r["odom_latency"]) for r in rows if r["condition"] == "odometry_latency"} == {0.05}
     assert main(["study", "--out", str(tmp_path), "--plants", "1", "--tau2", "0", "0.05", "--realism"]) == 2
+
+
+def test_the_braking_floor_is_below_every_run_of_a_filter_safe_behind_braking_fronts():
+    """A filter told ``front_decel_max`` keeps, from every tick, a stop behind a front that would
+    brake then, so its run is feasible for the floor's QP: ``J_act >= J_floor >= J*``. Without the
+    bound there is no floor (NaN)."""
+    from safefilter import preset
+
+    params, mode = preset("real", v_noise_bound=0.002, p_noise_bound=0.002)
+    config = StudyConfig(plants=2, seed=0, params=params, modes=(mode,), nominals=(params.nominal,), v_noise=0.002,
+                         p_noise=0.002, conditions=("ideal", "command_delay", "second_pole"))
+    rows = run_plant(config, 0) + run_plant(config, 1)
+    for row in rows:
+        assert row["J_star"] <= row["J_floor"] * (1 + 1e-6)
+        assert row["J_floor_ratio"] >= 1.0 - 1e-6 and row["J_floor_ratio"] <= row["J_ratio"]
+    assert max(r["J_floor"] / r["J_star"] for r in rows) > 1.01  # the floor asks for something
+    untold = run_plant(StudyConfig(plants=1, seed=0, modes=("robust",), nominals=("receding",)), 0)
+    assert all(np.isnan(r["J_floor"]) and np.isnan(r["J_floor_ratio"]) for r in untold)

@@ -1,6 +1,7 @@
 """The random-plant study (``safefilter study``): its family, its rows against J*, its outputs."""
 
 import csv
+import math
 import os
 import re
 
@@ -91,9 +92,18 @@ def test_bad_configuration_names_the_field():
             StudyConfig(**kw)
 
 
+def _same_row(a, b):
+    """Equal rows, a NaN (no braking floor: the filter is not told ``front_decel_max``) equal to a NaN."""
+    def same(x, y):
+        return x == y or (isinstance(x, float) and isinstance(y, float) and math.isnan(x) and math.isnan(y))
+    return a.keys() == b.keys() and all(same(a[key], b[key]) for key in a)
+
+
 def test_processes_give_the_same_rows(small):
     config, rows = small
-    assert run_study(StudyConfig(plants=2, seed=3), jobs=2) == rows[: 2 * len(rows) // 4]
+    parallel = run_study(StudyConfig(plants=2, seed=3), jobs=2)
+    assert len(parallel) == 2 * len(rows) // 4
+    assert all(_same_row(a, b) for a, b in zip(parallel, rows))
 
 
 def test_cli_writes_csv_and_figure_and_prints_the_summary(tmp_path, capsys):
