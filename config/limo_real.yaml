@@ -1,8 +1,9 @@
 # ROS 2 parameters of the safety_filter node on a real LIMO: a command delay, a second pole, stale
 # odometry and a front robot that may brake hard, to a stop.
 # ros2 run safefilter safety_filter --ros-args --params-file config/limo_real.yaml
-# Preset "real" (docs/presets.md): mode "robust" on the prior box with exact rows and the real
-# robot's row (docs/design.md section 10): c <= 0 at and between samples for every plant of the box,
+# Preset "real" (docs/presets.md): the learned setup (adaptive, exact rows, the predictive plan,
+# recovery) plus the real robot's row on the prior box (docs/design.md section 10): c <= 0 at and
+# between samples for every plant of the box,
 # every delay in input_delay_lo..hi, a second pole up to tau2_max, odometry up to odom_latency_max
 # old (its age is now minus the ego odometry's header stamp: the stamp must be on the node's clock)
 # and every front braking at most front_decel_max. Parameters not listed take the preset's values,

@@ -18,6 +18,7 @@ import math
 
 from safefilter._numba import kernel_inline
 from safefilter.core.interval import project_interval
+from safefilter.cruise.estimation.set_membership import prior_box
 from safefilter.cruise.learning import (  # noqa: F401 (the tick's public names)
     falsified,
     learn,
@@ -68,6 +69,7 @@ from safefilter.cruise.memory import (
     BRAKING_FALLBACKS,
     BRAKING_LAST,
     DELTA,
+    ESTIMATOR,
     FALLBACK,
     INV_K,
     K,
@@ -140,10 +142,14 @@ def prepare(mem, work, s, p, v, p_f, v_f, a_f, use_ext, u_ext, mode, exact_lag, 
         return False, 0.0, 0.0, 0.0
     if real_rows:
         # -- the real robot's row (docs/design.md section 10): its bound is folded in at the end --
-        if mode != MODE_ADAPTIVE:
-            tau_lo, tau_hi = mem[VERTEX_TAU], mem[VERTEX_TAU + 3]
-            k_lo, k_hi = mem[VERTEX_K], mem[VERTEX_K + 3]
-        if not real_row(mem, p, v, p_f, v_f, w_v, w_p, tau_lo, tau_hi, k_lo, k_hi):
+        # on the box the plant is assumed in (Theorem 5): robust's, or the prior adaptive learns
+        # from; the learned box would need the plant inside it at every tick, which nothing proves
+        if mode == MODE_ADAPTIVE:
+            box_tau_lo, box_tau_hi, box_k_lo, box_k_hi = prior_box(mem[ESTIMATOR:ESTIMATOR + ESTIMATOR_SIZE])
+        else:
+            box_tau_lo, box_tau_hi = mem[VERTEX_TAU], mem[VERTEX_TAU + 3]
+            box_k_lo, box_k_hi = mem[VERTEX_K], mem[VERTEX_K + 3]
+        if not real_row(mem, p, v, p_f, v_f, w_v, w_p, box_tau_lo, box_tau_hi, box_k_lo, box_k_hi):
             return False, 0.0, 0.0, 0.0
     if braking_invariant:
         mem[BRAKING_LAST] = braking

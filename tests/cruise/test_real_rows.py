@@ -167,3 +167,24 @@ def test_bad_values_name_the_field(change, field):
 def test_the_paper_mode_refuses_the_real_rows():
     with pytest.raises(ValueError, match="front_decel_max"):
         CruiseFilter(REAL.replace(tau2_max=0.0, input_delay_hi=0.0, odom_latency_max=0.0), mode="paper")
+
+
+def test_in_adaptive_mode_the_row_is_on_the_prior_box_not_the_learned_one():
+    """Theorem 5 needs the plant in the row's box at every tick: the prior is assumed, the learned
+    box is not proved to hold it under a delay or a second pole. Fed the same measurements and
+    commands, an adaptive filter's row is the robust filter's on the prior box, tick for tick, while
+    its learned box has shrunk well inside the prior."""
+    from safefilter.cruise.plant import zoh_step
+
+    cp = REAL.replace(nominal="receding")
+    learner, prior = CruiseFilter(cp, mode="adaptive"), CruiseFilter(cp, mode="robust")
+    p, v, p_f, dt = 0.0, 0.2, 4.0, cp.dt
+    commands = 0.1 + 0.08 * np.sin(np.arange(60) * 0.7)  # rich enough to learn from
+    for i, u in enumerate(commands):
+        a = learner.filter_command(float(u), p, v, p_f + 0.3 * i * dt, 0.3, 0.0, age=0.0)
+        b = prior.filter_command(float(u), p, v, p_f + 0.3 * i * dt, 0.3, 0.0, age=0.0)
+        assert a.status == b.status == OPTIMAL and a.u == b.u == u
+        assert learner._mem[ck.REAL_BOUND] == pytest.approx(prior._mem[ck.REAL_BOUND], rel=1e-12, abs=1e-12)
+        p, v = zoh_step(p, v, float(u), dt, 0.1, 1.5)
+    tau_lo, tau_hi, k_lo, k_hi = learner.parameter_box()
+    assert tau_hi < 0.3 and k_hi - k_lo < 0.5, learner.parameter_box()

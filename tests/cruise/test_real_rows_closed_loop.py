@@ -108,7 +108,7 @@ def test_the_real_preset_holds_the_line_on_the_simulated_robot():
     from safefilter import preset
 
     params, mode = preset("real", T=TOLD.T, v_noise_bound=0.002, p_noise_bound=0.002)
-    assert mode == "robust" and params.u_min == 0.0 and params.real_rows
+    assert mode == "adaptive" and params.u_min == 0.0 and params.real_rows
     for i in range(2):
         tr, f = run(scenario("all", i), params, mode)
         assert tr.max_c_between <= 0.0 and tr.c[-1] > -0.01 and f.real_row in ("bound", "outside")

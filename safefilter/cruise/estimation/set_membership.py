@@ -252,6 +252,12 @@ def parameter_box(state):
 
 
 @kernel
+def prior_box(state):
+    """``(tau_lo, tau_hi, k_lo, k_hi)`` of the prior: the box the set starts from and restarts at."""
+    return state[PRIOR], state[PRIOR + 1], state[PRIOR + 2], state[PRIOR + 3]
+
+
+@kernel
 def estimate(state):
     """The point estimate ``(tau, k)``: least squares projected into the set (NaN when empty)."""
     return state[EST_TAU_K], state[EST_TAU_K + 1]
