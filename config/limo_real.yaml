@@ -20,6 +20,7 @@ safety_filter:
     k_hi: 2.0
     v_noise_bound: 0.002         # m/s
     p_noise_bound: 0.002         # m
+    v_disturbance_bound: 0.1     # m/s per hold: what a first-order plant of the box leaves unexplained under those bounds
     front_decel_max: 1.5         # m/s^2: the front brakes at most this hard (and stays stopped or drives off)
     input_delay_lo: 0.0          # s: from sending a command to its being in force
     input_delay_hi: 0.1
