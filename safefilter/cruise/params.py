@@ -132,9 +132,9 @@ class CruiseParams:
     front_decel_max: float = parameter(0.0, unit="m/s^2", check="nonnegative",
                                        description="real rows: the front brakes at most this hard and stops for good (v_f >= 0); > 0 turns on the rows that hold for every such front, a command delay, a second pole and stale odometry (docs/design.md section 10); 0: off (the front keeps its acceleration within a hold, section 4.2)")
     input_delay_lo: float = parameter(0.0, unit="s", check="nonnegative",
-                                      description="real rows: the shortest delay from sending a command to its being in force")
+                                      description="real rows: the shortest delay from sending a command to its being in force (each command has its own delay in input_delay_lo..hi, in order)")
     input_delay_hi: float = parameter(0.0, unit="s", check="nonnegative",
-                                      description="real rows: the longest delay from sending a command to its being in force")
+                                      description="real rows: the longest delay from sending a command to its being in force (each command has its own delay in input_delay_lo..hi, in order)")
     tau2_max: float = parameter(0.0, unit="s", check="nonnegative",
                                 description="real rows: the largest second pole of the plant, w' = (k*u - w)/tau, v' = (w - v)/tau2 (0: first order)")
     odom_latency_max: float = parameter(0.0, unit="s", check="nonnegative",
