@@ -153,7 +153,8 @@ def test_daqp_same_rows(benchmark, what):
     rows = int(args[-2][ot.INFO_ROWS])
     G, h = np.ascontiguousarray(work_G[:rows]), np.ascontiguousarray(work_h[:rows])
     lb, ub = np.array([PARAMS.v_min, -PARAMS.omega_max]), np.array([PARAMS.v_max, PARAMS.omega_max])
-    problem = (np.eye(2), -np.array([0.5, 0.3]), G, np.concatenate([ub, h]), np.concatenate([lb, np.full(rows, -1e30)]),
+    metric = np.diag([1.0, PARAMS.omega_scale ** 2])  # the tick's: (v - v_nom)^2 + (omega_scale*(omega - omega_nom))^2
+    problem = (metric, -metric @ np.array([0.5, 0.3]), G, np.concatenate([ub, h]), np.concatenate([lb, np.full(rows, -1e30)]),
                np.zeros(rows + 2, dtype=np.int32))
     x, _, flag, _ = daqp.solve(*problem)
     assert flag == 1 and np.allclose(x, args[11], atol=1e-9)  # the same answer as the tick's

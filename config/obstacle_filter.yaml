@@ -29,6 +29,8 @@ obstacle_filter:
     moving_extent: 0.4       # [m] points this near a point seen moving are moving too
     sectors: 64              # rows: at most one per sector of directions (<= 64, a multiple of 4; of 8 with two discs)
     max_invalid_fraction: 0.5  # more NaN / below-range_min beams than this: the stop
+    omega_scale: 0.3         # [m] the projection minimises (v - v_nom)^2 + (omega_scale*(omega - omega_nom))^2:
+                             #     smaller turns rather than slows by an obstacle (fewer deadlocks)
     # --- the node (nav2 collision monitor's names) ---
     cmd_vel_in_topic: "cmd_vel_smoothed"
     cmd_vel_out_topic: "cmd_vel"

@@ -38,7 +38,8 @@ CONFIG_SECTORS = 12
 CONFIG_REAR = 13  #: the rear point's x in the base frame (-rear_look_ahead); used with CONFIG_DISCS = 2
 CONFIG_RHO_REAR = 14
 CONFIG_DISCS = 15  #: 1 or 2 points (discs); with 2, sectors / 2 per disc
-CONFIG_RELIEF = 16  #: M_MAX entries: per sector of a disc, the part of delta's sector term its row does not need
+CONFIG_OMEGA_SCALE = 16  #: the projection's metric: (v - v_nom)^2 + (omega_scale*(omega - omega_nom))^2
+CONFIG_RELIEF = 17  #: M_MAX entries: per sector of a disc, the part of delta's sector term its row does not need
 CONFIG_SIZE = CONFIG_RELIEF + M_MAX
 
 # the integer outputs of a tick (``info``)
@@ -75,6 +76,7 @@ def pack_config(params: ObstacleParams, sensor_x: float = 0.0, sensor_y: float =
     config[CONFIG_REAR] = -params.rear_look_ahead
     config[CONFIG_RHO_REAR] = derived.rho_rear
     config[CONFIG_DISCS] = 2.0 if params.rear_look_ahead > 0.0 else 1.0
+    config[CONFIG_OMEGA_SCALE] = params.omega_scale
     config[CONFIG_RELIEF:] = 0.0
     config[CONFIG_RELIEF:CONFIG_RELIEF + len(derived.sector_relief)] = derived.sector_relief
     return config
@@ -296,6 +298,28 @@ def _stop(config, u):
         u[0] = config[CONFIG_V_MAX]
 
 
+@_kernel_inline
+def _project_scaled(u_nom, lb, ub, G, h, rows, u, slack, dual, fwork, iwork, scale):
+    """The projection in the metric ``(v - v_nom)^2 + (scale*(omega - omega_nom))^2``: the Euclidean
+    one of ``z = (v, scale*omega)``, whose rows are ``G`` with the omega column over ``scale``. The
+    rows are the same set, so the command meets them as before; ``u_nom`` and ``G`` are given back
+    as they came (``G``'s omega column to rounding)."""
+    omega_nom = u_nom[1]
+    u_nom[1] = omega_nom * scale
+    lb[1] *= scale
+    ub[1] *= scale
+    for j in range(rows):
+        G[j, 1] /= scale
+    status = project_into(u_nom, lb, ub, G[:rows], h[:rows], u, slack[:rows], dual[:rows + 2], fwork, iwork)
+    for j in range(rows):
+        G[j, 1] *= scale
+    u_nom[1] = omega_nom
+    lb[1] /= scale
+    ub[1] /= scale
+    u[1] /= scale
+    return status
+
+
 @_kernel
 def tick(u_nom, velocity, ranges, beams, range_min, range_max, motion, config, lb, ub,
          best, G, h, u, slack, dual, fwork, iwork, info, extra):
@@ -342,7 +366,7 @@ def tick(u_nom, velocity, ranges, beams, range_min, range_max, motion, config, l
     ub[0] = config[CONFIG_V_MAX]
     lb[1] = -config[CONFIG_OMEGA_MAX]
     ub[1] = config[CONFIG_OMEGA_MAX]
-    status = project_into(u_nom, lb, ub, G[:rows], h[:rows], u, slack[:rows], dual[:rows + 2], fwork, iwork)
+    status = _project_scaled(u_nom, lb, ub, G, h, rows, u, slack, dual, fwork, iwork, config[CONFIG_OMEGA_SCALE])
     if status == INVALID_INPUT:
         info[INFO_REASON] = REASON_COMMAND
         _stop(config, u)

@@ -12,7 +12,7 @@ from hypothesis import strategies as st
 from safefilter.core.kernels import OPTIMAL
 from safefilter.obstacle import ObstacleFilter, ObstacleParams
 from tests.obstacle.motion import lagged_poses
-from tests.obstacle.scans import geometry, row_margin, scan_of_points
+from tests.obstacle.scans import geometry, row_margin, scan_of_points, wall_scan
 
 PARAMS = ObstacleParams(radius=0.15, margin=0.03, range_noise=0.0, velocity_noise=0.0, v_min=-0.3, v_max=0.6,
                         omega_max=1.5, tau_min=0.03, tau_max=0.2, dt=0.05)
@@ -124,3 +124,46 @@ def test_an_obstacle_beside_the_look_ahead_point_forbids_turning_toward_it_only(
     assert toward.status == OPTIMAL and side * toward.u[1] <= 1e-6, toward
     away = f.filter((0.0, -side * 1.0), (0.0, 0.0), scan_of_points([point]))
     assert away.u == (0.0, -side * 1.0), away
+
+
+def _weighted_projection(u_nom, rows, params, scale):
+    """OSQP on the filter's own rows and box, in the metric ``(v - v_nom)^2 + (scale*(omega - omega_nom))^2``."""
+    import osqp
+    import scipy.sparse as sp
+
+    G = np.array([[g_v, g_omega] for g_v, g_omega, _ in rows] + [[1.0, 0.0], [0.0, 1.0]])
+    h = np.array([bound for _, _, bound in rows] + [params.v_max, params.omega_max])
+    lo = np.array([-np.inf] * len(rows) + [params.v_min, -params.omega_max])
+    metric = np.diag([1.0, scale ** 2])
+    solver = osqp.OSQP()
+    solver.setup(sp.csc_matrix(metric), -metric @ np.asarray(u_nom), sp.csc_matrix(G), lo, h, eps_abs=1e-10,
+                 eps_rel=1e-10, polishing=True, verbose=False)
+    return solver.solve(raise_error=True).x
+
+
+@pytest.mark.parametrize("scale", [0.3, 1.0, 2.0])
+def test_the_projection_is_the_nearest_command_in_the_omega_scale_metric(scale):
+    """Walls ahead at an angle, a nominal pushing into them: the command is the nearest admissible
+    one in the metric ``omega_scale`` sets (OSQP on the same rows and box)."""
+    params = dataclasses.replace(PARAMS, omega_scale=scale)
+    for yaw in (0.4, -0.6):
+        f = ObstacleFilter(params)
+        geometry(f)
+        r = f.filter((0.5, 0.0), (0.3, 0.0), wall_scan(0.45, yaw))
+        assert r.status == OPTIMAL and r.u[0] < 0.4  # the rows bind
+        expected = _weighted_projection((0.5, 0.0), f.active_rows(), params, scale)
+        np.testing.assert_allclose(r.u, expected, atol=1e-6)
+
+
+def test_a_smaller_omega_scale_turns_away_from_an_oblique_wall_instead_of_stopping():
+    """The deadlock the metric is for: a wall ahead at 0.4 rad, the nominal straight at it. With
+    the Euclidean metric (omega_scale 1 m) the robot mostly slows; at 0.3 m it turns along the
+    wall and keeps more of its speed."""
+    results = {}
+    for scale in (1.0, 0.3):
+        params = dataclasses.replace(PARAMS, omega_scale=scale)
+        f = ObstacleFilter(params)
+        geometry(f)
+        results[scale] = f.filter((0.5, 0.0), (0.3, 0.0), wall_scan(0.45, 0.4)).u
+    assert abs(results[0.3][1]) > 2.0 * abs(results[1.0][1])
+    assert results[0.3][0] > results[1.0][0]
