@@ -2,12 +2,13 @@
 
 ``h`` is the largest command such that "the commands already sent, in force as they will be,
 ``u`` for one hold, then ``u_min = 0`` for good" keeps the ego ``delta/xi`` behind every front that
-brakes at most ``front_decel_max`` (to a stop), for every plant of the mode's box at ``(tau_hi,
-k_hi)``, every second pole up to ``tau2_max`` and every delay in ``input_delay_lo..input_delay_hi``,
-from the odometry measured ``age`` seconds before the tick (worst within the noise bounds). The
-ego's position is bounded by its *rest point* ``P = p + tau2*v + tau*w`` (``P' = k*u``), which is
+brakes at most ``front_decel_max`` (to a stop), for every plant of the box the plant is assumed
+in (``robust``'s, ``adaptive``'s prior) at ``(tau_hi, k_hi)``, every second pole up to
+``tau2_max`` and every command's own delay in ``input_delay_lo..input_delay_hi``, from the
+odometry measured ``age`` seconds before the tick (worst within the noise bounds). The ego's
+position is bounded by its *rest point* ``P = p + tau2*v + tau*w`` (``P' = k*u``), which is
 piecewise linear in time; the worst front is concave; so the largest gap violation over all times
-and delays is at finitely many points (the hold's end at each candidate delay): no time grid, no
+and delays is at finitely many points (the interval's ends for each switch): no time grid, no
 delay grid, no margin between grid points. The proofs: docs/design.md, section 10.
 
 The commands sent are a ring in ``mem`` (``REAL_U``, pushed by :func:`real_sent` after every
