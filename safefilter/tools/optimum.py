@@ -224,6 +224,17 @@ def _first_order_problem(scenario, cp, n, p_f):
 
 
 
+def _true_plant_start(scenario):
+    """The true plant before the run: ``x_0 = [p, w, v]`` (``w = v``: cruising) and the command in
+    force before the first one, ``v0/k_hat``."""
+    return np.array([scenario.p0, scenario.v0, scenario.v0]), scenario.v0 / scenario.k_hat
+
+
+def _true_plant_state(n, i, j):
+    """The index of ``x_i[j]`` (``i >= 1``) in ``z = [u_0 .. u_{n-1}, x_1 .. x_n]``."""
+    return n + 3 * (i - 1) + j
+
+
 def _true_plant_problem(scenario, cp, n, p_f):
     """The QP's pieces on a delayed, second-order plant (:class:`~safefilter.cruise.true_plant.TruePlant`).
 
@@ -257,10 +268,11 @@ def _true_plant_problem(scenario, cp, n, p_f):
         s2[:3, :3] = np.eye(3)
         M = s2.T @ gram_b @ s2
     step = phi_b @ s2  # x_{i+1} = step @ [x_i, u_a, u_b, 1]
-    u_before = scenario.v0 / scenario.k_hat
-    x0 = np.array([scenario.p0, scenario.v0, scenario.v0])
+    x0, u_before = _true_plant_start(scenario)
     nz = 4 * n
-    ix = lambda i, j: n + 3 * (i - 1) + j  # noqa: E731 (x_i[j], i >= 1)
+
+    def ix(i, j):
+        return _true_plant_state(n, i, j)
 
     def entries(i):
         """``[x_i, u_{i-m-1}, u_{i-m}, 1]`` as (variable index or -1, constant)."""
@@ -308,8 +320,7 @@ def _stopping_rows(scenario, cp, n, p_f, v_f, decel):
     dt, d = cp.dt, scenario.cmd_delay
     tau, k, tau2 = scenario.tau_hat, scenario.k_hat, scenario.tau2
     rest = np.array([1.0, tau, tau2])  # R = p + tau*w + tau2*v
-    u_before = scenario.v0 / scenario.k_hat
-    x0 = np.array([scenario.p0, scenario.v0, scenario.v0])
+    x0, u_before = _true_plant_start(scenario)
     rows, cols, vals = [], [], []
     hi = cp.xi * (p_f[:n] + v_f[:n] ** 2 / (2.0 * decel)) - cp.delta
     for i in range(n):
@@ -317,7 +328,7 @@ def _stopping_rows(scenario, cp, n, p_f, v_f, decel):
             hi[i] -= cp.xi * float(rest @ x0)
         else:
             for j in range(3):
-                rows.append(i), cols.append(n + 3 * (i - 1) + j), vals.append(cp.xi * rest[j])
+                rows.append(i), cols.append(_true_plant_state(n, i, j)), vals.append(cp.xi * rest[j])
         # every command sent by t_i that is still to act: j from the first still in force
         for j in range(i - int(math.ceil(d / dt)) - 1, i + 1):
             still = min(max((j + 1 - i) * dt + d, 0.0), dt)
