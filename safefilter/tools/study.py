@@ -305,6 +305,15 @@ def run_study(config: StudyConfig, jobs: int = 1) -> list[dict]:
     return [row for rows in per_plant for row in rows]
 
 
+def _median_p90(values) -> tuple[float, float]:
+    """The median and 90th percentile of the finite ``values`` (NaN, NaN when there are none)."""
+    finite = np.asarray(values, dtype=float)
+    finite = finite[np.isfinite(finite)]
+    if not finite.size:
+        return math.nan, math.nan
+    return float(np.median(finite)), float(np.percentile(finite, 90))
+
+
 def summarise(rows: list[dict]) -> dict[str, dict]:
     """Per law (in first-seen order; ``"condition law"`` under a real-robot condition): ``median``,
     ``p90`` of ``J_act/J*``, the largest ``max_c`` (and between samples, ``max_c_between``), the
@@ -321,18 +330,16 @@ def summarise(rows: list[dict]) -> dict[str, dict]:
 
     for name in dict.fromkeys(key(r) for r in rows):
         mine = [r for r in rows if key(r) == name]
-        ratio = np.array([r["J_ratio"] for r in mine], dtype=float)
-        ratio = ratio[np.isfinite(ratio)]
-        floor = np.array([r.get("J_floor_ratio", math.nan) for r in mine], dtype=float)
-        floor = floor[np.isfinite(floor)]
+        median, p90 = _median_p90([r["J_ratio"] for r in mine])
+        floor_median, floor_p90 = _median_p90([r.get("J_floor_ratio", math.nan) for r in mine])
         between = [r.get("max_c_between", r["max_c"]) for r in mine]
         ticks = sum(r.get("ticks", 0) for r in mine)
         out[name] = dict(
             runs=len(mine),
-            median=float(np.median(ratio)) if ratio.size else math.nan,
-            p90=float(np.percentile(ratio, 90)) if ratio.size else math.nan,
-            floor_median=float(np.median(floor)) if floor.size else math.nan,
-            floor_p90=float(np.percentile(floor, 90)) if floor.size else math.nan,
+            median=median,
+            p90=p90,
+            floor_median=floor_median,
+            floor_p90=floor_p90,
             max_c=max(r["max_c"] for r in mine),
             max_c_between=max(between),
             runs_violating=sum(r["max_c"] > 0.0 for r in mine),
