@@ -133,7 +133,8 @@ def adversarial_delays(monkeypatch):
 
 def test_no_crossing_when_every_command_has_its_own_delay(adversarial_delays):
     """The rows take each in-flight switch at its own worst end of the interval. Rows that give all
-    of them one delay (the interval's worst single delay) cross here by up to 0.7 mm."""
+    of them one delay (the interval's worst single delay) cross here by 0.31 mm (up to 0.7 mm over
+    the study's 170 plants, docs/realism.md)."""
     crossings = []
     for tau, k, front_v, gap, decel in [(0.45, 1.83, 0.13, 3.6, 1.03), (0.24, 1.56, 0.12, 3.2, 0.97),
                                         (0.49, 1.81, 0.24, 4.2, 0.76), (0.50, 1.98, 0.09, 5.1, 0.68)]:
