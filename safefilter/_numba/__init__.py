@@ -14,7 +14,7 @@ under ``_nrt=False``, so this cannot silently leak. The option is private
 to numba (hence the ``numba < 0.70`` pin in pyproject.toml).
 """
 
-from safefilter._numba import cache, inlining
+from safefilter._numba import cache, flags, inlining
 
 # before any kernel below is decorated: numba must find a writable cache (a read-only install)
 cache.ensure_writable_cache(cache.PACKAGE_ROOT)
@@ -22,6 +22,8 @@ cache.ensure_writable_cache(cache.PACKAGE_ROOT)
 cache.lock_index_writes()
 # numba's IR inlining, without the two copies of each freshly built callee it throws away
 inlining.skip_fresh_copies()
+# and its cache of overload implementations, keyed by the compile flags, without rebuilding their dicts
+flags.faster_flag_keys()
 
 from numba import njit  # noqa: E402
 
