@@ -1,4 +1,4 @@
-"""Command line: ``safefilter {paper, compare, study, identify, node, limo-sim, plot}``.
+"""Command line: ``safefilter {paper, compare, study, identify, node, limo-sim, obstacle-sim, obstacle-study, plot}``.
 
 ``paper``    the paper's two runs (Sec. V): the switching law with the plant's
              parameters ("opt", controller (0.1, 1.4)) and with the model's
@@ -12,7 +12,8 @@
 ``identify`` the ego plant ``(tau, k)`` from a bag or a ``limo-sim`` log
              (:mod:`safefilter.tools.identify`): writes ``identified.yaml`` and
              ``identification.png``.
-``node``, ``limo-sim``, ``plot``  the ROS 2 tools; their own flags pass through.
+``obstacle-study`` the 2-D filter against nav2 collision monitor's models on random worlds.
+``node``, ``limo-sim``, ``obstacle-sim``, ``plot``  the ROS 2 tools; their own flags pass through.
 """
 
 from __future__ import annotations
@@ -273,6 +274,7 @@ _STUDY_FIELDS = ("sampling", "invariant", "horizon", "block", "graded_blocks", "
 _DELEGATED = {
     "node": ("safefilter.ros.node", "main", "the ROS 2 safety_filter node (--preset NAME: the node parameter preset)"),
     "limo-sim": ("safefilter.ros.limo_sim", "main", "the ROS 2 LIMO plant and front-car emulator"),
+    "obstacle-sim": ("safefilter.ros.obstacle_sim", "main", "the ROS 2 2-D emulator (a LIMO, its lidar, a world) for obstacle_filter"),
     "plot": ("safefilter.tools.plot", "plot_main", "the paper's figures from a rosbag"),
     "identify": ("safefilter.tools.identify", "main", "the plant (tau, k) from a rosbag or a limo-sim log"),
 }

@@ -152,6 +152,22 @@ def filter_params(model: LimoModel, world: World, static_window: float = STATIC_
                           static_window=static_window, look_ahead=discs[0], rear_look_ahead=discs[1])
 
 
+def make_driver(driver: str, params: ObstacleParams, world: World, rng: np.random.Generator):
+    """The nominal driver named ``driver`` (one of :data:`DRIVERS`): called as ``driver(emulator, rng)``, it
+    gives ``(v, omega)``. ``rng`` is the teleop driver's choice of targets; the goal drivers need ``world.goal``."""
+    if driver not in DRIVERS:
+        raise ValueError(f"driver must be one of {', '.join(DRIVERS)}, got {driver!r}")
+    if driver in GOAL_DRIVERS and world.goal is None:
+        raise ValueError(f"driver {driver!r} needs a goal in the world")
+    if driver in INFLATION:
+        return GoalDriver(params, world, INFLATION[driver])
+    if driver == "direct":
+        return DirectDriver(params, world)
+    if driver == "teleop":
+        return TeleopDriver(params, world, rng)
+    return RandomDriver(params)
+
+
 def run(layer: str, driver: str, world: World, world_index: int, seed: int, model: LimoModel | None = None,
         duration: float = 25.0, goal_timeout: float = 60.0, trace: list | None = None) -> RunResult:
     """One run of ``layer`` with ``driver`` in ``world`` (the same ``seed``: the same noise and lag for every layer)."""
@@ -163,16 +179,9 @@ def run(layer: str, driver: str, world: World, world_index: int, seed: int, mode
     outline = params.outline()
     emulator = Emulator(world, model, outline, np.random.default_rng(seed + 1))
     driver_rng = np.random.default_rng(seed + 2)
-    if driver in INFLATION:
-        nominal = GoalDriver(params, world, INFLATION[driver])
+    nominal = make_driver(driver, params, world, rng)
+    if driver in GOAL_DRIVERS:
         duration = goal_timeout
-    elif driver == "direct":
-        nominal = DirectDriver(params, world)
-        duration = goal_timeout
-    elif driver == "teleop":
-        nominal = TeleopDriver(params, world, rng)
-    else:
-        nominal = RandomDriver(params)
     safety = None
     if layer == "filter":
         safety = ObstacleFilter(params, sensor_pose=(model.sensor_x, 0.0, 0.0))

@@ -3,6 +3,7 @@
 :class:`BagRecorder` (the node's ``record_path``) writes odometry, commands and diagnostics with
 ``rosbags``; :func:`read_bag` reads any rosbag2 bag (MCAP or sqlite3), finding the topics by type and
 content (:func:`select_topics`); ``safefilter plot`` (:mod:`safefilter.tools.plot`) draws from it.
+``obstacle-sim`` records its run with the same writer; :func:`read_planar_run` reads it back.
 Details: docs/ros.md ("Bags and plots").
 """
 
@@ -16,13 +17,14 @@ import numpy as np
 
 from safefilter.names import DEFAULT_TOPICS, DIAGNOSTIC_NAME
 
-__all__ = ["BagRecorder", "read_bag", "read_topics", "select_topics", "bag_topics", "bag_start_ns", "Topic", "TYPES"]
+__all__ = ["BagRecorder", "read_bag", "read_planar_run", "read_topics", "select_topics", "bag_topics", "bag_start_ns", "Topic", "TYPES"]
 
 TYPES = {
     "odom": "nav_msgs/msg/Odometry",
     "cmd": "geometry_msgs/msg/Twist",
     "cmd_stamped": "geometry_msgs/msg/TwistStamped",
     "diag": "diagnostic_msgs/msg/DiagnosticArray",
+    "scan": "sensor_msgs/msg/LaserScan",
 }
 
 
@@ -33,9 +35,10 @@ def _typestore():
 
 
 class BagRecorder:
-    """An open rosbag2 MCAP bag at ``path`` (which must not exist yet) with the node's four topics."""
+    """An open rosbag2 MCAP bag at ``path`` (which must not exist yet) with ``topics``: topic -> kind
+    (a key of :data:`TYPES`). :meth:`for_node` gives the ``safety_filter`` node's four topics."""
 
-    def __init__(self, path, *, ego_topic, front_topic, cmd_topic, diagnostics_topic="/diagnostics", cmd_stamped=False):
+    def __init__(self, path, topics: dict):
         from rclpy.serialization import serialize_message
         from rosbags.rosbag2 import StoragePlugin, Writer
 
@@ -47,10 +50,17 @@ class BagRecorder:
         self._writer = Writer(path, version=9, storage_plugin=StoragePlugin.MCAP)
         self._writer.open()
         self._conns = {}
-        for topic, kind in ((ego_topic, "odom"), (front_topic, "odom"), (cmd_topic, "cmd_stamped" if cmd_stamped else "cmd"), (diagnostics_topic, "diag")):
-            if topic not in self._conns:
-                self._conns[topic] = self._writer.add_connection(topic, TYPES[kind], typestore=store)
+        for topic, kind in topics.items():
+            self._conns[topic] = self._writer.add_connection(topic, TYPES[kind], typestore=store)
         self.path = path
+
+    @classmethod
+    def for_node(cls, path, *, ego_topic, front_topic, cmd_topic, diagnostics_topic="/diagnostics", cmd_stamped=False):
+        topics = {}
+        for topic, kind in ((ego_topic, "odom"), (front_topic, "odom"), (cmd_topic, "cmd_stamped" if cmd_stamped else "cmd"),
+                            (diagnostics_topic, "diag")):
+            topics.setdefault(topic, kind)
+        return cls(path, topics)
 
     def write(self, topic: str, msg, stamp_ns: int):
         """Serialise an rclpy message and append it with timestamp ``stamp_ns``."""
@@ -284,3 +294,64 @@ def read_bag(path, *, ego_topic=None, front_topic=None, cmd_topic=None, diagnost
         out[key] = np.array([_float(d.get(key)) for d in values], dtype=float)
     out["topics"] = topics
     return out
+
+
+def read_planar_run(path, *, scan_topic=None, odom_topic=None, ground_truth_topic=None) -> dict:
+    """The 2-D emulator's run from a bag ``obstacle-sim`` recorded: poses, commands and scans.
+
+    Topics by type unless named: the one LaserScan topic; of the Odometry topics, the one named
+    ``*ground_truth`` is the true pose and the other the odometry. Returns ``truth`` and
+    ``odometry`` (``t`` and ``pose``: (n, 3) x, y, yaw, from the header stamps), ``commands``
+    (``{topic: {"t", "u": (n, 2) v, omega}}``) and ``scans`` (a list of ``(stamp, angle_min,
+    angle_increment, range_min, range_max, ranges)``). ``ValueError`` names what is missing.
+    """
+    from rosbags.rosbag2 import Reader
+
+    types = bag_topics(path)
+    by_type = lambda kind: sorted(topic for topic, msgtype in types.items() if msgtype == TYPES[kind])  # noqa: E731
+    scans, odometry = by_type("scan"), by_type("odom")
+    if scan_topic is None:
+        if len(scans) != 1:
+            raise ValueError(f"bag {str(path)!r} holds {len(scans)} LaserScan topics ({scans}); name one with --scan-topic")
+        scan_topic = scans[0]
+    if ground_truth_topic is None:
+        named = [topic for topic in odometry if topic.rstrip("/").endswith("ground_truth")]
+        ground_truth_topic = named[0] if named else None
+    if odom_topic is None:
+        others = [topic for topic in odometry if topic != ground_truth_topic]
+        odom_topic = others[0] if others else None
+    for role, topic in (("scan", scan_topic), ("odometry", odom_topic), ("ground truth", ground_truth_topic)):
+        if topic is None or topic not in types:
+            raise ValueError(f"bag {str(path)!r} has no {role} topic (topics: {sorted(types)})")
+    command_topics = by_type("cmd")
+    store = _typestore()
+    poses = {odom_topic: [], ground_truth_topic: []}
+    commands = {topic: [] for topic in command_topics}
+    out_scans = []
+    with Reader(Path(path)) as reader:
+        wanted = {scan_topic, odom_topic, ground_truth_topic, *command_topics}
+        conns = [c for c in reader.connections if c.topic in wanted]
+        for conn, ts, raw in reader.messages(connections=conns):
+            msg = store.deserialize_cdr(raw, conn.msgtype)
+            if conn.topic == scan_topic:
+                stamp = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+                out_scans.append((stamp, msg.angle_min, msg.angle_increment, msg.range_min, msg.range_max,
+                                  np.asarray(msg.ranges, dtype=float)))
+            elif conn.topic in poses:
+                q = msg.pose.pose.orientation
+                yaw = math.atan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z))
+                stamp = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+                poses[conn.topic].append((stamp, msg.pose.pose.position.x, msg.pose.pose.position.y, yaw))
+            else:
+                commands[conn.topic].append((ts * 1e-9, msg.linear.x, msg.angular.z))
+
+    def _poses(rows):
+        rows = np.array(rows, dtype=float).reshape(-1, 4)
+        return {"t": rows[:, 0], "pose": rows[:, 1:]}
+
+    return {"truth": _poses(poses[ground_truth_topic]), "odometry": _poses(poses[odom_topic]),
+            "commands": {topic: {"t": np.array([r[0] for r in rows], dtype=float),
+                                 "u": np.array([r[1:] for r in rows], dtype=float).reshape(-1, 2)}
+                         for topic, rows in commands.items()},
+            "scans": out_scans,
+            "topics": {"scan": scan_topic, "odometry": odom_topic, "ground_truth": ground_truth_topic}}

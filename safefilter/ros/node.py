@@ -131,7 +131,7 @@ class SafetyFilterNode(Node):
         if self.config.record_path:
             from safefilter.ros.bag import BagRecorder
 
-            self.recorder = BagRecorder(
+            self.recorder = BagRecorder.for_node(
                 self.config.record_path,
                 ego_topic=self.config.ego_odom_topic,
                 front_topic=self.config.front_odom_topic,

@@ -1,4 +1,4 @@
-"""The paper's two figures (Sec. V), headless, from plain arrays.
+"""The paper's two figures (Sec. V), and a 2-D run over its world, headless, from plain arrays.
 
 :func:`control_inputs`: ``u_opt(t)`` and ``u_mb(t)`` as zero-order-hold steps
 with the admissible set ``U = [u_min, u_max]``. :func:`positions`: ``p_opt``,
@@ -17,7 +17,7 @@ matplotlib.use("Agg")  # headless: CI and robots have no display
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-__all__ = ["control_inputs", "positions", "inputs_figure", "positions_figure"]
+__all__ = ["control_inputs", "positions", "inputs_figure", "positions_figure", "planar_figure", "scan_points_in_world"]
 
 
 def _hold(t, u):
@@ -93,3 +93,56 @@ def _save(fig, path):
     finally:
         plt.close(fig)
     return path
+
+
+def scan_points_in_world(scan, pose, sensor_pose=(0.0, 0.0, 0.0)) -> np.ndarray:
+    """A LaserScan ``(stamp, angle_min, angle_increment, range_min, range_max, ranges)`` taken at the base
+    pose ``(x, y, yaw)``, its valid returns as world points (k, 2). ``sensor_pose``: the lidar in the base frame."""
+    _, angle_min, increment, range_min, range_max, ranges = scan
+    ranges = np.asarray(ranges, dtype=float)
+    angles = angle_min + increment * np.arange(len(ranges))
+    valid = np.isfinite(ranges) & (ranges >= range_min) & (ranges <= range_max)
+    sx, sy, syaw = sensor_pose
+    local_x = sx + ranges[valid] * np.cos(angles[valid] + syaw)
+    local_y = sy + ranges[valid] * np.sin(angles[valid] + syaw)
+    x, y, yaw = pose
+    c, s = np.cos(yaw), np.sin(yaw)
+    return np.column_stack([x + c * local_x - s * local_y, y + s * local_x + c * local_y])
+
+
+def planar_figure(world, truth, odometry, scan_points, outline, path, every: float = 1.0, title: str | None = None):
+    """A 2-D run over its world: walls and boxes, discs (a mover's track dashed), the true path and the
+    odometry's, the footprint ``outline`` every ``every`` s on the true path, and ``scan_points`` (world
+    frame). ``truth``/``odometry``: ``{"t", "pose"}``. Saves a PNG."""
+    fig, ax = plt.subplots(figsize=(7.5, 5.5))
+    for x1, y1, x2, y2 in world.segments:
+        ax.plot([x1, x2], [y1, y2], color="0.2", lw=1.5)
+    end = float(truth["t"][-1]) if len(truth["t"]) else 0.0
+    for disc in world.discs:
+        ax.add_patch(plt.Circle(disc.position(end), disc.radius, color="0.5", alpha=0.5))
+        if disc.to is not None and disc.speed > 0.0:
+            ax.plot([disc.center[0], disc.to[0]], [disc.center[1], disc.to[1]], color="0.5", ls=":", lw=1.0)
+    if len(scan_points):
+        ax.scatter(scan_points[:, 0], scan_points[:, 1], s=2, color="tab:red", alpha=0.4, label="scan (odometry frame)")
+    if len(odometry["t"]):
+        ax.plot(odometry["pose"][:, 0], odometry["pose"][:, 1], color="tab:orange", ls="--", lw=1.0, label="odometry")
+    if len(truth["t"]):
+        poses = truth["pose"]
+        ax.plot(poses[:, 0], poses[:, 1], color="tab:blue", lw=2.0, label="true path")
+        marks = np.searchsorted(truth["t"], np.arange(truth["t"][0], end + 1e-9, every))
+        for x, y, yaw in poses[np.unique(np.minimum(marks, len(poses) - 1))]:
+            c, s = np.cos(yaw), np.sin(yaw)
+            body = np.asarray(outline, dtype=float) @ np.array([[c, s], [-s, c]]) + [x, y]
+            ax.fill(body[:, 0], body[:, 1], facecolor="none", edgecolor="tab:blue", lw=0.8)
+    ax.plot(*world.start[:2], "go", label="start")
+    if world.goal is not None:
+        ax.plot(*world.goal, "g*", ms=12, label="goal")
+    ax.set_aspect("equal")
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.set_title(title or "2-D run (recorded)")
+    ax.legend(loc="best", fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return os.fspath(path)

@@ -1,5 +1,7 @@
 """``safefilter plot BAG --out DIR``: the paper's figures from a bag the node recorded, and
-which topics they came from (the bag is read by :func:`safefilter.ros.bag.read_bag`; docs/ros.md)."""
+which topics they came from (the bag is read by :func:`safefilter.ros.bag.read_bag`; docs/ros.md).
+``safefilter plot BAG --world WORLD.yaml --out DIR``: a run of ``obstacle-sim`` over its world
+(:func:`safefilter.ros.bag.read_planar_run`; docs/obstacle.md)."""
 
 from __future__ import annotations
 
@@ -8,10 +10,10 @@ import sys
 from pathlib import Path
 from typing import NamedTuple
 
-from safefilter.ros.bag import read_bag
-from safefilter.tools.figures import inputs_figure, positions_figure
+from safefilter.ros.bag import read_bag, read_planar_run
+from safefilter.tools.figures import inputs_figure, planar_figure, positions_figure, scan_points_in_world
 
-__all__ = ["BagPlot", "plot_bag", "plot_main"]
+__all__ = ["BagPlot", "PlanarPlot", "plot_bag", "plot_planar_bag", "plot_main"]
 
 
 class BagPlot(NamedTuple):
@@ -44,16 +46,61 @@ def plot_bag(path, out_dir, *, diagnostics_topic=None) -> BagPlot:
     return BagPlot([Path(inputs), Path(positions)], run["topics"])
 
 
+class PlanarPlot(NamedTuple):
+    """What :func:`plot_planar_bag` wrote, from which topics, and the scan points it drew (world frame)."""
+
+    paths: list
+    topics: dict
+    scan_points: object
+
+
+def plot_planar_bag(path, world, out_dir, *, sensor_pose=(0.1, 0.0, 0.0), every: float = 1.0) -> PlanarPlot:
+    """Draw ``trajectory.png``: the true path and the odometry's over ``world`` (a
+    :class:`~safefilter.obstacle.world.World` or its YAML file), the footprint every ``every`` s, and
+    one scan every ``every`` s placed with the odometry pose nearest its stamp, as the filter places
+    it (``sensor_pose``: the lidar in the base frame; the LIMO's by default)."""
+    import numpy as np
+
+    from safefilter.obstacle.params import LIMO_FOOTPRINT, ObstacleParams
+    from safefilter.obstacle.world import World
+
+    if not isinstance(world, World):
+        world = World.from_yaml(world)
+    run = read_planar_run(path)
+    odometry = run["odometry"]
+    if not len(odometry["t"]) or not run["scans"]:
+        raise ValueError(f"bag {str(path)!r} holds no odometry or no scan to draw")
+    points, next_time = [], -np.inf
+    for scan in run["scans"]:
+        if scan[0] < next_time - 1e-9:
+            continue
+        next_time = scan[0] + every
+        pose = odometry["pose"][int(np.argmin(np.abs(odometry["t"] - scan[0])))]
+        points.append(scan_points_in_world(scan, pose, sensor_pose))
+    points = np.concatenate(points)
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    outline = ObstacleParams(footprint=LIMO_FOOTPRINT).outline()
+    figure = planar_figure(world, run["truth"], odometry, points, outline, out_dir / "trajectory.png", every=every)
+    return PlanarPlot([Path(figure)], run["topics"], points)
+
+
 def plot_main(argv=None) -> int:
-    """``safefilter plot BAG [--diagnostics-topic T] --out DIR``."""
-    ap = argparse.ArgumentParser(prog="safefilter plot", description="Draw the paper's figures from a recorded bag.")
+    """``safefilter plot BAG [--diagnostics-topic T] --out DIR``, or ``safefilter plot BAG --world W --out DIR``."""
+    ap = argparse.ArgumentParser(prog="safefilter plot", description="Draw the paper's figures from a recorded bag, "
+                                 "or (--world) a 2-D run of obstacle-sim over its world.")
     ap.add_argument("bag", help="rosbag2 directory written by the node (record_path), MCAP or sqlite3")
     ap.add_argument("--out", default="out", help="output directory (default: out)")
     ap.add_argument("--diagnostics-topic", help="the node's diagnostics topic (default: the DiagnosticArray topic "
                                                 "holding the safety_filter status)")
+    ap.add_argument("--world", help="the world YAML of an obstacle-sim run: draw trajectory.png over it")
+    ap.add_argument("--sensor-x", type=float, default=0.1, help="with --world: the lidar ahead of base_link, m (default 0.1)")
     args = ap.parse_args(argv)
     try:
-        result = plot_bag(args.bag, args.out, diagnostics_topic=args.diagnostics_topic)
+        if args.world:
+            result = plot_planar_bag(args.bag, args.world, args.out, sensor_pose=(args.sensor_x, 0.0, 0.0))
+        else:
+            result = plot_bag(args.bag, args.out, diagnostics_topic=args.diagnostics_topic)
     except (ValueError, FileNotFoundError) as exc:
         print(f"safefilter plot: {exc}", file=sys.stderr)
         return 2
@@ -61,7 +108,7 @@ def plot_main(argv=None) -> int:
         print(f"safefilter plot: cannot read {args.bag!r}: {type(exc).__name__}: {exc}", file=sys.stderr)
         return 2
     for role, topic in result.topics.items():
-        print(f"{role}: {topic.name} ({topic.reason})")
+        print(f"{role}: {topic}" if isinstance(topic, str) else f"{role}: {topic.name} ({topic.reason})")
     for p in result.paths:
         print(p)
     return 0
