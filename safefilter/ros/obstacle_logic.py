@@ -93,6 +93,17 @@ class ObstacleLogic:
         self.last = None
         self.scan_error = ""
 
+    def warm_up(self) -> None:
+        """Compile the tick before the first command, on a throwaway filter of the same parameters (an
+        empty 360-beam scan), so the first command does not wait for numba; this logic's state is untouched."""
+        from safefilter.obstacle.filter import ObstacleFilter
+
+        node = self.configuration.node
+        probe = ObstacleFilter(self.configuration.params, (node.sensor_x, node.sensor_y, node.sensor_yaw))
+        beams = 360
+        probe.set_scan_geometry(-math.pi, 2.0 * math.pi / beams, beams, 0.1, 8.0)
+        probe.filter((0.0, 0.0), (0.0, 0.0), np.full(beams, np.inf), scan_stamp=0.0, scan_pose=(0.0, 0.0, 0.0))
+
     def on_scan(self, stamp: float, angle_min, angle_increment, range_min, range_max, ranges) -> None:
         """A LaserScan (its stamp in seconds). A geometry that cannot be a scan is kept as an error
         (the stop and the reason in diagnostics), never raised."""

@@ -45,6 +45,7 @@ class ObstacleFilterNode(Node):
         self.configuration = Configuration.from_values({name: self.get_parameter(name).value for name in specs})
         self.config = self.configuration.node  # run_node reads config.executor
         self.logic = ObstacleLogic(self.configuration)
+        self.logic.warm_up()  # compile the tick before the first command
         node = self.configuration.node
         self._stamped = node.enable_stamped_cmd_vel
         kind = TwistStamped if self._stamped else Twist

@@ -105,3 +105,33 @@ def test_diagnostics_name_the_status_and_the_rows():
     assert message.startswith("OPTIMAL") and values["status"] == "OPTIMAL"
     assert int(values["rows"]) == result.rows > 0 and int(values["active_rows"]) >= 1
     assert float(values["scan_age"]) == pytest.approx(0.02)
+
+
+_WARM_UP = """
+import math, sys
+import numpy as np
+from safefilter.obstacle import tick
+from safefilter.ros.obstacle_logic import Configuration, ObstacleLogic
+static_window = float(sys.argv[1])
+logic = ObstacleLogic(Configuration.from_values({"static_window": static_window}))
+before = len(tick.tick.signatures)
+logic.warm_up()
+warmed = len(tick.tick.signatures)
+untouched = logic.ranges is None and logic.filter.geometry is None and logic.last is None
+# a real scan of another size, and a command: no new compilation
+logic.on_scan(1.0, -math.pi, 2 * math.pi / 430, 0.12, 8.0, np.full(430, 2.0))
+logic.on_odometry(1.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+(v, omega), result = logic.command(1.0, 0.3, 0.0)
+print(before, warmed, len(tick.tick.signatures), untouched, result.status)
+"""
+
+
+@pytest.mark.parametrize("static_window", [0.0, 1.0])
+def test_warm_up_compiles_the_tick_the_commands_use_and_leaves_the_state(static_window):
+    # in a fresh interpreter, so nothing else compiled the tick first (it loads from numba's cache)
+    import subprocess
+    import sys
+
+    out = subprocess.run([sys.executable, "-c", _WARM_UP, str(static_window)], capture_output=True, text=True,
+                         timeout=600, check=True).stdout.split()
+    assert out == ["0", "1", "1", "True", str(OPTIMAL)], out
