@@ -25,7 +25,6 @@ import rclpy
 from geometry_msgs.msg import Twist
 from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import ParameterDescriptor
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import LaserScan
@@ -33,7 +32,7 @@ from std_msgs.msg import Bool
 
 from safefilter.names import DEFAULT_TOPICS
 from safefilter.cruise.params import PAPER, FrontCar
-from safefilter.ros.runtime import ARM_QOS, InterruptWatch, shutdown_rclpy, stopped_from_outside
+from safefilter.ros.runtime import ARM_QOS, run_node
 from safefilter.cruise.plant import front_state, zoh_step
 from safefilter.cruise.true_plant import TruePlant
 
@@ -403,6 +402,9 @@ class LimoSim(Node):
                          ("p_meas", self.meas[0]), ("v_meas", self.meas[1]), ("nonfinite", nonfinite)):
             self.log[key].append(val)
 
+    def close(self):
+        self.write_log()
+
     def write_log(self):
         path = self.cfg["log_path"]
         if path and self.log is not None:
@@ -414,32 +416,8 @@ class LimoSim(Node):
 
 def main(argv=None) -> int:
     """Entry point (``safefilter limo-sim --ros-args -p lockstep:=true ...``)."""
-    args = list(sys.argv[1:] if argv is None else argv)
-    watch = InterruptWatch()  # a SIGINT inside rclpy's take_message: see safefilter.ros.runtime.InterruptWatch
-    rclpy.init(args=["limo_sim", *args])
-    node = None
-    rc = 0
-    try:
-        node = LimoSim()
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
-        rc = node.run(executor)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except ValueError as exc:
-        print(f"limo-sim: bad parameter: {exc}", file=sys.stderr)
-        rc = 2
-    except RuntimeError:
-        watch.quiet = True  # before any Python call: a pending SIGINT's handler then records, not raises
-        if not stopped_from_outside(watch):
-            raise
-    finally:
-        watch.restore()
-        if node is not None:
-            node.write_log()
-            node.destroy_node()
-        shutdown_rclpy()
-    return rc
+    return run_node(LimoSim, list(sys.argv[1:] if argv is None else argv), executor_kind="single_threaded",
+                    program="limo-sim", drive=lambda node, executor: node.run(executor))
 
 
 if __name__ == "__main__":

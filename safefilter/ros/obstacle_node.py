@@ -135,7 +135,8 @@ class ObstacleFilterNode(Node):
 
 def main(argv=None) -> int:
     """Entry point: ``argv`` (default ``sys.argv[1:]``) may hold ``--ros-args ...``."""
-    return run_node(ObstacleFilterNode, list(sys.argv[1:] if argv is None else argv), executor_kind="single_threaded")
+    return run_node(ObstacleFilterNode, list(sys.argv[1:] if argv is None else argv), executor_kind="single_threaded",
+                    program="obstacle_filter")
 
 
 if __name__ == "__main__":

@@ -23,7 +23,6 @@ from builtin_interfaces.msg import Time
 from geometry_msgs.msg import Twist
 from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import ParameterDescriptor
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import qos_profile_sensor_data
 from rosgraph_msgs.msg import Clock
@@ -33,7 +32,7 @@ from safefilter.obstacle.emulator import Emulator, LimoModel
 from safefilter.obstacle.params import LIMO_FOOTPRINT, ObstacleParams
 from safefilter.obstacle.study import GOAL_TOLERANCE, filter_params, make_driver
 from safefilter.obstacle.world import World
-from safefilter.ros.runtime import InterruptWatch, shutdown_rclpy, stopped_from_outside
+from safefilter.ros.runtime import run_node
 
 #: name: (default, description). Declared once; ``ros2 param describe`` shows the descriptions.
 PARAMETERS = {
@@ -257,32 +256,8 @@ class ObstacleSimNode(Node):
 
 def main(argv=None) -> int:
     """Entry point (``safefilter obstacle-sim --ros-args -p world:=W.yaml ...``)."""
-    args = list(sys.argv[1:] if argv is None else argv)
-    watch = InterruptWatch()  # a SIGINT inside rclpy's take_message: see safefilter.ros.runtime.InterruptWatch
-    rclpy.init(args=["obstacle_sim", *args])
-    node = None
-    rc = 0
-    try:
-        node = ObstacleSimNode()
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
-        rc = node.run(executor)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except ValueError as exc:
-        print(f"obstacle-sim: bad parameter: {exc}", file=sys.stderr)
-        rc = 2
-    except RuntimeError:
-        watch.quiet = True  # before any Python call: a pending SIGINT's handler then records, not raises
-        if not stopped_from_outside(watch):
-            raise
-    finally:
-        watch.restore()
-        if node is not None:
-            node.close()
-            node.destroy_node()
-        shutdown_rclpy()
-    return rc
+    return run_node(ObstacleSimNode, list(sys.argv[1:] if argv is None else argv), executor_kind="single_threaded",
+                    program="obstacle-sim", drive=lambda node, executor: node.run(executor))
 
 
 if __name__ == "__main__":

@@ -1,4 +1,4 @@
-"""What both ROS executables (the safety filter node and ``limo-sim``) share: the arm topic's
+"""What the ROS executables (the two filter nodes and the two emulators) share: the arm topic's
 QoS, the executor and its spin loop, and a start-up/shutdown that exits 0 on a clean Ctrl-C."""
 
 from __future__ import annotations
@@ -113,14 +113,17 @@ def shutdown_rclpy():
             raise
 
 
-def run_node(make_node, args, executor_kind=None, on_ready=None) -> int:
+def run_node(make_node, args, executor_kind=None, on_ready=None, program="safety_filter", drive=None) -> int:
     """Init rclpy with ``args``, build ``make_node()``, spin it on ``executor_kind``
     (default: the node's ``config.executor``) until Ctrl-C, and clean up
     (``node.close()`` if it has one). A ``ValueError`` from the node's
-    parameters ends it with exit code 2 and the message."""
+    parameters ends it with exit code 2 and the message, after ``program``.
+    ``drive(node, executor)``, if given, runs instead of the spin (an emulator
+    that steps itself) and its return value is the exit code."""
     watch = InterruptWatch()
-    rclpy.init(args=["safety_filter", *args])
+    rclpy.init(args=[program, *args])
     node = None
+    rc = 0
     try:
         node = make_node()
         kind = executor_kind or node.config.executor
@@ -128,12 +131,15 @@ def run_node(make_node, args, executor_kind=None, on_ready=None) -> int:
         executor.add_node(node)
         if on_ready is not None:
             on_ready()
-        spin(executor, kind)
+        if drive is None:
+            spin(executor, kind)
+        else:
+            rc = drive(node, executor)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except ValueError as exc:
-        print(f"safety_filter: bad parameter: {exc}", file=sys.stderr)
-        return 2
+        print(f"{program}: bad parameter: {exc}", file=sys.stderr)
+        rc = 2
     except RuntimeError:
         watch.quiet = True  # before any Python call: a pending SIGINT's handler then records, not raises
         if not stopped_from_outside(watch):
@@ -145,4 +151,4 @@ def run_node(make_node, args, executor_kind=None, on_ready=None) -> int:
                 node.close()
             node.destroy_node()
         shutdown_rclpy()
-    return 0
+    return rc

@@ -5,7 +5,6 @@ The bag is written with obstacle-sim's own recorder and messages from an emulate
 """
 
 import numpy as np
-import pytest
 
 from safefilter.obstacle.emulator import Emulator, LimoModel
 from safefilter.obstacle.params import LIMO_FOOTPRINT, ObstacleParams
