@@ -130,8 +130,8 @@ class ObstacleSimNode(Node):
 
             topics = {value["odom_topic"]: "odom", value["ground_truth_topic"]: "odom", value["scan_topic"]: "scan",
                       value["cmd_vel_topic"]: "cmd"}
-            if self.driver:
-                topics[value["nominal_topic"]] = "cmd"
+            if self.driver:  # unless the nominal is the command itself (no filter): then once
+                topics.setdefault(value["nominal_topic"], "cmd")
             self.recorder = BagRecorder(value["record_path"], topics)
         self._last_scan = None
         self.steps, self.missed, self.reached = 0, 0, False
@@ -171,7 +171,10 @@ class ObstacleSimNode(Node):
             nominal = self.driver(self.emulator, self.driver_rng)
             if self.lockstep:  # the filter ticks on the nominal: its measurements first
                 self._settle()
-            self._publish(cfg["nominal_topic"], self.nominal_pub, _twist(nominal), stamp_ns)
+            if cfg["nominal_topic"] == cfg["cmd_vel_topic"]:  # recorded as the applied command
+                self.nominal_pub.publish(_twist(nominal))
+            else:
+                self._publish(cfg["nominal_topic"], self.nominal_pub, _twist(nominal), stamp_ns)
 
     def _step(self, fresh: bool):
         command = self.command if fresh else (0.0, 0.0)

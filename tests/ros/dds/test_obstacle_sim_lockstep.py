@@ -75,8 +75,11 @@ def test_the_filter_keeps_the_driver_off_the_wall_in_lockstep(filtered, tmp_path
     assert not result["collided"], result
     # it came most of the way: the footprint's front (0.161 m) stops short of the wall at x = 2
     assert 1.2 < result["pose"][0] < 2.0 - 0.161, result
-    unfiltered, _, _ = _run(tmp_path, filtered=False)
+    unfiltered, bag, _ = _run(tmp_path, filtered=False)
     assert unfiltered["collided"] and unfiltered["missed"] == 0, unfiltered
+    from safefilter.ros.bag import read_planar_run
+
+    assert len(read_planar_run(bag)["commands"]["cmd_vel"]["t"]) == STEPS  # the applied command, once a step
 
 
 def test_plot_draws_the_run_over_its_world(filtered, tmp_path):
