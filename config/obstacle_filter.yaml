@@ -36,11 +36,19 @@ obstacle_filter:
     cmd_vel_out_topic: "cmd_vel"
     enable_stamped_cmd_vel: false
     base_frame_id: "base_link"
+    source_type: "scan"      # "scan": scan_topic (LaserScan); "pointcloud": pointcloud_topic (PointCloud2)
     scan_topic: "scan"
+    pointcloud_topic: "pointcloud"  # a 3-D lidar or depth camera, in the sensor's frame (sensor_* below)
+    min_height: 0.05         # [m] pointcloud: points between these heights above base_link are obstacles
+    max_height: 0.5
+    pointcloud_beams: 1440   # pointcloud: bins of the virtual scan; binning moves a point by <= 2 r sin(pi / (2 beams))
+                             #     (2.2 mm at 1 m): range_noise must cover it
+    pointcloud_range_max: 10.0  # [m] pointcloud: farther points are dropped
     odom_topic: "odom"
     source_timeout: 0.2      # [s] scan (or odometry) older than this: the stop
     sensor_x: 0.1            # [m] lidar position in base_link (no tf lookup)
     sensor_y: 0.0
     sensor_yaw: 0.0
+    sensor_z: 0.0            # [m] pointcloud: the sensor's height above base_link (mounted level)
     enabled: true            # false (or ~/enable false): commands pass unchanged
     diagnostics_topic: "/diagnostics"

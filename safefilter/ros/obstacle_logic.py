@@ -30,17 +30,26 @@ class ObstacleNodeConfig:
     cmd_vel_out_topic: str = parameter("cmd_vel", check="topic", startup_only=True, description="the filtered command")
     enable_stamped_cmd_vel: bool = parameter(False, check="bool", startup_only=True, description="geometry_msgs/TwistStamped on both command topics (else Twist)")
     base_frame_id: str = parameter("base_link", check="string", description="the robot's base frame: frame of the footprint and of the output TwistStamped")
+    source_type: str = parameter("scan", check="choice", choices=("scan", "pointcloud"), startup_only=True, description="the obstacle source: scan_topic (LaserScan) or pointcloud_topic (PointCloud2, as a virtual scan)")
     scan_topic: str = parameter("scan", check="topic", startup_only=True, description="sensor_msgs/LaserScan source")
+    pointcloud_topic: str = parameter("pointcloud", check="topic", startup_only=True, description="sensor_msgs/PointCloud2 source (source_type pointcloud), in the sensor's frame")
+    min_height: float = parameter(0.05, unit="m", check="finite", description="pointcloud: the lowest point that is an obstacle, above base_frame_id")
+    max_height: float = parameter(0.5, unit="m", check="finite", description="pointcloud: the highest point that is an obstacle, above base_frame_id")
+    pointcloud_beams: int = parameter(1440, check="count", description="pointcloud: beams of the virtual scan (binning moves a point by at most 2 r sin(pi / (2 beams)))")
+    pointcloud_range_max: float = parameter(10.0, unit="m", check="positive", description="pointcloud: points farther than this are dropped")
     odom_topic: str = parameter("odom", check="topic", startup_only=True, description="nav_msgs/Odometry: measured velocity and the pose that moves the scan to now")
     source_timeout: float = parameter(0.2, unit="s", check="positive", description="a scan older than this (or none) gives the stop; so does odometry older than this")
     sensor_x: float = parameter(0.1, unit="m", check="finite", description="lidar position ahead of base_frame_id (no tf: a parameter)")
     sensor_y: float = parameter(0.0, unit="m", check="finite", description="lidar position left of base_frame_id")
     sensor_yaw: float = parameter(0.0, unit="rad", check="finite", description="lidar yaw in base_frame_id")
+    sensor_z: float = parameter(0.0, unit="m", check="finite", description="pointcloud: the sensor's height above base_frame_id (the sensor level)")
     enabled: bool = parameter(True, check="bool", description="filter the command (false: pass it through unchanged)")
     diagnostics_topic: str = parameter("/diagnostics", check="topic", startup_only=True, description="diagnostic_msgs/DiagnosticArray output")
 
     def __post_init__(self):
         validate_fields(self)
+        if not self.min_height < self.max_height:
+            raise ValueError(f"min_height must be < max_height, got {self.min_height!r} >= {self.max_height!r}")
 
 
 def node_parameter_specs() -> dict:
@@ -116,6 +125,21 @@ class ObstacleLogic:
             return
         self.scan_error = ""
         self.ranges, self.scan_stamp = ranges, float(stamp)
+
+    def on_cloud(self, stamp: float, points) -> None:
+        """A point cloud's (k, 3) points in the sensor frame, as the virtual scan of
+        :mod:`safefilter.obstacle.sources`."""
+        from safefilter.obstacle.sources import cloud_to_ranges, virtual_scan_geometry
+
+        node = self.configuration.node
+        angle_min, increment, beams, range_min, range_max = virtual_scan_geometry(node.pointcloud_beams,
+                                                                                  node.pointcloud_range_max)
+        ranges = cloud_to_ranges(points, beams, range_max, node.min_height, node.max_height, node.sensor_z)
+        self.on_scan(stamp, angle_min, increment, range_min, range_max, ranges)
+
+    def on_source_error(self, reason: str) -> None:
+        """A source message that cannot be read: the stop and ``reason`` until the next good one."""
+        self.scan_error, self.ranges, self.scan_stamp = reason, None, None
 
     def on_odometry(self, stamp: float, x: float, y: float, yaw: float, v: float, omega: float) -> None:
         self.velocity = (float(v), float(omega))

@@ -1,7 +1,8 @@
 """``ros2 run safefilter obstacle_filter``: the planar obstacle filter between nav2 (or teleop) and the base (docs/obstacle.md).
 
 Subscribes ``cmd_vel_in_topic`` (Twist, or TwistStamped with ``enable_stamped_cmd_vel``),
-``scan_topic`` (LaserScan) and ``odom_topic`` (Odometry); publishes the filtered command on
+``scan_topic`` (LaserScan; or ``pointcloud_topic``, PointCloud2, with ``source_type: pointcloud``) and
+``odom_topic`` (Odometry); publishes the filtered command on
 ``cmd_vel_out_topic`` for each command in, and a DiagnosticArray (status, rows, active rows,
 the reason of a fallback) on ``diagnostics_topic``. ``~/enable`` (std_srvs/SetBool) and the
 ``enabled`` parameter toggle it. Parameters are declared once (:mod:`safefilter.ros.obstacle_logic`);
@@ -21,11 +22,12 @@ from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import qos_profile_sensor_data
-from sensor_msgs.msg import LaserScan
+from sensor_msgs.msg import LaserScan, PointCloud2
 from std_srvs.srv import SetBool
 
 from safefilter.ros.node import parameter_descriptor
 from safefilter.ros.obstacle_logic import Configuration, ObstacleLogic, node_parameter_specs
+from safefilter.ros.pointcloud import cloud_xyz
 from safefilter.ros.runtime import run_node
 
 DIAGNOSTIC_NAME = "safefilter: obstacle filter"
@@ -52,7 +54,10 @@ class ObstacleFilterNode(Node):
         self.cmd_pub = self.create_publisher(kind, node.cmd_vel_out_topic, 10)
         self.diag_pub = self.create_publisher(DiagnosticArray, node.diagnostics_topic, 10)
         self.create_subscription(kind, node.cmd_vel_in_topic, self._on_command, 10)
-        self.create_subscription(LaserScan, node.scan_topic, self._on_scan, qos_profile_sensor_data)
+        if node.source_type == "pointcloud":
+            self.create_subscription(PointCloud2, node.pointcloud_topic, self._on_cloud, qos_profile_sensor_data)
+        else:
+            self.create_subscription(LaserScan, node.scan_topic, self._on_scan, qos_profile_sensor_data)
         self.create_subscription(Odometry, node.odom_topic, self._on_odometry, 10)
         self.create_service(SetBool, "~/enable", self._on_enable)
         self.add_on_set_parameters_callback(self._on_set_parameters)
@@ -63,6 +68,14 @@ class ObstacleFilterNode(Node):
     def _on_scan(self, msg: LaserScan):
         self.logic.on_scan(_seconds(msg.header.stamp), msg.angle_min, msg.angle_increment, msg.range_min,
                            msg.range_max, msg.ranges)
+
+    def _on_cloud(self, msg: PointCloud2):
+        try:
+            points = cloud_xyz(msg)
+        except ValueError as error:
+            self.logic.on_source_error(f"bad point cloud: {error}")
+            return
+        self.logic.on_cloud(_seconds(msg.header.stamp), points)
 
     def _on_odometry(self, msg: Odometry):
         q = msg.pose.pose.orientation

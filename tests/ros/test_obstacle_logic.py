@@ -135,3 +135,20 @@ def test_warm_up_compiles_the_tick_the_commands_use_and_leaves_the_state(static_
     out = subprocess.run([sys.executable, "-c", _WARM_UP, str(static_window)], capture_output=True, text=True,
                          timeout=600, check=True).stdout.split()
     assert out == ["0", "1", "1", "True", str(OPTIMAL)], out
+
+
+def test_a_point_cloud_source_slows_for_what_it_sees_and_a_bad_one_stops():
+    logic = ObstacleLogic(Configuration.from_values({"source_type": "pointcloud", "sensor_x": 0.0, "sensor_z": 0.2}))
+    y = np.arange(-1.5, 1.5, 0.001)
+    wall = np.column_stack([np.full_like(y, 0.6), y, np.zeros_like(y)])  # 0.2 m above the base: in the band
+    logic.on_cloud(1.0, wall)
+    logic.on_odometry(1.0, 0.0, 0.0, 0.0, 0.5, 0.0)
+    (v, _), result = logic.command(1.0, 0.5, 0.0)
+    assert result.status == OPTIMAL and 0.0 <= v < 0.4
+    logic.on_cloud(1.05, wall + [0.0, 0.0, 0.5])  # 0.7 m up: above max_height
+    assert logic.command(1.05, 0.5, 0.0)[0] == (0.5, 0.0)
+    logic.on_source_error("bad point cloud: fields has no 'z'")
+    (v, omega), result = logic.command(1.1, 0.5, 0.0)
+    assert (v, omega) == (0.0, 0.0) and result.status == INVALID_INPUT and "no 'z'" in result.reason
+    with pytest.raises(ValueError, match="min_height"):
+        Configuration.from_values({"min_height": 0.5, "max_height": 0.5})

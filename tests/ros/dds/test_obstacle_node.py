@@ -107,3 +107,56 @@ def test_a_footprint_that_is_not_a_polygon_ends_the_node_with_code_2(tmp_path):
     stop(proc)
     assert rc == 2, log.read_text()
     assert "footprint" in log.read_text() and "simple polygon" in log.read_text()
+
+
+def _cloud(node, distance, height):
+    """A wall ``distance`` ahead as a PointCloud2 (float32 x, y, z), its points ``height`` above the sensor."""
+    from sensor_msgs.msg import PointCloud2, PointField
+
+    y = np.arange(-1.5, 1.5, 0.002, dtype=np.float32)
+    points = np.column_stack([np.full_like(y, distance), y, np.full_like(y, height)]).astype("<f4")
+    msg = PointCloud2()
+    msg.header.stamp = node.get_clock().now().to_msg()
+    msg.header.frame_id = "lidar"
+    msg.height, msg.width, msg.point_step, msg.row_step = 1, len(points), 12, 12 * len(points)
+    msg.fields = [PointField(name=name, offset=4 * i, datatype=PointField.FLOAT32, count=1) for i, name in enumerate("xyz")]
+    msg.data = points.tobytes()
+    return msg
+
+
+def test_a_point_cloud_source_over_dds(ros, tmp_path):
+    from sensor_msgs.msg import PointCloud2
+
+    node, ex = ros
+    log = tmp_path / "node.log"
+    proc = start("safefilter.ros.obstacle_node", {"sensor_x": 0.0, "source_type": "pointcloud", "sensor_z": 0.2,
+                                                  "pointcloud_topic": "points"}, DOMAIN, log)
+    try:
+        cloud_pub = node.create_publisher(PointCloud2, "points", qos_profile_sensor_data)
+        odom_pub = node.create_publisher(Odometry, "odom", 10)
+        cmd_pub = node.create_publisher(Twist, "cmd_vel_smoothed", 10)
+        out = []
+        node.create_subscription(Twist, "cmd_vel", lambda m: out.append((m.linear.x, m.angular.z)), 10)
+        command = Twist()
+        command.linear.x = 0.5
+
+        def exchange(seconds, height):
+            out.clear()
+            end = time.monotonic() + seconds
+            while time.monotonic() < end:
+                cloud_pub.publish(_cloud(node, 0.55, height))
+                odom_pub.publish(_odometry(node))
+                cmd_pub.publish(command)
+                ex.spin_once(timeout_sec=0.05)
+            return list(out)
+
+        deadline = time.monotonic() + 60.0
+        while time.monotonic() < deadline and not [u for u in exchange(1.0, 0.0) if u != (0.0, 0.0)]:
+            assert proc.poll() is None, log.read_text()
+        seen = exchange(1.0, 0.0)  # 0.2 m above the base: an obstacle
+        assert seen and 0.0 < seen[-1][0] < 0.5, seen[-3:]
+        above = exchange(1.0, 0.5)  # 0.7 m above the base: over max_height
+        assert above and above[-1] == (0.5, 0.0), above[-3:]
+    finally:
+        rc = stop(proc)
+    assert rc == 0, log.read_text()
