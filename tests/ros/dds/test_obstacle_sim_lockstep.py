@@ -100,3 +100,51 @@ def test_plot_draws_the_run_over_its_world(filtered, tmp_path):
     assert len(x) > 1000 and np.quantile(distance, 0.95) < 0.05, np.quantile(distance, [0.5, 0.95])
     assert plot_main([str(bag), "--world", str(world_path), "--out", str(tmp_path / "cli")]) == 0
     assert (tmp_path / "cli" / "trajectory.png").exists()
+
+
+def _node_parameters(params):
+    """The obstacle_filter node's parameters for ``params`` (ObstacleParams): those that differ from its defaults."""
+    from dataclasses import fields
+
+    from safefilter.obstacle.params import ObstacleParams
+
+    defaults = ObstacleParams(footprint=params.footprint)
+    out = {"footprint": f"'{params.footprint}'", "source_timeout": params.max_scan_age}
+    for field in fields(params):
+        value = getattr(params, field.name)
+        if field.name not in ("footprint", "max_scan_age") and value != getattr(defaults, field.name):
+            out[field.name] = value
+    return out
+
+
+def test_the_ros_path_reproduces_the_study_s_run(tmp_path):
+    """obstacle-sim and the node in lockstep, with the study's filter parameters and seed, drive the robot where the
+    study's in-process run does: the scans, odometry and commands cross DDS and come back to the same numbers."""
+    from safefilter.obstacle import study
+    from safefilter.obstacle.emulator import LimoModel
+    from safefilter.obstacle.world import World
+
+    world_path = tmp_path / "world.yaml"
+    world_path.write_text(yaml.safe_dump(WORLD))
+    world = World.from_yaml(world_path)
+    seed, seconds = 3, 10.0
+    trace = []
+    expected = study.run("filter", "teleop", world, 0, seed=seed, duration=seconds, trace=trace)
+    summary = tmp_path / "summary.json"
+    params = {"use_sim_time": True, "sensor_x": LimoModel().sensor_x,
+              **_node_parameters(study.filter_params(LimoModel(), world))}
+    node = start("safefilter.ros.obstacle_node", params, DOMAIN, tmp_path / "filter.log")
+    try:
+        sim = start("safefilter.ros.obstacle_sim", {"world": str(world_path), "lockstep": True, "lockstep_timeout": 5.0,
+                                                     "driver": "teleop", "seed": seed, "duration": seconds,
+                                                     "summary_path": str(summary)}, DOMAIN, tmp_path / "sim.log")
+        assert wait_exit(sim, 300.0) == 0, (tmp_path / "sim.log").read_text()
+    finally:
+        stop(node)
+    result = json.loads(summary.read_text())
+    assert result["steps"] == len(trace) == 200 and result["missed"] == 0, result
+    assert result["collided"] == expected.collided
+    # the path turns at walls: a command that differed anywhere would put it elsewhere (the two differ where the
+    # quaternion and nanosecond stamps round: 4e-9 m after 25 s of teleop on config/worlds/obstacle_world.yaml)
+    assert np.abs(np.array(result["pose"]) - np.array(trace[-1][1:4])).max() < 1e-5, (result["pose"], trace[-1][1:4])
+    assert np.ptp([row[3] for row in trace]) > 1.0  # it did turn
