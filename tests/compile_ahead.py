@@ -2,12 +2,12 @@
 
 The README's test command runs two pytest workers. On an empty numba cache each worker compiled
 every family its tests needed, and both needed many of the same ones, so a family was often
-compiled twice at once. tests/conftest.py runs this script in one process per worker before the
-workers start: each family entry point below is compiled once, the shares in parallel, and the
-workers load them from the cache. A family missing from the list is compiled by the first test
-that needs it, as before (slower, not wrong).
+compiled twice at once. tests/conftest.py runs this script before the workers start, on as many
+processes as workers: each family entry point below is compiled once, each process taking the
+next family in :func:`order` when it gets free, and the workers load them from the cache. A family
+missing from the list is compiled by the first test that needs it, as before (slower, not wrong).
 
-``python tests/compile_ahead.py K N``: compile share ``K`` of ``N``.
+``python tests/compile_ahead.py N``: compile them on ``N`` processes.
 """
 
 from __future__ import annotations
@@ -61,23 +61,17 @@ def codes(name: str) -> tuple:
             INVARIANTS["braking" if "braking" in parts else "lag"], NOMINALS[nominal], "real" in parts)
 
 
-def shares(n: int) -> list[list[str]]:
-    """The families split into ``n`` shares of about equal compilation time, the predictive ones in
-    the first share (their horizon QP is compiled once there)."""
-    # the notice's estimates: an entry point, and the horizon QP every predictive family links
-    # (compiled once per process, so the predictive families go together)
-    from safefilter.cruise.family import SECONDS_ENTRY, SECONDS_HORIZON
+def order() -> list[str]:
+    """The families in the order the workers take them, each as soon as one is free.
 
-    out = [[] for _ in range(n)]
-    load = [0.0] * n
+    First the predictive family with the most entry points: it compiles the horizon QP that every
+    predictive family links, and once it is in the cache the others load it. Then the other
+    families, the costliest first, while that one compiles; the other predictive ones last."""
     predictive = [name for name in FAMILIES if "predictive" in name]
-    out[0] = list(predictive)
-    load[0] = SECONDS_HORIZON + SECONDS_ENTRY * sum(len(FAMILIES[name]) for name in predictive)
-    for name in sorted((name for name in FAMILIES if name not in predictive), key=lambda x: -len(FAMILIES[x])):
-        k = min(range(n), key=load.__getitem__)
-        out[k].append(name)
-        load[k] += SECONDS_ENTRY * len(FAMILIES[name])
-    return out
+    leader = max(predictive, key=lambda name: len(FAMILIES[name]))
+    by_cost = lambda names: sorted(names, key=lambda name: -len(FAMILIES[name]))  # noqa: E731 (stable: ties keep FAMILIES' order)
+    rest = [name for name in FAMILIES if name not in predictive]
+    return [leader, *by_cost(rest), *by_cost(name for name in predictive if name != leader)]
 
 
 def compile_family(name: str) -> None:
@@ -103,10 +97,23 @@ def compile_family(name: str) -> None:
             raise ValueError(f"unknown entry point {entry!r} of {name}")
 
 
-def main(argv: list[str]) -> int:
-    k, n = int(argv[0]), int(argv[1])
-    for name in shares(n)[k]:
+def _compile(name: str) -> str:
+    try:
         compile_family(name)
+    except Exception as error:  # noqa: BLE001 - reported, and the first test that needs it compiles it
+        return f"{name}: {type(error).__name__}: {error}"
+    return ""
+
+
+def main(argv: list[str]) -> int:
+    """``python tests/compile_ahead.py N``: :func:`order`'s families on ``N`` worker processes."""
+    import multiprocessing
+
+    with multiprocessing.get_context("spawn").Pool(int(argv[0])) as pool:
+        failed = [error for error in pool.imap_unordered(_compile, order(), chunksize=1) if error]
+    if failed:
+        print(f"{len(failed)} failed: {failed}", file=sys.stderr)
+        return 1
     return 0
 
 

@@ -5,7 +5,7 @@ get their own domain ids: worker ``gwN`` adds ``30 N`` to ``SAFEFILTER_TEST_DOMA
 (tests/ros/dds/helpers.py; the tests' own ids span 60-81).
 
 With two or more workers on the whole suite the controller first compiles the cruise families
-the tests use, in one process per worker (tests/compile_ahead.py), so that no family is compiled
+the tests use, on one process per worker (tests/compile_ahead.py), so that no family is compiled
 twice at once.
 
 Under CI (``CI`` set) hypothesis runs derandomized: the same examples every
@@ -52,19 +52,18 @@ def pytest_configure(config):
                      "(minutes on an empty numba cache, seconds on a warm one)\n")
     sys.stderr.flush()
     start = time.monotonic()
-    procs = [subprocess.Popen([sys.executable, str(script), str(k), str(workers)], stdout=subprocess.DEVNULL,
-                              stderr=subprocess.PIPE, text=True) for k in range(workers)]
+    proc = subprocess.Popen([sys.executable, str(script), str(workers)], stdout=subprocess.DEVNULL,
+                            stderr=subprocess.PIPE, text=True)
     failed = []
-    for proc in procs:
-        try:
-            _, err = proc.communicate(timeout=1800)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            _, err = proc.communicate()
-        if proc.returncode != 0:
-            failed.append(err.strip().splitlines()[-1:] or [f"exit code {proc.returncode}"])
+    try:
+        _, err = proc.communicate(timeout=1800)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        _, err = proc.communicate()
+    if proc.returncode != 0:
+        failed.append(err.strip().splitlines()[-1:] or [f"exit code {proc.returncode}"])
     # not an error: a family that is not compiled here is compiled by the first test that needs it
     line = f"compiled the cruise families ahead in {workers} processes: {time.monotonic() - start:.0f} s"
     if failed:
-        line += f" (a share failed: {failed})"
+        line += f" (some failed: {failed})"
     sys.stderr.write(line + "\n")

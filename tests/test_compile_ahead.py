@@ -1,6 +1,6 @@
 """tests/compile_ahead.py names real families and splits them without loss."""
 
-from tests.compile_ahead import FAMILIES, codes, shares
+from tests.compile_ahead import FAMILIES, codes, order
 
 from safefilter.cruise import family
 
@@ -10,8 +10,9 @@ def test_every_listed_family_name_is_the_family_it_builds():
         assert family.get(*codes(name)).name == name  # built, not compiled
 
 
-def test_the_shares_hold_every_family_once_and_the_predictive_ones_together():
-    for n in (2, 3):
-        split = shares(n)
-        assert sorted(name for share in split for name in share) == sorted(FAMILIES)
-        assert {name for name in FAMILIES if "predictive" in name} <= set(split[0])
+def test_the_order_holds_every_family_once_and_one_predictive_family_first():
+    names = order()
+    assert sorted(names) == sorted(FAMILIES)
+    predictive = [i for i, name in enumerate(names) if "predictive" in name]
+    # one compiles the horizon QP while the others compile what does not link it
+    assert predictive[0] == 0 and predictive[1:] == list(range(len(names) - len(predictive) + 1, len(names)))
