@@ -49,6 +49,7 @@ safety_filter:
     input_delay_hi: 0.0
     tau2_max: 0.0                # s; real row: the largest second pole
     odom_latency_max: 0.0        # s; real row: the oldest odometry accepted
+    tick_jitter_max: 0.0         # s; real row: each tick within this of its time on the dt grid (< dt/2)
     mode: "paper"
     backend: "numba"
     ego_odom_topic: "/limo_1/odometry/filtered"

@@ -26,6 +26,7 @@ safety_filter:
     input_delay_hi: 0.1
     tau2_max: 0.05               # s: the speed loop's second pole
     odom_latency_max: 0.06       # s: older ego odometry (or a stamp in the future) is the fallback
+    # tick_jitter_max: 0.005     # s: if the node's timer runs its ticks off their dt grid, by at most this
     ego_odom_topic: "/limo_1/odometry/filtered"
     front_odom_topic: "/limo_2/odometry/filtered"
     cmd_vel_topic: "/limo_1/cmd_vel"

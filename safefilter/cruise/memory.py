@@ -102,6 +102,7 @@ CONFIG_LAYOUT = (
     ("REAL_TAU2", 1, "tau2_max"),
     ("REAL_DECEL", 1, "front_decel_max"),
     ("REAL_AGE_MAX", 1, "odom_latency_max"),
+    ("REAL_JITTER", 1, "2*tick_jitter_max: how far two ticks' spacing may be from its grid's"),
 )
 STATE_LAYOUT = (
     ("ARMED", 1, "1.0 once armed"),
@@ -223,6 +224,7 @@ def _make_real(mem, params):
     mem[REAL_TAU2] = params.tau2_max
     mem[REAL_DECEL] = params.front_decel_max
     mem[REAL_AGE_MAX] = params.odom_latency_max
+    mem[REAL_JITTER] = 2.0 * params.tick_jitter_max
     rearm_real(mem)
 
 

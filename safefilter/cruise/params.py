@@ -139,6 +139,8 @@ class CruiseParams:
                                 description="real rows: the largest second pole of the plant, w' = (k*u - w)/tau, v' = (w - v)/tau2 (0: first order)")
     odom_latency_max: float = parameter(0.0, unit="s", check="nonnegative",
                                         description="real rows: the oldest odometry accepted (its age, the tick time minus its stamp); older or from the future: the fallback")
+    tick_jitter_max: float = parameter(0.0, unit="s", check="nonnegative",
+                                       description="real rows: each tick runs within this of its time on the dt grid (a timer's jitter), so two ticks are dt +- 2*tick_jitter_max apart; < dt/2")
 
     def __post_init__(self):
         validate_fields(self)
@@ -172,7 +174,7 @@ class CruiseParams:
             raise ValueError(f"input_delay_lo must be <= input_delay_hi, got {self.input_delay_lo!r} > "
                              f"{self.input_delay_hi!r}")
         if self.front_decel_max == 0.0:
-            for name in ("input_delay_hi", "tau2_max", "odom_latency_max"):
+            for name in ("input_delay_hi", "tau2_max", "odom_latency_max", "tick_jitter_max"):
                 if getattr(self, name) > 0.0:
                     raise ValueError(f"{name} needs the real rows: front_decel_max must be > 0 (how hard the front "
                                      f"may brake), got front_decel_max=0 with {name}={getattr(self, name)!r}")
@@ -180,11 +182,14 @@ class CruiseParams:
         if self.u_min < 0.0:
             raise ValueError(f"u_min must be >= 0 with the real rows (front_decel_max > 0: the ego's position is "
                              f"non-decreasing in every command), got {self.u_min!r}")
-        ticks = math.ceil((self.input_delay_hi + self.odom_latency_max) / self.dt) + 2
+        if not 2.0 * self.tick_jitter_max < self.dt:
+            raise ValueError(f"tick_jitter_max must be < dt/2 (ticks in order), got {self.tick_jitter_max!r} with "
+                             f"dt={self.dt!r}")
+        ticks = math.ceil((self.input_delay_hi + self.odom_latency_max + 4.0 * self.tick_jitter_max) / self.dt) + 2
         if ticks > COMMAND_HISTORY:
-            raise ValueError(f"input_delay_hi + odom_latency_max must fit in the tick's command history of "
-                             f"{COMMAND_HISTORY} ticks of dt={self.dt!r} s, got input_delay_hi={self.input_delay_hi!r} "
-                             f"+ odom_latency_max={self.odom_latency_max!r}")
+            raise ValueError(f"input_delay_hi + odom_latency_max (+ 4 tick_jitter_max) must fit in the tick's command "
+                             f"history of {COMMAND_HISTORY} ticks of dt={self.dt!r} s, got input_delay_hi="
+                             f"{self.input_delay_hi!r} + odom_latency_max={self.odom_latency_max!r}")
 
     @property
     def real_rows(self) -> bool:

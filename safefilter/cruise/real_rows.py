@@ -4,8 +4,9 @@
 ``u`` for one hold, then ``u_min = 0`` for good" keeps the ego ``delta/xi`` behind every front that
 brakes at most ``front_decel_max`` (to a stop), for every plant of the box the plant is assumed
 in (``robust``'s, ``adaptive``'s prior) at ``(tau_hi, k_hi)``, every second pole up to
-``tau2_max`` and every command's own delay in ``input_delay_lo..input_delay_hi``, from the
-odometry measured ``age`` seconds before the tick (worst within the noise bounds). The ego's
+``tau2_max``, every command's own delay in ``input_delay_lo..input_delay_hi`` and every tick
+within ``tick_jitter_max`` of its grid time, from the odometry measured ``age`` seconds before
+the tick (worst within the noise bounds). The ego's
 position is bounded by its *rest point* ``P = p + tau2*v + tau*w`` (``P' = k*u``), which is
 piecewise linear in time; the worst front is concave; so the largest gap violation over all times
 and delays is at finitely many points (the interval's ends for each switch): no time grid, no
@@ -31,6 +32,7 @@ from safefilter.cruise.memory import (
     REAL_DELAY_LO,
     REAL_HEAD,
     REAL_HELD,
+    REAL_JITTER,
     REAL_LAST,
     REAL_PRIOR,
     REAL_START_OK,
@@ -109,24 +111,25 @@ def _lead(mem, age, dt, d_lo, d_hi, u_prior):
 
 
 @kernel_inline
-def _w_bound(mem, age, dt, d_hi, tau_lo, tau_hi, k_hi, u_prior):
+def _w_bound(mem, age, dt, d_hi, jitter, tau_lo, tau_hi, k_hi, u_prior):
     """A bound on the unmeasured ``w`` of every plant with a second pole, at the odometry's stamp.
 
     ``w`` is a low-pass of ``k*u`` (``w' = (k*u - w)/tau``), so over a hold it is a convex
     combination of its start and of ``k*u`` of the commands in force then, with the start's weight
     ``exp(-dt/tau)`` in ``[e_lo, e_hi]``: the bound at this tick follows from the last tick's
     (``REAL_W_NOW``, pushed with the command); between two ticks ``w`` stays below the larger of
-    the older bound and ``k_hi`` times the commands possibly in force since."""
+    the older bound and ``k_hi`` times the commands possibly in force since. Ticks are
+    ``dt +- jitter`` apart: a decay over the shortest spacing, a rise over the longest."""
     w_unknown = k_hi * u_prior  # before arming: commands <= u_prior (docs/design.md 10.3)
-    spread = int(math.ceil(d_hi / dt))
+    spread = int(math.ceil((d_hi + jitter) / dt))
     y = k_hi * _largest_sent(mem, spread + 1, u_prior)
     w_prev = _back(mem, REAL_W, 1, w_unknown)
-    e = math.exp(-dt / tau_hi) if w_prev >= y else math.exp(-dt / tau_lo)
+    e = math.exp(-(dt - jitter) / tau_hi) if w_prev >= y else math.exp(-(dt + jitter) / tau_lo)
     w_now = y + e * (w_prev - y)
     mem[REAL_W_NOW] = w_now
     if age <= 0.0:
         return w_now
-    m = int(math.ceil(age / dt))
+    m = int(math.ceil((age + jitter) / dt))
     w_old = _back(mem, REAL_W, m, w_unknown)
     y_since = k_hi * _largest_sent(mem, m + spread + 1, u_prior)
     return max(w_old, y_since)
@@ -152,6 +155,7 @@ def real_row(mem, p, v, p_f, v_f, w_v, w_p, tau_lo, tau_hi, k_lo, k_hi):
     u_prior = mem[REAL_PRIOR]
     d_lo = mem[REAL_DELAY_LO]
     d_hi = mem[REAL_DELAY_HI]
+    jitter = mem[REAL_JITTER]  # 2*tick_jitter_max: another tick's send time is off its grid time by at most this
     tau2 = mem[REAL_TAU2]
     decel = mem[REAL_DECEL]
     v_f_pos = v_f if v_f > 0.0 else 0.0  # A2: v_f >= 0
@@ -159,18 +163,19 @@ def real_row(mem, p, v, p_f, v_f, w_v, w_p, tau_lo, tau_hi, k_lo, k_hi):
     v_hi = max(v + w_v, 0.0)
     w_s = v_hi  # tau2 = 0: w = v
     if tau2 > 0.0:
-        w_s = max(w_s, _w_bound(mem, age, dt, d_hi, tau_lo, tau_hi, k_hi, u_prior))
+        w_s = max(w_s, _w_bound(mem, age, dt, d_hi, jitter, tau_lo, tau_hi, k_hi, u_prior))
     gap = p_f - p - w_p
     rest = tau2 * v_hi + tau_hi * w_s - gap + mem[DELTA] / mem[XI]  # P - p_f + delta/xi, before the commands
-    margin = MARGIN_RELATIVE * (1.0 + abs(gap) + abs(rest) + k_hi * u_prior * (d_hi + age + dt))
+    margin = MARGIN_RELATIVE * (1.0 + abs(gap) + abs(rest) + k_hi * u_prior * (d_hi + jitter + age + dt))
     held = mem[REAL_HELD] != 0.0
     bound = math.inf
     start_short = 0.0  # by how much the start (u-independent) misses, when not shown safe before
-    # each command has its own delay in [d_lo, d_hi] (kept in order: d_hi - d_lo <= dt); the new
-    # command switches in at t + d0, the stop after it at t + dt + d1: the worst of both at the
-    # interval's ends (section 10.3), the in-flight switches at their own worst (_lead)
+    # each command has its own delay in [d_lo, d_hi] (in order); the new command switches in at
+    # t + d0, the stop after it at t + dt + d1: the worst of both at the interval's ends (section
+    # 10.3), the in-flight switches at their own worst (_lead). The other ticks' send times are off
+    # their grid times, seen from this tick, by up to +-jitter: their delays widen by that
     u_last = _back(mem, REAL_U, 1, u_prior)
-    lead = _lead(mem, age, dt, d_lo, d_hi, u_prior)
+    lead = _lead(mem, age, dt, d_lo - jitter, d_hi + jitter, u_prior)
     for a in range(2):
         d0 = d_lo if a == 0 else d_hi
         sent = k_hi * (u_last * (d0 + age) - lead)  # P's rise from the stamp to t + d0
@@ -179,7 +184,7 @@ def real_row(mem, p, v, p_f, v_f, w_v, w_p, tau_lo, tau_hi, k_lo, k_hi):
             if short > start_short:
                 start_short = short
         for b in range(2):
-            d1 = d_lo if b == 0 else d_hi
+            d1 = d_lo - jitter if b == 0 else d_hi + jitter
             span = dt + d1 - d0  # how long the new command is in force
             if span <= SPAN_MIN * dt:
                 continue  # never in force: the start at t + d0 above

@@ -158,6 +158,9 @@ def test_the_osqp_backend_keeps_the_same_history():
     (dict(front_decel_max=-1.0), "front_decel_max"),
     (dict(front_decel_max=0.0), "front_decel_max"),  # a delay told without the front's bound
     (dict(u_min=-0.1), "u_min"),
+    (dict(tick_jitter_max=-0.001), "tick_jitter_max"),
+    (dict(tick_jitter_max=0.05), "tick_jitter_max"),  # dt/2: ticks could meet
+    (dict(tick_jitter_max=math.nan), "tick_jitter_max"),
 ])
 def test_bad_values_name_the_field(change, field):
     with pytest.raises(ValueError, match=field):
@@ -188,3 +191,53 @@ def test_in_adaptive_mode_the_row_is_on_the_prior_box_not_the_learned_one():
         p, v = zoh_step(p, v, float(u), dt, 0.1, 1.5)
     tau_lo, tau_hi, k_lo, k_hi = learner.parameter_box()
     assert tau_hi < 0.3 and k_hi - k_lo < 0.5, learner.parameter_box()
+
+
+def _rest_behind_a_stopped_front(cp, jitter, room=0.12):
+    """The box's slowest, strongest plant (first order) sent 0.3 for 8 ticks, then 0.1 with the
+    longest delay; that tick ran ``jitter`` late and the tick now runs ``jitter`` early, so the 0.3
+    is in force ``2*jitter`` longer than the grid says. Now the row's bound is sent behind a front
+    stopped ``room`` beyond the ego's rest point, and the next tick, ``jitter`` late, sends the stop:
+    the largest ``c`` the ego comes to rest at, over each command's delay at either end."""
+    from safefilter.cruise.true_plant import TruePlant
+
+    dt, tau, k = cp.dt, cp.tau_hi, cp.k_hi
+    d_lo, d_hi = cp.input_delay_lo, cp.input_delay_hi
+    history, late = [0.3] * 8 + [0.1], [0.0] * 8 + [jitter]
+    worst = -math.inf
+    for d0 in (d_lo, d_hi):
+        for d1 in (d_lo, d_hi):
+            f = CruiseFilter(cp, mode="robust")
+            plant = TruePlant(tau, k, 0.0, 0.0, 0.0, k * 0.3)
+            last = None
+            for i, u_nom in enumerate(history):
+                t = i * dt + late[i]
+                plant.advance(t)
+                u = f.filter_command(u_nom, plant.p, plant.v, 1e3, 0.0, 0.0, age=0.0).u
+                assert u == u_nom
+                plant.cmd_delay = d_lo if last is None or u > last else d_hi  # a rise early, a fall late
+                plant.command(t, u)
+                last = u
+            now = len(history) * dt - jitter
+            plant.advance(now)
+            p_f = plant.p + tau * plant.v + cp.delta / cp.xi + room
+            r = f.filter_command(cp.u_max, plant.p, plant.v, p_f, 0.0, 0.0, age=0.0)
+            assert f.real_row == "bound" and r.u == f._mem[ck.REAL_BOUND] and 0.0 < r.u < cp.u_max
+            plant.cmd_delay = d0
+            plant.command(now, r.u)
+            plant.cmd_delay = d1
+            plant.command((len(history) + 1) * dt + jitter, 0.0)
+            plant.advance(now + 40.0 * tau)
+            worst = max(worst, cp.delta - cp.xi * (p_f - plant.p))
+    return worst
+
+
+def test_the_row_told_the_tick_jitter_holds_where_one_not_told_crosses():
+    """Ticks 10 ms off their grid (docs/design.md 10.3): the row told ``tick_jitter_max`` keeps the
+    ego behind the stopped front whichever end each delay takes, by the noise bounds' 3 mm and no
+    more; told none, it crosses by 18 mm."""
+    # the shortest delay above 2*jitter: the new command then never waits for the 0.3's late fall
+    jittery = REAL.replace(tau2_max=0.0, odom_latency_max=0.0, input_delay_lo=0.03)
+    assert -0.0031 < _rest_behind_a_stopped_front(jittery.replace(tick_jitter_max=0.01), 0.01) <= 0.0
+    assert _rest_behind_a_stopped_front(jittery, 0.01) > 0.015
+    assert _rest_behind_a_stopped_front(jittery, 0.0) <= 0.0  # without the jitter the plain row holds
