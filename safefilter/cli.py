@@ -268,7 +268,7 @@ def realism_table(summary: dict) -> str:
 #: The CruiseParams fields ``safefilter study`` takes as flags (``--gains`` gives alpha1, alpha2).
 _STUDY_FIELDS = ("sampling", "invariant", "horizon", "block", "graded_blocks", "horizon_rows", "horizon_margin",
                  "horizon_caution", "falsify_after", "T",
-                 "v_disturbance_bound", "falsify_recovery", "v_disturbance_max")
+                 "v_disturbance_bound", "falsify_recovery", "v_disturbance_max", "tick_jitter_max")
 
 
 _DELEGATED = {
