@@ -241,3 +241,40 @@ def test_the_row_told_the_tick_jitter_holds_where_one_not_told_crosses():
     assert -0.0031 < _rest_behind_a_stopped_front(jittery.replace(tick_jitter_max=0.01), 0.01) <= 0.0
     assert _rest_behind_a_stopped_front(jittery, 0.01) > 0.015
     assert _rest_behind_a_stopped_front(jittery, 0.0) <= 0.0  # without the jitter the plain row holds
+
+
+def _rest_after_a_rise(cp, jitter, room=0.02):
+    """A known plant with a second pole, at rest, sent 0.4 after 30 ticks of 0; the tick now runs
+    ``2*jitter`` after its grid place relative to that one, so ``w`` (the low-pass of ``k*u``) has
+    risen longer than one ``dt``. The row's bound is sent behind a front stopped ``room`` beyond the
+    rest point, then the stop a ``dt`` later: the ``c`` the ego comes to rest at."""
+    from safefilter.cruise.true_plant import TruePlant
+
+    dt = cp.dt
+    f = CruiseFilter(cp, mode="robust")
+    plant = TruePlant(cp.tau_hi, cp.k_hi, cp.tau2_max, 0.0, 0.0, 0.0)
+    for i, u_nom in enumerate([0.0] * 30 + [0.4]):
+        plant.advance(i * dt)
+        assert f.filter_command(u_nom, plant.p, plant.v, plant.p + 1e3, 0.0, 0.0, age=0.0).u == u_nom
+        plant.command(i * dt, u_nom)
+    now = 31 * dt + 2 * jitter
+    plant.advance(now)
+    _, w, v = plant.x
+    p_f = plant.p + cp.tau2_max * v + cp.tau_hi * w + cp.delta / cp.xi + room
+    r = f.filter_command(cp.u_max, plant.p, plant.v, p_f, 0.0, 0.0, age=0.0)
+    assert f.real_row == "bound" and r.u == pytest.approx(f._mem[ck.REAL_BOUND], rel=1e-12) and 0.0 < r.u < cp.u_max
+    plant.command(now, r.u)
+    plant.command(now + dt, 0.0)
+    plant.advance(now + 40.0)
+    return cp.delta - cp.xi * (p_f - plant.p)
+
+
+def test_the_second_pole_s_bound_widens_with_the_jitter():
+    """The bound on ``w`` follows it over a tick spacing of ``dt + 2J`` when told the jitter: the ego
+    rests behind the line (3 mm); the same row with that bound over ``dt`` alone crosses (+3.6 mm,
+    planted in real_rows._w_bound's call; the lead's and the stop's widening kept)."""
+    known = REAL.replace(tau=0.3, k=1.5, tau_lo=0.3, tau_hi=0.3, k_lo=1.5, k_hi=1.5, input_delay_hi=0.0,
+                         odom_latency_max=0.0, v_noise_bound=0.0, p_noise_bound=0.0)
+    assert _rest_after_a_rise(known.replace(tick_jitter_max=0.01), 0.01) <= 0.0
+    assert _rest_after_a_rise(known, 0.01) > 0.0  # told none
+    assert _rest_after_a_rise(known, 0.0) <= 0.0
