@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from safefilter.names import DEFAULT_TOPICS, DIAGNOSTIC_NAME
+from safefilter.ros.messages import stamp_seconds, yaw_of
 
 __all__ = ["BagRecorder", "read_bag", "read_planar_run", "read_topics", "select_topics", "bag_topics", "bag_start_ns", "Topic", "TYPES"]
 
@@ -334,14 +335,11 @@ def read_planar_run(path, *, scan_topic=None, odom_topic=None, ground_truth_topi
         for conn, ts, raw in reader.messages(connections=conns):
             msg = store.deserialize_cdr(raw, conn.msgtype)
             if conn.topic == scan_topic:
-                stamp = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
-                out_scans.append((stamp, msg.angle_min, msg.angle_increment, msg.range_min, msg.range_max,
-                                  np.asarray(msg.ranges, dtype=float)))
+                out_scans.append((stamp_seconds(msg.header.stamp), msg.angle_min, msg.angle_increment, msg.range_min,
+                                  msg.range_max, np.asarray(msg.ranges, dtype=float)))
             elif conn.topic in poses:
-                q = msg.pose.pose.orientation
-                yaw = math.atan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z))
-                stamp = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
-                poses[conn.topic].append((stamp, msg.pose.pose.position.x, msg.pose.pose.position.y, yaw))
+                poses[conn.topic].append((stamp_seconds(msg.header.stamp), msg.pose.pose.position.x,
+                                          msg.pose.pose.position.y, yaw_of(msg.pose.pose.orientation)))
             else:
                 commands[conn.topic].append((ts * 1e-9, msg.linear.x, msg.angular.z))
 

@@ -12,7 +12,6 @@ bad data gives the stop and the reason in /diagnostics.
 
 from __future__ import annotations
 
-import math
 import sys
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -26,15 +25,12 @@ from sensor_msgs.msg import LaserScan, PointCloud2
 from std_srvs.srv import SetBool
 
 from safefilter.ros.node import parameter_descriptor
+from safefilter.ros.messages import stamp_seconds, yaw_of
 from safefilter.ros.obstacle_logic import Configuration, ObstacleLogic, node_parameter_specs
 from safefilter.ros.pointcloud import cloud_xyz
 from safefilter.ros.runtime import run_node
 
 DIAGNOSTIC_NAME = "safefilter: obstacle filter"
-
-
-def _seconds(stamp) -> float:
-    return stamp.sec + stamp.nanosec * 1e-9
 
 
 class ObstacleFilterNode(Node):
@@ -66,7 +62,7 @@ class ObstacleFilterNode(Node):
         return self.get_clock().now().nanoseconds * 1e-9
 
     def _on_scan(self, msg: LaserScan):
-        self.logic.on_scan(_seconds(msg.header.stamp), msg.angle_min, msg.angle_increment, msg.range_min,
+        self.logic.on_scan(stamp_seconds(msg.header.stamp), msg.angle_min, msg.angle_increment, msg.range_min,
                            msg.range_max, msg.ranges)
 
     def _on_cloud(self, msg: PointCloud2):
@@ -75,12 +71,11 @@ class ObstacleFilterNode(Node):
         except ValueError as error:
             self.logic.on_source_error(f"bad point cloud: {error}")
             return
-        self.logic.on_cloud(_seconds(msg.header.stamp), points)
+        self.logic.on_cloud(stamp_seconds(msg.header.stamp), points)
 
     def _on_odometry(self, msg: Odometry):
-        q = msg.pose.pose.orientation
-        yaw = math.atan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z))
-        self.logic.on_odometry(_seconds(msg.header.stamp), msg.pose.pose.position.x, msg.pose.pose.position.y, yaw,
+        self.logic.on_odometry(stamp_seconds(msg.header.stamp), msg.pose.pose.position.x, msg.pose.pose.position.y,
+                               yaw_of(msg.pose.pose.orientation),
                                msg.twist.twist.linear.x, msg.twist.twist.angular.z)
 
     def _on_command(self, msg):
