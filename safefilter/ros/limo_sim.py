@@ -417,7 +417,7 @@ class LimoSim(Node):
 def main(argv=None) -> int:
     """Entry point (``safefilter limo-sim --ros-args -p lockstep:=true ...``)."""
     return run_node(LimoSim, list(sys.argv[1:] if argv is None else argv), executor_kind="single_threaded",
-                    program="limo-sim", drive=lambda node, executor: node.run(executor))
+                    program="limo-sim", drive=LimoSim.run)
 
 
 if __name__ == "__main__":

@@ -116,7 +116,6 @@ class ObstacleSimNode(Node):
                                       np.random.default_rng(seed))
         self.driver_rng = np.random.default_rng(seed + 2)
         self.command, self.command_time, self.commands = (0.0, 0.0), -math.inf, 0
-        self.executor = None  # the one run() spins
         self.lockstep = bool(value["lockstep"])
         self.scan_pub = self.create_publisher(LaserScan, value["scan_topic"], qos_profile_sensor_data)
         self.odom_pub = self.create_publisher(Odometry, value["odom_topic"], 10)
@@ -153,7 +152,7 @@ class ObstacleSimNode(Node):
         if self.recorder is not None:
             self.recorder.write(topic, msg, stamp_ns)
 
-    def _measure(self):
+    def _measure(self, executor):
         """Publish the step's measurements (and the driver's nominal); they are stamped with its time."""
         now = self._now()
         stamp, stamp_ns = stamp_of(now), int(round(now * 1e9))
@@ -170,7 +169,7 @@ class ObstacleSimNode(Node):
         if self.driver is not None:
             nominal = self.driver(self.emulator, self.driver_rng)
             if self.lockstep:  # the filter ticks on the nominal: its measurements first
-                self._settle()
+                self._settle(executor)
             if cfg["nominal_topic"] == cfg["cmd_vel_topic"]:  # recorded as the applied command
                 self.nominal_pub.publish(_twist(nominal))
             else:
@@ -186,10 +185,10 @@ class ObstacleSimNode(Node):
             x, y, _ = self.emulator.pose
             self.reached |= math.hypot(x - self.world.goal[0], y - self.world.goal[1]) < GOAL_TOLERANCE
 
-    def _settle(self):
+    def _settle(self, executor):
         end = time.monotonic() + float(self.cfg["settle"])
         while time.monotonic() < end:
-            self.executor.spin_once(timeout_sec=max(0.0, end - time.monotonic()))
+            executor.spin_once(timeout_sec=max(0.0, end - time.monotonic()))
 
     def _send_clock(self):
         msg = Clock()
@@ -217,16 +216,15 @@ class ObstacleSimNode(Node):
     def run(self, executor) -> int:
         """Step until ``duration`` (or until stopped): in lockstep each step waits for its command, else on the wall clock."""
         cfg = self.cfg
-        self.executor = executor
         if self.lockstep:
             self._wait_for_filter(executor)
         wall_next = time.monotonic()
         while rclpy.ok() and not self._done():
             if self.lockstep:
                 self._send_clock()
-                self._settle()
+                self._settle(executor)
                 before = self.commands
-                self._measure()
+                self._measure(executor)
                 start = time.monotonic()
                 # the first answer may wait for the filter's first compilation
                 limit = float(cfg["wait_timeout"] if self.steps == 0 else cfg["lockstep_timeout"])
@@ -235,7 +233,7 @@ class ObstacleSimNode(Node):
                 fresh = self.commands > before
                 self.missed += not fresh
             else:
-                self._measure()
+                self._measure(executor)
                 wall_next += self.model.dt
                 while time.monotonic() < wall_next:
                     executor.spin_once(timeout_sec=max(0.0, wall_next - time.monotonic()))
@@ -260,7 +258,7 @@ class ObstacleSimNode(Node):
 def main(argv=None) -> int:
     """Entry point (``safefilter obstacle-sim --ros-args -p world:=W.yaml ...``)."""
     return run_node(ObstacleSimNode, list(sys.argv[1:] if argv is None else argv), executor_kind="single_threaded",
-                    program="obstacle-sim", drive=lambda node, executor: node.run(executor))
+                    program="obstacle-sim", drive=ObstacleSimNode.run)
 
 
 if __name__ == "__main__":
