@@ -189,7 +189,8 @@ class CruiseParams:
         if ticks > COMMAND_HISTORY:
             raise ValueError(f"input_delay_hi + odom_latency_max (+ 4 tick_jitter_max) must fit in the tick's command "
                              f"history of {COMMAND_HISTORY} ticks of dt={self.dt!r} s, got input_delay_hi="
-                             f"{self.input_delay_hi!r} + odom_latency_max={self.odom_latency_max!r}")
+                             f"{self.input_delay_hi!r} + odom_latency_max={self.odom_latency_max!r} (tick_jitter_max="
+                             f"{self.tick_jitter_max!r})")
 
     @property
     def real_rows(self) -> bool:

@@ -16,6 +16,7 @@ import numpy as np
 
 from safefilter.names import ERROR, OK, STATUS_NAMES, WARN
 from safefilter.obstacle.params import ObstacleParams
+from safefilter.obstacle.sources import cloud_to_ranges, virtual_scan_geometry
 from safefilter.parameters import parameter, parameter_specs, validate_fields
 
 #: ObstacleParams fields the node sets from its own nav2-named parameter.
@@ -129,8 +130,6 @@ class ObstacleLogic:
     def on_cloud(self, stamp: float, points) -> None:
         """A point cloud's (k, 3) points in the sensor frame, as the virtual scan of
         :mod:`safefilter.obstacle.sources`."""
-        from safefilter.obstacle.sources import cloud_to_ranges, virtual_scan_geometry
-
         node = self.configuration.node
         angle_min, increment, beams, range_min, range_max = virtual_scan_geometry(node.pointcloud_beams,
                                                                                   node.pointcloud_range_max)
