@@ -49,3 +49,14 @@ def row_margin(params, dx: float, dy: float) -> float:
     derived = params.derived()
     per_disc = params.sectors // 2 if params.rear_look_ahead > 0.0 else params.sectors
     return derived.delta - derived.sector_relief[_sector(dx, dy, per_disc)]
+
+
+def distance_to_segments(points, segments) -> np.ndarray:
+    """Each point's (k, 2) distance to the nearest of ``segments`` (s, 4: x1, y1, x2, y2)."""
+    x, y = np.asarray(points, dtype=float).T
+    distance = np.full(len(x), np.inf)
+    for x1, y1, x2, y2 in segments:
+        d = np.array([x2 - x1, y2 - y1])
+        s = np.clip(((x - x1) * d[0] + (y - y1) * d[1]) / (d @ d), 0.0, 1.0)
+        distance = np.minimum(distance, np.hypot(x - x1 - s * d[0], y - y1 - s * d[1]))
+    return distance

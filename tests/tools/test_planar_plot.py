@@ -10,6 +10,7 @@ from safefilter.obstacle.emulator import Emulator, LimoModel
 from safefilter.obstacle.params import LIMO_FOOTPRINT, ObstacleParams
 from safefilter.obstacle.study import make_driver
 from safefilter.obstacle.world import World
+from tests.obstacle.scans import distance_to_segments
 
 #: A room with a wall across it and a box: only static obstacles, so every return lies on a segment.
 WORLD = World.from_dict({"walls": [[0, 0, 4, 0], [4, 0, 4, 3], [4, 3, 0, 3], [0, 3, 0, 0], [2.5, 0.5, 2.5, 1.8]],
@@ -42,16 +43,6 @@ def _record(path, seconds=6.0):
     return np.ptp(yaws)
 
 
-def _distance_to_world(points):
-    x, y = points[:, 0], points[:, 1]
-    distance = np.full(len(x), np.inf)
-    for x1, y1, x2, y2 in WORLD.segments:
-        d = np.array([x2 - x1, y2 - y1])
-        s = np.clip(((x - x1) * d[0] + (y - y1) * d[1]) / (d @ d), 0.0, 1.0)
-        distance = np.minimum(distance, np.hypot(x - x1 - s * d[0], y - y1 - s * d[1]))
-    return distance
-
-
 def test_the_scans_drawn_lie_on_the_world_s_walls(tmp_path):
     from safefilter.tools.plot import plot_planar_bag
 
@@ -60,7 +51,7 @@ def test_the_scans_drawn_lie_on_the_world_s_walls(tmp_path):
     drawn = plot_planar_bag(tmp_path / "run", WORLD, tmp_path / "out", every=0.5)
     assert drawn.paths[0].stat().st_size > 10_000
     assert drawn.topics == {"scan": "/scan", "odometry": "/odom", "ground_truth": "/ground_truth"}
-    distance = _distance_to_world(drawn.scan_points)
+    distance = distance_to_segments(drawn.scan_points, WORLD.segments)
     # range noise 0.01 m (clipped at 2x) plus the odometry's drift over 6 s
     assert len(distance) > 3000 and np.quantile(distance, 0.95) < 0.05, np.quantile(distance, [0.5, 0.95, 1.0])
 

@@ -8,6 +8,8 @@ import pytest
 import yaml
 from helpers import domain, start, stop, wait_exit
 
+from tests.obstacle.scans import distance_to_segments
+
 DOMAIN = domain(84)
 #: A wall between the start and the goal: `direct` drives straight at it.
 WORLD = {"walls": [[0, 0, 4, 0], [4, 0, 4, 3], [4, 3, 0, 3], [0, 3, 0, 0], [2.0, 0.6, 2.0, 2.4]],
@@ -91,13 +93,8 @@ def test_plot_draws_the_run_over_its_world(filtered, tmp_path):
     drawn = plot_planar_bag(bag, world, tmp_path / "figures")
     assert drawn.paths[0].stat().st_size > 10_000
     # the scan placed with the odometry pose and the lidar's offset falls on the world's walls
-    x, y = drawn.scan_points[:, 0], drawn.scan_points[:, 1]
-    distance = np.full(len(x), np.inf)
-    for x1, y1, x2, y2 in world.segments:
-        d = np.array([x2 - x1, y2 - y1])
-        s = np.clip(((x - x1) * d[0] + (y - y1) * d[1]) / (d @ d), 0.0, 1.0)
-        distance = np.minimum(distance, np.hypot(x - x1 - s * d[0], y - y1 - s * d[1]))
-    assert len(x) > 1000 and np.quantile(distance, 0.95) < 0.05, np.quantile(distance, [0.5, 0.95])
+    distance = distance_to_segments(drawn.scan_points, world.segments)
+    assert len(distance) > 1000 and np.quantile(distance, 0.95) < 0.05, np.quantile(distance, [0.5, 0.95])
     assert plot_main([str(bag), "--world", str(world_path), "--out", str(tmp_path / "cli")]) == 0
     assert (tmp_path / "cli" / "trajectory.png").exists()
 
