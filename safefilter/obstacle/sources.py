@@ -33,7 +33,9 @@ def cloud_to_ranges(points: np.ndarray, beams: int, range_max: float, min_height
     """The virtual scan's ranges (``beams``,) from ``points`` (k, 3): x, y, z in the sensor frame, the
     sensor level and ``sensor_z`` above the base. Non-finite points, points outside the height band
     and points beyond ``range_max`` are dropped."""
-    points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    points = np.asarray(points, dtype=np.float64)
+    if points.ndim != 2 or points.shape[1] != 3:
+        raise ValueError(f"points must be (k, 3): x, y, z, got shape {points.shape}")
     x, y, z = points[:, 0], points[:, 1], points[:, 2] + sensor_z
     distance = np.hypot(x, y)
     keep = np.isfinite(distance) & np.isfinite(z) & (z >= min_height) & (z <= max_height) & (distance <= range_max)

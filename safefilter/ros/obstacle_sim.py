@@ -105,7 +105,10 @@ class ObstacleSimNode(Node):
         for name in ("command_timeout", "lockstep_timeout", "settle", "wait_timeout", "duration"):
             if not (math.isfinite(float(value[name])) and float(value[name]) >= 0.0):
                 raise ValueError(f"{name} must be finite and >= 0, got {value[name]!r}")
-        self.world = World.from_yaml(value["world"])
+        try:
+            self.world = World.from_yaml(value["world"])
+        except OSError as error:
+            raise ValueError(f"world {value['world']!r} cannot be read: {error.strerror}") from None
         self.model = LimoModel()
         outline = ObstacleParams(footprint=LIMO_FOOTPRINT).outline()
         seed = int(value["seed"])

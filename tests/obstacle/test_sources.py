@@ -4,6 +4,7 @@ point per bearing, the binning's bound, and the filter's command from it."""
 import math
 
 import numpy as np
+import pytest
 
 from safefilter.obstacle.filter import ObstacleFilter
 from safefilter.obstacle.params import LIMO_FOOTPRINT, ObstacleParams
@@ -63,3 +64,9 @@ def test_the_filter_slows_for_a_wall_the_cloud_sees_and_not_for_one_above_it():
     assert 0.0 <= near[0] < 0.4  # 0.44 m from the footprint's front: slowed
     assert command(_wall(0.6, heights=(0.7,))) == (0.5, 0.0)  # above max_height: passes
     assert command(_wall(3.0)) == (0.5, 0.0)  # beyond the rows' reach
+
+
+def test_points_of_the_wrong_shape_are_named():
+    for bad in (np.zeros((4, 2)), np.zeros(6)):
+        with pytest.raises(ValueError, match="points must be"):
+            cloud_to_ranges(bad, 360, 10.0, 0.05, 0.5)

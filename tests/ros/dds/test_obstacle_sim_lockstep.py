@@ -145,3 +145,17 @@ def test_the_ros_path_reproduces_the_study_s_run(tmp_path):
     # quaternion and nanosecond stamps round: 4e-9 m after 25 s of teleop on config/worlds/obstacle_world.yaml)
     assert np.abs(np.array(result["pose"]) - np.array(trace[-1][1:4])).max() < 1e-5, (result["pose"], trace[-1][1:4])
     assert np.ptp([row[3] for row in trace]) > 1.0  # it did turn
+
+
+@pytest.mark.parametrize("params, message", [({"world": "/nonexistent/world.yaml"}, "cannot be read"),
+                                             ({"world": ""}, "world must name"),
+                                             ({"driver": "fast"}, "driver must be one of"),
+                                             ({"duration": -1.0}, "duration must be")])
+def test_bad_parameters_end_the_emulator_with_code_2_and_the_name(tmp_path, params, message):
+    world = tmp_path / "world.yaml"
+    world.write_text(yaml.safe_dump(WORLD))
+    log = tmp_path / "sim.log"
+    sim = start("safefilter.ros.obstacle_sim", {"world": str(world), **params}, DOMAIN, log)
+    rc = wait_exit(sim, 60.0)
+    stop(sim)
+    assert rc == 2 and message in log.read_text(), log.read_text()
