@@ -5,6 +5,8 @@ with the last hold ``(v_prev, u_prev, v)``, then hands the set's ``(tau, k)`` bo
 to the rows and its point estimate to the nominal law (docs/design.md, section 6).
 """
 
+import math
+
 from safefilter._numba import kernel, kernel_inline
 from safefilter.cruise.estimation import set_membership as _sm
 from safefilter.cruise.memory import (
@@ -24,8 +26,12 @@ from safefilter.cruise.memory import (
 
 
 @kernel
-def learn(mem, v, w_v):
+def learn(mem, v, w_v, u_lo, u_hi):
     """Cut the set with the last hold, then read it: ``(valid, tau, k, tau_lo, tau_hi, k_lo, k_hi)``.
+
+    ``[u_lo, u_hi]`` holds the commands in force over the hold (``PREV_U`` twice when the command
+    acts at the tick; :func:`safefilter.cruise.real_rows.held_commands` under a delay); NaN: this
+    tick's speed starts a sample but ends none.
 
     Not valid once the set is empty (falsified: the fallback until :func:`reset_model`; with
     ``falsify_recovery="relearn"`` the set restarts from the prior box instead, and this tick is valid)
@@ -34,8 +40,8 @@ def learn(mem, v, w_v):
     est = mem[ESTIMATOR:ESTIMATOR + ESTIMATOR_SIZE]
     if _sm.is_empty(est):
         return False, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
-    if mem[PREV_VALID] != 0.0:
-        if not _sm.update(est, mem[PREV_V], mem[PREV_U], v, w_v):
+    if mem[PREV_VALID] != 0.0 and not math.isnan(u_lo):
+        if not _sm.update_hull(est, mem[PREV_V], mem[PREV_U], u_lo, u_hi, v, w_v):
             return False, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
         if _sm.last_rejected(est):
             mem[SAMPLE_REJECTED] = 1.0

@@ -131,6 +131,7 @@ STATE_LAYOUT = (
     ("REAL_START_OK", 1, "real rows: 1.0 when this tick showed the start of its trajectory safe"),
     ("REAL_HELD", 1, "real rows: 1.0 once a tick's command was shown safe from its start (docs/design.md 10.3)"),
     ("REAL_LAST", 1, "real rows: the last tick's row: a REAL_* code of safefilter.cruise.real_rows"),
+    ("PREV_AGE", 1, "adaptive with the real rows: the odometry's age at the last valid tick (PREV_V's)"),
 )
 
 

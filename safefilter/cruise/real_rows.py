@@ -60,6 +60,10 @@ MARGIN_RELATIVE = 1e-12
 SPAN_MIN = 1e-9
 #: Ages up to ``odom_latency_max + AGE_TOLERANCE`` are accepted (a stamp rounded to the ns).
 AGE_TOLERANCE = 1e-9
+#: The adaptive mode learns from two ticks' odometry only when their ages differ by at most this
+#: [s] (the stamps are then ``dt`` apart but for rounding, which the slab is widened by); a larger
+#: difference (odometry at its own rate) would be a slab over the wrong interval: no sample.
+TIMING_TOLERANCE = 1e-5
 
 
 @kernel_inline
@@ -133,6 +137,50 @@ def _w_bound(mem, age, dt, d_hi, jitter, tau_lo, tau_hi, k_hi, u_prior):
     w_old = _back(mem, REAL_W, m, w_unknown)
     y_since = k_hi * _largest_sent(mem, m + spread + 1, u_prior)
     return max(w_old, y_since)
+
+
+@kernel_inline
+def held_commands(mem, age_prev, age_now, tau_lo, k_hi, v_hi):
+    """``(u_lo, u_hi, timing)`` for the adaptive mode's sample over the hold from the last tick's
+    odometry stamp to this tick's: the least and largest command possibly in force over it, for
+    every delay of ``input_delay_lo..input_delay_hi`` (widened by the jitter), and a speed bound
+    [m/s] for the stamps' spacing being off ``dt`` by up to ``TIMING_TOLERANCE`` (the plant's
+    ``|v'| <= max(k*u, v)/tau`` over that time, with ``v_hi`` bounding the speed). NaN: no sample
+    (the ages differ by more: the hold is not ``dt`` long; or no bound on the commands yet).
+
+    Time 0 is this tick and the hold is ``[-dt - age, -age]``: the command sent ``j`` ticks ago is in
+    force from ``-j*dt + d_j`` until the next one's switch at ``-(j - 1)*dt + d_(j-1)``, so it may act
+    on the hold iff ``j*dt > d_lo + age`` and ``(j - 2)*dt < d_hi + age`` (docs/design.md 6.1)."""
+    skew = abs(age_now - age_prev)
+    u_prior = mem[REAL_PRIOR]
+    if not (skew <= TIMING_TOLERANCE) or not math.isfinite(u_prior):
+        return math.nan, math.nan, math.nan
+    dt = mem[DT]
+    jitter = mem[REAL_JITTER]
+    d_lo = mem[REAL_DELAY_LO] - jitter
+    d_hi = mem[REAL_DELAY_HI] + jitter
+    # the hold of dt ending at this stamp and the one starting at the last lie within these
+    late = age_now if age_now > age_prev else age_prev
+    early = age_now if age_now < age_prev else age_prev
+    u_lo = math.inf
+    u_hi = -math.inf
+    j = 1
+    while (j - 2) * dt < d_hi + late and j < COMMAND_HISTORY - 1:
+        if j * dt > d_lo + early:
+            u = _back(mem, REAL_U, j, math.nan)
+            if math.isnan(u):  # before arming: some command in [0, u_prior] (A4)
+                u_lo = min(u_lo, 0.0)
+                u_hi = max(u_hi, u_prior)
+            else:
+                u_lo = min(u_lo, u)
+                u_hi = max(u_hi, u)
+        j += 1
+    if not (u_lo <= u_hi):
+        return math.nan, math.nan, math.nan
+    timing = 0.0
+    if skew > 0.0:
+        timing = skew * max(k_hi * u_hi, v_hi) / tau_lo
+    return u_lo, u_hi, timing
 
 
 @kernel_inline

@@ -60,7 +60,7 @@ from safefilter.cruise.memory import (  # noqa: F401 (the tick's public names)
     rows_of,
 )
 from safefilter.cruise.nominal import PMP_RESYNC, clamp, nominal_command, open_loop  # noqa: F401
-from safefilter.cruise.real_rows import fold_real_row, real_row, real_sent
+from safefilter.cruise.real_rows import fold_real_row, held_commands, real_row, real_sent
 from safefilter.cruise.rows import braking_refine, braking_row, continuous_rows, exact_rows, paper_row, rows_finite
 from safefilter.names import INVALID_INPUT, OPTIMAL, RELAXED
 
@@ -76,8 +76,13 @@ from safefilter.cruise.memory import (
     K0,
     K1,
     LATCHED,
+    MEASUREMENT_AGE,
     P_NOISE,
+    PREV_AGE,
+    PREV_U,
+    PREV_V,
     PREV_VALID,
+    REAL_JITTER,
     SAMPLE_REJECTED,
     TAU,
     U_MAX,
@@ -118,10 +123,19 @@ def prepare(mem, work, s, p, v, p_f, v_f, a_f, use_ext, u_ext, mode, exact_lag, 
     w_p = mem[P_NOISE]
     tau_lo = tau_hi = k_lo = k_hi = 0.0
     if mode == MODE_ADAPTIVE:
-        valid, tau, k_model, tau_lo, tau_hi, k_lo, k_hi = learn(mem, v, w_v)
+        u_lo = u_hi = mem[PREV_U]
+        w_sample = w_v
+        if real_rows:  # the commands in force over the last hold, under the delay (design.md 6.1)
+            prior_tau_lo, _, _, prior_k_hi = prior_box(mem[ESTIMATOR:ESTIMATOR + ESTIMATOR_SIZE])
+            u_lo, u_hi, timing = held_commands(mem, mem[PREV_AGE], mem[MEASUREMENT_AGE], prior_tau_lo, prior_k_hi,
+                                               max(mem[PREV_V], v) + w_v)
+            w_sample = w_v + timing
+            mem[PREV_AGE] = mem[MEASUREMENT_AGE]
+        valid, tau, k_model, tau_lo, tau_hi, k_lo, k_hi = learn(mem, v, w_sample, u_lo, u_hi)
         if not valid:
             return False, 0.0, 0.0, 0.0
         inv_k = 1.0 / k_model
+    learned_tau_lo, learned_tau_hi, learned_k_lo, learned_k_hi = tau_lo, tau_hi, k_lo, k_hi
     # one expression for all modes, so a degenerate box reproduces hocbf bit for bit
     base = xi * a_f - mem[K1] * c_dot - mem[K0] * c
     braking = BRAKING_LAG_ROWS  # the row used: a BRAKING_* code
@@ -142,9 +156,13 @@ def prepare(mem, work, s, p, v, p_f, v_f, a_f, use_ext, u_ext, mode, exact_lag, 
         return False, 0.0, 0.0, 0.0
     if real_rows:
         # -- the real robot's row (docs/design.md section 10): its bound is folded in at the end --
-        # on the box the plant is assumed in (Theorem 5): robust's, or the prior adaptive learns
-        # from; the learned box would need the plant inside it at every tick, which nothing proves
-        if mode == MODE_ADAPTIVE:
+        # on a box the plant is in at every tick (Theorem 5): robust's, or adaptive's learned one,
+        # whose slabs take the commands in force (Theorem 3'); its prior when the ticks jitter, since
+        # the slabs assume holds of dt
+        if mode == MODE_ADAPTIVE and mem[REAL_JITTER] == 0.0:
+            box_tau_lo, box_tau_hi = learned_tau_lo, learned_tau_hi
+            box_k_lo, box_k_hi = learned_k_lo, learned_k_hi
+        elif mode == MODE_ADAPTIVE:
             box_tau_lo, box_tau_hi, box_k_lo, box_k_hi = prior_box(mem[ESTIMATOR:ESTIMATOR + ESTIMATOR_SIZE])
         else:
             box_tau_lo, box_tau_hi = mem[VERTEX_TAU], mem[VERTEX_TAU + 3]

@@ -80,12 +80,15 @@ def _random_states(count, seed):
 
 def _lead_along(params, tau, k, tau_rows, meas, u_blocks, lengths):
     """Hn = c + xi*tau_rows*(v - v_f) + xi*(w_p + tau_rows*w_v) at every tick of the plan, rolled out
-    tick by tick on the model (plant.zoh_step) with the front at constant speed."""
+    tick by tick on the model (plant.zoh_step) with the front at constant speed; with
+    ``front_decel_max = D > 0`` the lead is over the front's worst stop, ``tau_rows*v - v_f^2/(2D)``."""
     s, p, v, p_f, v_f, _ = meas
     shift = params.xi * (params.p_noise_bound + tau_rows * params.v_noise_bound)
     out, t = [], 0.0
+    decel = params.front_decel_max
+    ahead = (lambda v: tau_rows * v - v_f * v_f / (2.0 * decel)) if decel > 0.0 else (lambda v: tau_rows * (v - v_f))
     lead = lambda p, v, t: (params.delta + params.horizon_margin - params.xi * (p_f + v_f * t - p)  # noqa: E731
-                            + params.xi * tau_rows * (v - v_f) + shift)
+                            + params.xi * ahead(v) + shift)
     out.append(lead(p, v, t))
     for u, length in zip(u_blocks, lengths):
         for _ in range(int(length)):
@@ -95,10 +98,12 @@ def _lead_along(params, tau, k, tau_rows, meas, u_blocks, lengths):
     return np.array(out)
 
 
-def test_rate_rows_are_the_exact_rows_condition_at_the_last_tick_of_each_block():
+@pytest.mark.parametrize("front_decel_max", [0.0, 1.5])
+def test_rate_rows_are_the_exact_rows_condition_at_the_last_tick_of_each_block(front_decel_max):
     """Row j of the rate QP is Hn(e_{j+1}) - kappa_j*Hn(e_j) (computed tick by tick on the model),
-    and a solved plan meets the exact rows' Hn(i+1) <= rho*Hn(i) at every tick, not only at block ends."""
-    params = RATE.replace(v_noise_bound=0.002, p_noise_bound=0.002)
+    and a solved plan meets the exact rows' Hn(i+1) <= rho*Hn(i) at every tick, not only at block ends.
+    Told a braking front (the real robot's row), the lead is over its worst stop."""
+    params = RATE.replace(v_noise_bound=0.002, p_noise_bound=0.002, front_decel_max=front_decel_max)
     rho = math.exp(-params.alpha1 * params.dt)
     rng = np.random.default_rng(5)
     solved = 0

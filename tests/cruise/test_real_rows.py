@@ -172,25 +172,33 @@ def test_the_paper_mode_refuses_the_real_rows():
         CruiseFilter(REAL.replace(tau2_max=0.0, input_delay_hi=0.0, odom_latency_max=0.0), mode="paper")
 
 
-def test_in_adaptive_mode_the_row_is_on_the_prior_box_not_the_learned_one():
-    """Theorem 5 needs the plant in the row's box at every tick: the prior is assumed, the learned
-    box is not proved to hold it under a delay or a second pole. Fed the same measurements and
-    commands, an adaptive filter's row is the robust filter's on the prior box, tick for tick, while
-    its learned box has shrunk well inside the prior."""
+def test_in_adaptive_mode_the_row_is_on_the_learned_box_unless_the_ticks_jitter():
+    """Theorem 5 needs the plant in the row's box at every tick. The adaptive set keeps it under the
+    delay told (its slabs take every command possibly in force, Theorem 3'), so the row is on the
+    learned box; with jittered ticks the slabs' holds are not ``dt`` long, and the row stays on the
+    prior. Fed the same measurements and commands: a jittery learner's row is the robust filter's on
+    the prior box, tick for tick; the learner's is looser once its box has shrunk, and never tighter."""
     from safefilter.cruise.plant import zoh_step
 
     cp = REAL.replace(nominal="receding")
     learner, prior = CruiseFilter(cp, mode="adaptive"), CruiseFilter(cp, mode="robust")
+    jittery = CruiseFilter(cp.replace(tick_jitter_max=0.004), mode="adaptive")
+    jittery_prior = CruiseFilter(cp.replace(tick_jitter_max=0.004), mode="robust")
     p, v, p_f, dt = 0.0, 0.2, 4.0, cp.dt
     commands = 0.1 + 0.08 * np.sin(np.arange(60) * 0.7)  # rich enough to learn from
+    looser = 0
     for i, u in enumerate(commands):
-        a = learner.filter_command(float(u), p, v, p_f + 0.3 * i * dt, 0.3, 0.0, age=0.0)
-        b = prior.filter_command(float(u), p, v, p_f + 0.3 * i * dt, 0.3, 0.0, age=0.0)
-        assert a.status == b.status == OPTIMAL and a.u == b.u == u
-        assert learner._mem[ck.REAL_BOUND] == pytest.approx(prior._mem[ck.REAL_BOUND], rel=1e-12, abs=1e-12)
+        front = (p_f + 0.3 * i * dt, 0.3, 0.0)
+        results = [f.filter_command(float(u), p, v, *front, age=0.0) for f in (learner, prior, jittery, jittery_prior)]
+        assert all(r.status == OPTIMAL and r.u == u for r in results)
+        bound = [f._mem[ck.REAL_BOUND] for f in (learner, prior, jittery, jittery_prior)]
+        assert bound[2] == pytest.approx(bound[3], rel=1e-12, abs=1e-12)
+        assert bound[0] >= bound[1] - 1e-12
+        looser += bound[0] > bound[1] + 0.01
         p, v = zoh_step(p, v, float(u), dt, 0.1, 1.5)
     tau_lo, tau_hi, k_lo, k_hi = learner.parameter_box()
-    assert tau_hi < 0.3 and k_hi - k_lo < 0.5, learner.parameter_box()
+    assert tau_lo <= 0.1 <= tau_hi < 0.3 and k_lo <= 1.5 <= k_hi and k_hi - k_lo < 0.5, learner.parameter_box()
+    assert looser >= 30
 
 
 def _rest_behind_a_stopped_front(cp, jitter, room=0.12):

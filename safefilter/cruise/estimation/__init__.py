@@ -11,6 +11,7 @@ Public API (the compiled functions can be called from other numba code)::
     state = new_state(dt, tau_lo, tau_hi, k_lo, k_hi, capacity=64, confirm=1, disturbance=0.0,
                       recover=False, disturbance_max=inf)
     update(state, v, u, v_next, w) -> bool;  update_many(...);  reset(state);  restart(state);  is_empty(state)
+    update_hull(state, v, u, u_lo, u_hi, v_next, w) -> bool   # u sent, the commands in force in [u_lo, u_hi]
     recoveries(state), disturbance(state), disturbance_needed(state)   # the recovery of docs/design.md 6.4
     parameter_box(state) -> (tau_lo, tau_hi, k_lo, k_hi);  estimate(state) -> (tau, k)
     SetMembership(dt, tau_lo, tau_hi, k_lo, k_hi, v_noise_bound=0.0, confirm=1)   # as an object
@@ -40,6 +41,7 @@ from safefilter.cruise.estimation.set_membership import (
     skipped,
     state_size,
     update,
+    update_hull,
     update_many,
     vertices,
 )
@@ -63,6 +65,7 @@ __all__ = [
     "skipped",
     "state_size",
     "update",
+    "update_hull",
     "update_many",
     "vertices",
 ]

@@ -127,11 +127,12 @@ def reset(state):
 
 
 @kernel
-def _needed(state, n, v, u, v_next, w):
-    """The least bound with which some plant of the first ``n`` vertices explains ``(v, u, v_next)``.
+def _needed(state, n, v, u_lo, u_hi, v_next, w):
+    """The least bound with which some plant of the first ``n`` vertices explains ``(v, u, v_next)``
+    for some ``u`` in ``[u_lo, u_hi]`` (the commands possibly in force over the hold).
 
     Called when the sample's slab misses the polygon: the convex polygon then lies on one side
-    of the slab, where ``|v_next - a*v - b*u| - (1 + a)*w`` is affine, so its least value over the
+    of the slab, where the residual beyond ``(1 + a)*w`` is affine, so its least value over the
     polygon is at a vertex, and that vertex's plant explains the earlier data within ``W_DIST``."""
     cap = int(state[CAPACITY])
     A = HEADER
@@ -139,7 +140,9 @@ def _needed(state, n, v, u, v_next, w):
     best = math.inf
     for i in range(n):
         a = state[A + i]
-        need = abs(v_next - a * v - state[B + i] * u) - (1.0 + a) * w
+        b = state[B + i]
+        # b >= 0: the command most in the sample's favour is u_hi above the slab, u_lo below it
+        need = max(v_next - a * v - b * u_hi, a * v + b * u_lo - v_next) - (1.0 + a) * w
         best = min(best, need)
     return max(best, state[W_DIST])
 
@@ -178,24 +181,39 @@ def update(state, v, u, v_next, w):
     (:func:`rejected`) and :func:`last_rejected` is True until the next
     update. A sample that shrinks the set without emptying it is taken.
     """
+    return update_hull(state, v, u, u, u, v_next, w)
+
+
+@kernel
+def update_hull(state, v, u, u_lo, u_hi, v_next, w):
+    """:func:`update` for a hold over which the command in force is not one known ``u`` but some
+    commands in ``[u_lo, u_hi]`` (a command delay splits the hold; docs/design.md 6.1); ``u``, the
+    command sent, stays the point estimate's regressor.
+
+    The first-order plant's response over the hold is ``a*v + b*u_bar`` with ``u_bar`` a weighted
+    mean of the commands in force (weights >= 0 summing to 1), so ``u_bar`` is in the interval,
+    and the plants explaining the sample for some such ``u_bar`` are again two half-planes
+    (``b >= 0``): the upper one with ``u_hi``, the lower one with ``u_lo``. ``u_lo == u_hi`` is
+    :func:`update` to the bit."""
     if state[N_VERT] == 0.0:
         return False
     state[LAST_REJECTED] = 0.0
     state[LAST_RECOVERED] = 0.0
-    if not (math.isfinite(v) and math.isfinite(u) and math.isfinite(v_next) and math.isfinite(w)) or w < 0.0:
+    if not (math.isfinite(v) and math.isfinite(u) and math.isfinite(u_lo) and math.isfinite(u_hi)
+            and math.isfinite(v_next) and math.isfinite(w)) or w < 0.0 or u_lo > u_hi:
         return True
     n = int(state[N_VERT])
     # the slab's half-width in v: the noise's w on each end, the disturbance bound once (design.md 6.1)
     half = w + state[W_DIST]
-    # v_next - a*v - b*u <= (1 + a)*w + W_DIST   and   v_next - a*v - b*u >= -(1 + a)*w - W_DIST
-    changed = cut(state, -(v + w), -u, half - v_next)
+    # v_next - a*v - b*u_hi <= (1 + a)*w + W_DIST   and   v_next - a*v - b*u_lo >= -(1 + a)*w - W_DIST
+    changed = cut(state, -(v + w), -u_hi, half - v_next)
     shrunk = changed and state[N_VERT] > 0.0  # the vertex list was rewritten
     n_list = n  # the vertices the emptying cut (if any) acted on
     if state[N_VERT] > 0.0:
         n_list = int(state[N_VERT])
-        changed = cut(state, v - w, u, v_next + half) or changed
+        changed = cut(state, v - w, u_lo, v_next + half) or changed
     if state[N_VERT] == 0.0:
-        state[NEED_RUN] = max(state[NEED_RUN], _needed(state, n_list, v, u, v_next, w))
+        state[NEED_RUN] = max(state[NEED_RUN], _needed(state, n_list, v, u_lo, u_hi, v_next, w))
         state[REJECTED] += 1.0
         state[REJECT_RUN] += 1.0
         state[CONSISTENT_RUN] = 0.0
@@ -203,7 +221,8 @@ def update(state, v, u, v_next, w):
         # A cut that empties the set leaves the vertex list as it was, so when the first cut
         # did not change it either, the set before this sample is still there. (The second
         # cut cannot empty what the first one shrank: the first one's new edge lies inside
-        # the slab. Should rounding ever do it, the model is falsified: the safe side.)
+        # the slab: u_lo <= u_hi and (1 + a)*w >= -(1 + a)*w. Should rounding ever do it, the
+        # model is falsified: the safe side.)
         if state[REJECT_RUN] < state[CONFIRM] and not shrunk:
             state[N_VERT] = float(n)
             return True

@@ -14,7 +14,7 @@ math and the proofs: docs/design.md, section 2.1.
 
 import math
 
-from safefilter._numba import kernel
+from safefilter._numba import kernel, kernel_inline
 from safefilter.cruise.prediction.work import (
     INPUTS_MAX,
     N_USED,
@@ -26,6 +26,7 @@ from safefilter.cruise.prediction.work import (
     _CAUTION,
     _DELTA,
     _DT,
+    _FRONT_DECEL,
     _GRADED,
     _HW,
     _LEVELS,
@@ -163,6 +164,16 @@ def _blocks(pw, tick):
     return n, rest
 
 
+@kernel_inline
+def _lead(tc, v, v_f, decel):
+    """The rows' lead of the ego's rest point over the front: ``tau*(v - v_f)``, or with
+    ``decel > 0`` over where a front braking at ``decel`` would stop, ``tau*v - v_f^2/(2*decel)``."""
+    if decel > 0.0:
+        v_f = v_f if v_f > 0.0 else 0.0
+        return tc * v - 0.5 * v_f * v_f / decel
+    return tc * (v - v_f)
+
+
 @kernel
 def build(pw, tau, k, s, p, v, p_f, v_f, a_f, tau_rows=0.0, k_spread=0.0):
     """Write the horizon QP of this tick into ``pw``; return ``(n, m)``.
@@ -256,22 +267,23 @@ def build(pw, tau, k, s, p, v, p_f, v_f, a_f, tau_rows=0.0, k_spread=0.0):
             H[a, bb] += 2.0 * P * sv[n, a] * sv[n, bb]
     # the rows' lag: H of the rows' worst plant (tau_rows), the model's when not given
     tc = tau_rows if tau_rows > 0.0 else tau
+    decel = pw[_FRONT_DECEL]
     if kind == ROWS_LEAD:
         # H_j = c_j + xi*tau_r*(v_j - vf_j) <= 0 at block ends (the last one is the terminal condition)
         for j in range(n):
             for a in range(n):
                 G[j, a] = xi * (sp[j + 1, a] + tc * sv[j + 1, a])
-            hv[j] = xi * (pf[j + 1] - cp[j + 1]) - delta - xi * tc * (cv[j + 1] - vf[j + 1])
+            hv[j] = xi * (pf[j + 1] - cp[j + 1]) - delta - xi * _lead(tc, cv[j + 1], vf[j + 1], decel)
     elif kind == ROWS_RATE:
         # Hn_j = H_j + xi*(w_p + tau_r*w_v), the H the exact rows see at their worst; along block j
         # (length L, H linear in time) the rows' Hn(i+1) <= rho*Hn(i) at each tick is, at its
         # last tick, Hn_{j+1} <= kappa*Hn_j with kappa = rho/(L*(1 - rho) + rho)
         rho = pw[_RHO]
         shift = delta + pw[_NOISE_P] + tc * pw[_NOISE_V]
-        prev_const = shift - xi * (pf[0] - cp[0]) + xi * tc * (cv[0] - vf[0])
+        prev_const = shift - xi * (pf[0] - cp[0]) + xi * _lead(tc, cv[0], vf[0], decel)
         for j in range(n):
             kappa = rho / (lengths[j] * (1.0 - rho) + rho)
-            const = shift - xi * (pf[j + 1] - cp[j + 1]) + xi * tc * (cv[j + 1] - vf[j + 1])
+            const = shift - xi * (pf[j + 1] - cp[j + 1]) + xi * _lead(tc, cv[j + 1], vf[j + 1], decel)
             for a in range(n):
                 G[j, a] = xi * (sp[j + 1, a] + tc * sv[j + 1, a]) - kappa * xi * (sp[j, a] + tc * sv[j, a])
             hv[j] = kappa * prev_const - const
