@@ -20,13 +20,13 @@ safety_filter:
     k_hi: 2.0
     v_noise_bound: 0.002         # m/s
     p_noise_bound: 0.002         # m
-    v_disturbance_bound: 0.1     # m/s per hold: what a first-order plant of the box leaves unexplained under those bounds
+    v_disturbance_bound: 0.0     # m/s per hold: what the delay, pole and age bounds below leave unexplained (none; raise it for other dynamics)
     front_decel_max: 1.5         # m/s^2: the front brakes at most this hard (and stays stopped or drives off)
     input_delay_lo: 0.0          # s: from sending a command to its being in force
     input_delay_hi: 0.1
     tau2_max: 0.05               # s: the speed loop's second pole
     odom_latency_max: 0.06       # s: older ego odometry (or a stamp in the future) is the fallback
-    # tick_jitter_max: 0.005     # s: if the node's timer runs its ticks off their dt grid, by at most this
+    # tick_jitter_max: 0.005     # s: if the node's timer runs its ticks off their dt grid, by at most this (the row then uses the prior box)
     ego_odom_topic: "/limo_1/odometry/filtered"
     front_odom_topic: "/limo_2/odometry/filtered"
     cmd_vel_topic: "/limo_1/cmd_vel"

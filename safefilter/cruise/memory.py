@@ -132,6 +132,8 @@ STATE_LAYOUT = (
     ("REAL_HELD", 1, "real rows: 1.0 once a tick's command was shown safe from its start (docs/design.md 10.3)"),
     ("REAL_LAST", 1, "real rows: the last tick's row: a REAL_* code of safefilter.cruise.real_rows"),
     ("PREV_AGE", 1, "adaptive with the real rows: the odometry's age at the last valid tick (PREV_V's)"),
+    ("FILTERED_LO", 1, "adaptive, real rows, tau2_max > 0: a lower bound on the second pole's filtered command at the last stamp"),
+    ("FILTERED_HI", 1, "... and an upper bound (NaN: not known; docs/design.md 6.1)"),
 )
 
 
@@ -242,6 +244,8 @@ def rearm_real(mem):
     mem[REAL_START_OK] = 0.0
     mem[REAL_HELD] = 0.0
     mem[REAL_LAST] = -1.0
+    mem[FILTERED_LO] = math.nan
+    mem[FILTERED_HI] = math.nan
 
 
 @kernel

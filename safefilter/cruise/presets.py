@@ -42,14 +42,14 @@ PRESETS = {
                                  **_RECOVERY)),
     "learned_cruise": ("adaptive", dict(sampling="exact", alpha1=30.0, **_PRIOR_BOX, **_PLAN, horizon_caution=1.0,
                                         **_RECOVERY, invariant="braking")),
-    # learned, plus the real robot's row (docs/design.md section 10) on the prior box: a LIMO's delay,
+    # learned, plus the real robot's row (docs/design.md section 10) on the learned box: a LIMO's delay,
     # second pole, odometry age and a front braking to a stop; u_min = 0 (a U without a stop is never
-    # safe there). The plan and the mode's own rows learn; the row's proof needs only the prior.
-    # v_disturbance_bound 0.1 m/s per hold covers those bounds on the prior box (a first-order plant
-    # of the box explains the data within it: docs/realism.md); a recovery may go up to 1 m/s, a
-    # LIMO's whole speed range, so a falsification never stops the robot for good.
+    # safe there). The set's slabs take every command possibly in force under those bounds and the
+    # second pole's filtered command (Theorem 3', design.md 6.1), so the plant stays in the learned box
+    # with no disturbance bound; a recovery may still go up to 1 m/s per hold, a LIMO's whole speed
+    # range, so a falsification (the bounds broken) never stops the robot for good.
     "real": ("adaptive", dict(sampling="exact", alpha1=30.0, **_PRIOR_BOX, **_PLAN, horizon_caution=1.0,
-                              falsify_recovery="relearn", v_disturbance_bound=0.1, v_disturbance_max=1.0,
+                              falsify_recovery="relearn", v_disturbance_bound=0.0, v_disturbance_max=1.0,
                               u_min=0.0, front_decel_max=1.5,
                               input_delay_lo=0.0, input_delay_hi=0.1, tau2_max=0.05, odom_latency_max=0.06)),
 }

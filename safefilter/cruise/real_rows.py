@@ -24,6 +24,8 @@ from safefilter._numba import kernel, kernel_inline
 from safefilter.cruise.memory import (
     DELTA,
     DT,
+    FILTERED_HI,
+    FILTERED_LO,
     MEASUREMENT_AGE,
     REAL_AGE_MAX,
     REAL_BOUND,
@@ -140,28 +142,18 @@ def _w_bound(mem, age, dt, d_hi, jitter, tau_lo, tau_hi, k_hi, u_prior):
 
 
 @kernel_inline
-def held_commands(mem, age_prev, age_now, tau_lo, k_hi, v_hi):
-    """``(u_lo, u_hi, timing)`` for the adaptive mode's sample over the hold from the last tick's
-    odometry stamp to this tick's: the least and largest command possibly in force over it, for
-    every delay of ``input_delay_lo..input_delay_hi`` (widened by the jitter), and a speed bound
-    [m/s] for the stamps' spacing being off ``dt`` by up to ``TIMING_TOLERANCE`` (the plant's
-    ``|v'| <= max(k*u, v)/tau`` over that time, with ``v_hi`` bounding the speed). NaN: no sample
-    (the ages differ by more: the hold is not ``dt`` long; or no bound on the commands yet).
+def _commands_over(mem, early, late, u_prior):
+    """``(u_lo, u_hi)``: the least and largest command possibly in force between the stamps of
+    ages ``late`` (the earlier stamp, one tick back) and ``early`` (this tick's), for every delay of
+    ``input_delay_lo..input_delay_hi`` widened by the jitter.
 
-    Time 0 is this tick and the hold is ``[-dt - age, -age]``: the command sent ``j`` ticks ago is in
-    force from ``-j*dt + d_j`` until the next one's switch at ``-(j - 1)*dt + d_(j-1)``, so it may act
-    on the hold iff ``j*dt > d_lo + age`` and ``(j - 2)*dt < d_hi + age`` (docs/design.md 6.1)."""
-    skew = abs(age_now - age_prev)
-    u_prior = mem[REAL_PRIOR]
-    if not (skew <= TIMING_TOLERANCE) or not math.isfinite(u_prior):
-        return math.nan, math.nan, math.nan
+    Time 0 is this tick and the hold is ``[-dt - late, -early]``: the command sent ``j`` ticks ago is
+    in force from ``-j*dt + d_j`` until the next one's switch at ``-(j - 1)*dt + d_(j-1)``, so it may
+    act on the hold iff ``j*dt > d_lo + early`` and ``(j - 2)*dt < d_hi + late``."""
     dt = mem[DT]
     jitter = mem[REAL_JITTER]
     d_lo = mem[REAL_DELAY_LO] - jitter
     d_hi = mem[REAL_DELAY_HI] + jitter
-    # the hold of dt ending at this stamp and the one starting at the last lie within these
-    late = age_now if age_now > age_prev else age_prev
-    early = age_now if age_now < age_prev else age_prev
     u_lo = math.inf
     u_hi = -math.inf
     j = 1
@@ -175,11 +167,52 @@ def held_commands(mem, age_prev, age_now, tau_lo, k_hi, v_hi):
                 u_lo = min(u_lo, u)
                 u_hi = max(u_hi, u)
         j += 1
-    if not (u_lo <= u_hi):
+    return u_lo, u_hi
+
+
+@kernel_inline
+def held_commands(mem, age_prev, age_now, tau_lo, k_lo, k_hi, v_prev, v, w_v, sample):
+    """``(u_lo, u_hi, timing)`` for the adaptive mode's sample over the hold from the last tick's
+    odometry stamp to this tick's (``sample``: the last tick gave one's start): the least and
+    largest command possibly in force over it (:func:`_commands_over`), and a speed bound [m/s]
+    for the stamps' spacing being off ``dt`` by up to ``TIMING_TOLERANCE`` (the plant's
+    ``|v'| <= max(k*u, v)/tau`` over that time). NaN: no sample (the ages differ by more, so the
+    hold is not ``dt`` long; or nothing bounds the commands).
+
+    With a second pole (``tau2_max > 0``) the speed is the first-order plant's response to the
+    *filtered* command ``u~`` (``u~' = (u - u~)/tau2``), which over the hold lies between its value at
+    the hold's start and the commands in force: the bound on ``u~`` kept in ``FILTERED_LO/HI`` is
+    taken in, then carried to this stamp (docs/design.md 6.1). Called once per tick, before the set
+    is cut."""
+    u_prior = mem[REAL_PRIOR]
+    if not math.isfinite(u_prior):  # the first tick: the row sets it after this
+        u_prior = max(mem[U_MAX], (v + w_v) / k_lo)
+    late = age_now if age_now > age_prev else age_prev
+    early = age_now if age_now < age_prev else age_prev
+    c_lo, c_hi = _commands_over(mem, early, late, u_prior)
+    u_lo, u_hi = c_lo, c_hi
+    tau2 = mem[REAL_TAU2]
+    if tau2 > 0.0:
+        f_lo, f_hi = mem[FILTERED_LO], mem[FILTERED_HI]
+        if sample and math.isfinite(f_lo) and math.isfinite(f_hi) and c_lo <= c_hi:
+            u_lo = min(u_lo, f_lo)
+            u_hi = max(u_hi, f_hi)
+            # carried over the shortest spacing the stamps can have: the slowest decay
+            spacing = mem[DT] - mem[REAL_JITTER] - (age_now - age_prev)
+            e = math.exp(-max(spacing, 0.0) / tau2)
+            mem[FILTERED_LO] = min(c_lo, c_lo + e * (f_lo - c_lo))
+            mem[FILTERED_HI] = max(c_hi, c_hi + e * (f_hi - c_hi))
+        else:
+            # u~ = (v + tau*v')/k with tau*|v'| <= k*u_prior (|w'| <= k*u_prior/tau): from the speed alone
+            u_lo = u_hi = math.nan
+            mem[FILTERED_LO] = max(v - w_v, 0.0) / k_hi - u_prior
+            mem[FILTERED_HI] = (v + w_v) / k_lo + u_prior
+    skew = abs(age_now - age_prev)
+    if not (skew <= TIMING_TOLERANCE) or not (u_lo <= u_hi) or not sample:
         return math.nan, math.nan, math.nan
     timing = 0.0
     if skew > 0.0:
-        timing = skew * max(k_hi * u_hi, v_hi) / tau_lo
+        timing = skew * max(k_hi * u_hi, max(v_prev, v) + w_v) / tau_lo
     return u_lo, u_hi, timing
 
 

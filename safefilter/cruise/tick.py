@@ -126,9 +126,9 @@ def prepare(mem, work, s, p, v, p_f, v_f, a_f, use_ext, u_ext, mode, exact_lag, 
         u_lo = u_hi = mem[PREV_U]
         w_sample = w_v
         if real_rows:  # the commands in force over the last hold, under the delay (design.md 6.1)
-            prior_tau_lo, _, _, prior_k_hi = prior_box(mem[ESTIMATOR:ESTIMATOR + ESTIMATOR_SIZE])
-            u_lo, u_hi, timing = held_commands(mem, mem[PREV_AGE], mem[MEASUREMENT_AGE], prior_tau_lo, prior_k_hi,
-                                               max(mem[PREV_V], v) + w_v)
+            prior_tau_lo, _, prior_k_lo, prior_k_hi = prior_box(mem[ESTIMATOR:ESTIMATOR + ESTIMATOR_SIZE])
+            u_lo, u_hi, timing = held_commands(mem, mem[PREV_AGE], mem[MEASUREMENT_AGE], prior_tau_lo, prior_k_lo,
+                                               prior_k_hi, mem[PREV_V], v, w_v, mem[PREV_VALID] != 0.0)
             w_sample = w_v + timing
             mem[PREV_AGE] = mem[MEASUREMENT_AGE]
         valid, tau, k_model, tau_lo, tau_hi, k_lo, k_hi = learn(mem, v, w_sample, u_lo, u_hi)

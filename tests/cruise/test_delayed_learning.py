@@ -39,8 +39,9 @@ def _box_holds_the_plant(tr, tau, k):
 @pytest.mark.parametrize("condition", [
     dict(cmd_delay=(0.02, 0.1)),  # not a multiple of dt: the hold is split
     dict(odom_latency=(0.02, 0.06)),
-    dict(cmd_delay=(0.0, 0.1), odom_latency=(0.0, 0.06)),
-], ids=["delay", "latency", "both"])
+    dict(tau2=(0.01, 0.05)),
+    dict(cmd_delay=(0.0, 0.1), tau2=(0.0, 0.05), odom_latency=(0.0, 0.06)),
+], ids=["delay", "latency", "second_pole", "all"])
 def test_the_learned_box_holds_the_delayed_plant_at_every_tick(condition):
     shrunk = 0
     for sc in _runs(condition, seed=17):
@@ -53,15 +54,26 @@ def test_the_learned_box_holds_the_delayed_plant_at_every_tick(condition):
     assert shrunk >= RUNS // 2  # it learns: the box is not the prior's
 
 
-def test_the_slabs_without_the_delay_lose_the_plant():
-    """The same delayed runs, the filter told no delay (its slabs take the command of the tick):
-    the set loses the plant, so the test above can fail."""
-    told_none = PARAMS.replace(input_delay_hi=0.0)
+@pytest.mark.parametrize("condition, told", [
+    (dict(cmd_delay=(0.02, 0.1)), dict(input_delay_hi=0.0, tau2_max=0.0)),
+    (dict(tau2=(0.02, 0.05)), dict(input_delay_hi=0.0, tau2_max=0.0)),
+], ids=["delay", "second_pole"])
+def test_the_slabs_told_neither_lose_the_plant(condition, told):
+    """The same runs, the filter told no delay and no second pole (its slabs take the command of
+    the tick): the set loses the plant, so the test above can fail."""
     lost = 0
-    for sc in _runs(dict(cmd_delay=(0.02, 0.1)), seed=17):
-        tr = simulate(sc, mode=MODE, params=told_none)
+    for sc in _runs(condition, seed=17):
+        tr = simulate(sc, mode=MODE, params=PARAMS.replace(**told))
         lost += tr.falsified or not _box_holds_the_plant(tr, sc.tau_hat, sc.k_hat)
     assert lost >= RUNS // 2
+
+
+def test_the_second_pole_alone_is_covered_by_the_filtered_command():
+    """Told a second pole and no delay, the slabs take the bound on the filtered command: the plant
+    of a 20-50 ms second pole stays in the box at every tick."""
+    for sc in _runs(dict(tau2=(0.02, 0.05)), seed=17):
+        tr = simulate(sc, mode=MODE, params=PARAMS.replace(input_delay_hi=0.0))
+        assert not tr.falsified and _box_holds_the_plant(tr, sc.tau_hat, sc.k_hat), sc
 
 
 def test_odometry_whose_age_jumps_gives_no_sample():

@@ -86,15 +86,18 @@ def _lead_along(params, tau, k, tau_rows, meas, u_blocks, lengths):
     shift = params.xi * (params.p_noise_bound + tau_rows * params.v_noise_bound)
     out, t = [], 0.0
     decel = params.front_decel_max
+    # told a braking front, the rest point also takes the block's command in flight after each tick:
+    # k*u*(input_delay_hi + odom_latency_max + dt), as the real robot's row counts it
+    in_flight = k * (params.input_delay_hi + params.odom_latency_max + params.dt) if decel > 0.0 else 0.0
     ahead = (lambda v: tau_rows * v - v_f * v_f / (2.0 * decel)) if decel > 0.0 else (lambda v: tau_rows * (v - v_f))
-    lead = lambda p, v, t: (params.delta + params.horizon_margin - params.xi * (p_f + v_f * t - p)  # noqa: E731
-                            + params.xi * ahead(v) + shift)
-    out.append(lead(p, v, t))
+    lead = lambda p, v, t, u: (params.delta + params.horizon_margin - params.xi * (p_f + v_f * t - p)  # noqa: E731
+                               + params.xi * (ahead(v) + in_flight * u) + shift)
+    out.append(lead(p, v, t, 0.0))
     for u, length in zip(u_blocks, lengths):
         for _ in range(int(length)):
             p, v = zoh_step(p, v, u, params.dt, tau, k)
             t += params.dt
-            out.append(lead(p, v, t))
+            out.append(lead(p, v, t, u))
     return np.array(out)
 
 
@@ -102,8 +105,10 @@ def _lead_along(params, tau, k, tau_rows, meas, u_blocks, lengths):
 def test_rate_rows_are_the_exact_rows_condition_at_the_last_tick_of_each_block(front_decel_max):
     """Row j of the rate QP is Hn(e_{j+1}) - kappa_j*Hn(e_j) (computed tick by tick on the model),
     and a solved plan meets the exact rows' Hn(i+1) <= rho*Hn(i) at every tick, not only at block ends.
-    Told a braking front (the real robot's row), the lead is over its worst stop."""
-    params = RATE.replace(v_noise_bound=0.002, p_noise_bound=0.002, front_decel_max=front_decel_max)
+    Told a braking front (the real robot's row), the lead is over its worst stop, with the block's
+    command in flight."""
+    real = dict(front_decel_max=front_decel_max, input_delay_hi=0.1, odom_latency_max=0.06) if front_decel_max else {}
+    params = RATE.replace(v_noise_bound=0.002, p_noise_bound=0.002, **real)
     rho = math.exp(-params.alpha1 * params.dt)
     rng = np.random.default_rng(5)
     solved = 0

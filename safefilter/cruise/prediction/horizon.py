@@ -27,6 +27,7 @@ from safefilter.cruise.prediction.work import (
     _DELTA,
     _DT,
     _FRONT_DECEL,
+    _LEAD_TIME,
     _GRADED,
     _HW,
     _LEVELS,
@@ -268,12 +269,15 @@ def build(pw, tau, k, s, p, v, p_f, v_f, a_f, tau_rows=0.0, k_spread=0.0):
     # the rows' lag: H of the rows' worst plant (tau_rows), the model's when not given
     tc = tau_rows if tau_rows > 0.0 else tau
     decel = pw[_FRONT_DECEL]
+    in_flight = xi * k * pw[_LEAD_TIME]  # the real row's commands in flight, per unit of the block's command
     if kind == ROWS_LEAD:
         # H_j = c_j + xi*tau_r*(v_j - vf_j) <= 0 at block ends (the last one is the terminal condition)
         for j in range(n):
             for a in range(n):
                 G[j, a] = xi * (sp[j + 1, a] + tc * sv[j + 1, a])
             hv[j] = xi * (pf[j + 1] - cp[j + 1]) - delta - xi * _lead(tc, cv[j + 1], vf[j + 1], decel)
+            if in_flight > 0.0:
+                G[j, j] += in_flight
     elif kind == ROWS_RATE:
         # Hn_j = H_j + xi*(w_p + tau_r*w_v), the H the exact rows see at their worst; along block j
         # (length L, H linear in time) the rows' Hn(i+1) <= rho*Hn(i) at each tick is, at its
@@ -288,6 +292,10 @@ def build(pw, tau, k, s, p, v, p_f, v_f, a_f, tau_rows=0.0, k_spread=0.0):
                 G[j, a] = xi * (sp[j + 1, a] + tc * sv[j + 1, a]) - kappa * xi * (sp[j, a] + tc * sv[j, a])
             hv[j] = kappa * prev_const - const
             prev_const = const
+            if in_flight > 0.0:  # the block's command still in flight at its end (and the last block's)
+                G[j, j] += in_flight
+                if j > 0:
+                    G[j, j - 1] -= kappa * in_flight
     else:
         # c_j = delta - xi*(pf_j - p_j) <= 0 at block ends:  xi*sp_j.u <= xi*(pf_j - cp_j) - delta
         for j in range(n):

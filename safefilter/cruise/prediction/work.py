@@ -52,6 +52,7 @@ _NOISE_P = 25  # rate rows: xi*p_noise_bound
 _NOISE_V = 26  # rate rows: xi*v_noise_bound
 _CAUTION = 27  # weight of the first hold's expected cost over the gain interval (0: certainty equivalence)
 _FRONT_DECEL = 28  # front_decel_max: lead/rate rows keep the rest point behind the front's worst stop (0: off)
+_LEAD_TIME = 29  # with it: input_delay_hi + dt, how long a block's command may still act after the block's end
 _HEADER = 32
 
 #: The plan's constraint at block ends (``CruiseParams.horizon_rows``): ``c <= 0`` and the terminal
@@ -113,7 +114,7 @@ def graded_levels(horizon, block, graded):
 
 
 def make_work(horizon, block, dt, T, v_ref, q, r, h, delta, xi, u_min, u_max, warm_start=True, graded=0,
-              rows="gap", gamma=1.0, p_noise=0.0, v_noise=0.0, caution=0.0, front_decel=0.0):
+              rows="gap", gamma=1.0, p_noise=0.0, v_noise=0.0, caution=0.0, front_decel=0.0, lead_time=0.0):
     """The ``pw`` array of a predictive law with ``horizon`` decision variables (validated values;
     see :class:`safefilter.cruise.params.CruiseParams`). ``graded = 0``: every block ``block`` ticks
     (the uniform schedule); ``graded = g > 0``: ``g`` blocks on each finer level, of 1, 2, 4, ..
@@ -122,7 +123,9 @@ def make_work(horizon, block, dt, T, v_ref, q, r, h, delta, xi, u_min, u_max, wa
     ``gamma``, ``p_noise``, ``v_noise``: the exact rows' gain and noise bounds the ``"rate"`` rows
     anticipate. ``front_decel > 0`` (the real robot's row, docs/design.md 10): the ``lead`` and
     ``rate`` rows' ``tau*(v - v_f)`` becomes ``tau*v - v_f^2/(2*front_decel)``, the rest point behind
-    where a front braking at ``front_decel`` would stop, which is what that row keeps.
+    where a front braking at ``front_decel`` would stop, which is what that row keeps, and the rest
+    point takes ``k*u*lead_time`` more for the block's command ``u`` (that row's commands in flight:
+    ``lead_time = input_delay_hi + dt``).
     ``warm_start``: try the previous tick's active set before the core (:func:`solve`)."""
     if not 1 <= horizon <= INPUTS_MAX:
         raise ValueError(f"horizon must be in 1..{INPUTS_MAX}, got {horizon!r}")
@@ -157,6 +160,7 @@ def make_work(horizon, block, dt, T, v_ref, q, r, h, delta, xi, u_min, u_max, wa
     pw[_NOISE_V] = xi * v_noise
     pw[_CAUTION] = caution
     pw[_FRONT_DECEL] = front_decel
+    pw[_LEAD_TIME] = lead_time if front_decel > 0.0 else 0.0
     return pw
 
 
@@ -168,7 +172,8 @@ def work_for(params, warm_start=True):
                      warm_start=warm_start, graded=params.graded_blocks, rows=params.horizon_rows,
                      gamma=-math.expm1(-params.alpha1 * params.dt), p_noise=params.p_noise_bound,
                      v_noise=params.v_noise_bound, caution=params.horizon_caution,
-                     front_decel=params.front_decel_max)
+                     front_decel=params.front_decel_max,
+                     lead_time=params.input_delay_hi + params.odom_latency_max + params.dt)
 
 
 def problem(pw):
