@@ -295,6 +295,22 @@ class CruiseFilter:
     # --- end of the disturbance block ---
 
     @property
+    def learned_samples(self) -> int:
+        """``adaptive`` mode: samples the set was cut with since it last (re)started; 0 otherwise."""
+        if self._mem[_ck.MODE] != _ck.MODE_ADAPTIVE:
+            return 0
+        return _sm.n_samples(self._estimator())
+
+    @property
+    def skipped_samples(self) -> int:
+        """``adaptive`` mode with the real robot's rows: samples not taken since construction because
+        the two ticks' odometry ages differed (its stamps not ``dt`` apart, e.g. odometry at a rate of
+        its own; docs/design.md 6.1); 0 otherwise."""
+        if self._mem[_ck.MODE] != _ck.MODE_ADAPTIVE or not self.params.real_rows:
+            return 0
+        return int(self._mem[_ck.AGE_SKIPS])
+
+    @property
     def sample_rejected(self) -> bool:
         """``adaptive`` mode: True when the last tick dropped its sample as an outlier (and
         sent the fallback); the model is not falsified (yet)."""

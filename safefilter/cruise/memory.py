@@ -134,6 +134,7 @@ STATE_LAYOUT = (
     ("PREV_AGE", 1, "adaptive with the real rows: the odometry's age at the last valid tick (PREV_V's)"),
     ("FILTERED_LO", 1, "adaptive, real rows, tau2_max > 0: a lower bound on the second pole's filtered command at the last stamp"),
     ("FILTERED_HI", 1, "... and an upper bound (NaN: not known; docs/design.md 6.1)"),
+    ("AGE_SKIPS", 1, "adaptive, real rows: samples not taken since construction, the two stamps not dt apart"),
 )
 
 

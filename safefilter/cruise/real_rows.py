@@ -22,6 +22,7 @@ import math
 
 from safefilter._numba import kernel, kernel_inline
 from safefilter.cruise.memory import (
+    AGE_SKIPS,
     DELTA,
     DT,
     FILTERED_HI,
@@ -208,6 +209,8 @@ def held_commands(mem, age_prev, age_now, tau_lo, k_lo, k_hi, v_prev, v, w_v, sa
             mem[FILTERED_LO] = max(v - w_v, 0.0) / k_hi - u_prior
             mem[FILTERED_HI] = (v + w_v) / k_lo + u_prior
     skew = abs(age_now - age_prev)
+    if sample and not (skew <= TIMING_TOLERANCE):
+        mem[AGE_SKIPS] += 1.0
     if not (skew <= TIMING_TOLERANCE) or not (u_lo <= u_hi) or not sample:
         return math.nan, math.nan, math.nan
     timing = 0.0

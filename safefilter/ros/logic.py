@@ -348,6 +348,8 @@ class SafetyLogic:
         tau_est, k_est = self.filter.model_estimate()
         values.update(tau_lo=tau_lo, tau_hi=tau_hi, k_lo=k_lo, k_hi=k_hi, tau_est=tau_est, k_est=k_est,
                       model_falsified=self.filter.model_falsified, rejected_samples=self.filter.rejected_samples,
+                      # samples taken, and (real rows) not taken: the odometry's stamps not dt apart
+                      learned_samples=self.filter.learned_samples, skipped_samples=self.filter.skipped_samples,
                       # the disturbance bound in use, what would have covered the data at the last
                       # falsification, and the recoveries so far (docs/design.md 6.4)
                       v_disturbance_bound=self.filter.v_disturbance_bound,

@@ -85,9 +85,10 @@ def test_odometry_whose_age_jumps_gives_no_sample():
         for i, age in enumerate(ages):  # a plant with k = 1.5 cruising at 0.3 m/s on u = 0.2
             r = f.filter_command(0.2, 0.3 * i * PARAMS.dt, 0.3, 3.0 + 0.3 * i * PARAMS.dt, 0.3, 0.0, age=age)
             assert r.status == OPTIMAL and r.u == 0.2
-        return sm.n_samples(f._estimator()), f.parameter_box()
+        assert f.learned_samples == sm.n_samples(f._estimator())
+        return f.learned_samples, f.skipped_samples, f.parameter_box()
 
-    jumping, box = samples([0.02, 0.04, 0.02, 0.03, 0.01, 0.04, 0.02, 0.035])
-    assert jumping == 0 and box == pytest.approx((0.05, 0.5, 0.8, 2.0), rel=1e-9)
-    constant, box = samples([0.03] * 8)
-    assert constant == 7 and box[3] - box[2] < 0.25  # the prior: 1.2
+    taken, skipped, box = samples([0.02, 0.04, 0.02, 0.03, 0.01, 0.04, 0.02, 0.035])
+    assert (taken, skipped) == (0, 7) and box == pytest.approx((0.05, 0.5, 0.8, 2.0), rel=1e-9)
+    taken, skipped, box = samples([0.03] * 8)
+    assert (taken, skipped) == (7, 0) and box[3] - box[2] < 0.25  # the prior: 1.2

@@ -208,3 +208,26 @@ def test_a_falsified_model_relearns_with_a_larger_bound_keeps_commanding_and_say
     assert len(recovered) == outs[-1].values["model_recoveries"]
     assert not any(o.values.get("model_falsified") for o in outs)
     assert outs[-1].level == OK and outs[-1].u > 0.0
+
+
+def test_diagnostics_count_the_samples_taken_and_those_skipped_for_their_stamps():
+    """With the real robot's rows the age comes from the odometry's stamp: odometry stamped in step
+    with the tick is learned from; odometry whose age jumps (its own rate) is not, and says so."""
+    real = dict(front_decel_max=1.5, input_delay_hi=0.1, odom_latency_max=0.06, v_noise_bound=0.002,
+                p_noise_bound=0.002)
+
+    def last_values(lags_ns):
+        lg = _adaptive(**real)
+        p, v = 0.0, 0.3
+        for i, lag in enumerate(lags_ns):
+            t = i * DT_NS
+            lg.on_ego(p, v, t - lag, t)
+            lg.on_front(4.0 + 0.3 * (t * 1e-9), 0.3, t, t)
+            out = lg.tick(t)
+            p, v = zoh_step(p, v, out.u, DT, 0.1, 1.4)
+        return out.values
+
+    steady = last_values([30_000_000] * 20)
+    assert steady["learned_samples"] == 19 and steady["skipped_samples"] == 0
+    jumping = last_values([20_000_000, 40_000_000] * 10)
+    assert jumping["learned_samples"] == 0 and jumping["skipped_samples"] == 19
