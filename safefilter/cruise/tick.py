@@ -175,8 +175,12 @@ def prepare(mem, work, s, p, v, p_f, v_f, a_f, use_ext, u_ext, mode, exact_lag, 
             mem[BRAKING_FALLBACKS] += 1.0
     if mem[ARMED] == 0.0:
         arm(mem, v)
-    u_star = nominal_command(mem, work, mode, nominal, use_ext, u_ext, s, p, v, p_f, v_f, a_f, tau, k_model, inv_k,
-                             tau_hi, k_lo, k_hi, lag_rows)
+    p_nom = p
+    if real_rows:
+        # the plan starts from the ego now, not at the odometry's stamp: carried at its speed
+        p_nom = p + v * mem[MEASUREMENT_AGE]
+    u_star = nominal_command(mem, work, mode, nominal, use_ext, u_ext, s, p_nom, v, p_f, v_f, a_f, tau, k_model,
+                             inv_k, tau_hi, k_lo, k_hi, lag_rows)
     # NaN would pass the clamp; +-inf clamps to an end of U
     if math.isnan(u_star):
         u_star = mem[FALLBACK]

@@ -286,3 +286,15 @@ def test_the_second_pole_s_bound_widens_with_the_jitter():
     assert _rest_after_a_rise(known.replace(tick_jitter_max=0.01), 0.01) <= 0.0
     assert _rest_after_a_rise(known, 0.01) > 0.0  # told none
     assert _rest_after_a_rise(known, 0.0) <= 0.0
+
+
+def test_the_plan_starts_from_the_ego_carried_over_the_odometry_s_age():
+    """The nominal plan is given the ego where it is at the tick (the stamp's position carried at its
+    speed over the age), not where the odometry saw it: a first tick with odometry 0.05 s old plans as
+    one with fresh odometry 0.05*v further on."""
+    cp = REAL.replace(nominal="predictive", horizon=16, block=16, graded_blocks=1, horizon_rows="rate")
+    p, v, age = 0.3, 0.35, 0.05
+    stale = CruiseFilter(cp, mode="adaptive").step(0.0, p, v, 2.5, 0.2, 0.0, age=age)
+    fresh = CruiseFilter(cp, mode="adaptive").step(0.0, p + v * age, v, 2.5, 0.2, 0.0, age=0.0)
+    unmoved = CruiseFilter(cp, mode="adaptive").step(0.0, p, v, 2.5, 0.2, 0.0, age=0.0)
+    assert stale.u_nom == fresh.u_nom and stale.u_nom != unmoved.u_nom
