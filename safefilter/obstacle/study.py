@@ -234,7 +234,9 @@ def study(worlds: int = 10, seed: int = 0, layers=LAYERS, drivers=DRIVERS, model
     results = []
     for index in range(first, first + worlds):
         world = random_world(np.random.default_rng([seed, index]))
-        for d, driver in enumerate(drivers):
+        for driver in drivers:
+            # a run's seed does not depend on which other drivers run: a subset repeats the full study's runs
+            d = DRIVERS.index(driver)
             for layer in layers:
                 result = run(layer, driver, world, index, seed=1000 * index + 10 * d + 7919 * seed, model=model)
                 results.append(result)

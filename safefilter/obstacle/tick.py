@@ -18,7 +18,7 @@ import numpy as np
 
 from safefilter._numba import kernel as _kernel
 from safefilter._numba import kernel_inline as _kernel_inline
-from safefilter.core.kernels import INVALID_INPUT, M_MAX, project_into
+from safefilter.core.kernels import INVALID_INPUT, M_MAX, OPTIMAL, RELAXED, project_into
 from safefilter.obstacle.params import ObstacleParams
 
 # the configuration array
@@ -47,7 +47,8 @@ INFO_ROWS = 0  #: rows built (sectors with a point within the cutoff)
 INFO_INVALID = 1  #: beams that were NaN or below range_min
 INFO_POINTS = 2  #: beams within the cutoff
 INFO_REASON = 3  #: why the fallback was taken (REASON_*), 0 otherwise
-INFO_SIZE = 4
+INFO_MOVERS_RELIEVED = 4  #: 1 when no command kept every margin and the moving points' rows were relieved
+INFO_SIZE = 5
 
 REASON_NONE = 0
 REASON_COMMAND = 1  #: the nominal command or the measured velocity is not finite
@@ -288,6 +289,69 @@ def build_rows(best, sectors, velocity, config, G, h):
     return rows
 
 
+@_kernel_inline
+def _moving_shortfall(best, sectors, h):
+    """The largest shortfall ``-h`` of a row (in :func:`build_rows`' order) whose point carries a
+    moving point's extra margin; 0 when none falls short."""
+    row = 0
+    worst = 0.0
+    for k in range(sectors):
+        if best[k, 0] == np.inf:
+            continue
+        if best[k, 3] > 0.0 and -h[row] > worst:
+            worst = -h[row]
+        row += 1
+    return worst
+
+
+@_kernel_inline
+def _floor_moving(best, sectors, h, floor):
+    """``h = max(h, floor)`` in the rows of moving points (``floor <= 0``): a row short of its margin
+    by more than ``-floor`` asks only that much; no row is loosened beyond its own margin."""
+    row = 0
+    for k in range(sectors):
+        if best[k, 0] == np.inf:
+            continue
+        if best[k, 3] > 0.0 and h[row] < floor:
+            h[row] = floor
+        row += 1
+
+
+#: Bisection steps for the least relief of the moving points' rows (RELAXED ticks only).
+RELIEF_STEPS = 12
+
+
+@_kernel_inline
+def _relieve_moving(u_nom, lb, ub, best, sectors, velocity, config, G, h, rows, u, slack, dual, fwork, iwork):
+    """No command keeps every margin: the least relief of the moving points' rows with which the
+    static points' rows are kept. The short rows of moving points get ``h = max(h, floor)``, the
+    highest ``floor <= 0`` that makes the rows feasible found by bisection (``floor = 0``: each only
+    forbids closing in); the command of that relief. A row is never loosened beyond its margin, so a
+    static point taken for a moving one (near a mover) keeps its own. Returns the status (``RELAXED``
+    also when the static rows alone cannot be kept) or -1 when no moving point's row is short."""
+    scale = config[CONFIG_OMEGA_SCALE]
+    top = _moving_shortfall(best, sectors, h)
+    if top <= 0.0:
+        return -1
+    _floor_moving(best, sectors, h, 0.0)
+    status = _project_scaled(u_nom, lb, ub, G, h, rows, u, slack, dual, fwork, iwork, scale)
+    if status != OPTIMAL:
+        return status  # the static points' margins cannot be kept either: their least violation
+    lo, hi = -top, 0.0  # infeasible, feasible
+    for _ in range(RELIEF_STEPS):
+        mid = 0.5 * (lo + hi)
+        build_rows(best, sectors, velocity, config, G, h)
+        _floor_moving(best, sectors, h, mid)
+        if _project_scaled(u_nom, lb, ub, G, h, rows, u, slack, dual, fwork, iwork, scale) == OPTIMAL:
+            hi = mid
+        else:
+            lo = mid
+    build_rows(best, sectors, velocity, config, G, h)
+    _floor_moving(best, sectors, h, hi)
+    status = _project_scaled(u_nom, lb, ub, G, h, rows, u, slack, dual, fwork, iwork, scale)
+    return RELAXED if status == OPTIMAL else status
+
+
 @_kernel
 def _stop(config, u):
     u[0] = 0.0
@@ -344,6 +408,7 @@ def tick(u_nom, velocity, ranges, beams, range_min, range_max, motion, config, l
         if u.shape[0] == 2 and config.shape[0] >= CONFIG_SIZE:
             _stop(config, u)
         return INVALID_INPUT
+    info[INFO_MOVERS_RELIEVED] = 0
     finite = np.isfinite(u_nom[0]) and np.isfinite(u_nom[1]) and np.isfinite(velocity[0]) and np.isfinite(velocity[1])
     if not finite:
         info[INFO_REASON] = REASON_COMMAND
@@ -367,6 +432,15 @@ def tick(u_nom, velocity, ranges, beams, range_min, range_max, motion, config, l
     lb[1] = -config[CONFIG_OMEGA_MAX]
     ub[1] = config[CONFIG_OMEGA_MAX]
     status = _project_scaled(u_nom, lb, ub, G, h, rows, u, slack, dual, fwork, iwork, config[CONFIG_OMEGA_SCALE])
+    if status == RELAXED:
+        # No command keeps every margin. The least-violating one may trade a static obstacle's
+        # margin for a moving one's (back into a wall, away from a disc): never. The moving
+        # points' rows give up the least they must for the static ones to hold (section 11).
+        relieved = _relieve_moving(u_nom, lb, ub, best, sectors, velocity, config, G, h, rows, u, slack, dual,
+                                   fwork, iwork)
+        if relieved >= 0:
+            info[INFO_MOVERS_RELIEVED] = 1
+            status = relieved
     if status == INVALID_INPUT:
         info[INFO_REASON] = REASON_COMMAND
         _stop(config, u)

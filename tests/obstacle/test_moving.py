@@ -138,3 +138,32 @@ def test_a_sector_keeps_the_point_with_the_least_distance_less_its_extra_margin(
     # the scan's beams quantise the bearings: distances to a few mm
     assert row[2] == pytest.approx(0.31 - derived.rho - margin - 0.08, abs=3e-3)
     assert plain[2] == pytest.approx(0.30 - derived.rho - margin, abs=3e-3)
+
+
+def test_no_command_keeps_every_margin_then_the_static_points_margins_are_kept():
+    """A moving point ahead whose extra margin asks the robot to back off, and a static wall point
+    just behind it: no command keeps both margins. The least-violating command would back into the
+    wall's margin to buy the moving point's; the tick instead only forbids closing in on the moving
+    point, and keeps the wall's row (RELAXED: the moving
+    margin is given up)."""
+    params = filter_params(MODEL, World.from_dict({"walls": ROOM}))
+    from safefilter.obstacle import tick as obstacle_tick
+    from tests.obstacle.scans import geometry, scan_of_points
+
+    derived = params.derived()
+    behind = -(params.rear_look_ahead + derived.rho_rear + derived.delta + 0.01)  # 1 cm beyond the wall's margin
+    ahead = params.look_ahead + derived.rho + derived.delta + 0.02
+    ranges = scan_of_points([(ahead, 0.0), (behind, 0.0)])
+    beams = np.flatnonzero(np.isfinite(ranges))
+    moving_beam = beams[np.argmin(np.abs(ranges[beams] - ahead))]
+
+    f = geometry(ObstacleFilter(params))
+    plain = f.filter((0.0, 0.0), (0.0, 0.0), ranges)
+    static_rows = f.active_rows()
+    assert plain.status == 0
+    f.extra[moving_beam] = 0.3  # the point ahead moves: it wants 0.28 m more than there is
+    result = f.filter((0.0, 0.0), (0.0, 0.0), ranges)
+    assert result.status == 1 and f.work.info[obstacle_tick.INFO_MOVERS_RELIEVED] == 1
+    for g_v, g_omega, h in static_rows:
+        assert g_v * result.u[0] + g_omega * result.u[1] <= h + 1e-9, (result.u, (g_v, g_omega, h))
+    assert result.u[0] <= 1e-9  # and it does not drive at the moving point
