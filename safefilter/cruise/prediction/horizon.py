@@ -271,7 +271,8 @@ def build(pw, tau, k, s, p, v, p_f, v_f, a_f, tau_rows=0.0, k_spread=0.0):
     decel = pw[_FRONT_DECEL]
     in_flight = xi * k * pw[_LEAD_TIME]  # the real row's commands in flight, per unit of the block's command
     if kind == ROWS_LEAD:
-        # H_j = c_j + xi*tau_r*(v_j - vf_j) <= 0 at block ends (the last one is the terminal condition)
+        # H_j = c_j + xi*tau_r*(v_j - vf_j) <= 0 at block ends (the last one is the terminal condition);
+        # told a braking front, the lead of _lead and the block's command in flight
         for j in range(n):
             for a in range(n):
                 G[j, a] = xi * (sp[j + 1, a] + tc * sv[j + 1, a])
