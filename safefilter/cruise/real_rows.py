@@ -143,6 +143,16 @@ def _w_bound(mem, age, dt, d_hi, jitter, tau_lo, tau_hi, k_hi, u_prior):
 
 
 @kernel_inline
+def _prior_command(mem, v, w_v, k_lo):
+    """A4's bound on the commands in force before arming: ``REAL_PRIOR`` once the first row set it,
+    else ``max(u_max, (v + w_v)/k_lo)`` (commands in ``U``, or the robot cruising at its measured speed)."""
+    u_prior = mem[REAL_PRIOR]
+    if math.isnan(u_prior):
+        u_prior = max(mem[U_MAX], (v + w_v) / k_lo)
+    return u_prior
+
+
+@kernel_inline
 def _commands_over(mem, early, late, u_prior):
     """``(u_lo, u_hi)``: the least and largest command possibly in force between the stamps of
     ages ``late`` (the earlier stamp, one tick back) and ``early`` (this tick's), for every delay of
@@ -185,9 +195,7 @@ def held_commands(mem, age_prev, age_now, tau_lo, k_lo, k_hi, v_prev, v, w_v, sa
     the hold's start and the commands in force: the bound on ``u~`` kept in ``FILTERED_LO/HI`` is
     taken in, then carried to this stamp (docs/design.md 6.1). Called once per tick, before the set
     is cut."""
-    u_prior = mem[REAL_PRIOR]
-    if not math.isfinite(u_prior):  # the first tick: the row sets it after this
-        u_prior = max(mem[U_MAX], (v + w_v) / k_lo)
+    u_prior = _prior_command(mem, v, w_v, k_lo)  # the first tick: the row stores it after this
     late = age_now if age_now > age_prev else age_prev
     early = age_now if age_now < age_prev else age_prev
     c_lo, c_hi = _commands_over(mem, early, late, u_prior)
@@ -233,10 +241,8 @@ def real_row(mem, p, v, p_f, v_f, w_v, w_p, tau_lo, tau_hi, k_lo, k_hi):
         return False
     dt = mem[DT]
     u_min = mem[U_MIN]
-    if math.isnan(mem[REAL_PRIOR]):
-        # the commands in force before arming: in U, or the robot cruising at its measured speed
-        mem[REAL_PRIOR] = max(mem[U_MAX], (v + w_v) / k_lo)
-    u_prior = mem[REAL_PRIOR]
+    u_prior = _prior_command(mem, v, w_v, k_lo)
+    mem[REAL_PRIOR] = u_prior
     d_lo = mem[REAL_DELAY_LO]
     d_hi = mem[REAL_DELAY_HI]
     jitter = mem[REAL_JITTER]  # 2*tick_jitter_max: another tick's send time is off its grid time by at most this
