@@ -52,7 +52,7 @@ _NOISE_P = 25  # rate rows: xi*p_noise_bound
 _NOISE_V = 26  # rate rows: xi*v_noise_bound
 _CAUTION = 27  # weight of the first hold's expected cost over the gain interval (0: certainty equivalence)
 _FRONT_DECEL = 28  # front_decel_max: lead/rate rows keep the rest point behind the front's worst stop (0: off)
-_LEAD_TIME = 29  # with it: input_delay_hi + dt, how long a block's command may still act after the block's end
+_LEAD_TIME = 29  # with it: input_delay_hi + odom_latency_max + dt, how long a block's command may still act after its end
 _HEADER = 32
 
 #: The plan's constraint at block ends (``CruiseParams.horizon_rows``): ``c <= 0`` and the terminal
@@ -125,7 +125,7 @@ def make_work(horizon, block, dt, T, v_ref, q, r, h, delta, xi, u_min, u_max, wa
     ``rate`` rows' ``tau*(v - v_f)`` becomes ``tau*v - v_f^2/(2*front_decel)``, the rest point behind
     where a front braking at ``front_decel`` would stop, which is what that row keeps, and the rest
     point takes ``k*u*lead_time`` more for the block's command ``u`` (that row's commands in flight:
-    ``lead_time = input_delay_hi + dt``).
+    :func:`work_for` gives ``input_delay_hi + odom_latency_max + dt``).
     ``warm_start``: try the previous tick's active set before the core (:func:`solve`)."""
     if not 1 <= horizon <= INPUTS_MAX:
         raise ValueError(f"horizon must be in 1..{INPUTS_MAX}, got {horizon!r}")
