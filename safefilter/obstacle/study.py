@@ -227,10 +227,20 @@ def run(layer: str, driver: str, world: World, world_index: int, seed: int, mode
                      change / max(ticks, 1), relaxed, fallbacks, world.kind, emulator.collided_static)
 
 
+def check_names(layers, drivers) -> None:
+    """``ValueError`` naming ``layers`` or ``drivers`` when one is not of :data:`LAYERS` / :data:`DRIVERS`."""
+    for name, chosen, known in (("layers", layers, LAYERS), ("drivers", drivers, DRIVERS)):
+        unknown = set(chosen) - set(known)
+        if unknown:
+            raise ValueError(f"unknown {name} {sorted(unknown)} (known: {', '.join(known)})")
+
+
 def study(worlds: int = 10, seed: int = 0, layers=LAYERS, drivers=DRIVERS, model: LimoModel | None = None,
           progress=None, on_result=None, first: int = 0) -> list[RunResult]:
     """Every layer x driver on worlds ``first .. first + worlds - 1`` (the same worlds, noise and lag for every
-    layer); ``on_result(result)`` after each run (e.g. to write it at once)."""
+    layer); ``on_result(result)`` after each run (e.g. to write it at once). ``ValueError`` for an unknown
+    layer or driver, before any run."""
+    check_names(layers, drivers)
     results = []
     for index in range(first, first + worlds):
         world = random_world(np.random.default_rng([seed, index]))
@@ -336,11 +346,11 @@ def main(args) -> int:
 
     layers = tuple(args.layers or LAYERS)
     drivers = tuple(args.drivers or DRIVERS)
-    for name, chosen, known in (("layers", layers, LAYERS), ("drivers", drivers, DRIVERS)):
-        unknown = set(chosen) - set(known)
-        if unknown:
-            print(f"obstacle-study: unknown {name} {sorted(unknown)} (known: {', '.join(known)})", file=sys.stderr)
-            return 2
+    try:
+        check_names(layers, drivers)
+    except ValueError as exc:
+        print(f"obstacle-study: {exc}", file=sys.stderr)
+        return 2
     if args.summarise:
         results = load_runs(args.summarise)
     else:

@@ -49,3 +49,14 @@ def test_the_summary_counts_the_runs():
     assert table["filter"]["runs"] == 1 and table["none"]["goal_drivers"]["goal"]["runs"] == 1
     assert table["filter"]["goal_drivers"]["goal"]["reached"] == int(results[0].reached)
     assert table["filter"]["collision_runs"] == int(results[0].collided)
+
+
+@pytest.mark.parametrize("layers, drivers, field", [(("filter",), ("goal", "wander"), "drivers"),
+                                                     (("filter", "magic"), ("goal",), "layers")])
+def test_an_unknown_layer_or_driver_is_refused_before_any_run(layers, drivers, field):
+    from safefilter.obstacle.study import study
+
+    ran = []
+    with pytest.raises(ValueError, match=field):
+        study(2, layers=layers, drivers=drivers, on_result=ran.append)
+    assert ran == []
