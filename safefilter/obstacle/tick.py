@@ -290,31 +290,23 @@ def build_rows(best, sectors, velocity, config, G, h):
 
 
 @_kernel_inline
-def _moving_shortfall(best, sectors, h):
-    """The largest shortfall ``-h`` of a row (in :func:`build_rows`' order) whose point carries a
-    moving point's extra margin; 0 when none falls short."""
+def _floor_moving(best, sectors, h, floor):
+    """``h = max(h, floor)`` in the rows (in :func:`build_rows`' order) of moving points
+    (``floor <= 0``): a row short of its margin by more than ``-floor`` asks only that much; no row
+    is loosened beyond its own margin. Returns the largest shortfall ``-h`` of those rows before
+    (0 when none falls short)."""
     row = 0
     worst = 0.0
     for k in range(sectors):
         if best[k, 0] == np.inf:
             continue
-        if best[k, 3] > 0.0 and -h[row] > worst:
-            worst = -h[row]
+        if best[k, 3] > 0.0:
+            if -h[row] > worst:
+                worst = -h[row]
+            if h[row] < floor:
+                h[row] = floor
         row += 1
     return worst
-
-
-@_kernel_inline
-def _floor_moving(best, sectors, h, floor):
-    """``h = max(h, floor)`` in the rows of moving points (``floor <= 0``): a row short of its margin
-    by more than ``-floor`` asks only that much; no row is loosened beyond its own margin."""
-    row = 0
-    for k in range(sectors):
-        if best[k, 0] == np.inf:
-            continue
-        if best[k, 3] > 0.0 and h[row] < floor:
-            h[row] = floor
-        row += 1
 
 
 #: Bisection steps for the least relief of the moving points' rows (RELAXED ticks only).
@@ -325,15 +317,14 @@ RELIEF_STEPS = 12
 def _relieve_moving(u_nom, lb, ub, best, sectors, velocity, config, G, h, rows, u, slack, dual, fwork, iwork):
     """No command keeps every margin: the least relief of the moving points' rows with which the
     static points' rows are kept. The short rows of moving points get ``h = max(h, floor)``, the
-    highest ``floor <= 0`` that makes the rows feasible found by bisection (``floor = 0``: each only
+    lowest ``floor <= 0`` that makes the rows feasible, found by bisection (``floor = 0``: each only
     forbids closing in); the command of that relief. A row is never loosened beyond its margin, so a
     static point taken for a moving one (near a mover) keeps its own. Returns the status (``RELAXED``
     also when the static rows alone cannot be kept) or -1 when no moving point's row is short."""
     scale = config[CONFIG_OMEGA_SCALE]
-    top = _moving_shortfall(best, sectors, h)
+    top = _floor_moving(best, sectors, h, 0.0)
     if top <= 0.0:
-        return -1
-    _floor_moving(best, sectors, h, 0.0)
+        return -1  # no moving point's row was short: h is as it was
     status = _project_scaled(u_nom, lb, ub, G, h, rows, u, slack, dual, fwork, iwork, scale)
     if status != OPTIMAL:
         return status  # the static points' margins cannot be kept either: their least violation
