@@ -143,6 +143,12 @@ def _w_bound(mem, age, dt, d_hi, jitter, tau_lo, tau_hi, k_hi, u_prior):
 
 
 @kernel_inline
+def _age_valid(mem, age):
+    """The odometry's age is within ``[0, odom_latency_max]`` (a stamp rounded to the ns); NaN is not."""
+    return age >= 0.0 and age <= mem[REAL_AGE_MAX] + AGE_TOLERANCE
+
+
+@kernel_inline
 def _prior_command(mem, v, w_v, k_lo):
     """A4's bound on the commands in force before arming: ``REAL_PRIOR`` once the first row set it,
     else ``max(u_max, (v + w_v)/k_lo)`` (commands in ``U``, or the robot cruising at its measured speed)."""
@@ -217,8 +223,8 @@ def held_commands(mem, age_prev, age_now, tau_lo, k_lo, k_hi, v_prev, v, w_v, sa
             mem[FILTERED_LO] = max(v - w_v, 0.0) / k_hi - u_prior
             mem[FILTERED_HI] = (v + w_v) / k_lo + u_prior
     skew = abs(age_now - age_prev)
-    if sample and not (skew <= TIMING_TOLERANCE):
-        mem[AGE_SKIPS] += 1.0
+    if sample and not (skew <= TIMING_TOLERANCE) and _age_valid(mem, age_now):
+        mem[AGE_SKIPS] += 1.0  # (a stale age is counted as such: the row's fallback)
     if not (skew <= TIMING_TOLERANCE) or not (u_lo <= u_hi) or not sample:
         return math.nan, math.nan, math.nan
     timing = 0.0
@@ -233,7 +239,7 @@ def real_row(mem, p, v, p_f, v_f, w_v, w_p, tau_lo, tau_hi, k_lo, k_hi):
     the trajectory is shown safe (``REAL_START_OK``). Returns False when the tick is invalid input
     (the odometry's age out of bounds, a box or a bound that is not finite)."""
     age = mem[MEASUREMENT_AGE]
-    if not (age >= 0.0 and age <= mem[REAL_AGE_MAX] + AGE_TOLERANCE):  # NaN fails both
+    if not _age_valid(mem, age):
         mem[REAL_LAST] = REAL_STALE
         return False
     if not (tau_lo > 0.0 and tau_hi >= tau_lo and k_lo > 0.0 and k_hi >= k_lo and math.isfinite(tau_hi)

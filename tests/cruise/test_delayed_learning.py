@@ -4,11 +4,13 @@ hold, so the true first-order plant stays in the learned box at every tick for e
 interval told and every constant odometry age; odometry whose ages jump (its own rate) gives no
 sample. The real row may then use the learned box (docs/design.md 10.3)."""
 
+import math
+
 import numpy as np
 import pytest
 
 from safefilter import CruiseFilter
-from safefilter.core import OPTIMAL
+from safefilter.core import INVALID_INPUT, OPTIMAL
 from safefilter.cruise.estimation import set_membership as sm
 from safefilter.cruise.params import FrontCar, Scenario
 from safefilter.cruise.presets import preset
@@ -92,3 +94,9 @@ def test_odometry_whose_age_jumps_gives_no_sample():
     assert (taken, skipped) == (0, 7) and box == pytest.approx((0.05, 0.5, 0.8, 2.0), rel=1e-9)
     taken, skipped, box = samples([0.03] * 8)
     assert (taken, skipped) == (7, 0) and box[3] - box[2] < 0.25  # the prior: 1.2
+    # a stale age is the fallback (real_row "stale"), not a sample skipped for its stamp
+    f = CruiseFilter(PARAMS, mode=MODE)
+    f.filter_command(0.2, 0.0, 0.3, 3.0, 0.3, 0.0, age=0.03)
+    for stale in (math.nan, -0.01, 0.5):
+        r = f.filter_command(0.2, 0.0, 0.3, 3.0, 0.3, 0.0, age=stale)
+        assert r.status == INVALID_INPUT and f.real_row == "stale" and f.skipped_samples == 0
