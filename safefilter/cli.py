@@ -220,7 +220,8 @@ def _cmd_study(args) -> int:
         config = StudyConfig(
             plants=args.plants, seed=args.seed, tau_range=tuple(args.tau_range), k_range=tuple(args.k_range),
             front_speed=tuple(args.front_speed), front_gap=tuple(args.front_gap), u_min=args.u_min,
-            u_max=args.u_max, v0=args.v0, model=None if args.model_is_plant else tuple(args.model), v_noise=args.v_noise, p_noise=args.p_noise,
+            u_max=args.u_max, v0=args.v0, model=None if args.model_is_plant else tuple(args.model),
+            box_is_plant=args.box_is_plant, v_noise=args.v_noise, p_noise=args.p_noise,
             modes=modes, nominals=nominals, params=params,
             conditions=CONDITIONS[1:] if args.realism else tuple(args.conditions),
             cmd_delay=tuple(args.cmd_delay), tau2=tuple(args.tau2), odom_latency=tuple(args.odom_latency),
@@ -361,6 +362,9 @@ def _parser() -> argparse.ArgumentParser:
                    help="the controller's model")
     p.add_argument("--model-is-plant", action="store_true",
                    help="give each run its plant as the model (the nominal law's ceiling)")
+    p.add_argument("--box-is-plant", action="store_true",
+                   help="the robust/adaptive box is each run's plant, a point (with --model-is-plant: the filter "
+                   "told the true plant; docs/realism.md, what the cost is made of)")
     p.add_argument("--v-noise", type=float, default=0.0, help="speed measurement noise bound [m/s]")
     p.add_argument("--p-noise", type=float, default=0.0, help="position measurement noise bound [m]")
     p.add_argument("--preset", choices=tuple(PRESETS), default=None,

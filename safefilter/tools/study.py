@@ -90,7 +90,9 @@ class StudyConfig:
     the constant front car's speed and start ahead of the ego. ``u_min, u_max``:
     ``U``. ``v0`` [m/s]: the ego's initial speed. ``model``: the controller's
     ``(tau, k)``, or ``None``: each plant's own (the oracle, to see
-    what the nominal law gives when the model is right). ``v_noise, p_noise``: uniform measurement noise bounds
+    what the nominal law gives when the model is right). ``box_is_plant``: the ``robust``/``adaptive``
+    box is each run's own plant, a point (with ``model=None``: the filter told the true plant, so what
+    is left of the cost is the told bounds' and the plan's, not learning's). ``v_noise, p_noise``: uniform measurement noise bounds
     [m/s, m] (needs the noisy simulation of issue 10). ``modes``, ``nominals``:
     the laws (default: every mode of the filter, every nominal variant).
     ``params``: the rest of the controller's parameters (cost, ``T``, ``dt``,
@@ -108,6 +110,7 @@ class StudyConfig:
     u_max: float = 0.4
     v0: float = 0.5
     model: tuple[float, float] | None = (0.3, 1.2)
+    box_is_plant: bool = False
     v_noise: float = 0.0
     p_noise: float = 0.0
     modes: tuple[str, ...] | None = None
@@ -137,6 +140,8 @@ class StudyConfig:
         if self.model is not None and (tau <= 0.0 or k <= 0.0):
             raise ValueError(f"model must be a pair (tau, k) of positive numbers, got {self.model!r}")
         set_("model", None if self.model is None else (tau, k))
+        if not isinstance(self.box_is_plant, (bool, np.bool_)):
+            raise ValueError(f"box_is_plant must be True or False, got {self.box_is_plant!r}")
         for name in ("u_min", "u_max", "v0", "v_noise", "p_noise"):
             set_(name, require_finite(name, getattr(self, name)))
         if self.v_noise < 0.0 or self.p_noise < 0.0:
@@ -174,12 +179,15 @@ class StudyConfig:
 
     def controller_params(self, nominal: str | None = None, plant=None, mode: str | None = None) -> CruiseParams:
         """The controller's :class:`CruiseParams` of the study (``nominal`` default: ``params.nominal``;
-        ``plant = (tau_hat, k_hat)`` is the model when ``model`` is ``None``, else ignored). For
+        ``plant = (tau_hat, k_hat)`` is the model when ``model`` is ``None``, and the box when
+        ``box_is_plant``). For
         ``mode="adaptive"`` the rows are exact whatever ``params.sampling`` says: that is the law
         with a guarantee (:func:`~safefilter.cruise.presets.mode_defaults`, docs/presets.md)."""
         tau, k = self.model or plant or (self.params.tau, self.params.k)
         changes = dict(tau=tau, k=k, u_min=self.u_min, u_max=self.u_max, tau_lo=self.tau_range[0],
                        tau_hi=self.tau_range[1], k_lo=self.k_range[0], k_hi=self.k_range[1])
+        if self.box_is_plant and plant is not None:
+            changes.update(tau_lo=plant[0], tau_hi=plant[0], k_lo=plant[1], k_hi=plant[1])
         names = CruiseParams.field_names()
         # the filter is told the noise bounds when it can use them (issue 10's fields)
         if "v_noise_bound" in names:

@@ -144,3 +144,30 @@ def test_noise_is_seeded_per_plant_and_given_to_the_filter():
     assert (p.v_noise_bound, p.p_noise_bound, p.sampling) == (0.002, 0.002, "exact")
     # the adaptive mode with the bounds given holds the gap on these plants despite the noise
     assert all(r["max_c"] <= 0.0 for r in b)
+
+
+def test_box_is_plant_tells_the_filter_the_true_plant():
+    """``box_is_plant``: the robust/adaptive box is the run's own plant (a point); the CLI's flag reaches
+    the runs (the CSV's cost is that of the run on the point box, not on the family's)."""
+    config = StudyConfig(plants=1, seed=2, model=None, box_is_plant=True, modes=("robust",), nominals=("open_loop",))
+    params = config.controller_params("open_loop", (0.21, 1.37), "robust")
+    assert (params.tau, params.k, params.tau_lo, params.tau_hi, params.k_lo, params.k_hi) == (0.21, 1.37, 0.21, 0.21,
+                                                                                              1.37, 1.37)
+    family = StudyConfig(plants=1, seed=2, model=None).controller_params("open_loop", (0.21, 1.37), "robust")
+    assert (family.tau_lo, family.tau_hi, family.k_lo, family.k_hi) == (0.05, 0.5, 0.8, 2.0)
+    with pytest.raises(ValueError, match="box_is_plant"):
+        StudyConfig(box_is_plant="yes")
+
+
+def test_cli_box_is_plant_runs_on_the_point_box(tmp_path):
+    assert main(["study", "--plants", "1", "--seed", "2", "--out", str(tmp_path), "--modes", "robust",
+                 "--nominals", "open_loop", "--model-is-plant", "--box-is-plant"]) == 0
+    with open(tmp_path / "study.csv", newline="") as fh:
+        (row,) = list(csv.DictReader(fh))
+    costs = {}
+    for box_is_plant in (True, False):
+        config = StudyConfig(plants=1, seed=2, model=None, box_is_plant=box_is_plant)
+        sc = draw_scenario(config, 0)
+        costs[box_is_plant] = simulate(sc, mode="robust", params=config.controller_params(
+            "open_loop", (sc.tau_hat, sc.k_hat), "robust")).J_act
+    assert float(row["J_act"]) == costs[True] != costs[False]
