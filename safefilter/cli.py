@@ -225,7 +225,7 @@ def _cmd_study(args) -> int:
             modes=modes, nominals=nominals, params=params,
             conditions=CONDITIONS[1:] if args.realism else tuple(args.conditions),
             cmd_delay=tuple(args.cmd_delay), tau2=tuple(args.tau2), odom_latency=tuple(args.odom_latency),
-            front_decel=tuple(args.front_decel),
+            front_decel=tuple(args.front_decel), odom_jitter=args.odom_jitter,
         )
         if "adaptive" in config.modes and args.sampling == "continuous":
             print("safefilter study: adaptive runs with sampling exact (its guarantee needs it; docs/presets.md)",
@@ -390,6 +390,9 @@ def _parser() -> argparse.ArgumentParser:
                                 ("--odom-latency", (0.02, 0.06), "odometry_latency: the age of the odometry at the tick [s]"),
                                 ("--front-decel", (0.3, 1.5), "front_braking*: the front's braking to a stop [m/s^2]")):
         p.add_argument(flag, type=float, nargs=2, default=default, metavar=("LO", "HI"), help=what)
+    p.add_argument("--odom-jitter", type=float, default=0.0,
+                   help="every condition: each odometry message up to this much older, uniformly [s] (a timer's "
+                   "jitter: two ticks' ages differ)")
     p.set_defaults(func=_cmd_study)
     p = sub.add_parser("obstacle-study", help="the obstacle filter against nav2 collision monitor's models on random worlds")
     p.add_argument("--worlds", type=int, default=4, help="random worlds (default 4); runs = worlds x drivers x layers")

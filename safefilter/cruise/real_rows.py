@@ -64,9 +64,11 @@ SPAN_MIN = 1e-9
 #: Ages up to ``odom_latency_max + AGE_TOLERANCE`` are accepted (a stamp rounded to the ns).
 AGE_TOLERANCE = 1e-9
 #: The adaptive mode learns from two ticks' odometry only when their ages differ by at most this
-#: [s] (the stamps are then ``dt`` apart but for rounding, which the slab is widened by); a larger
-#: difference (odometry at its own rate) would be a slab over the wrong interval: no sample.
-TIMING_TOLERANCE = 1e-5
+#: [s]: the stamps are then ``dt`` apart but for that skew, which the slab is widened by (the
+#: skew times the plant's ``|v'|`` bound on the prior box: 0.016 m/s per ms on the LIMO's), so a
+#: timer's jitter of the stamps still teaches the set; a larger difference (odometry at a rate of
+#: its own) would widen the slab past use: no sample, counted in ``AGE_SKIPS``.
+TIMING_TOLERANCE = 2e-3
 
 
 @kernel_inline

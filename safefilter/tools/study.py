@@ -122,6 +122,7 @@ class StudyConfig:
     odom_latency: tuple[float, float] = (0.02, 0.06)
     front_decel: tuple[float, float] = (0.3, 1.5)
     front_brake_time: tuple[float, float] = (2.0, 8.0)
+    odom_jitter: float = 0.0
 
     def __post_init__(self):
         set_ = lambda name, value: object.__setattr__(self, name, value)  # noqa: E731 (frozen)
@@ -169,6 +170,9 @@ class StudyConfig:
         set_("odom_latency", _range("odom_latency", self.odom_latency))
         set_("front_decel", _range("front_decel", self.front_decel, positive=True))
         set_("front_brake_time", _range("front_brake_time", self.front_brake_time))
+        set_("odom_jitter", require_finite("odom_jitter", self.odom_jitter))
+        if self.odom_jitter < 0.0:
+            raise ValueError(f"odom_jitter must be >= 0, got {self.odom_jitter!r}")
         for name in ("cmd_delay", "odom_latency", "front_brake_time"):
             if getattr(self, name)[0] < 0.0:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)!r}")
@@ -207,8 +211,12 @@ def study_laws(config: StudyConfig) -> list[tuple[str, str, str]]:
 def draw_scenario(config: StudyConfig, i: int, condition: str = "ideal") -> Scenario:
     """Scenario ``i`` of the study: plant, front car (and noise seed) from ``default_rng([seed, i])``;
     under a real-robot ``condition`` (:data:`CONDITIONS`) the same plant and front, with the
-    condition's delay, pole, latency or braking from ``default_rng([seed, i, 1])``."""
+    condition's delay, pole, latency or braking from ``default_rng([seed, i, 1])``. ``odom_jitter > 0``:
+    under every condition, each odometry message's latency has up to that much more (its stamp is
+    as much earlier, so two ticks' ages differ by up to it: a timer's jitter)."""
     sc = _draw_ideal(config, i)
+    if config.odom_jitter > 0.0:
+        sc = sc.replace(odom_jitter=config.odom_jitter)
     if condition == "ideal":
         return sc
     if condition not in CONDITIONS:

@@ -1,8 +1,9 @@
 """The adaptive set under a command delay and stale odometry (docs/design.md 6.1, Theorem 3'):
 with the real robot's rows on, each sample's slab takes every command possibly in force over its
 hold, so the true first-order plant stays in the learned box at every tick for every delay of the
-interval told and every constant odometry age; odometry whose ages jump (its own rate) gives no
-sample. The real row may then use the learned box (docs/design.md 10.3)."""
+interval told and every odometry age, constant or jittering by a few ms (the slab widened by the
+skew); odometry whose ages jump by more (its own rate) gives no sample. The real row may then use
+the learned box (docs/design.md 10.3)."""
 
 import math
 
@@ -43,7 +44,9 @@ def _box_holds_the_plant(tr, tau, k):
     dict(odom_latency=(0.02, 0.06)),
     dict(tau2=(0.01, 0.05)),
     dict(cmd_delay=(0.0, 0.1), tau2=(0.0, 0.05), odom_latency=(0.0, 0.06)),
-], ids=["delay", "latency", "second_pole", "all"])
+    # each stamp 1-2 ms off its place: two ticks' ages differ, the slab is widened by the skew
+    dict(cmd_delay=(0.0, 0.1), odom_latency=(0.02, 0.05), odom_jitter=(0.001, 0.002)),
+], ids=["delay", "latency", "second_pole", "all", "stamp_jitter"])
 def test_the_learned_box_holds_the_delayed_plant_at_every_tick(condition):
     shrunk = 0
     for sc in _runs(condition, seed=17):
@@ -79,9 +82,10 @@ def test_the_second_pole_alone_is_covered_by_the_filtered_command():
 
 
 def test_odometry_whose_age_jumps_gives_no_sample():
-    """Two ticks' stamps are ``dt`` apart only when their ages agree: odometry at 50 Hz read by a
-    20 Hz tick has ages that jump by 10-20 ms, and the set is not cut (a slab over the wrong interval
-    could lose the plant); odometry of a constant age is learned from."""
+    """Two ticks' stamps are ``dt`` apart when their ages agree: odometry whose ages jump by 10-20 ms
+    (its own rate) does not cut the set (a slab widened by such a skew would hold nothing);
+    odometry of a constant age, or of ages within ``TIMING_TOLERANCE`` (a timer's jitter), is
+    learned from."""
     def samples(ages):
         f = CruiseFilter(PARAMS, mode=MODE)
         for i, age in enumerate(ages):  # a plant with k = 1.5 cruising at 0.3 m/s on u = 0.2
@@ -94,9 +98,51 @@ def test_odometry_whose_age_jumps_gives_no_sample():
     assert (taken, skipped) == (0, 7) and box == pytest.approx((0.05, 0.5, 0.8, 2.0), rel=1e-9)
     taken, skipped, box = samples([0.03] * 8)
     assert (taken, skipped) == (7, 0) and box[3] - box[2] < 0.25  # the prior: 1.2
+    taken, skipped, jittered = samples([0.03, 0.0305, 0.0298, 0.0302, 0.0301, 0.0296, 0.03, 0.0304])
+    assert (taken, skipped) == (7, 0) and box[3] - box[2] < jittered[3] - jittered[2] < 1.2  # wider, not the prior
+    assert jittered[2] <= 1.5 <= jittered[3]
     # a stale age is the fallback (real_row "stale"), not a sample skipped for its stamp
     f = CruiseFilter(PARAMS, mode=MODE)
     f.filter_command(0.2, 0.0, 0.3, 3.0, 0.3, 0.0, age=0.03)
     for stale in (math.nan, -0.01, 0.5):
         r = f.filter_command(0.2, 0.0, 0.3, 3.0, 0.3, 0.0, age=stale)
         assert r.status == INVALID_INPUT and f.real_row == "stale" and f.skipped_samples == 0
+
+
+def _set_holds(vertices, a, b):
+    """``(a, b)`` in the convex polygon ``vertices`` (rows ``(a, b)``, in order): on one side of every edge."""
+    edges = np.roll(vertices, -1, axis=0) - vertices
+    cross = edges[:, 0] * (b - vertices[:, 1]) - edges[:, 1] * (a - vertices[:, 0])
+    return bool(np.all(cross >= -1e-12) or np.all(cross <= 1e-12))
+
+
+def test_a_skewed_stamp_widens_the_slab_by_the_plants_rate():
+    """Ages 1.9 ms apart (within ``TIMING_TOLERANCE``): the stamps are ``dt`` +- 1.9 ms apart, and a
+    fast plant stepping between commands moves by up to ``1.9 ms * |v'|`` more or less
+    than over ``dt``, several times the noise bound. The slab is widened by that (the prior box's
+    ``|v'|`` bound), so the exact plant stays in the learned box at every tick, and it is learned.
+    Told no delay, no second pole and a small noise bound (the speeds are exact), so that where the
+    commands possibly in force (the last two: an age > 0) agree, the skew is what the slab must
+    cover."""
+    tau, k, dt = 0.3, 1.5, PARAMS.dt
+    f = CruiseFilter(PARAMS.replace(input_delay_hi=0.0, tau2_max=0.0, v_noise_bound=1e-4), mode=MODE)
+    speeds, commands = [0.3], []  # the speed at each tick; the command in force from each tick on
+
+    def speed(s):  # the exact first-order response; before 0 the robot cruises at 0.3 m/s
+        if s < 0.0:
+            return 0.3
+        j = min(int(s / dt), len(commands) - 1)
+        return k * commands[j] + (speeds[j] - k * commands[j]) * math.exp(-(s - j * dt) / tau)
+
+    for i in range(40):
+        age = 0.0019 * (i % 2)
+        commands.append(0.0)  # a placeholder: the command of this tick, once known, acts after the stamp
+        v = speed(i * dt - age) if i else 0.3
+        r = f.filter_command(0.4 if (i // 3) % 2 == 0 else 0.05, 0.3 * i * dt, v, 100.0, 0.3, 0.0, age=age)
+        assert r.status == OPTIMAL
+        commands[i] = r.u
+        speeds.append(k * r.u + (speeds[i] - k * r.u) * math.exp(-dt / tau))
+        assert _set_holds(sm.vertices(f._estimator()), math.exp(-dt / tau), k * -math.expm1(-dt / tau)), i
+    tau_lo, tau_hi, k_lo, k_hi = f.parameter_box()
+    assert f.learned_samples == 39 and f.skipped_samples == 0
+    assert k_hi - k_lo < 1.0 and tau_hi - tau_lo < 0.3  # learned: the prior is 1.2 and 0.45 wide

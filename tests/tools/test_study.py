@@ -171,3 +171,25 @@ def test_cli_box_is_plant_runs_on_the_point_box(tmp_path):
         costs[box_is_plant] = simulate(sc, mode="robust", params=config.controller_params(
             "open_loop", (sc.tau_hat, sc.k_hat), "robust")).J_act
     assert float(row["J_act"]) == costs[True] != costs[False]
+
+
+def test_odom_jitter_reaches_every_condition():
+    config = StudyConfig(plants=1, seed=4, odom_jitter=0.001, conditions=("ideal", "command_delay"))
+    for condition in ("ideal", "command_delay", "front_braking"):
+        assert draw_scenario(config, 0, condition).odom_jitter == 0.001
+    assert draw_scenario(StudyConfig(plants=1, seed=4), 0).odom_jitter == 0.0
+    with pytest.raises(ValueError, match="odom_jitter"):
+        StudyConfig(odom_jitter=-0.001)
+
+
+def test_cli_odom_jitter_makes_the_ages_differ(tmp_path):
+    """``--odom-jitter`` reaches the runs: the same study with and without it costs differently."""
+    costs = []
+    for extra in ([], ["--odom-jitter", "0.01"]):
+        out = tmp_path / str(len(costs))
+        assert main(["study", "--plants", "1", "--seed", "4", "--out", str(out), "--modes", "robust", "--nominals",
+                     "open_loop", *extra]) == 0
+        with open(out / "study.csv", newline="") as fh:
+            (row,) = list(csv.DictReader(fh))
+        costs.append(float(row["J_act"]))
+    assert costs[0] != costs[1]
