@@ -16,6 +16,7 @@ from safefilter.cruise.estimation import set_membership as sm
 from safefilter.cruise.params import FrontCar, Scenario
 from safefilter.cruise.presets import preset
 from safefilter.tools.simulation import simulate
+from tests.cruise.test_estimation import inside
 
 #: The ``real`` preset's filter (adaptive on the prior box [0.05, 0.5] x [0.8, 2.0], a delay of
 #: 0-0.1 s, odometry up to 0.06 s old), told no disturbance: only the slabs keep the plant.
@@ -109,13 +110,6 @@ def test_odometry_whose_age_jumps_gives_no_sample():
         assert r.status == INVALID_INPUT and f.real_row == "stale" and f.skipped_samples == 0
 
 
-def _set_holds(vertices, a, b):
-    """``(a, b)`` in the convex polygon ``vertices`` (rows ``(a, b)``, in order): on one side of every edge."""
-    edges = np.roll(vertices, -1, axis=0) - vertices
-    cross = edges[:, 0] * (b - vertices[:, 1]) - edges[:, 1] * (a - vertices[:, 0])
-    return bool(np.all(cross >= -1e-12) or np.all(cross <= 1e-12))
-
-
 def test_a_skewed_stamp_widens_the_slab_by_the_plants_rate():
     """Ages 1.9 ms apart (within ``TIMING_TOLERANCE``): the stamps are ``dt`` +- 1.9 ms apart, and a
     fast plant stepping between commands moves by up to ``1.9 ms * |v'|`` more or less
@@ -142,7 +136,7 @@ def test_a_skewed_stamp_widens_the_slab_by_the_plants_rate():
         assert r.status == OPTIMAL
         commands[i] = r.u
         speeds.append(k * r.u + (speeds[i] - k * r.u) * math.exp(-dt / tau))
-        assert _set_holds(sm.vertices(f._estimator()), math.exp(-dt / tau), k * -math.expm1(-dt / tau)), i
+        assert inside(sm.vertices(f._estimator()), (math.exp(-dt / tau), k * -math.expm1(-dt / tau))), i
     tau_lo, tau_hi, k_lo, k_hi = f.parameter_box()
     assert f.learned_samples == 39 and f.skipped_samples == 0
     assert k_hi - k_lo < 1.0 and tau_hi - tau_lo < 0.3  # learned: the prior is 1.2 and 0.45 wide
