@@ -329,17 +329,20 @@ def _relieve_moving(u_nom, lb, ub, best, sectors, velocity, config, G, h, rows, 
     if status != OPTIMAL:
         return status  # the static points' margins cannot be kept either: their least violation
     lo, hi = -top, 0.0  # infeasible, feasible
+    at_hi = True  # the rows and the command are those of the floor hi
     for _ in range(RELIEF_STEPS):
         mid = 0.5 * (lo + hi)
         build_rows(best, sectors, velocity, config, G, h)
         _floor_moving(best, sectors, h, mid)
-        if _project_scaled(u_nom, lb, ub, G, h, rows, u, slack, dual, fwork, iwork, scale) == OPTIMAL:
+        at_hi = _project_scaled(u_nom, lb, ub, G, h, rows, u, slack, dual, fwork, iwork, scale) == OPTIMAL
+        if at_hi:
             hi = mid
         else:
             lo = mid
-    build_rows(best, sectors, velocity, config, G, h)
-    _floor_moving(best, sectors, h, hi)
-    status = _project_scaled(u_nom, lb, ub, G, h, rows, u, slack, dual, fwork, iwork, scale)
+    if not at_hi:  # the last step was infeasible: back to the floor hi
+        build_rows(best, sectors, velocity, config, G, h)
+        _floor_moving(best, sectors, h, hi)
+        status = _project_scaled(u_nom, lb, ub, G, h, rows, u, slack, dual, fwork, iwork, scale)
     return RELAXED if status == OPTIMAL else status
 
 
