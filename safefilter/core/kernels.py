@@ -245,19 +245,68 @@ def project_into(u_nom, lb, ub, G, h, u, slack, dual, fwork, iwork):
     return _project(u_nom, lb, ub, G, h, u, slack, dual, fwork, iwork, False)
 
 
-@_kernel_inline
-def project_into_shared(u_nom, lb, ub, G, h, u, slack, dual, fwork, iwork):
-    """:func:`project_into`, the same answers bit for bit, with the two-input solve called
-    (the one compiled function the other entries share) instead of inlined, and one input
-    left to :func:`_project` (which tries the same one-input solve first): for compiled
-    callers whose problems mostly have ``n > 2`` (the horizon QP), where the inlined copies
-    only cost first compilation (``project_into``'s own part measured 15-18 s CPU; the
-    shared two-input solve 5-7 s). Inlined itself: as a kernel it re-optimised all it links."""
-    if u_nom.shape[0] == 2 and _sizes_consistent(u_nom, lb, ub, G, h, u, slack, dual, fwork, iwork):
-        status = _planar(u_nom, lb, ub, G, h, u, slack, dual, iwork)
-        if status >= 0:
-            return status
-    return _project(u_nom, lb, ub, G, h, u, slack, dual, fwork, iwork, False)
+@_kernel
+def project_feasible_into(u_nom, lb, ub, G, h, u, slack, dual, fwork, iwork):
+    """The projection for callers with a fallback of their own: :func:`_project`'s lean pass
+    and first dual active-set solve, without its one- and two-input paths and its stages for
+    an empty set.
+
+    ``OPTIMAL``: the projection, within the contract, with its multipliers (for ``n > 2``
+    :func:`project_into`'s answer bit for bit; for one or two inputs the same point to
+    rounding, which :func:`project_into` reaches by other arithmetic). ``RELAXED``: no point
+    was found (the set is empty, or thinner than rounding); then ``u`` is ``u_nom`` clipped to
+    the box, **not** the least-violating point, ``slack = (G u - h)_+`` and ``dual`` zero.
+    ``INVALID_INPUT`` as in :func:`_project`. For the horizon QP of the predictive plan, which
+    falls back to a closed-form law whenever it is not ``OPTIMAL``: it compiles about half of
+    what :func:`project_into` does."""
+    n = u_nom.shape[0]
+    m = G.shape[0]
+    if not _sizes_consistent(u_nom, lb, ub, G, h, u, slack, dual, fwork, iwork):
+        _size_fallback(lb, ub, u, slack, dual)
+        return INVALID_INPUT
+    for i in range(m + n):
+        dual[i] = 0.0
+    for i in range(m):
+        slack[i] = 0.0
+    invalid = _bounds_invalid(lb, ub)
+    for j in range(n):
+        if not np.isfinite(u_nom[j]):
+            invalid = True
+    for i in range(m):
+        if np.isnan(h[i]) or h[i] == -np.inf:
+            invalid = True
+        for j in range(n):
+            if not np.isfinite(G[i, j]):
+                invalid = True
+    if invalid:
+        fallback_point(lb, ub, u)
+        return INVALID_INPUT
+    # the lean pass first, as in _project (the same answer where it accepts, about twice as fast
+    # at 16 inputs)
+    if n > 1 and fast_project(u_nom, lb, ub, G, h, u, dual, fwork[_OFF_A:_OFF_J], iwork[_IOFF_ACT:_IOFF_FLAG],
+                              iwork[_IOFF_FLAG:_IOFF_ROWMAP], iwork[_IOFF_WARM:IWORK_SIZE]):
+        return OPTIMAL
+    A, J, R, b, norm, lam, y0, y, d, z, rv, h2, u1, act, flag, rowmap = _views(fwork, iwork)
+    # a row no input can satisfy (zero normal, h < 0): the set is empty
+    empty = False
+    for i in range(m):
+        zero = True
+        for j in range(n):
+            if abs(G[i, j]) > _TINY_ROW:
+                zero = False
+        if zero and h[i] < 0.0:
+            empty = True
+        h2[i] = 0.0
+    if not empty:
+        code, q = _project_shifted(u_nom, lb, ub, G, h, h2, A, J, R, b, norm, lam, y0, y, d, z, rv, act, flag,
+                                   rowmap, 8 * (n + m) + 32)
+        if code == _GI_OK:
+            _clip_into(y, lb, ub, u)
+            _write_duals(q, act, lam, rowmap, norm, n, m, dual)
+            return OPTIMAL
+    _clip_into(u_nom, lb, ub, u)
+    _write_slack(G, h, u, slack)
+    return RELAXED
 
 
 @_kernel

@@ -3,7 +3,8 @@
 ``min 1/2 u'Hu + f'u  s.t.  G u <= h`` becomes, with ``H = L L'`` (Cholesky)
 and ``w = L'u``, the projection ``min 1/2 ||w - w_nom||^2``, ``w_nom = -L^{-1} f``,
 onto the rows ``(L^{-1} g_i)' w <= h_i``
-(:func:`safefilter.core.kernels.project_into`). Warm start: the previous
+(:func:`safefilter.core.kernels.project_feasible_into`: the core without its stages for
+an empty set, which gives the PMP law). Warm start: the previous
 tick's active rows, kept by what they are (a block end, the terminal row, a
 bound) and not by index, are tried first as equalities; accepted only when
 that is the answer (KKT), otherwise the core solves it cold. The math is in
@@ -15,7 +16,7 @@ import math
 import numpy as np
 
 from safefilter._numba import kernel
-from safefilter.core.kernels import INVALID_INPUT, OPTIMAL, project_into_shared
+from safefilter.core.kernels import INVALID_INPUT, OPTIMAL, project_feasible_into
 from safefilter.cruise.prediction.horizon import build
 from safefilter.cruise.prediction.work import (
     RELAXED_COUNT,
@@ -219,7 +220,7 @@ def solve(pw, tau, k, s, p, v, p_f, v_f, a_f, tau_rows=0.0, k_spread=0.0):
     relative) it is the answer and the core is not called; else the core solves it cold.
 
     ``status`` is the core's: ``OPTIMAL`` (``u_0`` is the plan's first input, the
-    whole plan at ``plan(pw)``), ``RELAXED`` (the horizon problem is infeasible)
+    whole plan at ``plan(pw)``), ``RELAXED`` (the core found no point of the horizon problem)
     or ``INVALID_INPUT`` (non-finite data or a Hessian that is not positive
     definite); on the last two the caller falls back to the PMP law.
     """
@@ -264,8 +265,8 @@ def solve(pw, tau, k, s, p, v, p_f, v_f, a_f, tau_rows=0.0, k_spread=0.0):
         status = OPTIMAL
         pw[WARM_HITS] += 1.0
     else:
-        status = project_into_shared(w_nom, lb, ub, Gw, hv, w, pw[_OFF_SLACK:_OFF_SLACK + m], dual,
-                              pw[_OFF_FWORK:_OFF_IWORK], pw[_OFF_IWORK:WORK_SIZE].view(np.int64))
+        status = project_feasible_into(w_nom, lb, ub, Gw, hv, w, pw[_OFF_SLACK:_OFF_SLACK + m], dual,
+                                       pw[_OFF_FWORK:_OFF_IWORK], pw[_OFF_IWORK:WORK_SIZE].view(np.int64))
     pw[STATUS] = status
     if status != OPTIMAL:
         pw[_N_ACTIVE] = -1.0
