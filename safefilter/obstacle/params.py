@@ -158,6 +158,7 @@ class ObstacleParams:
     static_tolerance: float = parameter(0.06, unit="m", check="positive", description="how far a point may lie from an earlier scan's outline and still count as static (range noise, odometry drift)")
     moving_extent: float = parameter(0.4, unit="m", check="nonnegative", description="points within this distance of a moving point are moving too (the size of a moving obstacle)")
     max_invalid_fraction: float = parameter(0.5, check="nonnegative", description="largest fraction of NaN / below-range_min beams in a scan; more: the fallback stop")
+    escape_horizon: float = parameter(1.0, unit="s", check="nonnegative", description="when no command keeps every margin from moving points: of the commands that keep the relieved rows, the one that keeps the most clearance from them over this horizon, each taken as coming straight at the robot at obstacle_speed (0: the one nearest the nominal, which may stand still in a mover's path)")
     omega_scale: float = parameter(0.3, unit="m", check="positive", description="the projection's metric: it minimises (v - v_nom)^2 + (omega_scale*(omega - omega_nom))^2, a turn costing what the same speed change of a point omega_scale from the axle would; smaller turns rather than slows by an obstacle (fewer deadlocks), larger keeps the nominal's heading")
 
     def __post_init__(self):

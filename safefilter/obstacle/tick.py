@@ -19,6 +19,7 @@ import numpy as np
 from safefilter._numba import kernel as _kernel
 from safefilter._numba import kernel_inline as _kernel_inline
 from safefilter.core.kernels import INVALID_INPUT, M_MAX, OPTIMAL, RELAXED, project_into
+from safefilter.obstacle.escape import ESCAPE_HYSTERESIS, ESCAPE_SPEEDS, ESCAPE_TURNS, predicted_clearance
 from safefilter.obstacle.params import ObstacleParams
 
 # the configuration array
@@ -40,14 +41,16 @@ CONFIG_RHO_REAR = 14
 CONFIG_DISCS = 15  #: 1 or 2 points (discs); with 2, sectors / 2 per disc
 CONFIG_OMEGA_SCALE = 16  #: the projection's metric: (v - v_nom)^2 + (omega_scale*(omega - omega_nom))^2
 CONFIG_RELIEF = 17  #: M_MAX entries: per sector of a disc, the part of delta's sector term its row does not need
-CONFIG_SIZE = CONFIG_RELIEF + M_MAX
+CONFIG_OBSTACLE_SPEED = CONFIG_RELIEF + M_MAX
+CONFIG_ESCAPE_HORIZON = CONFIG_OBSTACLE_SPEED + 1  #: 0: no escape (escape.py)
+CONFIG_SIZE = CONFIG_ESCAPE_HORIZON + 1
 
 # the integer outputs of a tick (``info``)
 INFO_ROWS = 0  #: rows built (sectors with a point within the cutoff)
 INFO_INVALID = 1  #: beams that were NaN or below range_min
 INFO_POINTS = 2  #: beams within the cutoff
 INFO_REASON = 3  #: why the fallback was taken (REASON_*), 0 otherwise
-INFO_MOVERS_RELIEVED = 4  #: 1 when no command kept every margin and the moving points' rows were relieved
+INFO_MOVERS_RELIEVED = 4  #: 1 when no command kept every margin and the moving points' rows were relieved; 2: and the escape chose the command
 INFO_SIZE = 5
 
 REASON_NONE = 0
@@ -78,8 +81,10 @@ def pack_config(params: ObstacleParams, sensor_x: float = 0.0, sensor_y: float =
     config[CONFIG_RHO_REAR] = derived.rho_rear
     config[CONFIG_DISCS] = 2.0 if params.rear_look_ahead > 0.0 else 1.0
     config[CONFIG_OMEGA_SCALE] = params.omega_scale
-    config[CONFIG_RELIEF:] = 0.0
+    config[CONFIG_RELIEF:CONFIG_RELIEF + M_MAX] = 0.0
     config[CONFIG_RELIEF:CONFIG_RELIEF + len(derived.sector_relief)] = derived.sector_relief
+    config[CONFIG_OBSTACLE_SPEED] = params.obstacle_speed
+    config[CONFIG_ESCAPE_HORIZON] = params.escape_horizon
     return config
 
 
@@ -309,6 +314,19 @@ def _floor_moving(best, sectors, h, floor):
     return worst
 
 
+@_kernel_inline
+def _drop_short_moving(best, sectors, h):
+    """The rows (in :func:`build_rows`' order) of moving points short of their margin: off
+    (``h = inf``); the others, static or with margin to spare, stay."""
+    row = 0
+    for k in range(sectors):
+        if best[k, 0] == np.inf:
+            continue
+        if best[k, 3] > 0.0 and h[row] < 0.0:
+            h[row] = np.inf
+        row += 1
+
+
 #: Bisection steps for the least relief of the moving points' rows (RELAXED ticks only).
 RELIEF_STEPS = 12
 
@@ -320,7 +338,8 @@ def _relieve_moving(u_nom, lb, ub, best, sectors, velocity, config, G, h, rows, 
     lowest ``floor <= 0`` that makes the rows feasible, found by bisection (``floor = 0``: each only
     forbids closing in); the command of that relief. A row is never loosened beyond its margin, so a
     static point taken for a moving one (near a mover) keeps its own. Returns the status (``RELAXED``
-    also when the static rows alone cannot be kept) or -1 when no moving point's row is short."""
+    also when the static rows alone cannot be kept; :data:`ESCAPED` when :func:`_escape` then chose
+    another command of the relieved rows) or -1 when no moving point's row is short."""
     scale = config[CONFIG_OMEGA_SCALE]
     top = _floor_moving(best, sectors, h, 0.0)
     if top <= 0.0:
@@ -343,7 +362,64 @@ def _relieve_moving(u_nom, lb, ub, best, sectors, velocity, config, G, h, rows, 
         build_rows(best, sectors, velocity, config, G, h)
         _floor_moving(best, sectors, h, hi)
         status = _project_scaled(u_nom, lb, ub, G, h, rows, u, slack, dual, fwork, iwork, scale)
+    if status == OPTIMAL and _escape(u_nom, lb, ub, best, sectors, velocity, config, G, h, rows, u, slack, dual,
+                                     fwork, iwork, hi):
+        return ESCAPED
     return RELAXED if status == OPTIMAL else status
+
+
+#: :func:`_relieve_moving`'s answer when the escape chose the command (the tick's status is RELAXED).
+ESCAPED = 100
+
+
+@_kernel_inline
+def _escape(u_nom, lb, ub, best, sectors, velocity, config, G, h, rows, u, slack, dual, fwork, iwork, floor):
+    """Of the commands that keep the static points' rows and close in on no moving point (the
+    moving points' short rows at 0, the relief's loosest: ``floor``'s set, where ``u`` is the
+    relief's answer, lies within), the one that keeps the most clearance from the moving points
+    (:mod:`safefilter.obstacle.escape`): the relief's own unless another keeps ``ESCAPE_HYSTERESIS``
+    more. Returns whether it changed ``u`` (``u``, ``slack``, ``dual`` and the rows are then that
+    command's, with the rows at 0; else the relief's, at ``floor``)."""
+    horizon = config[CONFIG_ESCAPE_HORIZON]
+    speed = config[CONFIG_OBSTACLE_SPEED]
+    if not (horizon > 0.0 and speed > 0.0):
+        return False
+    scale = config[CONFIG_OMEGA_SCALE]
+    discs = int(config[CONFIG_DISCS])
+    per_disc = sectors // discs
+    l, rear = config[CONFIG_LOOK_AHEAD], config[CONFIG_REAR]
+    rho, rho_rear = config[CONFIG_RHO], config[CONFIG_RHO_REAR]
+    tau = config[CONFIG_TAU_MAX]
+    v, omega = velocity[0], velocity[1]
+    best_score = predicted_clearance(u[0], u[1], v, omega, best, sectors, per_disc, l, rear, rho, rho_rear,
+                                     discs == 2, speed, tau, horizon) + ESCAPE_HYSTERESIS
+    v_nom, omega_nom = u_nom[0], u_nom[1]
+    v_lo, v_hi, omega_hi = lb[0], ub[0], ub[1]
+    build_rows(best, sectors, velocity, config, G, h)
+    _drop_short_moving(best, sectors, h)
+    chosen = -1
+    for i in range(ESCAPE_SPEEDS):
+        for j in range(ESCAPE_TURNS):
+            u_nom[0] = v_lo + (v_hi - v_lo) * i / (ESCAPE_SPEEDS - 1)
+            u_nom[1] = omega_hi * (2.0 * j / (ESCAPE_TURNS - 1) - 1.0)
+            if _project_scaled(u_nom, lb, ub, G, h, rows, u, slack, dual, fwork, iwork, scale) != OPTIMAL:
+                continue
+            score = predicted_clearance(u[0], u[1], v, omega, best, sectors, per_disc, l, rear, rho, rho_rear,
+                                        discs == 2, speed, tau, horizon)
+            if score > best_score:
+                best_score = score
+                chosen = i * ESCAPE_TURNS + j
+    if chosen >= 0:
+        u_nom[0] = v_lo + (v_hi - v_lo) * (chosen // ESCAPE_TURNS) / (ESCAPE_SPEEDS - 1)
+        u_nom[1] = omega_hi * (2.0 * (chosen % ESCAPE_TURNS) / (ESCAPE_TURNS - 1) - 1.0)
+    else:  # the relief's rows and answer again
+        u_nom[0], u_nom[1] = v_nom, omega_nom
+        build_rows(best, sectors, velocity, config, G, h)
+        _floor_moving(best, sectors, h, floor)
+    # the chosen command's projection again (or the relief's): u, slack and dual of one command
+    _project_scaled(u_nom, lb, ub, G, h, rows, u, slack, dual, fwork, iwork, scale)
+    u_nom[0], u_nom[1] = v_nom, omega_nom
+    return chosen >= 0
 
 
 @_kernel
@@ -434,6 +510,9 @@ def tick(u_nom, velocity, ranges, beams, range_min, range_max, motion, config, l
                                    fwork, iwork)
         if relieved >= 0:
             info[INFO_MOVERS_RELIEVED] = 1
+            if relieved == ESCAPED:
+                info[INFO_MOVERS_RELIEVED] = 2
+                relieved = RELAXED
             status = relieved
     if status == INVALID_INPUT:
         info[INFO_REASON] = REASON_COMMAND
