@@ -28,6 +28,11 @@ REASONS = {
     _tick.REASON_SCAN: "scan unusable (empty, too many invalid beams, or its description not finite)",
     _tick.REASON_SIZES: "scan size differs from its geometry",
 }
+#: Why a RELAXED tick's command is what it is (``info[INFO_MOVERS_RELIEVED]``; docs/design.md, section 11).
+MOVERS = {
+    1: "a moving obstacle within its margin: closing in on none",
+    2: "a moving obstacle within its margin: getting out of its way",
+}
 REASON_STALE = "scan too old"
 REASON_FUTURE = "scan from the future"
 REASON_NO_SCAN = "no scan yet"
@@ -132,8 +137,9 @@ class ObstacleFilter:
                             self.config, self._lb, self._ub, work.best, work.G, work.h, work.u, work.slack,
                             work.dual, work.fwork, work.iwork, work.info, self.extra)
         info = work.info
+        reason = REASONS[int(info[_tick.INFO_REASON])] or MOVERS.get(int(info[_tick.INFO_MOVERS_RELIEVED]), "")
         return FilterResult((float(work.u[0]), float(work.u[1])), int(status), int(info[_tick.INFO_ROWS]),
-                            int(info[_tick.INFO_INVALID]), REASONS[int(info[_tick.INFO_REASON])])
+                            int(info[_tick.INFO_INVALID]), reason)
 
     def _margins(self, ranges, scan_stamp, scan_pose) -> np.ndarray:
         """Each beam's extra margin: from the classification of this scan, or every point moving when the

@@ -7,6 +7,7 @@ import math
 import numpy as np
 import pytest
 
+from safefilter.obstacle import tick as obstacle_tick
 from safefilter.obstacle.emulator import LimoModel
 from safefilter.obstacle.escape import ESCAPE_STEPS, predicted_clearance
 from safefilter.obstacle.study import filter_params
@@ -33,13 +34,18 @@ def _run(world, escape_horizon=None, duration=9.0, on_tick=None):
 
 
 def test_a_robot_that_stands_in_a_discs_track_gets_out_of_it():
-    escaped = _run(_world())
+    flags = set()
+    escaped = _run(_world(), on_tick=lambda emulator, f: flags.add(int(f.work.info[obstacle_tick.INFO_MOVERS_RELIEVED])))
+    assert 2 in flags  # the escape chose the command
     assert not escaped.collided
     x, y, _ = escaped.pose
     assert abs(x - 3.0) > 0.3  # off the disc's track, along its heading
     # the passive filter (no escape) stands still and is hit: the case is one the escape decides
-    passive = _run(_world(), escape_horizon=0.0)
+    passive_flags = set()
+    passive = _run(_world(), escape_horizon=0.0,
+                   on_tick=lambda emulator, f: passive_flags.add(int(f.work.info[obstacle_tick.INFO_MOVERS_RELIEVED])))
     assert passive.collided and not passive.collided_static
+    assert 1 in passive_flags and 2 not in passive_flags
 
 
 def test_the_escape_keeps_the_static_points_margins():

@@ -9,6 +9,7 @@ import pytest
 
 from safefilter.obstacle import ObstacleFilter
 from safefilter.obstacle.emulator import Emulator, LimoModel
+from safefilter.obstacle.filter import MOVERS
 from safefilter.obstacle.study import filter_params
 from safefilter.obstacle.world import World
 
@@ -164,6 +165,7 @@ def test_no_command_keeps_every_margin_then_the_static_points_margins_are_kept()
     f.extra[moving_beam] = 0.3  # the point ahead moves: it wants 0.28 m more than there is
     result = f.filter((0.0, 0.0), (0.0, 0.0), ranges)
     assert result.status == 1 and f.work.info[obstacle_tick.INFO_MOVERS_RELIEVED] == 1
+    assert result.reason == MOVERS[1]  # what /diagnostics says
     for g_v, g_omega, h in static_rows:
         assert g_v * result.u[0] + g_omega * result.u[1] <= h + 1e-9, (result.u, (g_v, g_omega, h))
     assert result.u[0] <= 1e-9  # and it does not drive at the moving point
