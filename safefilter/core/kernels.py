@@ -220,6 +220,46 @@ def _planar(u_nom, lb, ub, G, h, u, slack, dual, iwork):
     return status
 
 
+@_kernel_inline
+def _cleared_or_invalid(u_nom, lb, ub, G, h, u, slack, dual):
+    """``dual`` and ``slack`` zeroed; True (with ``u`` the fallback point) when the values are not a
+    problem: NaN/inf in ``u_nom`` or ``G``, NaN or ``-inf`` in ``h``, bounds that admit no point."""
+    n = u_nom.shape[0]
+    m = G.shape[0]
+    for i in range(m + n):
+        dual[i] = 0.0
+    for i in range(m):
+        slack[i] = 0.0
+    invalid = _bounds_invalid(lb, ub)
+    for j in range(n):
+        if not np.isfinite(u_nom[j]):
+            invalid = True
+    for i in range(m):
+        if np.isnan(h[i]) or h[i] == -np.inf:
+            invalid = True
+        for j in range(n):
+            if not np.isfinite(G[i, j]):
+                invalid = True
+    if invalid:
+        fallback_point(lb, ub, u)
+    return invalid
+
+
+@_kernel_inline
+def _zero_row_violated(G, h, h_shift):
+    """Whether a row has a zero normal and ``h < 0`` (no input satisfies it); ``h_shift`` zeroed."""
+    violated = False
+    for i in range(G.shape[0]):
+        zero = True
+        for j in range(G.shape[1]):
+            if abs(G[i, j]) > _TINY_ROW:
+                zero = False
+        if zero and h[i] < 0.0:
+            violated = True
+        h_shift[i] = 0.0
+    return violated
+
+
 @_kernel
 def project_into(u_nom, lb, ub, G, h, u, slack, dual, fwork, iwork):
     """Solve the projection (cold); see :func:`_project`.
@@ -264,22 +304,7 @@ def project_feasible_into(u_nom, lb, ub, G, h, u, slack, dual, fwork, iwork):
     if not _sizes_consistent(u_nom, lb, ub, G, h, u, slack, dual, fwork, iwork):
         _size_fallback(lb, ub, u, slack, dual)
         return INVALID_INPUT
-    for i in range(m + n):
-        dual[i] = 0.0
-    for i in range(m):
-        slack[i] = 0.0
-    invalid = _bounds_invalid(lb, ub)
-    for j in range(n):
-        if not np.isfinite(u_nom[j]):
-            invalid = True
-    for i in range(m):
-        if np.isnan(h[i]) or h[i] == -np.inf:
-            invalid = True
-        for j in range(n):
-            if not np.isfinite(G[i, j]):
-                invalid = True
-    if invalid:
-        fallback_point(lb, ub, u)
+    if _cleared_or_invalid(u_nom, lb, ub, G, h, u, slack, dual):
         return INVALID_INPUT
     # the lean pass first, as in _project (the same answer where it accepts, about twice as fast
     # at 16 inputs)
@@ -288,15 +313,7 @@ def project_feasible_into(u_nom, lb, ub, G, h, u, slack, dual, fwork, iwork):
         return OPTIMAL
     A, J, R, b, norm, lam, y0, y, d, z, rv, h2, u1, act, flag, rowmap = _views(fwork, iwork)
     # a row no input can satisfy (zero normal, h < 0): the set is empty
-    empty = False
-    for i in range(m):
-        zero = True
-        for j in range(n):
-            if abs(G[i, j]) > _TINY_ROW:
-                zero = False
-        if zero and h[i] < 0.0:
-            empty = True
-        h2[i] = 0.0
+    empty = _zero_row_violated(G, h, h2)
     if not empty:
         code, q = _project_shifted(u_nom, lb, ub, G, h, h2, A, J, R, b, norm, lam, y0, y, d, z, rv, act, flag,
                                    rowmap, 8 * (n + m) + 32)
@@ -376,22 +393,7 @@ def _project(u_nom, lb, ub, G, h, u, slack, dual, fwork, iwork, warm_start):
             _interval_duals(u_nom[0], u0, lb[0], ub[0], g, h, m, dual)
         return status1
 
-    for i in range(m + n):
-        dual[i] = 0.0
-    for i in range(m):
-        slack[i] = 0.0
-    invalid = _bounds_invalid(lb, ub)
-    for j in range(n):
-        if not np.isfinite(u_nom[j]):
-            invalid = True
-    for i in range(m):
-        if np.isnan(h[i]) or h[i] == -np.inf:
-            invalid = True
-        for j in range(n):
-            if not np.isfinite(G[i, j]):
-                invalid = True
-    if invalid:
-        fallback_point(lb, ub, u)
+    if _cleared_or_invalid(u_nom, lb, ub, G, h, u, slack, dual):
         return INVALID_INPUT
 
     # The lean solve (fast_path.py) answers the well-conditioned cases; what
@@ -409,15 +411,7 @@ def _project(u_nom, lb, ub, G, h, u, slack, dual, fwork, iwork, warm_start):
 
     # rows that no input can satisfy (zero normal, h < 0) stay violated whatever
     # we do; the rest of the problem is solved as if they were not there.
-    zero_row_violated = False
-    for i in range(m):
-        zero = True
-        for j in range(n):
-            if abs(G[i, j]) > _TINY_ROW:
-                zero = False
-        if zero and h[i] < 0.0:
-            zero_row_violated = True
-        h2[i] = 0.0
+    zero_row_violated = _zero_row_violated(G, h, h2)
 
     max_iter = 8 * (n + m) + 32
     code, q = _project_shifted(u_nom, lb, ub, G, h, h2, A, J, R, b, norm, lam, y0, y, d, z, rv, act, flag, rowmap,
