@@ -2,14 +2,15 @@
 
 When no command keeps every margin from the moving points, the tick relieves their rows (the least
 it must for the static points' rows to hold, ``tick._relieve_moving``) and would then send the
-relieved rows' command nearest the nominal. Against a disc coming from the side that is often the
-stop, and the disc reaches a robot that stands still: a tangential escape increases the distance
-only at second order, which no half-plane row sees. So among a few commands (a grid of the box),
-each projected onto the same relieved rows, the tick sends the one whose motion keeps the most
-clearance from the moving points over ``escape_horizon``, every point taken as coming straight at
-the robot at ``obstacle_speed``. The rows it meets are the relief's, so what the relief guarantees
-(the static points' margins, and no closing in on a moving point beyond the relief) holds as
-before; the escape only chooses within that set. docs/design.md, section 11, "Escape".
+relieved rows' command nearest the nominal. Against a disc beside the robot that is often the stop
+(its points' rows, front and rear, leave only ``u = 0``), and the disc reaches a robot that stands
+still: driving on increases the distance only at second order, which no half-plane row sees. So
+among a few commands (a grid of the box), each projected onto the static points' rows and the moving
+points' rows with margin to spare (the short ones dropped), the tick sends the one whose motion
+keeps the most clearance from the moving points over ``escape_horizon``, every point taken as
+coming straight at the robot at ``obstacle_speed``. The static points' margins hold as on every
+tick; the moving points' short rows are what the escape gives up, for a predicted clearance, not a
+guarantee. docs/design.md, section 11, "Escape".
 """
 
 from __future__ import annotations

@@ -339,7 +339,7 @@ def _relieve_moving(u_nom, lb, ub, best, sectors, velocity, config, G, h, rows, 
     forbids closing in); the command of that relief. A row is never loosened beyond its margin, so a
     static point taken for a moving one (near a mover) keeps its own. Returns the status (``RELAXED``
     also when the static rows alone cannot be kept; :data:`ESCAPED` when :func:`_escape` then chose
-    another command of the relieved rows) or -1 when no moving point's row is short."""
+    another command) or -1 when no moving point's row is short."""
     scale = config[CONFIG_OMEGA_SCALE]
     top = _floor_moving(best, sectors, h, 0.0)
     if top <= 0.0:
@@ -374,12 +374,12 @@ ESCAPED = 100
 
 @_kernel_inline
 def _escape(u_nom, lb, ub, best, sectors, velocity, config, G, h, rows, u, slack, dual, fwork, iwork, floor):
-    """Of the commands that keep the static points' rows and close in on no moving point (the
-    moving points' short rows at 0, the relief's loosest: ``floor``'s set, where ``u`` is the
-    relief's answer, lies within), the one that keeps the most clearance from the moving points
-    (:mod:`safefilter.obstacle.escape`): the relief's own unless another keeps ``ESCAPE_HYSTERESIS``
-    more. Returns whether it changed ``u`` (``u``, ``slack``, ``dual`` and the rows are then that
-    command's, with the rows at 0; else the relief's, at ``floor``)."""
+    """Of the commands that keep the static points' rows and the moving points' rows with margin to
+    spare (the short ones off; the relief's answer ``u``, at ``floor``, is one of them), the one that
+    keeps the most clearance from the moving points (:mod:`safefilter.obstacle.escape`): the relief's
+    own unless another keeps ``ESCAPE_HYSTERESIS`` more. Returns whether it changed ``u`` (``u``,
+    ``slack``, ``dual`` and the rows are then that command's, the short rows off; else the relief's,
+    at ``floor``)."""
     horizon = config[CONFIG_ESCAPE_HORIZON]
     speed = config[CONFIG_OBSTACLE_SPEED]
     if not (horizon > 0.0 and speed > 0.0):
