@@ -321,6 +321,8 @@ def project_feasible_into(u_nom, lb, ub, G, h, u, slack, dual, fwork, iwork):
             _clip_into(y, lb, ub, u)
             _write_duals(q, act, lam, rowmap, norm, n, m, dual)
             return OPTIMAL
+    for i in range(m + n):  # the lean pass may have written some before it declined
+        dual[i] = 0.0
     _clip_into(u_nom, lb, ub, u)
     _write_slack(G, h, u, slack)
     return RELAXED
