@@ -9,12 +9,16 @@ Groups (bench/report.py: ratios to the ``baseline`` row of each group):
   on the same rows and box (its own call from Python: the baseline).
 - ``obstacle-rows-64``: the tick without the reduction (rows from the reduced points + the
   projection), in a compiled loop.
+- ``obstacle-relieved-64``: the tick of ``obstacle-tick-64`` with every point moving and short of
+  its margin (no command keeps every margin: the relief's bisection), in a compiled loop, without
+  the escape (``escape_horizon = 0``, the baseline) and with it (its 15 candidate commands).
 
     bench/run.sh -k obstacle
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 
@@ -171,3 +175,27 @@ def test_rows_and_projection_compiled(benchmark):
     benchmark.extra_info["per_call_compiled_s"] = _per_call(_rows_loop, 20000, *loop_args)
     run(benchmark, lambda: _rows_loop(1000, *loop_args), group="obstacle-rows-64", rounds=30, iterations=1, warmup=2,
         what="build_rows + project_into (~62 rows) x1000 in a compiled loop", baseline=True)
+
+
+def _relieved_args(escape_horizon):
+    params = dataclasses.replace(PARAMS, obstacle_speed=0.3, escape_horizon=escape_horizon)
+    ranges = ring_scan()
+    config = ot.pack_config(params)
+    beams = ot.beam_table(ANGLE_MIN, INCREMENT, BEAMS)
+    work = ot.Work()
+    extra = np.full(len(ranges), 0.3)  # every point moving, its margin 0.3 m more than there is room for
+    return (np.array([0.5, 0.3]), np.array([0.2, 0.0]), ranges, beams, np.zeros(3), config, np.zeros(2),
+            np.zeros(2), work.best, work.G, work.h, work.u, work.slack, work.dual, work.fwork, work.iwork, work.info,
+            extra)
+
+
+@pytest.mark.parametrize("escape_horizon", [0.0, 1.0])
+def test_tick_relieved_compiled(benchmark, escape_horizon):
+    args = _relieved_args(escape_horizon)
+    _tick_loop(1, *args)
+    assert args[-2][ot.INFO_ROWS] >= 60 and args[-2][ot.INFO_MOVERS_RELIEVED] >= 1
+    benchmark.extra_info["movers_relieved"] = int(args[-2][ot.INFO_MOVERS_RELIEVED])
+    benchmark.extra_info["per_call_compiled_s"] = _per_call(_tick_loop, 500, *args)
+    run(benchmark, lambda: _tick_loop(100, *args), group="obstacle-relieved-64", rounds=20, iterations=1, warmup=1,
+        what=f"tick with every point moving and short, escape_horizon {escape_horizon} x100 in a compiled loop",
+        baseline=escape_horizon == 0.0)

@@ -18,7 +18,7 @@ import numpy as np
 
 from safefilter._numba import kernel as _kernel
 from safefilter._numba import kernel_inline as _kernel_inline
-from safefilter.core.kernels import INVALID_INPUT, M_MAX, OPTIMAL, RELAXED, project_into
+from safefilter.core.kernels import INVALID_INPUT, M_MAX, OPTIMAL, RELAXED, project_feasible_into, project_into
 from safefilter.obstacle.escape import ESCAPE_HYSTERESIS, ESCAPE_SPEEDS, ESCAPE_TURNS, predicted_clearance
 from safefilter.obstacle.params import ObstacleParams
 
@@ -353,7 +353,7 @@ def _relieve_moving(u_nom, lb, ub, best, sectors, velocity, config, G, h, rows, 
         mid = 0.5 * (lo + hi)
         build_rows(best, sectors, velocity, config, G, h)
         _floor_moving(best, sectors, h, mid)
-        at_hi = _project_scaled(u_nom, lb, ub, G, h, rows, u, slack, dual, fwork, iwork, scale) == OPTIMAL
+        at_hi = _project_scaled(u_nom, lb, ub, G, h, rows, u, slack, dual, fwork, iwork, scale, True) == OPTIMAL
         if at_hi:
             hi = mid
         else:
@@ -402,7 +402,7 @@ def _escape(u_nom, lb, ub, best, sectors, velocity, config, G, h, rows, u, slack
         for j in range(ESCAPE_TURNS):
             u_nom[0] = v_lo + (v_hi - v_lo) * i / (ESCAPE_SPEEDS - 1)
             u_nom[1] = omega_hi * (2.0 * j / (ESCAPE_TURNS - 1) - 1.0)
-            if _project_scaled(u_nom, lb, ub, G, h, rows, u, slack, dual, fwork, iwork, scale) != OPTIMAL:
+            if _project_scaled(u_nom, lb, ub, G, h, rows, u, slack, dual, fwork, iwork, scale, True) != OPTIMAL:
                 continue
             score = predicted_clearance(u[0], u[1], v, omega, best, sectors, per_disc, l, rear, rho, rho_rear,
                                         discs == 2, speed, tau, horizon)
@@ -417,7 +417,7 @@ def _escape(u_nom, lb, ub, best, sectors, velocity, config, G, h, rows, u, slack
         build_rows(best, sectors, velocity, config, G, h)
         _floor_moving(best, sectors, h, floor)
     # the chosen command's projection again (or the relief's): u, slack and dual of one command
-    _project_scaled(u_nom, lb, ub, G, h, rows, u, slack, dual, fwork, iwork, scale)
+    _project_scaled(u_nom, lb, ub, G, h, rows, u, slack, dual, fwork, iwork, scale, True)
     u_nom[0], u_nom[1] = v_nom, omega_nom
     return chosen >= 0
 
@@ -433,18 +433,24 @@ def _stop(config, u):
 
 
 @_kernel_inline
-def _project_scaled(u_nom, lb, ub, G, h, rows, u, slack, dual, fwork, iwork, scale):
+def _project_scaled(u_nom, lb, ub, G, h, rows, u, slack, dual, fwork, iwork, scale, feasible_only=False):
     """The projection in the metric ``(v - v_nom)^2 + (scale*(omega - omega_nom))^2``: the Euclidean
     one of ``z = (v, scale*omega)``, whose rows are ``G`` with the omega column over ``scale``. The
     rows are the same set, so the command meets them as before; ``u_nom`` and ``G`` are given back
-    as they came (``G``'s omega column to rounding)."""
+    as they came (``G``'s omega column to rounding). ``feasible_only``: where the rows have no common
+    point, RELAXED without the least-violating command (``project_feasible_into``), for the relief's
+    and the escape's trials: the least violation of 64 rows costs milliseconds."""
     omega_nom = u_nom[1]
     u_nom[1] = omega_nom * scale
     lb[1] *= scale
     ub[1] *= scale
     for j in range(rows):
         G[j, 1] /= scale
-    status = project_into(u_nom, lb, ub, G[:rows], h[:rows], u, slack[:rows], dual[:rows + 2], fwork, iwork)
+    if feasible_only:
+        status = project_feasible_into(u_nom, lb, ub, G[:rows], h[:rows], u, slack[:rows], dual[:rows + 2], fwork,
+                                       iwork)
+    else:
+        status = project_into(u_nom, lb, ub, G[:rows], h[:rows], u, slack[:rows], dual[:rows + 2], fwork, iwork)
     for j in range(rows):
         G[j, 1] *= scale
     u_nom[1] = omega_nom
