@@ -329,6 +329,20 @@ def project_feasible_into(u_nom, lb, ub, G, h, u, slack, dual, fwork, iwork):
 
 
 @_kernel
+def project_feasible_planar_into(u_nom, lb, ub, G, h, u, slack, dual, fwork, iwork):
+    """:func:`project_feasible_into` with :func:`project_into`'s two-input solve tried first: for a
+    two-input caller that wants the least-violating point only sometimes (the obstacle filter's
+    tick), the same ``OPTIMAL`` answers as :func:`project_into` bit for bit, and ``RELAXED``
+    without the cost of the least violation (milliseconds at 64 rows); then it calls
+    :func:`project_into` itself if it needs that point."""
+    if u_nom.shape[0] == 2 and _sizes_consistent(u_nom, lb, ub, G, h, u, slack, dual, fwork, iwork):
+        status = _planar(u_nom, lb, ub, G, h, u, slack, dual, iwork)
+        if status >= 0:
+            return status
+    return project_feasible_into(u_nom, lb, ub, G, h, u, slack, dual, fwork, iwork)
+
+
+@_kernel
 def project_warm_into(u_nom, lb, ub, G, h, u, slack, dual, fwork, iwork):
     """:func:`project_into` that first tries the active set of the previous
     call with the same ``iwork`` (``fast_path.warm_project``): the same

@@ -18,7 +18,7 @@ import numpy as np
 
 from safefilter._numba import kernel as _kernel
 from safefilter._numba import kernel_inline as _kernel_inline
-from safefilter.core.kernels import INVALID_INPUT, M_MAX, OPTIMAL, RELAXED, project_feasible_into, project_into
+from safefilter.core.kernels import INVALID_INPUT, M_MAX, OPTIMAL, RELAXED, project_feasible_planar_into, project_into
 from safefilter.obstacle.escape import ESCAPE_HYSTERESIS, ESCAPE_SPEEDS, ESCAPE_TURNS, predicted_clearance
 from safefilter.obstacle.params import ObstacleParams
 
@@ -344,9 +344,10 @@ def _relieve_moving(u_nom, lb, ub, best, sectors, velocity, config, G, h, rows, 
     top = _floor_moving(best, sectors, h, 0.0)
     if top <= 0.0:
         return -1  # no moving point's row was short: h is as it was
-    status = _project_scaled(u_nom, lb, ub, G, h, rows, u, slack, dual, fwork, iwork, scale)
+    status = _project_scaled(u_nom, lb, ub, G, h, rows, u, slack, dual, fwork, iwork, scale, True)
     if status != OPTIMAL:
-        return status  # the static points' margins cannot be kept either: their least violation
+        # the static points' margins cannot be kept either: their least violation
+        return _project_scaled(u_nom, lb, ub, G, h, rows, u, slack, dual, fwork, iwork, scale)
     lo, hi = -top, 0.0  # infeasible, feasible
     at_hi = True  # the rows and the command are those of the floor hi
     for _ in range(RELIEF_STEPS):
@@ -438,8 +439,9 @@ def _project_scaled(u_nom, lb, ub, G, h, rows, u, slack, dual, fwork, iwork, sca
     one of ``z = (v, scale*omega)``, whose rows are ``G`` with the omega column over ``scale``. The
     rows are the same set, so the command meets them as before; ``u_nom`` and ``G`` are given back
     as they came (``G``'s omega column to rounding). ``feasible_only``: where the rows have no common
-    point, RELAXED without the least-violating command (``project_feasible_into``), for the relief's
-    and the escape's trials: the least violation of 64 rows costs milliseconds."""
+    point, RELAXED without the least-violating command (``project_feasible_planar_into``; the same
+    OPTIMAL answers): the least violation of 64 rows costs milliseconds, and a RELAXED tick needs it
+    only when the relief cannot be used."""
     omega_nom = u_nom[1]
     u_nom[1] = omega_nom * scale
     lb[1] *= scale
@@ -447,8 +449,8 @@ def _project_scaled(u_nom, lb, ub, G, h, rows, u, slack, dual, fwork, iwork, sca
     for j in range(rows):
         G[j, 1] /= scale
     if feasible_only:
-        status = project_feasible_into(u_nom, lb, ub, G[:rows], h[:rows], u, slack[:rows], dual[:rows + 2], fwork,
-                                       iwork)
+        status = project_feasible_planar_into(u_nom, lb, ub, G[:rows], h[:rows], u, slack[:rows], dual[:rows + 2],
+                                              fwork, iwork)
     else:
         status = project_into(u_nom, lb, ub, G[:rows], h[:rows], u, slack[:rows], dual[:rows + 2], fwork, iwork)
     for j in range(rows):
@@ -507,7 +509,9 @@ def tick(u_nom, velocity, ranges, beams, range_min, range_max, motion, config, l
     ub[0] = config[CONFIG_V_MAX]
     lb[1] = -config[CONFIG_OMEGA_MAX]
     ub[1] = config[CONFIG_OMEGA_MAX]
-    status = _project_scaled(u_nom, lb, ub, G, h, rows, u, slack, dual, fwork, iwork, config[CONFIG_OMEGA_SCALE])
+    # the rows' common point if there is one; the least violation only if the relief below cannot be used
+    status = _project_scaled(u_nom, lb, ub, G, h, rows, u, slack, dual, fwork, iwork, config[CONFIG_OMEGA_SCALE],
+                             True)
     if status == RELAXED:
         # No command keeps every margin. The least-violating one may trade a static obstacle's
         # margin for a moving one's (back into a wall, away from a disc): never. The moving
@@ -520,6 +524,9 @@ def tick(u_nom, velocity, ranges, beams, range_min, range_max, motion, config, l
                 info[INFO_MOVERS_RELIEVED] = 2
                 relieved = RELAXED
             status = relieved
+        else:  # no moving point's row falls short: the least-violating command of all rows
+            status = _project_scaled(u_nom, lb, ub, G, h, rows, u, slack, dual, fwork, iwork,
+                                     config[CONFIG_OMEGA_SCALE])
     if status == INVALID_INPUT:
         info[INFO_REASON] = REASON_COMMAND
         _stop(config, u)

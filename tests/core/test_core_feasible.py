@@ -16,6 +16,7 @@ from safefilter.core.kernels import (
     OPTIMAL,
     RELAXED,
     project_feasible_into,
+    project_feasible_planar_into,
     project_into,
     workspace,
 )
@@ -30,22 +31,23 @@ def _solve(kernel, u_nom, lb, ub, G, h):
     return status, u, slack, dual
 
 
+@pytest.mark.parametrize("kernel", [project_feasible_into, project_feasible_planar_into])
 @pytest.mark.parametrize("n", SIZES_N)
 @pytest.mark.parametrize("m", SIZES_M)
-def test_where_the_set_has_a_point_it_is_the_projection(n, m):
+def test_where_the_set_has_a_point_it_is_the_projection(kernel, n, m):
     rng = np.random.default_rng([n, m, 11])
     feasible = infeasible = 0
     for _ in range(60):
         problem = random_problem(rng, n, m)
         u_nom, lb, ub, G, h = problem
         reference, u_ref, _, _ = _solve(project_into, *problem)
-        status, u, slack, dual = _solve(project_feasible_into, *problem)
+        status, u, slack, dual = _solve(kernel, *problem)
         if reference == OPTIMAL:
             feasible += 1
             assert status == OPTIMAL
             exact = quadprog_projection(*problem)
             assert np.max(np.abs(u - exact)) <= 1e-9 * max(1.0, np.max(np.abs(exact)))
-            if n > 2:  # the same solves in the same order
+            if n > 2 or (n == 2 and kernel is project_feasible_planar_into):  # the same solves in the same order
                 assert np.array_equal(u, u_ref)
             else:  # project_into's one- and two-input paths: other arithmetic
                 assert np.max(np.abs(u - u_ref)) <= 1e-9 * max(1.0, np.max(np.abs(u_ref)))
