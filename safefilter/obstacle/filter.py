@@ -16,7 +16,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from safefilter.core.kernels import INVALID_INPUT
+from safefilter.core.kernels import INVALID_INPUT, RELAXED
 from safefilter.names import STATUS_NAMES
 from safefilter.obstacle import tick as _tick
 from safefilter.obstacle.params import ObstacleParams
@@ -137,8 +137,11 @@ class ObstacleFilter:
                             self.config, self._lb, self._ub, work.best, work.G, work.h, work.u, work.slack,
                             work.dual, work.fwork, work.iwork, work.info, self.extra)
         info = work.info
-        reason = REASONS[int(info[_tick.INFO_REASON])] or MOVERS.get(int(info[_tick.INFO_MOVERS_RELIEVED]), "")
-        return FilterResult((float(work.u[0]), float(work.u[1])), int(status), int(info[_tick.INFO_ROWS]),
+        status = int(status)
+        reason = REASONS[int(info[_tick.INFO_REASON])]
+        if status == RELAXED:
+            reason = MOVERS.get(int(info[_tick.INFO_MOVERS_RELIEVED]), "")
+        return FilterResult((float(work.u[0]), float(work.u[1])), status, int(info[_tick.INFO_ROWS]),
                             int(info[_tick.INFO_INVALID]), reason)
 
     def _margins(self, ranges, scan_stamp, scan_pose) -> np.ndarray:
