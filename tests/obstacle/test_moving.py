@@ -169,3 +169,24 @@ def test_no_command_keeps_every_margin_then_the_static_points_margins_are_kept()
     for g_v, g_omega, h in static_rows:
         assert g_v * result.u[0] + g_omega * result.u[1] <= h + 1e-9, (result.u, (g_v, g_omega, h))
     assert result.u[0] <= 1e-9  # and it does not drive at the moving point
+
+
+def test_when_not_even_the_static_margins_can_be_kept_the_least_violation_is_sent():
+    """A static point inside its margin straight ahead, no reversing, and a moving point beside the robot
+    short of its margin: the relief finds no command even with the moving rows at 0, and the tick sends
+    the least violation of those rows (the stop), not a command that ignores them."""
+    from safefilter.obstacle import tick as obstacle_tick
+    from tests.obstacle.scans import geometry, scan_of_points
+
+    params = dataclasses.replace(filter_params(MODEL, World.from_dict({"walls": ROOM})), v_min=0.0)
+    derived = params.derived()
+    ahead = (params.look_ahead + derived.rho + 0.5 * derived.delta, 0.0)
+    beside = (params.look_ahead, derived.rho + derived.delta + 0.05)
+    ranges = scan_of_points([ahead, beside])
+    beams = np.flatnonzero(np.isfinite(ranges))
+    assert len(beams) == 2
+    f = geometry(ObstacleFilter(params))
+    f.extra[beams[np.argmin(np.abs(ranges[beams] - math.hypot(*beside)))]] = 0.3
+    result = f.filter((0.3, 0.0), (0.0, 0.0), ranges)
+    assert result.status == 1 and f.work.info[obstacle_tick.INFO_MOVERS_RELIEVED] == 1
+    assert result.u[0] == 0.0
