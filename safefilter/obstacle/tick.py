@@ -398,7 +398,8 @@ def _escape(u_nom, lb, ub, best, sectors, velocity, config, G, h, rows, u, slack
     v_lo, v_hi, omega_hi = lb[0], ub[0], ub[1]
     build_rows(best, sectors, velocity, config, G, h)
     _drop_short_moving(best, sectors, h)
-    chosen = -1
+    chosen = False
+    v_chosen, omega_chosen = v_nom, omega_nom  # the relief's nominal, unless a trial keeps more clearance
     for i in range(ESCAPE_SPEEDS):
         for j in range(ESCAPE_TURNS):
             u_nom[0] = v_lo + (v_hi - v_lo) * i / (ESCAPE_SPEEDS - 1)
@@ -409,18 +410,16 @@ def _escape(u_nom, lb, ub, best, sectors, velocity, config, G, h, rows, u, slack
                                         discs == 2, speed, tau, horizon)
             if score > best_score:
                 best_score = score
-                chosen = i * ESCAPE_TURNS + j
-    if chosen >= 0:
-        u_nom[0] = v_lo + (v_hi - v_lo) * (chosen // ESCAPE_TURNS) / (ESCAPE_SPEEDS - 1)
-        u_nom[1] = omega_hi * (2.0 * (chosen % ESCAPE_TURNS) / (ESCAPE_TURNS - 1) - 1.0)
-    else:  # the relief's rows and answer again
-        u_nom[0], u_nom[1] = v_nom, omega_nom
+                chosen = True
+                v_chosen, omega_chosen = u_nom[0], u_nom[1]
+    if not chosen:  # the relief's rows again
         build_rows(best, sectors, velocity, config, G, h)
         _floor_moving(best, sectors, h, floor)
     # the chosen command's projection again (or the relief's): u, slack and dual of one command
+    u_nom[0], u_nom[1] = v_chosen, omega_chosen
     _project_scaled(u_nom, lb, ub, G, h, rows, u, slack, dual, fwork, iwork, scale, True)
     u_nom[0], u_nom[1] = v_nom, omega_nom
-    return chosen >= 0
+    return chosen
 
 
 @_kernel
