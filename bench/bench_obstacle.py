@@ -97,8 +97,8 @@ def _per_call(loop, count, *args):
     return (time.perf_counter() - start) / count
 
 
-def _setup(ranges):
-    config = ot.pack_config(PARAMS)
+def _setup(ranges, params=PARAMS):
+    config = ot.pack_config(params)
     beams = ot.beam_table(ANGLE_MIN, INCREMENT, BEAMS)
     work = ot.Work()
     return config, beams, work
@@ -123,12 +123,13 @@ def test_reduce_python(benchmark):
         group="obstacle-reduce-720", what="reduce_scan from Python")
 
 
-def _tick_args():
+def _tick_args(params=PARAMS, extra_margin=0.0):
+    """The tick's arguments on the ring scan, every beam with ``extra_margin`` (> 0: every point moving)."""
     ranges = ring_scan()
-    config, beams, work = _setup(ranges)
+    config, beams, work = _setup(ranges, params)
     return (np.array([0.5, 0.3]), np.array([0.2, 0.0]), ranges, beams, np.zeros(3), config, np.zeros(2),
             np.zeros(2), work.best, work.G, work.h, work.u, work.slack, work.dual, work.fwork, work.iwork, work.info,
-            np.zeros(len(ranges)))
+            np.full(len(ranges), extra_margin))
 
 
 def test_tick_compiled(benchmark):
@@ -177,21 +178,10 @@ def test_rows_and_projection_compiled(benchmark):
         what="build_rows + project_into (~62 rows) x1000 in a compiled loop", baseline=True)
 
 
-def _relieved_args(escape_horizon):
-    params = dataclasses.replace(PARAMS, obstacle_speed=0.3, escape_horizon=escape_horizon)
-    ranges = ring_scan()
-    config = ot.pack_config(params)
-    beams = ot.beam_table(ANGLE_MIN, INCREMENT, BEAMS)
-    work = ot.Work()
-    extra = np.full(len(ranges), 0.3)  # every point moving, its margin 0.3 m more than there is room for
-    return (np.array([0.5, 0.3]), np.array([0.2, 0.0]), ranges, beams, np.zeros(3), config, np.zeros(2),
-            np.zeros(2), work.best, work.G, work.h, work.u, work.slack, work.dual, work.fwork, work.iwork, work.info,
-            extra)
-
-
 @pytest.mark.parametrize("escape_horizon", [0.0, 1.0])
 def test_tick_relieved_compiled(benchmark, escape_horizon):
-    args = _relieved_args(escape_horizon)
+    # every point moving, its margin 0.3 m more than there is room for
+    args = _tick_args(dataclasses.replace(PARAMS, obstacle_speed=0.3, escape_horizon=escape_horizon), 0.3)
     _tick_loop(1, *args)
     assert args[-2][ot.INFO_ROWS] >= 60 and args[-2][ot.INFO_MOVERS_RELIEVED] >= 1
     benchmark.extra_info["movers_relieved"] = int(args[-2][ot.INFO_MOVERS_RELIEVED])

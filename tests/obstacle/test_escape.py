@@ -24,26 +24,34 @@ def _world(walls=()):
     return World.from_dict({"walls": ROOM + list(walls), "discs": [DISC], "start": [3.0, 2.0, 0.0]})
 
 
+PARAMS = filter_params(MODEL, _world())
+
+
 def _run(world, escape_horizon=None, duration=9.0, on_tick=None):
+    """The run with the stop as the nominal, and the set of ``info[INFO_MOVERS_RELIEVED]`` its ticks gave."""
     params = filter_params(MODEL, world)
     if escape_horizon is not None:
         params = dataclasses.replace(params, escape_horizon=escape_horizon)
     assert params.obstacle_speed == pytest.approx(0.2) and params.detects_moving
-    emulator, _ = _drive(world, lambda emulator: (0.0, 0.0), duration, params=params, on_tick=on_tick)
-    return emulator
+    flags = set()
+
+    def each_tick(emulator, f):
+        flags.add(int(f.work.info[obstacle_tick.INFO_MOVERS_RELIEVED]))
+        if on_tick is not None:
+            on_tick(emulator, f)
+
+    emulator, _ = _drive(world, lambda emulator: (0.0, 0.0), duration, params=params, on_tick=each_tick)
+    return emulator, flags
 
 
 def test_a_robot_that_stands_in_a_discs_track_gets_out_of_it():
-    flags = set()
-    escaped = _run(_world(), on_tick=lambda emulator, f: flags.add(int(f.work.info[obstacle_tick.INFO_MOVERS_RELIEVED])))
+    escaped, flags = _run(_world())
     assert 2 in flags  # the escape chose the command
     assert not escaped.collided
     x, y, _ = escaped.pose
     assert abs(x - 3.0) > 0.3  # off the disc's track, along its heading
     # the passive filter (no escape) stands still and is hit: the case is one the escape decides
-    passive_flags = set()
-    passive = _run(_world(), escape_horizon=0.0,
-                   on_tick=lambda emulator, f: passive_flags.add(int(f.work.info[obstacle_tick.INFO_MOVERS_RELIEVED])))
+    passive, passive_flags = _run(_world(), escape_horizon=0.0)
     assert passive.collided and not passive.collided_static
     assert 1 in passive_flags and 2 not in passive_flags
 
@@ -61,27 +69,25 @@ def test_the_escape_keeps_the_static_points_margins():
         front = x + np.max(outline[:, 0] * math.cos(theta) - outline[:, 1] * math.sin(theta))
         closest.append(3.6 - front)
 
-    escaped = _run(world, on_tick=to_wall)
+    escaped, _ = _run(world, on_tick=to_wall)
     assert not escaped.collided and not escaped.collided_static
     assert min(closest) >= params.margin, min(closest)
     assert abs(escaped.pose[0] - 3.0) > 0.25  # off the disc's track
 
 
 def _clearance(best, command, velocity=(0.0, 0.0), speed=0.2, horizon=1.0, tau=1e-9):
-    params = filter_params(MODEL, _world())
-    derived = params.derived()
+    derived = PARAMS.derived()
     sectors = 64
     return predicted_clearance(command[0], command[1], velocity[0], velocity[1], best, sectors, sectors // 2,
-                               params.look_ahead, -params.rear_look_ahead, derived.rho, derived.rho_rear, True,
-                               speed, tau, horizon), params, derived
+                               PARAMS.look_ahead, -PARAMS.rear_look_ahead, derived.rho, derived.rho_rear, True,
+                               speed, tau, horizon), PARAMS, derived
 
 
 def _best(points, moving=True):
     """A reduction's table with ``points`` (base frame, each in a front sector of its own)."""
-    params = filter_params(MODEL, _world())
     best = np.full((64, 4), np.inf)
     for k, (x, y) in enumerate(points):
-        dx, dy = x - params.look_ahead, y
+        dx, dy = x - PARAMS.look_ahead, y
         best[k] = (math.hypot(dx, dy), dx, dy, 0.1 if moving else 0.0)
     return best
 
