@@ -12,6 +12,9 @@ Groups (bench/report.py: ratios to the ``baseline`` row of each group):
 - ``obstacle-relieved-64``: the tick of ``obstacle-tick-64`` with every point moving and short of
   its margin (no command keeps every margin: the relief's bisection), in a compiled loop, without
   the escape (``escape_horizon = 0``, the baseline) and with it (its 15 candidate commands).
+- ``obstacle-coming-51``: the ring 0.1 m farther out, every point moving (~51 rows), every margin
+  kept, the nominal heading into the ring: without the escape (the baseline) and with it, which
+  finds that a point would reach the robot within its horizon and tries its 15 commands.
 
     bench/run.sh -k obstacle
 """
@@ -123,9 +126,10 @@ def test_reduce_python(benchmark):
         group="obstacle-reduce-720", what="reduce_scan from Python")
 
 
-def _tick_args(params=PARAMS, extra_margin=0.0):
-    """The tick's arguments on the ring scan, every beam with ``extra_margin`` (> 0: every point moving)."""
-    ranges = ring_scan()
+def _tick_args(params=PARAMS, extra_margin=0.0, farther=0.0):
+    """The tick's arguments on the ring scan (each range ``farther`` out), every beam with ``extra_margin``
+    (> 0: every point moving)."""
+    ranges = ring_scan() + farther
     config, beams, work = _setup(ranges, params)
     return (np.array([0.5, 0.3]), np.array([0.2, 0.0]), ranges, beams, np.zeros(3), config, np.zeros(2),
             np.zeros(2), work.best, work.G, work.h, work.u, work.slack, work.dual, work.fwork, work.iwork, work.info,
@@ -183,9 +187,20 @@ def test_tick_relieved_compiled(benchmark, escape_horizon):
     # every point moving, its margin 0.3 m more than there is room for
     args = _tick_args(dataclasses.replace(PARAMS, obstacle_speed=0.3, escape_horizon=escape_horizon), 0.3)
     _tick_loop(1, *args)
-    assert args[-2][ot.INFO_ROWS] >= 60 and args[-2][ot.INFO_MOVERS_RELIEVED] >= 1
-    benchmark.extra_info["movers_relieved"] = int(args[-2][ot.INFO_MOVERS_RELIEVED])
+    assert args[-2][ot.INFO_ROWS] >= 60 and args[-2][ot.INFO_MOVERS] >= 1
+    benchmark.extra_info["movers_relieved"] = int(args[-2][ot.INFO_MOVERS])
     benchmark.extra_info["per_call_compiled_s"] = _per_call(_tick_loop, 500, *args)
     run(benchmark, lambda: _tick_loop(100, *args), group="obstacle-relieved-64", rounds=20, iterations=1, warmup=1,
         what=f"tick with every point moving and short, escape_horizon {escape_horizon} x100 in a compiled loop",
+        baseline=escape_horizon == 0.0)
+
+
+@pytest.mark.parametrize("escape_horizon", [0.0, 1.0])
+def test_tick_coming_compiled(benchmark, escape_horizon):
+    args = _tick_args(dataclasses.replace(PARAMS, obstacle_speed=0.1, escape_horizon=escape_horizon), 1e-3, 0.1)
+    assert _tick_loop(1, *args) == 0 and args[-2][ot.INFO_ROWS] >= 45  # OPTIMAL: every margin kept
+    assert args[-2][ot.INFO_MOVERS] == (3 if escape_horizon else 0)  # with the escape, it chose the command
+    benchmark.extra_info["per_call_compiled_s"] = _per_call(_tick_loop, 2000, *args)
+    run(benchmark, lambda: _tick_loop(100, *args), group="obstacle-coming-51", rounds=30, iterations=1, warmup=1,
+        what=f"tick with every point moving, margins kept, escape_horizon {escape_horizon} x100 in a compiled loop",
         baseline=escape_horizon == 0.0)

@@ -16,7 +16,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from safefilter.core.kernels import INVALID_INPUT, RELAXED
+from safefilter.core.kernels import INVALID_INPUT
 from safefilter.names import STATUS_NAMES
 from safefilter.obstacle import tick as _tick
 from safefilter.obstacle.params import ObstacleParams
@@ -28,10 +28,12 @@ REASONS = {
     _tick.REASON_SCAN: "scan unusable (empty, too many invalid beams, or its description not finite)",
     _tick.REASON_SIZES: "scan size differs from its geometry",
 }
-#: Why a RELAXED tick's command is what it is (``info[INFO_MOVERS_RELIEVED]``; docs/design.md, section 11).
+#: Why a tick's command is not the nearest to the nominal, or a RELAXED tick's is what it is
+#: (``info[INFO_MOVERS]``; docs/design.md, section 11).
 MOVERS = {
     1: "a moving obstacle within its margin: closing in on none",
     2: "a moving obstacle within its margin: getting out of its way",
+    3: "a moving obstacle coming: getting out of its way, every margin kept",
 }
 REASON_STALE = "scan too old"
 REASON_FUTURE = "scan from the future"
@@ -45,7 +47,7 @@ class FilterResult(NamedTuple):
     status: int  #: OPTIMAL / RELAXED / INVALID_INPUT
     rows: int  #: rows built from the scan
     invalid_beams: int  #: NaN or below-range_min beams
-    reason: str  #: why the fallback was taken ("" when not)
+    reason: str  #: why the fallback was taken, or why a moving obstacle changed the command ("" when neither)
 
     @property
     def status_name(self) -> str:
@@ -139,8 +141,8 @@ class ObstacleFilter:
         info = work.info
         status = int(status)
         reason = REASONS[int(info[_tick.INFO_REASON])]
-        if status == RELAXED:
-            reason = MOVERS.get(int(info[_tick.INFO_MOVERS_RELIEVED]), "")
+        if status != INVALID_INPUT:
+            reason = MOVERS.get(int(info[_tick.INFO_MOVERS]), "")
         return FilterResult((float(work.u[0]), float(work.u[1])), status, int(info[_tick.INFO_ROWS]),
                             int(info[_tick.INFO_INVALID]), reason)
 

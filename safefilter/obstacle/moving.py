@@ -72,9 +72,10 @@ class MovingPoints:
         self.increment = float(angle_increment)
         derived = params.derived()
         self.extra_moving = derived.moving_extra
-        # beyond this from the base no point can bind (the cutoff), nor make one that can moving (the extent):
-        # those points are not classified (taken as moving: it changes no row)
-        self.reach = derived.cutoff + max(params.look_ahead, params.rear_look_ahead) + params.moving_extent
+        # beyond this from the base no point can bind or reach the robot within the escape's horizon (the moving
+        # cutoff), nor make one that can moving (the extent): those points are not classified (taken as moving: it
+        # changes no row)
+        self.reach = derived.moving_cutoff + max(params.look_ahead, params.rear_look_ahead) + params.moving_extent
         self.history: deque[_Outline] = deque()
         self.extra = np.full(len(beams), self.extra_moving)
         self.moving = np.ones(len(beams), dtype=bool)

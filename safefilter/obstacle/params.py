@@ -125,6 +125,9 @@ class Derived(NamedTuple):
     #: per sector of one disc: how much of ``parts["sectors"]`` its row does not need, its directions
     #: spanning a narrower chord than the widest sector's (m)
     sector_relief: tuple = ()
+    #: a moving point farther than this from both points cannot reach the robot within ``escape_horizon``, nor
+    #: bind (m; ``cutoff`` without moving-point detection or escape)
+    moving_cutoff: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -236,7 +239,12 @@ class ObstacleParams:
         delta = float(sum(parts.values()))
         cutoff = max(rho, rho_rear) + delta + moving_extra + (c + tau_max) * speed
         relief = tuple(float(x) for x in (c + tau_max) * norm_speed * (sector_width - chords))
-        return Derived(rho, c, speed, sector_width, delta, parts, cutoff, moving_extra, rho_rear, split, relief)
+        moving_cutoff = cutoff
+        if self.detects_moving:
+            # the escape's clearance (escape.py) of a point at r is at least r - rho - (obstacle_speed + S) * horizon
+            moving_cutoff = max(cutoff, max(rho, rho_rear) + (self.obstacle_speed + speed) * self.escape_horizon)
+        return Derived(rho, c, speed, sector_width, delta, parts, cutoff, moving_extra, rho_rear, split, relief,
+                       moving_cutoff)
 
     @property
     def detects_moving(self) -> bool:

@@ -43,14 +43,17 @@ CONFIG_OMEGA_SCALE = 16  #: the projection's metric: (v - v_nom)^2 + (omega_scal
 CONFIG_RELIEF = 17  #: M_MAX entries: per sector of a disc, the part of delta's sector term its row does not need
 CONFIG_OBSTACLE_SPEED = CONFIG_RELIEF + M_MAX
 CONFIG_ESCAPE_HORIZON = CONFIG_OBSTACLE_SPEED + 1  #: 0: no escape (escape.py)
-CONFIG_SIZE = CONFIG_ESCAPE_HORIZON + 1
+CONFIG_MOVING_CUTOFF = CONFIG_ESCAPE_HORIZON + 1  #: the cutoff of a moving point (one the escape may need to see)
+CONFIG_SIZE = CONFIG_MOVING_CUTOFF + 1
 
 # the integer outputs of a tick (``info``)
 INFO_ROWS = 0  #: rows built (sectors with a point within the cutoff)
 INFO_INVALID = 1  #: beams that were NaN or below range_min
 INFO_POINTS = 2  #: beams within the cutoff
 INFO_REASON = 3  #: why the fallback was taken (REASON_*), 0 otherwise
-INFO_MOVERS_RELIEVED = 4  #: 1 when no command kept every margin and the moving points' rows were relieved; 2: and the escape chose the command
+#: 1 when no command kept every margin and the moving points' rows were relieved; 2: and the escape chose the
+#: command; 3: every margin held and the escape chose the command (a moving point would have reached the robot)
+INFO_MOVERS = 4
 INFO_SIZE = 5
 
 REASON_NONE = 0
@@ -85,6 +88,7 @@ def pack_config(params: ObstacleParams, sensor_x: float = 0.0, sensor_y: float =
     config[CONFIG_RELIEF:CONFIG_RELIEF + len(derived.sector_relief)] = derived.sector_relief
     config[CONFIG_OBSTACLE_SPEED] = params.obstacle_speed
     config[CONFIG_ESCAPE_HORIZON] = params.escape_horizon
+    config[CONFIG_MOVING_CUTOFF] = derived.moving_cutoff
     return config
 
 
@@ -147,7 +151,8 @@ def _keep(best, k, d2, dx, dy, e):
 
 
 @_kernel_inline
-def _reduce_one(ranges, beams, range_min, range_max, cos_yaw, sin_yaw, ox, oy, cutoff2, sectors, best, extra):
+def _reduce_one(ranges, beams, range_min, range_max, cos_yaw, sin_yaw, ox, oy, cutoff2, moving_cutoff2, sectors,
+                best, extra):
     """One disc: each beam's point relative to the look-ahead point ``(ox, oy)`` is the sensor's origin there."""
     invalid = 0
     points = 0
@@ -167,7 +172,7 @@ def _reduce_one(ranges, beams, range_min, range_max, cos_yaw, sin_yaw, ox, oy, c
         dx = cos_yaw * bx + sin_yaw * by + ox
         dy = -sin_yaw * bx + cos_yaw * by + oy
         d2 = dx * dx + dy * dy
-        if d2 > cutoff2:
+        if d2 > moving_cutoff2 or (d2 > cutoff2 and extra[i] == 0.0):  # moving_cutoff >= cutoff
             continue
         points += 1
         _keep(best, _sector(dx, dy, sectors), d2, dx, dy, extra[i])
@@ -175,8 +180,8 @@ def _reduce_one(ranges, beams, range_min, range_max, cos_yaw, sin_yaw, ox, oy, c
 
 
 @_kernel_inline
-def _reduce_two(ranges, beams, range_min, range_max, cos_yaw, sin_yaw, ox, ox_rear, oy, cutoff2, per_disc, best,
-                extra):
+def _reduce_two(ranges, beams, range_min, range_max, cos_yaw, sin_yaw, ox, ox_rear, oy, cutoff2, moving_cutoff2,
+                per_disc, best, extra):
     """Two discs: sectors ``[0, per_disc)`` around the look-ahead point, ``[per_disc, 2 per_disc)`` around the rear one."""
     invalid = 0
     points = 0
@@ -197,12 +202,12 @@ def _reduce_two(ranges, beams, range_min, range_max, cos_yaw, sin_yaw, ox, ox_re
         dx = rx + ox
         d2 = dx * dx + dy * dy
         near = False
-        if d2 <= cutoff2:
+        if d2 <= cutoff2 or (d2 <= moving_cutoff2 and extra[i] > 0.0):  # moving_cutoff >= cutoff
             near = True
             _keep(best, _sector(dx, dy, per_disc), d2, dx, dy, extra[i])
         dx = rx + ox_rear
         d2 = dx * dx + dy * dy
-        if d2 <= cutoff2:
+        if d2 <= cutoff2 or (d2 <= moving_cutoff2 and extra[i] > 0.0):
             near = True
             _keep(best, _sector(dx, dy, per_disc) + per_disc, d2, dx, dy, extra[i])
         points += near
@@ -233,6 +238,7 @@ def reduce_scan(ranges, beams, range_min, range_max, motion, config, best, info,
     sx = config[CONFIG_SENSOR_X]
     sy = config[CONFIG_SENSOR_Y]
     cutoff2 = config[CONFIG_CUTOFF] * config[CONFIG_CUTOFF]
+    moving_cutoff2 = config[CONFIG_MOVING_CUTOFF] * config[CONFIG_MOVING_CUTOFF]
     cos_yaw = np.cos(motion[2])
     sin_yaw = np.sin(motion[2])
     # the sensor's origin now, in the scan-time base frame, relative to the look-ahead point (and to the rear one)
@@ -241,10 +247,10 @@ def reduce_scan(ranges, beams, range_min, range_max, motion, config, best, info,
     ox_rear = ox - config[CONFIG_REAR]
     if discs == 1:
         invalid, points = _reduce_one(ranges, beams, range_min, range_max, cos_yaw, sin_yaw, ox - l, oy, cutoff2,
-                                      sectors, best, extra)
+                                      moving_cutoff2, sectors, best, extra)
     else:
         invalid, points = _reduce_two(ranges, beams, range_min, range_max, cos_yaw, sin_yaw, ox - l, ox_rear, oy,
-                                      cutoff2, per_disc, best, extra)
+                                      cutoff2, moving_cutoff2, per_disc, best, extra)
     for k in range(sectors):
         if best[k, 0] < np.inf:
             best[k, 0] = np.sqrt(best[k, 1] * best[k, 1] + best[k, 2] * best[k, 2])
@@ -327,6 +333,15 @@ def _drop_short_moving(best, sectors, h):
         row += 1
 
 
+@_kernel_inline
+def _any_moving(best, sectors):
+    """Whether a sector's point is a moving one (a pass over the sectors: the clearance is ten)."""
+    for k in range(sectors):
+        if best[k, 0] != np.inf and best[k, 3] > 0.0:
+            return True
+    return False
+
+
 #: Bisection steps for the least relief of the moving points' rows (RELAXED ticks only).
 RELIEF_STEPS = 12
 
@@ -364,7 +379,7 @@ def _relieve_moving(u_nom, lb, ub, best, sectors, velocity, config, G, h, rows, 
         _floor_moving(best, sectors, h, hi)
         status = _project_scaled(u_nom, lb, ub, G, h, rows, u, slack, dual, fwork, iwork, scale)
     if status == OPTIMAL and _escape(u_nom, lb, ub, best, sectors, velocity, config, G, h, rows, u, slack, dual,
-                                     fwork, iwork, hi):
+                                     fwork, iwork, True, hi):
         return ESCAPED
     return RELAXED if status == OPTIMAL else status
 
@@ -374,32 +389,44 @@ ESCAPED = 100
 
 
 @_kernel_inline
-def _escape(u_nom, lb, ub, best, sectors, velocity, config, G, h, rows, u, slack, dual, fwork, iwork, floor):
-    """Of the commands that keep the static points' rows and the moving points' rows with margin to
-    spare (the short ones off; the relief's answer ``u``, at ``floor``, is one of them), the one that
-    keeps the most clearance from the moving points (:mod:`safefilter.obstacle.escape`): the relief's
-    own unless another keeps ``ESCAPE_HYSTERESIS`` more. Returns whether it changed ``u`` (``u``,
-    ``slack``, ``dual`` and the rows are then that command's, the short rows off; else the relief's,
-    at ``floor``)."""
+def _escape(u_nom, lb, ub, best, sectors, velocity, config, G, h, rows, u, slack, dual, fwork, iwork, relieved, floor):
+    """Getting out of a moving obstacle's way (:mod:`safefilter.obstacle.escape`): a grid of nominal
+    commands, each projected onto the rows, scored by the clearance from the moving points it keeps
+    over ``escape_horizon``.
+
+    - ``relieved`` (no command kept every margin; ``u`` is the relief's, at ``floor``): the trials
+      keep the static points' rows and the moving points' rows with margin to spare, the short ones
+      off; the one that keeps the most clearance, unless ``u`` keeps within ``ESCAPE_HYSTERESIS`` of it.
+    - not ``relieved`` (every row holds): only when ``u``'s clearance is below 0 (a moving point would
+      reach the robot). The trials keep every row; the one nearest the nominal whose clearance is not
+      below 0, else the one that keeps the most.
+
+    Returns whether it changed ``u`` (``u``, ``slack``, ``dual`` and the rows are then that command's;
+    else as they came)."""
     horizon = config[CONFIG_ESCAPE_HORIZON]
     speed = config[CONFIG_OBSTACLE_SPEED]
-    if not (horizon > 0.0 and speed > 0.0):
+    if not (horizon > 0.0 and speed > 0.0 and _any_moving(best, sectors)):
         return False
-    scale = config[CONFIG_OMEGA_SCALE]
     discs = int(config[CONFIG_DISCS])
     per_disc = sectors // discs
     l, rear = config[CONFIG_LOOK_AHEAD], config[CONFIG_REAR]
     rho, rho_rear = config[CONFIG_RHO], config[CONFIG_RHO_REAR]
     tau = config[CONFIG_TAU_MAX]
     v, omega = velocity[0], velocity[1]
-    best_score = predicted_clearance(u[0], u[1], v, omega, best, sectors, per_disc, l, rear, rho, rho_rear,
-                                     discs == 2, speed, tau, horizon) + ESCAPE_HYSTERESIS
+    now = predicted_clearance(u[0], u[1], v, omega, best, sectors, per_disc, l, rear, rho, rho_rear,
+                              discs == 2, speed, tau, horizon)
+    if now >= 0.0 and not relieved:
+        return False
+    if relieved:
+        build_rows(best, sectors, velocity, config, G, h)
+        _drop_short_moving(best, sectors, h)
+    scale = config[CONFIG_OMEGA_SCALE]
     v_nom, omega_nom = u_nom[0], u_nom[1]
     v_lo, v_hi, omega_hi = lb[0], ub[0], ub[1]
-    build_rows(best, sectors, velocity, config, G, h)
-    _drop_short_moving(best, sectors, h)
+    most = now + ESCAPE_HYSTERESIS
+    nearest = np.inf  # the squared distance to the nominal of the nearest trial with clearance >= 0
     chosen = False
-    v_chosen, omega_chosen = v_nom, omega_nom  # the relief's nominal, unless a trial keeps more clearance
+    v_chosen, omega_chosen = v_nom, omega_nom
     for i in range(ESCAPE_SPEEDS):
         for j in range(ESCAPE_TURNS):
             u_nom[0] = v_lo + (v_hi - v_lo) * i / (ESCAPE_SPEEDS - 1)
@@ -408,14 +435,20 @@ def _escape(u_nom, lb, ub, best, sectors, velocity, config, G, h, rows, u, slack
                 continue
             score = predicted_clearance(u[0], u[1], v, omega, best, sectors, per_disc, l, rear, rho, rho_rear,
                                         discs == 2, speed, tau, horizon)
-            if score > best_score:
-                best_score = score
+            if score >= 0.0 and not relieved:
+                distance = (u[0] - v_nom) ** 2 + (scale * (u[1] - omega_nom)) ** 2
+                if distance < nearest:
+                    nearest = distance
+                    chosen = True
+                    v_chosen, omega_chosen = u_nom[0], u_nom[1]
+            elif nearest == np.inf and score > most:
+                most = score
                 chosen = True
                 v_chosen, omega_chosen = u_nom[0], u_nom[1]
-    if not chosen:  # the relief's rows again
+    if relieved and not chosen:  # the relief's rows again
         build_rows(best, sectors, velocity, config, G, h)
         _floor_moving(best, sectors, h, floor)
-    # the chosen command's projection again (or the relief's): u, slack and dual of one command
+    # the chosen command's projection again (or the one that came): u, slack and dual of one command
     u_nom[0], u_nom[1] = v_chosen, omega_chosen
     _project_scaled(u_nom, lb, ub, G, h, rows, u, slack, dual, fwork, iwork, scale, True)
     u_nom[0], u_nom[1] = v_nom, omega_nom
@@ -485,7 +518,7 @@ def tick(u_nom, velocity, ranges, beams, range_min, range_max, motion, config, l
         if u.shape[0] == 2 and config.shape[0] >= CONFIG_SIZE:
             _stop(config, u)
         return INVALID_INPUT
-    info[INFO_MOVERS_RELIEVED] = 0
+    info[INFO_MOVERS] = 0
     finite = np.isfinite(u_nom[0]) and np.isfinite(u_nom[1]) and np.isfinite(velocity[0]) and np.isfinite(velocity[1])
     if not finite:
         info[INFO_REASON] = REASON_COMMAND
@@ -511,16 +544,19 @@ def tick(u_nom, velocity, ranges, beams, range_min, range_max, motion, config, l
     # the rows' common point if there is one; the least violation only if the relief below cannot be used
     status = _project_scaled(u_nom, lb, ub, G, h, rows, u, slack, dual, fwork, iwork, config[CONFIG_OMEGA_SCALE],
                              True)
-    if status == RELAXED:
+    if status == OPTIMAL:
+        if _escape(u_nom, lb, ub, best, sectors, velocity, config, G, h, rows, u, slack, dual, fwork, iwork, False, 0.0):
+            info[INFO_MOVERS] = 3
+    elif status == RELAXED:
         # No command keeps every margin. The least-violating one may trade a static obstacle's
         # margin for a moving one's (back into a wall, away from a disc): never. The moving
         # points' rows give up the least they must for the static ones to hold (section 11).
         relieved = _relieve_moving(u_nom, lb, ub, best, sectors, velocity, config, G, h, rows, u, slack, dual,
                                    fwork, iwork)
         if relieved >= 0:
-            info[INFO_MOVERS_RELIEVED] = 1
+            info[INFO_MOVERS] = 1
             if relieved == ESCAPED:
-                info[INFO_MOVERS_RELIEVED] = 2
+                info[INFO_MOVERS] = 2
                 relieved = RELAXED
             status = relieved
         else:  # no moving point's row falls short: the least-violating command of all rows

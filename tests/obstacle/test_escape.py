@@ -1,5 +1,6 @@
 """Getting out of a moving obstacle's way (docs/design.md, section 11, "Escape"): a robot standing in a
-disc's track, its nominal the stop, drives out of it; a wall where the escape would go keeps its margin."""
+disc's track, its nominal the stop, drives out of it, first with every margin kept; a wall where the escape
+would go keeps its margin; a disc that cannot reach the robot changes no command."""
 
 import dataclasses
 import math
@@ -9,6 +10,7 @@ import pytest
 
 from safefilter.obstacle import tick as obstacle_tick
 from safefilter.obstacle.emulator import LimoModel
+from safefilter.obstacle.filter import MOVERS
 from safefilter.obstacle.escape import ESCAPE_STEPS, predicted_clearance
 from safefilter.obstacle.study import filter_params
 from safefilter.obstacle.world import World
@@ -27,8 +29,8 @@ def _world(walls=()):
 PARAMS = filter_params(MODEL, _world())
 
 
-def _run(world, escape_horizon=None, duration=9.0, on_tick=None):
-    """The run with the stop as the nominal, and the set of ``info[INFO_MOVERS_RELIEVED]`` its ticks gave."""
+def _run(world, escape_horizon=None, duration=9.0, on_tick=None, nominal=(0.0, 0.0), results=None):
+    """The run with ``nominal`` (the stop), and the set of ``info[INFO_MOVERS]`` its ticks gave."""
     params = filter_params(MODEL, world)
     if escape_horizon is not None:
         params = dataclasses.replace(params, escape_horizon=escape_horizon)
@@ -36,24 +38,57 @@ def _run(world, escape_horizon=None, duration=9.0, on_tick=None):
     flags = set()
 
     def each_tick(emulator, f):
-        flags.add(int(f.work.info[obstacle_tick.INFO_MOVERS_RELIEVED]))
+        flags.add(int(f.work.info[obstacle_tick.INFO_MOVERS]))
         if on_tick is not None:
             on_tick(emulator, f)
 
-    emulator, _ = _drive(world, lambda emulator: (0.0, 0.0), duration, params=params, on_tick=each_tick)
+    emulator, _ = _drive(world, lambda emulator: nominal, duration, params=params, on_tick=each_tick, results=results)
     return emulator, flags
 
 
 def test_a_robot_that_stands_in_a_discs_track_gets_out_of_it():
-    escaped, flags = _run(_world())
-    assert 2 in flags  # the escape chose the command
+    ticks = []  # per tick: the flag, the least of h - G u over the rows
+
+    def record(_emulator, f):
+        rows = int(f.work.info[obstacle_tick.INFO_ROWS])
+        residual = f.work.h[:rows] - f.work.G[:rows] @ f.work.u
+        ticks.append((int(f.work.info[obstacle_tick.INFO_MOVERS]), float(residual.min(initial=np.inf))))
+
+    results = []
+    escaped, flags = _run(_world(), on_tick=record, results=results)
+    assert 3 in flags  # the escape chose the command while every margin held
+    first = [flag for flag, _ in ticks if flag]
+    assert first[0] == 3  # before any of the disc's rows fell short
+    assert min(residual for flag, residual in ticks if flag == 3) >= -1e-9  # on those ticks every row holds
+    told = {result.reason for (flag, _), result in zip(ticks, results) if flag == 3}
+    assert told == {MOVERS[3]} and {result.status for (flag, _), result in zip(ticks, results) if flag == 3} == {0}
     assert not escaped.collided
     x, y, _ = escaped.pose
     assert abs(x - 3.0) > 0.3  # off the disc's track, along its heading
     # the passive filter (no escape) stands still and is hit: the case is one the escape decides
     passive, passive_flags = _run(_world(), escape_horizon=0.0)
     assert passive.collided and not passive.collided_static
-    assert 1 in passive_flags and 2 not in passive_flags
+    assert 1 in passive_flags and 2 not in passive_flags and 3 not in passive_flags
+
+
+def test_a_disc_that_cannot_reach_the_robot_changes_no_command():
+    """A disc crossing the room 1.1 m ahead of a robot that creeps towards it: its points are moving and
+    have rows, but within the horizon none can bring its row short, so no command changes."""
+    world = World.from_dict({"walls": ROOM, "discs": [{"center": [3.25, 2.6], "radius": 0.15, "to": [3.25, 0.7],
+                                                       "speed": 0.2}], "start": [2.0, 2.0, 0.0]})
+    commands, seen = {}, []
+    for horizon in (0.0, 1.0):
+        sent = commands[horizon] = []
+
+        def record(_emulator, f):
+            sent.append(tuple(f.work.u))
+            sectors = int(f.config[obstacle_tick.CONFIG_SECTORS])
+            seen.append(bool(np.any(np.isfinite(f.work.best[:sectors, 0]) & (f.work.best[:sectors, 3] > 0.0))))
+
+        _, flags = _run(world, escape_horizon=horizon, duration=2.5, nominal=(0.15, 0.05), on_tick=record)
+        assert flags == {0}
+    assert sum(seen) > 20  # ticks with a moving point's row: the escape looked at them
+    assert commands[1.0] == commands[0.0]
 
 
 def test_the_escape_keeps_the_static_points_margins():

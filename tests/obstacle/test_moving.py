@@ -17,9 +17,9 @@ MODEL = LimoModel()
 ROOM = [[0, 0, 6, 0], [6, 0, 6, 4], [6, 4, 0, 4], [0, 4, 0, 0]]
 
 
-def _drive(world, command, duration, seed=0, params=None, on_tick=None):
+def _drive(world, command, duration, seed=0, params=None, on_tick=None, results=None):
     """The filter in front of ``command(emulator)`` for ``duration`` s; ``on_tick(emulator, filter)`` after each
-    tick, before the hold."""
+    tick, before the hold; each tick's ``FilterResult`` appended to ``results``."""
     params = params or filter_params(MODEL, world)
     emulator = Emulator(world, MODEL, params.outline(), np.random.default_rng(seed))
     f = ObstacleFilter(params, sensor_pose=(MODEL.sensor_x, 0.0, 0.0))
@@ -30,6 +30,8 @@ def _drive(world, command, duration, seed=0, params=None, on_tick=None):
         result = f.filter(command(emulator), emulator.measured_velocity(), scan.ranges, age=emulator.time - scan.stamp,
                           motion=emulator.motion_since_scan(), scan_stamp=scan.stamp, scan_pose=emulator.scan_pose)
         assert result.status != 2, result.reason
+        if results is not None:
+            results.append(result)
         if on_tick is not None:
             on_tick(emulator, f)
         emulator.step(result.u)
@@ -164,7 +166,7 @@ def test_no_command_keeps_every_margin_then_the_static_points_margins_are_kept()
     assert plain.status == 0
     f.extra[moving_beam] = 0.3  # the point ahead moves: it wants 0.28 m more than there is
     result = f.filter((0.0, 0.0), (0.0, 0.0), ranges)
-    assert result.status == 1 and f.work.info[obstacle_tick.INFO_MOVERS_RELIEVED] == 1
+    assert result.status == 1 and f.work.info[obstacle_tick.INFO_MOVERS] == 1
     assert result.reason == MOVERS[1]  # what /diagnostics says
     for g_v, g_omega, h in static_rows:
         assert g_v * result.u[0] + g_omega * result.u[1] <= h + 1e-9, (result.u, (g_v, g_omega, h))
@@ -188,5 +190,5 @@ def test_when_not_even_the_static_margins_can_be_kept_the_least_violation_is_sen
     f = geometry(ObstacleFilter(params))
     f.extra[beams[np.argmin(np.abs(ranges[beams] - math.hypot(*beside)))]] = 0.3
     result = f.filter((0.3, 0.0), (0.0, 0.0), ranges)
-    assert result.status == 1 and f.work.info[obstacle_tick.INFO_MOVERS_RELIEVED] == 1
+    assert result.status == 1 and f.work.info[obstacle_tick.INFO_MOVERS] == 1
     assert result.u[0] == 0.0

@@ -155,3 +155,36 @@ def test_two_points_at_a_narrow_sector_s_edges_are_both_kept_clear(side):
     u = np.vstack([_box_commands(5, 40000),
                    [[PARAMS.v_max, w] for w in np.linspace(-PARAMS.omega_max, PARAMS.omega_max, 301)]])
     assert _worst_implied(rows, G_all, h_all, u) <= 1e-12
+
+
+@pytest.mark.parametrize("rear_look_ahead", [0.0, 0.08])
+@pytest.mark.parametrize("escape_horizon", [0.0, 1.0])
+def test_a_moving_point_is_kept_as_far_as_the_escape_looks(escape_horizon, rear_look_ahead):
+    """A static point beyond the cutoff cannot bind and gets no row; a moving one there gets one as far
+    as it could reach the robot within the escape's horizon (``moving_cutoff``), for the escape to see it."""
+    from dataclasses import replace
+
+    from safefilter.obstacle import tick as obstacle_tick
+    from tests.obstacle.scans import RANGE_MAX, RANGE_MIN
+
+    params = replace(PARAMS, obstacle_speed=0.2, static_window=1.0, escape_horizon=escape_horizon,
+                     rear_look_ahead=rear_look_ahead)
+    derived = params.derived()
+    if escape_horizon > 0.0:
+        assert derived.moving_cutoff > derived.cutoff + 0.3
+    else:
+        assert derived.moving_cutoff == derived.cutoff
+    r = derived.cutoff + 0.1 + rear_look_ahead  # from either point: straight ahead (static) and to the left (moving)
+    ranges = scan_of_points([(params.look_ahead + r, 0.0), (params.look_ahead, r)])
+    extra = np.zeros(BEAMS)
+    extra[np.flatnonzero(np.isfinite(ranges))[1]] = derived.moving_extra  # the second return (by bearing): the left one
+    config = obstacle_tick.pack_config(params)
+    work = obstacle_tick.Work()
+    beams = obstacle_tick.beam_table(ANGLE_MIN, INCREMENT, BEAMS)
+    obstacle_tick.reduce_scan(ranges, beams, RANGE_MIN, RANGE_MAX, np.zeros(3), config, work.best, work.info, extra)
+    kept = work.best[:params.sectors][np.isfinite(work.best[:params.sectors, 0])]
+    if escape_horizon == 0.0:
+        assert len(kept) == 0
+    else:  # the moving one only (in a sector of each disc with two)
+        assert len(kept) == (2 if rear_look_ahead else 1)
+        assert np.all(kept[:, 3] == derived.moving_extra) and kept[:, 2] == pytest.approx(r, abs=0.01)
