@@ -27,9 +27,10 @@ obstacle_filter:
                              #     1 window ago are static, the others get the moving margin (0: all do)
     static_tolerance: 0.06   # [m] range noise + odometry drift over the window
     moving_extent: 0.4       # [m] points this near a point seen moving are moving too
-    escape_horizon: 1.0      # [s] when no command keeps every moving point's margin: the command (of those that keep
-                             #     the static margins) that keeps the most clearance from them over this long,
-                             #     each taken as coming at the robot at obstacle_speed (0: the one nearest the nominal)
+    escape_horizon: 1.0      # [s] moving points taken as coming at the robot at obstacle_speed: when the command,
+                             #     held this long, lets one reach the robot, the nearest command that does not (every
+                             #     margin kept); when no command keeps every moving margin, the one (of those that keep
+                             #     the static margins) that keeps the most clearance over this long (0: off)
     sectors: 64              # rows: at most one per sector of directions (<= 64, a multiple of 4; of 8 with two discs)
     max_invalid_fraction: 0.5  # more NaN / below-range_min beams than this: the stop
     omega_scale: 0.3         # [m] the projection minimises (v - v_nom)^2 + (omega_scale*(omega - omega_nom))^2:

@@ -1,16 +1,21 @@
 """Getting out of a moving obstacle's way: the clearance a command keeps from the moving points.
 
-When no command keeps every margin from the moving points, the tick relieves their rows (the least
-it must for the static points' rows to hold, ``tick._relieve_moving``) and would then send the
-relieved rows' command nearest the nominal. Against a disc beside the robot that is often the stop
-(its points' rows, front and rear, leave only ``u = 0``), and the disc reaches a robot that stands
-still: driving on increases the distance only at second order, which no half-plane row sees. So
-among a few commands (a grid of the box), each projected onto the static points' rows and the moving
-points' rows with margin to spare (the short ones dropped), the tick sends the one whose motion
-keeps the most clearance from the moving points over ``escape_horizon``, every point taken as
-coming straight at the robot at ``obstacle_speed``. The static points' margins hold as on every
-tick; the moving points' short rows are what the escape gives up, for a predicted clearance, not a
-guarantee. docs/design.md, section 11, "Escape".
+The rows keep a margin from each moving point over the time to stop, which is passive: a robot that
+stops in a mover's track is hit, and against a disc beside it the rows (front and rear) often leave
+only the stop, since driving on increases the distance only at second order, which no half-plane
+row sees. So the tick scores commands by the clearance their motion, held over ``escape_horizon``,
+keeps from the moving points, every point taken as coming straight at the robot at
+``obstacle_speed`` (``predicted_clearance``), and tries a grid of the box, each projected onto the
+rows (``tick._escape``):
+
+- on a tick whose rows all hold, when the command's clearance is below 0: the trial nearest the
+  nominal that keeps clearance (else the one that keeps the most). Every row still holds.
+- on a tick where no command keeps every moving point's margin (after ``tick._relieve_moving``): the
+  trial, on the static points' rows and the moving points' rows with margin to spare (the short ones
+  dropped), that keeps the most clearance. The static margins hold; the moving points' short rows
+  are given up, for a predicted clearance, not a guarantee.
+
+docs/design.md, section 11, "Escape".
 """
 
 from __future__ import annotations
