@@ -33,7 +33,10 @@ import pytest
 from _common import run
 from safefilter.obstacle import ObstacleFilter, ObstacleParams
 from safefilter.core.kernels import project_into
+from safefilter.obstacle import layout
 from safefilter.obstacle import tick as ot
+from safefilter.obstacle.reduction import reduce_scan
+from safefilter.obstacle.rows import build_rows
 
 BEAMS = 720
 ANGLE_MIN, INCREMENT = -math.pi, 2 * math.pi / BEAMS
@@ -70,7 +73,7 @@ _harness = numba.njit(nogil=True, _nrt=False)
 def _reduce_loop(count, ranges, beams, motion, config, best, info, extra):
     total = 0
     for _ in range(count):
-        total += ot.reduce_scan(ranges, beams, 0.05, 8.0, motion, config, best, info, extra)
+        total += reduce_scan(ranges, beams, 0.05, 8.0, motion, config, best, info, extra)
     return total
 
 
@@ -88,7 +91,7 @@ def _tick_loop(count, u_nom, velocity, ranges, beams, motion, config, lb, ub, be
 def _rows_loop(count, best, sectors, velocity, config, u_nom, lb, ub, G, h, u, slack, dual, fwork, iwork):
     total = 0
     for _ in range(count):
-        rows = ot.build_rows(best, sectors, velocity, config, G, h)
+        rows = build_rows(best, sectors, velocity, config, G, h)
         total += project_into(u_nom, lb, ub, G[:rows], h[:rows], u, slack[:rows], dual[:rows + 2], fwork, iwork)
     return total
 
@@ -101,9 +104,9 @@ def _per_call(loop, count, *args):
 
 
 def _setup(ranges, params=PARAMS):
-    config = ot.pack_config(params)
-    beams = ot.beam_table(ANGLE_MIN, INCREMENT, BEAMS)
-    work = ot.Work()
+    config = layout.pack_config(params)
+    beams = layout.beam_table(ANGLE_MIN, INCREMENT, BEAMS)
+    work = layout.Work()
     return config, beams, work
 
 
@@ -122,7 +125,7 @@ def test_reduce_python(benchmark):
     ranges = room_scan()
     config, beams, work = _setup(ranges)
     motion, extra = np.zeros(3), np.zeros(len(ranges))
-    run(benchmark, lambda: ot.reduce_scan(ranges, beams, 0.05, 8.0, motion, config, work.best, work.info, extra),
+    run(benchmark, lambda: reduce_scan(ranges, beams, 0.05, 8.0, motion, config, work.best, work.info, extra),
         group="obstacle-reduce-720", what="reduce_scan from Python")
 
 
@@ -139,7 +142,7 @@ def _tick_args(params=PARAMS, extra_margin=0.0, farther=0.0):
 def test_tick_compiled(benchmark):
     args = _tick_args()
     _tick_loop(1, *args)
-    assert args[-2][ot.INFO_ROWS] >= 60
+    assert args[-2][layout.INFO_ROWS] >= 60
     benchmark.extra_info["per_call_compiled_s"] = _per_call(_tick_loop, 5000, *args)
     run(benchmark, lambda: _tick_loop(1000, *args), group="obstacle-tick-64", rounds=30, iterations=1, warmup=2,
         what="tick (reduce 720 beams + 64 rows + projection) x1000 in a compiled loop")
@@ -159,7 +162,7 @@ def test_daqp_same_rows(benchmark, what):
     args = _tick_args()
     _tick_loop(1, *args)
     work_G, work_h = args[9], args[10]
-    rows = int(args[-2][ot.INFO_ROWS])
+    rows = int(args[-2][layout.INFO_ROWS])
     G, h = np.ascontiguousarray(work_G[:rows]), np.ascontiguousarray(work_h[:rows])
     lb, ub = np.array([PARAMS.v_min, -PARAMS.omega_max]), np.array([PARAMS.v_max, PARAMS.omega_max])
     metric = np.diag([1.0, PARAMS.omega_scale ** 2])  # the tick's: (v - v_nom)^2 + (omega_scale*(omega - omega_nom))^2
@@ -175,7 +178,7 @@ def test_rows_and_projection_compiled(benchmark):
     args = _tick_args()
     _tick_loop(1, *args)
     (u_nom, velocity, _, _, _, config, lb, ub, best, G, h, u, slack, dual, fwork, iwork, info, _) = args
-    loop_args = (best, int(config[ot.CONFIG_SECTORS]), velocity, config, u_nom, lb, ub, G, h, u, slack, dual, fwork,
+    loop_args = (best, int(config[layout.CONFIG_SECTORS]), velocity, config, u_nom, lb, ub, G, h, u, slack, dual, fwork,
                  iwork)
     benchmark.extra_info["per_call_compiled_s"] = _per_call(_rows_loop, 20000, *loop_args)
     run(benchmark, lambda: _rows_loop(1000, *loop_args), group="obstacle-rows-64", rounds=30, iterations=1, warmup=2,
@@ -187,8 +190,8 @@ def test_tick_relieved_compiled(benchmark, escape_horizon):
     # every point moving, its margin 0.3 m more than there is room for
     args = _tick_args(dataclasses.replace(PARAMS, obstacle_speed=0.3, escape_horizon=escape_horizon), 0.3)
     _tick_loop(1, *args)
-    assert args[-2][ot.INFO_ROWS] >= 60 and args[-2][ot.INFO_MOVERS] >= 1
-    benchmark.extra_info["movers_relieved"] = int(args[-2][ot.INFO_MOVERS])
+    assert args[-2][layout.INFO_ROWS] >= 60 and args[-2][layout.INFO_MOVERS] >= 1
+    benchmark.extra_info["movers_relieved"] = int(args[-2][layout.INFO_MOVERS])
     benchmark.extra_info["per_call_compiled_s"] = _per_call(_tick_loop, 500, *args)
     run(benchmark, lambda: _tick_loop(100, *args), group="obstacle-relieved-64", rounds=20, iterations=1, warmup=1,
         what=f"tick with every point moving and short, escape_horizon {escape_horizon} x100 in a compiled loop",
@@ -198,8 +201,8 @@ def test_tick_relieved_compiled(benchmark, escape_horizon):
 @pytest.mark.parametrize("escape_horizon", [0.0, 1.0])
 def test_tick_coming_compiled(benchmark, escape_horizon):
     args = _tick_args(dataclasses.replace(PARAMS, obstacle_speed=0.1, escape_horizon=escape_horizon), 1e-3, 0.1)
-    assert _tick_loop(1, *args) == 0 and args[-2][ot.INFO_ROWS] >= 45  # OPTIMAL: every margin kept
-    assert args[-2][ot.INFO_MOVERS] == (3 if escape_horizon else 0)  # with the escape, it chose the command
+    assert _tick_loop(1, *args) == 0 and args[-2][layout.INFO_ROWS] >= 45  # OPTIMAL: every margin kept
+    assert args[-2][layout.INFO_MOVERS] == (3 if escape_horizon else 0)  # with the escape, it chose the command
     benchmark.extra_info["per_call_compiled_s"] = _per_call(_tick_loop, 2000, *args)
     run(benchmark, lambda: _tick_loop(100, *args), group="obstacle-coming-51", rounds=30, iterations=1, warmup=1,
         what=f"tick with every point moving, margins kept, escape_horizon {escape_horizon} x100 in a compiled loop",

@@ -6,11 +6,11 @@ only the stop, since driving on increases the distance only at second order, whi
 row sees. So the tick scores commands by the clearance their motion, held over ``escape_horizon``,
 keeps from the moving points, every point taken as coming straight at the robot at
 ``obstacle_speed`` (``predicted_clearance``), and tries a grid of the box, each projected onto the
-rows (``tick._escape``):
+rows (``escape``):
 
 - on a tick whose rows all hold, when the command's clearance is below 0: the trial nearest the
   nominal that keeps clearance (else the one that keeps the most). Every row still holds.
-- on a tick where no command keeps every moving point's margin (after ``tick._relieve_moving``): the
+- on a tick where no command keeps every moving point's margin (after the tick's relief of the moving points' rows): the
   trial, on the static points' rows and the moving points' rows with margin to spare (the short ones
   dropped), that keeps the most clearance. The static margins hold; the moving points' short rows
   are given up, for a predicted clearance, not a guarantee.
@@ -25,6 +25,11 @@ import math
 import numpy as np
 
 from safefilter._numba import kernel as _kernel
+from safefilter._numba import kernel_inline as _kernel_inline
+from safefilter.core.kernels import OPTIMAL
+from safefilter.obstacle.layout import (CONFIG_DISCS, CONFIG_ESCAPE_HORIZON, CONFIG_LOOK_AHEAD, CONFIG_OBSTACLE_SPEED,
+                                        CONFIG_OMEGA_SCALE, CONFIG_REAR, CONFIG_RHO, CONFIG_RHO_REAR, CONFIG_TAU_MAX)
+from safefilter.obstacle.rows import any_moving, build_rows, drop_short_moving, floor_moving, project_scaled
 
 #: Steps of the predicted motion over the horizon.
 ESCAPE_STEPS = 10
@@ -69,3 +74,70 @@ def predicted_clearance(v_command, omega_command, v, omega, best, sectors, per_d
             if d < worst:
                 worst = d
     return worst
+
+
+@_kernel_inline
+def escape(u_nom, lb, ub, best, sectors, velocity, config, G, h, rows, u, slack, dual, fwork, iwork, relieved, floor):
+    """Getting out of a moving obstacle's way (:mod:`safefilter.obstacle.escape`): a grid of nominal
+    commands, each projected onto the rows, scored by the clearance from the moving points it keeps
+    over ``escape_horizon``.
+
+    - ``relieved`` (no command kept every margin; ``u`` is the relief's, at ``floor``): the trials
+      keep the static points' rows and the moving points' rows with margin to spare, the short ones
+      off; the one that keeps the most clearance, unless ``u`` keeps within ``ESCAPE_HYSTERESIS`` of it.
+    - not ``relieved`` (every row holds): only when ``u``'s clearance is below 0 (a moving point would
+      reach the robot). The trials keep every row; the one nearest the nominal whose clearance is not
+      below 0, else the one that keeps the most.
+
+    Returns whether it changed ``u`` (``u``, ``slack``, ``dual`` and the rows are then that command's;
+    else as they came)."""
+    horizon = config[CONFIG_ESCAPE_HORIZON]
+    speed = config[CONFIG_OBSTACLE_SPEED]
+    if not (horizon > 0.0 and speed > 0.0 and any_moving(best, sectors)):
+        return False
+    discs = int(config[CONFIG_DISCS])
+    per_disc = sectors // discs
+    l, rear = config[CONFIG_LOOK_AHEAD], config[CONFIG_REAR]
+    rho, rho_rear = config[CONFIG_RHO], config[CONFIG_RHO_REAR]
+    tau = config[CONFIG_TAU_MAX]
+    v, omega = velocity[0], velocity[1]
+    now = predicted_clearance(u[0], u[1], v, omega, best, sectors, per_disc, l, rear, rho, rho_rear,
+                              discs == 2, speed, tau, horizon)
+    if now >= 0.0 and not relieved:
+        return False
+    if relieved:
+        build_rows(best, sectors, velocity, config, G, h)
+        drop_short_moving(best, sectors, h)
+    scale = config[CONFIG_OMEGA_SCALE]
+    v_nom, omega_nom = u_nom[0], u_nom[1]
+    v_lo, v_hi, omega_hi = lb[0], ub[0], ub[1]
+    most = now + ESCAPE_HYSTERESIS
+    nearest = np.inf  # the squared distance to the nominal of the nearest trial with clearance >= 0
+    chosen = False
+    v_chosen, omega_chosen = v_nom, omega_nom
+    for i in range(ESCAPE_SPEEDS):
+        for j in range(ESCAPE_TURNS):
+            u_nom[0] = v_lo + (v_hi - v_lo) * i / (ESCAPE_SPEEDS - 1)
+            u_nom[1] = omega_hi * (2.0 * j / (ESCAPE_TURNS - 1) - 1.0)
+            if project_scaled(u_nom, lb, ub, G, h, rows, u, slack, dual, fwork, iwork, scale, True) != OPTIMAL:
+                continue
+            score = predicted_clearance(u[0], u[1], v, omega, best, sectors, per_disc, l, rear, rho, rho_rear,
+                                        discs == 2, speed, tau, horizon)
+            if score >= 0.0 and not relieved:
+                distance = (u[0] - v_nom) ** 2 + (scale * (u[1] - omega_nom)) ** 2
+                if distance < nearest:
+                    nearest = distance
+                    chosen = True
+                    v_chosen, omega_chosen = u_nom[0], u_nom[1]
+            elif nearest == np.inf and score > most:
+                most = score
+                chosen = True
+                v_chosen, omega_chosen = u_nom[0], u_nom[1]
+    if relieved and not chosen:  # the relief's rows again
+        build_rows(best, sectors, velocity, config, G, h)
+        floor_moving(best, sectors, h, floor)
+    # the chosen command's projection again (or the one that came): u, slack and dual of one command
+    u_nom[0], u_nom[1] = v_chosen, omega_chosen
+    project_scaled(u_nom, lb, ub, G, h, rows, u, slack, dual, fwork, iwork, scale, True)
+    u_nom[0], u_nom[1] = v_nom, omega_nom
+    return chosen

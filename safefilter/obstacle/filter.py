@@ -18,15 +18,16 @@ import numpy as np
 
 from safefilter.core.kernels import INVALID_INPUT
 from safefilter.names import STATUS_NAMES
+from safefilter.obstacle import layout as _layout
 from safefilter.obstacle import tick as _tick
 from safefilter.obstacle.params import ObstacleParams
 
 #: Why a tick took the fallback (``FilterResult.reason``).
 REASONS = {
-    _tick.REASON_NONE: "",
-    _tick.REASON_COMMAND: "nominal command or measured velocity not finite",
-    _tick.REASON_SCAN: "scan unusable (empty, too many invalid beams, or its description not finite)",
-    _tick.REASON_SIZES: "scan size differs from its geometry",
+    _layout.REASON_NONE: "",
+    _layout.REASON_COMMAND: "nominal command or measured velocity not finite",
+    _layout.REASON_SCAN: "scan unusable (empty, too many invalid beams, or its description not finite)",
+    _layout.REASON_SIZES: "scan size differs from its geometry",
 }
 #: Why a tick's command is not the nearest to the nominal, or a RELAXED tick's is what it is
 #: (``info[INFO_MOVERS]``; docs/design.md, section 11).
@@ -62,8 +63,8 @@ class ObstacleFilter:
         self.sensor_pose = tuple(float(value) for value in sensor_pose)
         if not np.all(np.isfinite(self.sensor_pose)):
             raise ValueError(f"sensor_pose must be finite, got {sensor_pose!r}")
-        self.config = _tick.pack_config(params, self.sensor_pose[0], self.sensor_pose[1])
-        self.work = _tick.Work()
+        self.config = _layout.pack_config(params, self.sensor_pose[0], self.sensor_pose[1])
+        self.work = _layout.Work()
         self._u_nom = np.zeros(2)
         self._velocity = np.zeros(2)
         self._motion = np.zeros(3)
@@ -90,7 +91,7 @@ class ObstacleFilter:
         if int(count) < 1:
             raise ValueError(f"count must be >= 1 (an empty scan has no geometry), got {count!r}")
         self.geometry = (float(angle_min), float(angle_increment), int(count), float(range_min), float(range_max))
-        self.beams = _tick.beam_table(angle_min, angle_increment, int(count), self.sensor_pose[2])
+        self.beams = _layout.beam_table(angle_min, angle_increment, int(count), self.sensor_pose[2])
         self.extra = np.zeros(int(count))
         self.moving_points = None
         self._classified_stamp = None
@@ -140,11 +141,11 @@ class ObstacleFilter:
                             work.dual, work.fwork, work.iwork, work.info, self.extra)
         info = work.info
         status = int(status)
-        reason = REASONS[int(info[_tick.INFO_REASON])]
+        reason = REASONS[int(info[_layout.INFO_REASON])]
         if status != INVALID_INPUT:
-            reason = MOVERS.get(int(info[_tick.INFO_MOVERS]), "")
-        return FilterResult((float(work.u[0]), float(work.u[1])), status, int(info[_tick.INFO_ROWS]),
-                            int(info[_tick.INFO_INVALID]), reason)
+            reason = MOVERS.get(int(info[_layout.INFO_MOVERS]), "")
+        return FilterResult((float(work.u[0]), float(work.u[1])), status, int(info[_layout.INFO_ROWS]),
+                            int(info[_layout.INFO_INVALID]), reason)
 
     def _margins(self, ranges, scan_stamp, scan_pose) -> np.ndarray:
         """Each beam's extra margin: from the classification of this scan, or every point moving when the
@@ -165,5 +166,5 @@ class ObstacleFilter:
 
     def active_rows(self) -> list[tuple[float, float, float]]:
         """The last tick's rows ``(G_v, G_omega, h)`` (for diagnostics)."""
-        rows = int(self.work.info[_tick.INFO_ROWS])
+        rows = int(self.work.info[_layout.INFO_ROWS])
         return [(float(self.work.G[i, 0]), float(self.work.G[i, 1]), float(self.work.h[i])) for i in range(rows)]

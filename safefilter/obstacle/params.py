@@ -65,7 +65,7 @@ def sector_chords(sectors: int) -> np.ndarray:
     """The chord ``|n_q - n_p|`` of the widest pair of directions in each of ``sectors`` pseudo-angle sectors.
 
     The reduction's sector of a direction ``(x, y)`` is its pseudo-angle ``p`` (``|y| / (|x| + |y|)``
-    mirrored into ``[0, 4)``, :func:`safefilter.obstacle.tick._sector`) times ``sectors / 4``. In
+    mirrored into ``[0, 4)``, :func:`safefilter.obstacle.reduction._sector`) times ``sectors / 4``. In
     quadrant ``q`` the angle is ``theta(p) = q pi/2 + atan2(p - q, 1 - (p - q))``, monotone in ``p``,
     so a sector spans ``theta(p_end) - theta(p_start)``: about ``4.5 / sectors`` rad next to the axes,
     ``7.8 / sectors`` at the diagonals (never more than the ``8 / sectors`` of the steepest slope).

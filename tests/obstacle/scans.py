@@ -44,7 +44,7 @@ def geometry(f):
 def row_margin(params, dx: float, dy: float) -> float:
     """The margin the row of a point in direction ``(dx, dy)`` from the (front) look-ahead point keeps:
     ``delta`` less its sector's relief (the sector from the reduction's own pseudo-angle)."""
-    from safefilter.obstacle.tick import _sector
+    from safefilter.obstacle.reduction import _sector
 
     derived = params.derived()
     per_disc = params.sectors // 2 if params.rear_look_ahead > 0.0 else params.sectors

@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from safefilter.obstacle import tick as obstacle_tick
+from safefilter.obstacle import layout
 from safefilter.obstacle.emulator import LimoModel
 from safefilter.obstacle.filter import MOVERS
 from safefilter.obstacle.escape import ESCAPE_STEPS, predicted_clearance
@@ -38,7 +38,7 @@ def _run(world, escape_horizon=None, duration=9.0, on_tick=None, nominal=(0.0, 0
     flags = set()
 
     def each_tick(emulator, f):
-        flags.add(int(f.work.info[obstacle_tick.INFO_MOVERS]))
+        flags.add(int(f.work.info[layout.INFO_MOVERS]))
         if on_tick is not None:
             on_tick(emulator, f)
 
@@ -50,9 +50,9 @@ def test_a_robot_that_stands_in_a_discs_track_gets_out_of_it():
     ticks = []  # per tick: the flag, the least of h - G u over the rows
 
     def record(_emulator, f):
-        rows = int(f.work.info[obstacle_tick.INFO_ROWS])
+        rows = int(f.work.info[layout.INFO_ROWS])
         residual = f.work.h[:rows] - f.work.G[:rows] @ f.work.u
-        ticks.append((int(f.work.info[obstacle_tick.INFO_MOVERS]), float(residual.min(initial=np.inf))))
+        ticks.append((int(f.work.info[layout.INFO_MOVERS]), float(residual.min(initial=np.inf))))
 
     results = []
     escaped, flags = _run(_world(), on_tick=record, results=results)
@@ -82,7 +82,7 @@ def test_a_disc_that_cannot_reach_the_robot_changes_no_command():
 
         def record(_emulator, f):
             sent.append(tuple(f.work.u))
-            sectors = int(f.config[obstacle_tick.CONFIG_SECTORS])
+            sectors = int(f.config[layout.CONFIG_SECTORS])
             seen.append(bool(np.any(np.isfinite(f.work.best[:sectors, 0]) & (f.work.best[:sectors, 3] > 0.0))))
 
         _, flags = _run(world, escape_horizon=horizon, duration=2.5, nominal=(0.15, 0.05), on_tick=record)

@@ -150,7 +150,7 @@ def test_no_command_keeps_every_margin_then_the_static_points_margins_are_kept()
     point, and keeps the wall's row (RELAXED: the moving
     margin is given up)."""
     params = filter_params(MODEL, World.from_dict({"walls": ROOM}))
-    from safefilter.obstacle import tick as obstacle_tick
+    from safefilter.obstacle import layout
     from tests.obstacle.scans import geometry, scan_of_points
 
     derived = params.derived()
@@ -166,7 +166,7 @@ def test_no_command_keeps_every_margin_then_the_static_points_margins_are_kept()
     assert plain.status == 0
     f.extra[moving_beam] = 0.3  # the point ahead moves: it wants 0.28 m more than there is
     result = f.filter((0.0, 0.0), (0.0, 0.0), ranges)
-    assert result.status == 1 and f.work.info[obstacle_tick.INFO_MOVERS] == 1
+    assert result.status == 1 and f.work.info[layout.INFO_MOVERS] == 1
     assert result.reason == MOVERS[1]  # what /diagnostics says
     for g_v, g_omega, h in static_rows:
         assert g_v * result.u[0] + g_omega * result.u[1] <= h + 1e-9, (result.u, (g_v, g_omega, h))
@@ -177,7 +177,7 @@ def test_when_not_even_the_static_margins_can_be_kept_the_least_violation_is_sen
     """A static point inside its margin straight ahead, no reversing, and a moving point beside the robot
     short of its margin: the relief finds no command even with the moving rows at 0, and the tick sends
     the least violation of those rows (the stop), not a command that ignores them."""
-    from safefilter.obstacle import tick as obstacle_tick
+    from safefilter.obstacle import layout
     from tests.obstacle.scans import geometry, scan_of_points
 
     params = dataclasses.replace(filter_params(MODEL, World.from_dict({"walls": ROOM})), v_min=0.0)
@@ -190,5 +190,5 @@ def test_when_not_even_the_static_margins_can_be_kept_the_least_violation_is_sen
     f = geometry(ObstacleFilter(params))
     f.extra[beams[np.argmin(np.abs(ranges[beams] - math.hypot(*beside)))]] = 0.3
     result = f.filter((0.3, 0.0), (0.0, 0.0), ranges)
-    assert result.status == 1 and f.work.info[obstacle_tick.INFO_MOVERS] == 1
+    assert result.status == 1 and f.work.info[layout.INFO_MOVERS] == 1
     assert result.u[0] == 0.0

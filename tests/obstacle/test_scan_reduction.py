@@ -106,7 +106,7 @@ def test_each_sector_s_directions_lie_within_its_chord(sectors):
     """The per-sector relief rests on sector_chords: every two directions the reduction puts in one
     sector differ by at most that sector's chord (and its widest pair comes near it)."""
     from safefilter.obstacle.params import sector_chords
-    from safefilter.obstacle.tick import _sector
+    from safefilter.obstacle.reduction import _sector
 
     chords = sector_chords(sectors)
     angles = np.linspace(-math.pi, math.pi, 12000, endpoint=False) + 1e-7
@@ -164,7 +164,8 @@ def test_a_moving_point_is_kept_as_far_as_the_escape_looks(escape_horizon, rear_
     as it could reach the robot within the escape's horizon (``moving_cutoff``), for the escape to see it."""
     from dataclasses import replace
 
-    from safefilter.obstacle import tick as obstacle_tick
+    from safefilter.obstacle import layout
+    from safefilter.obstacle.reduction import reduce_scan
     from tests.obstacle.scans import RANGE_MAX, RANGE_MIN
 
     params = replace(PARAMS, obstacle_speed=0.2, static_window=1.0, escape_horizon=escape_horizon,
@@ -178,10 +179,10 @@ def test_a_moving_point_is_kept_as_far_as_the_escape_looks(escape_horizon, rear_
     ranges = scan_of_points([(params.look_ahead + r, 0.0), (params.look_ahead, r)])
     extra = np.zeros(BEAMS)
     extra[np.flatnonzero(np.isfinite(ranges))[1]] = derived.moving_extra  # the second return (by bearing): the left one
-    config = obstacle_tick.pack_config(params)
-    work = obstacle_tick.Work()
-    beams = obstacle_tick.beam_table(ANGLE_MIN, INCREMENT, BEAMS)
-    obstacle_tick.reduce_scan(ranges, beams, RANGE_MIN, RANGE_MAX, np.zeros(3), config, work.best, work.info, extra)
+    config = layout.pack_config(params)
+    work = layout.Work()
+    beams = layout.beam_table(ANGLE_MIN, INCREMENT, BEAMS)
+    reduce_scan(ranges, beams, RANGE_MIN, RANGE_MAX, np.zeros(3), config, work.best, work.info, extra)
     kept = work.best[:params.sectors][np.isfinite(work.best[:params.sectors, 0])]
     if escape_horizon == 0.0:
         assert len(kept) == 0
