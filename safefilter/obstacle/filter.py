@@ -141,9 +141,11 @@ class ObstacleFilter:
                             work.dual, work.fwork, work.iwork, work.info, self.extra)
         info = work.info
         status = int(status)
-        reason = REASONS[int(info[_layout.INFO_REASON])]
-        if status != INVALID_INPUT:
-            reason = MOVERS.get(int(info[_layout.INFO_MOVERS]), "")
+        movers = info[_layout.INFO_MOVERS]
+        if movers and status != INVALID_INPUT:
+            reason = MOVERS[int(movers)]
+        else:
+            reason = REASONS[int(info[_layout.INFO_REASON])]
         return FilterResult((float(work.u[0]), float(work.u[1])), status, int(info[_layout.INFO_ROWS]),
                             int(info[_layout.INFO_INVALID]), reason)
 

@@ -50,26 +50,20 @@ def _keep(best, k, d2, dx, dy, e):
 
 
 @_kernel_inline
-def _beam_range(r, range_min, range_max):
-    """The range of a beam's point: ``range_min`` for ``-inf`` (an object too near to measure, REP 117),
-    ``inf`` for no return (``+inf``, beyond ``range_max``), -1 for an invalid beam (NaN, below ``range_min``)."""
-    if r != r or r < range_min:
-        return range_min if r == -np.inf else -1.0
-    return r if r <= range_max else np.inf
-
-
-@_kernel_inline
 def _reduce_one(ranges, beams, range_min, range_max, cos_yaw, sin_yaw, ox, oy, cutoff2, moving_cutoff2, sectors,
                 best, extra):
     """One disc: each beam's point relative to the look-ahead point ``(ox, oy)`` is the sensor's origin there."""
     invalid = 0
     points = 0
     for i in range(ranges.shape[0]):
-        r = _beam_range(ranges[i], range_min, range_max)
-        if r < 0.0:
-            invalid += 1
-            continue
-        if r == np.inf:
+        r = ranges[i]
+        if r != r or r < range_min:
+            if r == -np.inf:
+                r = range_min
+            else:
+                invalid += 1
+                continue
+        if r > range_max:
             continue
         # the beam's point, rotated into the base frame now, relative to the look-ahead point
         bx = r * beams[i, 0]
@@ -88,14 +82,19 @@ def _reduce_one(ranges, beams, range_min, range_max, cos_yaw, sin_yaw, ox, oy, c
 def _reduce_two(ranges, beams, range_min, range_max, cos_yaw, sin_yaw, ox, ox_rear, oy, cutoff2, moving_cutoff2,
                 per_disc, best, extra):
     """Two discs: sectors ``[0, per_disc)`` around the look-ahead point, ``[per_disc, 2 per_disc)`` around the rear one."""
+    # the beam's checks are _reduce_one's, written out: as an inlined helper returning a flag range the
+    # reduction of 720 beams measured slower (1.2-1.8 us against 2.0-2.2, bench_obstacle.py -k reduce)
     invalid = 0
     points = 0
     for i in range(ranges.shape[0]):
-        r = _beam_range(ranges[i], range_min, range_max)
-        if r < 0.0:
-            invalid += 1
-            continue
-        if r == np.inf:
+        r = ranges[i]
+        if r != r or r < range_min:
+            if r == -np.inf:
+                r = range_min
+            else:
+                invalid += 1
+                continue
+        if r > range_max:
             continue
         bx = r * beams[i, 0]
         by = r * beams[i, 1]
