@@ -10,10 +10,10 @@ rows (``escape``):
 
 - on a tick whose rows all hold, when the command's clearance is below 0: the trial nearest the
   nominal that keeps clearance (else the one that keeps the most). Every row still holds.
-- on a tick where no command keeps every moving point's margin (after the tick's relief of the moving points' rows): the
-  trial, on the static points' rows and the moving points' rows with margin to spare (the short ones
-  dropped), that keeps the most clearance. The static margins hold; the moving points' short rows
-  are given up, for a predicted clearance, not a guarantee.
+- on a tick where no command keeps every moving point's margin (after the tick's relief of the
+  moving points' rows): the trial, on the static points' rows and the moving points' rows with
+  margin to spare (the short ones dropped), that keeps the most clearance. The static margins
+  hold; the moving points' short rows are given up, for a predicted clearance, not a guarantee.
 
 docs/design.md, section 11, "Escape".
 """
@@ -78,9 +78,8 @@ def predicted_clearance(v_command, omega_command, v, omega, best, sectors, per_d
 
 @_kernel_inline
 def escape(u_nom, lb, ub, best, sectors, velocity, config, G, h, rows, u, slack, dual, fwork, iwork, relieved, floor):
-    """Getting out of a moving obstacle's way (:mod:`safefilter.obstacle.escape`): a grid of nominal
-    commands, each projected onto the rows, scored by the clearance from the moving points it keeps
-    over ``escape_horizon``.
+    """Getting out of a moving obstacle's way: a grid of nominal commands, each projected onto the
+    rows, scored by the clearance from the moving points it keeps over ``escape_horizon``.
 
     - ``relieved`` (no command kept every margin; ``u`` is the relief's, at ``floor``): the trials
       keep the static points' rows and the moving points' rows with margin to spare, the short ones
