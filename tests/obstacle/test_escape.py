@@ -73,21 +73,22 @@ def test_a_robot_that_stands_in_a_discs_track_gets_out_of_it():
 
 def test_a_disc_that_cannot_reach_the_robot_changes_no_command():
     """A disc crossing the room 1.1 m ahead of a robot that creeps towards it: its points are moving and
-    have rows, but within the horizon none can bring its row short, so no command changes."""
+    have rows, but within the horizon none can reach the robot, so no command changes."""
     world = World.from_dict({"walls": ROOM, "discs": [{"center": [3.25, 2.6], "radius": 0.15, "to": [3.25, 0.7],
                                                        "speed": 0.2}], "start": [2.0, 2.0, 0.0]})
-    commands, seen = {}, []
+    commands, seen = {}, {}
     for horizon in (0.0, 1.0):
-        sent = commands[horizon] = []
+        sent, moving = [], []
+        commands[horizon], seen[horizon] = sent, moving
 
         def record(_emulator, f):
             sent.append(tuple(f.work.u))
             sectors = int(f.config[layout.CONFIG_SECTORS])
-            seen.append(bool(np.any(np.isfinite(f.work.best[:sectors, 0]) & (f.work.best[:sectors, 3] > 0.0))))
+            moving.append(bool(np.any(np.isfinite(f.work.best[:sectors, 0]) & (f.work.best[:sectors, 3] > 0.0))))
 
         _, flags = _run(world, escape_horizon=horizon, duration=2.5, nominal=(0.15, 0.05), on_tick=record)
         assert flags == {0}
-    assert sum(seen) > 20  # ticks with a moving point's row: the escape looked at them
+    assert sum(seen[1.0]) > 20  # ticks with a moving point's row: the escape looked at them
     assert commands[1.0] == commands[0.0]
 
 
