@@ -71,7 +71,7 @@ def _reduce_one(ranges, beams, range_min, range_max, cos_yaw, sin_yaw, ox, oy, c
         dx = cos_yaw * bx + sin_yaw * by + ox
         dy = -sin_yaw * bx + cos_yaw * by + oy
         d2 = dx * dx + dy * dy
-        if d2 > moving_cutoff2 or (d2 > cutoff2 and extra[i] == 0.0):  # moving_cutoff >= cutoff
+        if d2 > moving_cutoff2 or (d2 > cutoff2 and not extra[i] > 0.0):  # moving_cutoff >= cutoff
             continue
         points += 1
         _keep(best, _sector(dx, dy, sectors), d2, dx, dy, extra[i])
