@@ -4,7 +4,8 @@ the robot's and the moving disc's speeds toward each other over the first hold w
 
     python research/obstacle_impacts.py 33:teleop 33:direct 33:tight 88:goal 136:goal
 
-Each argument is ``world:driver`` of ``safefilter obstacle-study`` (the same seeds). The closing
+Each argument is ``world:driver`` of ``safefilter obstacle-study`` (the same seeds), or
+``world:driver:seed`` for the study's worlds of another ``seed``. The closing
 speeds are along the line from the robot's centre to the disc's at the start of that hold:
 the robot's from its measured heading and speed, the disc's from its motion over the hold.
 """
@@ -41,9 +42,9 @@ if __name__ == "__main__":
     print("| world | driver | time [s] | v [m/s] | omega [rad/s] | robot closing [m/s] | disc closing [m/s] |")
     print("|---|---|---|---|---|---|---|")
     for arg in sys.argv[1:]:
-        world_index, driver = arg.split(":")
-        world_index = int(world_index)
-        world = random_world(np.random.default_rng([0, world_index]))
+        world_index, driver, *rest = arg.split(":")
+        world_index, seed = int(world_index), int(rest[0]) if rest else 0
+        world = random_world(np.random.default_rng([seed, world_index]))
         seen = {}
         original = _emulator.Emulator.__init__
 
@@ -54,7 +55,8 @@ if __name__ == "__main__":
 
         _emulator.Emulator.__init__ = init
         try:
-            study.run("filter", driver, world, world_index, seed=1000 * world_index + 10 * study.DRIVERS.index(driver))
+            study.run("filter", driver, world, world_index,
+                      seed=1000 * world_index + 10 * study.DRIVERS.index(driver) + 7919 * seed)
         finally:
             _emulator.Emulator.__init__ = original
         impact = seen["emulator"].impact

@@ -27,8 +27,9 @@ import numpy as np
 from safefilter._numba import kernel as _kernel
 from safefilter._numba import kernel_inline as _kernel_inline
 from safefilter.core.kernels import OPTIMAL
-from safefilter.obstacle.layout import (CONFIG_DISCS, CONFIG_ESCAPE_HORIZON, CONFIG_LOOK_AHEAD, CONFIG_OBSTACLE_SPEED,
-                                        CONFIG_OMEGA_SCALE, CONFIG_REAR, CONFIG_RHO, CONFIG_RHO_REAR, CONFIG_TAU_MAX)
+from safefilter.obstacle.layout import (CONFIG_DISCS, CONFIG_ESCAPE_HORIZON, CONFIG_LOOK_AHEAD, CONFIG_MOVER_ERROR,
+                                        CONFIG_MOVER_VELOCITY, CONFIG_OBSTACLE_SPEED, CONFIG_OMEGA_SCALE, CONFIG_REAR,
+                                        CONFIG_RHO, CONFIG_RHO_REAR, CONFIG_TAU_MAX)
 from safefilter.obstacle.rows import any_moving, build_rows, drop_short_moving, floor_moving, project_scaled
 
 #: Steps of the predicted motion over the horizon.
@@ -42,13 +43,17 @@ ESCAPE_HYSTERESIS = 0.005
 
 @_kernel
 def predicted_clearance(v_command, omega_command, v, omega, best, sectors, per_disc, look_ahead, rear, rho,
-                        rho_rear, two_discs, speed, tau, horizon):
+                        rho_rear, two_discs, speed, tau, horizon, mover_vx, mover_vy, mover_error):
     """The least clearance from the moving points (``best[k, 3] > 0``) over ``(0, horizon]`` of the
     robot holding ``(v_command, omega_command)`` from its velocity ``(v, omega)`` through a first-order
-    lag ``tau``: over each point and disc, ``|q - c(t)| - rho - speed * t``, with ``q`` the point now
-    in the base frame and ``c(t)`` the disc's centre (unicycle, Euler steps). ``inf``: no moving point."""
+    lag ``tau`` (unicycle, Euler steps), with ``q`` a point now in the base frame and ``c(t)`` a disc's
+    centre: ``|q - c(t)| - rho - speed * t`` (the point anywhere within ``speed * t`` of where it is),
+    or, when the movers' velocity ``(mover_vx, mover_vy)`` is known (not NaN) to within ``mover_error``,
+    the larger of that and ``|q + (mover_vx, mover_vy) t - c(t)| - rho - mover_error * t``: the point
+    is in both discs, so its clearance is at least either's. ``inf``: no moving point."""
     dt = horizon / ESCAPE_STEPS
     decay = math.exp(-dt / tau) if tau > 0.0 else 0.0
+    known = mover_vx == mover_vx and mover_vy == mover_vy and mover_error < np.inf
     x = 0.0
     y = 0.0
     theta = 0.0
@@ -61,16 +66,30 @@ def predicted_clearance(v_command, omega_command, v, omega, best, sectors, per_d
         omega = omega_command + (omega - omega_command) * decay
         c = math.cos(theta)
         s = math.sin(theta)
+        t = step * dt
         travelled = speed * step * dt
+        drift_x = mover_vx * t
+        drift_y = mover_vy * t
+        spread = mover_error * t
         for k in range(sectors):
             if best[k, 0] == np.inf or not best[k, 3] > 0.0:
                 continue
             qx = best[k, 1] + (look_ahead if k < per_disc else rear)
             qy = best[k, 2]
-            d = math.hypot(qx - x - c * look_ahead, qy - y - s * look_ahead) - rho
+            dx = qx - x - c * look_ahead
+            dy = qy - y - s * look_ahead
+            d = math.hypot(dx, dy) - rho
+            if known:
+                d = max(d - travelled, math.hypot(dx + drift_x, dy + drift_y) - rho - spread)
             if two_discs:
-                d = min(d, math.hypot(qx - x - c * rear, qy - y - s * rear) - rho_rear)
-            d -= travelled
+                dx = qx - x - c * rear
+                dy = qy - y - s * rear
+                d_rear = math.hypot(dx, dy) - rho_rear
+                if known:
+                    d_rear = max(d_rear - travelled, math.hypot(dx + drift_x, dy + drift_y) - rho_rear - spread)
+                d = min(d, d_rear)
+            if not known:
+                d -= travelled
             if d < worst:
                 worst = d
     return worst
@@ -100,8 +119,10 @@ def escape(u_nom, lb, ub, best, sectors, velocity, config, G, h, rows, u, slack,
     rho, rho_rear = config[CONFIG_RHO], config[CONFIG_RHO_REAR]
     tau = config[CONFIG_TAU_MAX]
     v, omega = velocity[0], velocity[1]
+    mover_vx, mover_vy = config[CONFIG_MOVER_VELOCITY], config[CONFIG_MOVER_VELOCITY + 1]
+    mover_error = config[CONFIG_MOVER_ERROR]
     now = predicted_clearance(u[0], u[1], v, omega, best, sectors, per_disc, l, rear, rho, rho_rear,
-                              discs == 2, speed, tau, horizon)
+                              discs == 2, speed, tau, horizon, mover_vx, mover_vy, mover_error)
     if now >= 0.0 and not relieved:
         return False
     if relieved:
@@ -121,7 +142,7 @@ def escape(u_nom, lb, ub, best, sectors, velocity, config, G, h, rows, u, slack,
             if project_scaled(u_nom, lb, ub, G, h, rows, u, slack, dual, fwork, iwork, scale, True) != OPTIMAL:
                 continue
             score = predicted_clearance(u[0], u[1], v, omega, best, sectors, per_disc, l, rear, rho, rho_rear,
-                                        discs == 2, speed, tau, horizon)
+                                        discs == 2, speed, tau, horizon, mover_vx, mover_vy, mover_error)
             if score >= 0.0 and not relieved:
                 distance = (u[0] - v_nom) ** 2 + (scale * (u[1] - omega_nom)) ** 2
                 if distance < nearest:

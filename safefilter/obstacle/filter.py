@@ -131,6 +131,7 @@ class ObstacleFilter:
         ranges = np.asarray(ranges, dtype=np.float64)
         if self.moving_points is not None:
             self.extra = self._margins(ranges, scan_stamp, scan_pose)
+            self._mover_velocity(scan_pose, motion)
         self._u_nom[0], self._u_nom[1] = u_nom
         self._velocity[0], self._velocity[1] = velocity
         self._motion[0], self._motion[1], self._motion[2] = motion
@@ -165,6 +166,21 @@ class ObstacleFilter:
         _, _, _, range_min, range_max = self.geometry
         self._classified_stamp = scan_stamp
         return self.moving_points.classify(ranges, range_min, range_max, float(scan_stamp), pose)
+
+    def _mover_velocity(self, scan_pose, motion) -> None:
+        """The classifier's estimate of the movers' velocity, turned from the odometry frame into the base
+        frame now (the scan's yaw plus the motion's), into the tick's configuration; not known without a
+        classified scan."""
+        (vx, vy), error = self.moving_points.velocity, self.moving_points.velocity_error
+        if self._classified_stamp is None or not (vx == vx and vy == vy):
+            _layout.set_mover_velocity(self.config, np.nan, np.nan, np.inf)
+            return
+        yaw = float(scan_pose[2]) + float(motion[2])
+        if not np.isfinite(yaw):
+            _layout.set_mover_velocity(self.config, np.nan, np.nan, np.inf)
+            return
+        c, s = np.cos(yaw), np.sin(yaw)
+        _layout.set_mover_velocity(self.config, c * vx + s * vy, -s * vx + c * vy, error)
 
     def active_rows(self) -> list[tuple[float, float, float]]:
         """The last tick's rows ``(G_v, G_omega, h)`` (for diagnostics)."""

@@ -34,7 +34,11 @@ CONFIG_RELIEF = 17  #: M_MAX entries: per sector of a disc, the part of delta's 
 CONFIG_OBSTACLE_SPEED = CONFIG_RELIEF + M_MAX
 CONFIG_ESCAPE_HORIZON = CONFIG_OBSTACLE_SPEED + 1  #: 0: no escape (escape.py)
 CONFIG_MOVING_CUTOFF = CONFIG_ESCAPE_HORIZON + 1  #: the cutoff of a moving point (one the escape may need to see)
-CONFIG_SIZE = CONFIG_MOVING_CUTOFF + 1
+#: 2 entries: the moving points' velocity (m/s, the base frame now), estimated by the classifier
+#: (:meth:`.moving.MovingPoints.classify`) and written per scan by the filter; NaN: not known
+CONFIG_MOVER_VELOCITY = CONFIG_MOVING_CUTOFF + 1
+CONFIG_MOVER_ERROR = CONFIG_MOVER_VELOCITY + 2  #: a bound on that velocity's error (m/s)
+CONFIG_SIZE = CONFIG_MOVER_ERROR + 1
 
 # the integer outputs of a tick (``info``)
 INFO_ROWS = 0  #: rows built (sectors with a point within the cutoff)
@@ -79,7 +83,16 @@ def pack_config(params: ObstacleParams, sensor_x: float = 0.0, sensor_y: float =
     config[CONFIG_OBSTACLE_SPEED] = params.obstacle_speed
     config[CONFIG_ESCAPE_HORIZON] = params.escape_horizon
     config[CONFIG_MOVING_CUTOFF] = derived.moving_cutoff
+    set_mover_velocity(config, np.nan, np.nan, np.inf)
     return config
+
+
+def set_mover_velocity(config: np.ndarray, vx: float, vy: float, error: float) -> None:
+    """The moving points' estimated velocity ``(vx, vy)`` in the base frame now and its error bound, for the
+    escape's prediction; NaN: not known (every moving point taken as coming straight at the robot)."""
+    config[CONFIG_MOVER_VELOCITY] = vx
+    config[CONFIG_MOVER_VELOCITY + 1] = vy
+    config[CONFIG_MOVER_ERROR] = error
 
 
 def beam_table(angle_min: float, angle_increment: float, count: int, sensor_yaw: float = 0.0) -> np.ndarray:

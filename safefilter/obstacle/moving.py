@@ -24,6 +24,11 @@ from safefilter.obstacle.params import ObstacleParams
 LINK = 0.15
 #: Fractions of ``static_window`` at which the reference scans are taken.
 LAGS = (1.0 / 3.0, 2.0 / 3.0, 1.0)
+#: The movers' velocity: the fewest points seen entering free space for a scan's centroid to count, the fewest such
+#: scans, and the least fraction of ``static_window`` they must span.
+CENTROID_POINTS = 3
+CENTROID_SCANS = 3
+CENTROID_SPAN = 0.5
 
 
 class _Outline:
@@ -79,6 +84,8 @@ class MovingPoints:
         self.history: deque[_Outline] = deque()
         self.extra = np.full(len(beams), self.extra_moving)
         self.moving = np.ones(len(beams), dtype=bool)
+        self.velocity = (math.nan, math.nan)  # the movers' velocity, odometry frame (m/s): mover_velocity()
+        self.velocity_error = math.inf
 
     def _points(self, ranges, range_min, range_max, pose):
         r = np.where(ranges == -np.inf, range_min, ranges)
@@ -139,7 +146,40 @@ class MovingPoints:
             self.history.popleft()
         self.moving = moving
         self.extra = np.where(moving, self.extra_moving, 0.0)
+        self.velocity, self.velocity_error = self.mover_velocity(stamp)
         return self.extra
+
+    def mover_velocity(self, stamp: float):
+        """The velocity of what moves, in the odometry frame, and a bound on its error (m/s): the least-squares
+        slope of the centroids of each scan's points seen entering free space, over the scans of the last
+        ``static_window`` (the newest one among them), clipped to ``obstacle_speed``. The error bound is
+        ``2 (static_tolerance + rms) / span``: two centroids that far off at the ends of the span. Not known
+        (NaN, inf) with fewer than ``CENTROID_SCANS`` such scans over ``CENTROID_SPAN`` of the window, or when
+        a scan's points spread beyond ``moving_extent`` from their centroid (more than one obstacle)."""
+        unknown = (math.nan, math.nan), math.inf
+        window = self.params.static_window
+        times, centres = [], []
+        for outline in self.history:
+            if stamp - outline.stamp > window or len(outline.moving) < CENTROID_POINTS:
+                continue
+            centre = outline.moving.mean(axis=0)
+            if np.max(np.hypot(*(outline.moving - centre).T)) > self.params.moving_extent:
+                return unknown
+            times.append(outline.stamp)
+            centres.append(centre)
+        if len(times) < CENTROID_SCANS or times[-1] != stamp or times[-1] - times[0] < CENTROID_SPAN * window:
+            return unknown
+        t = np.asarray(times) - np.mean(times)
+        centres = np.asarray(centres)
+        mean = centres.mean(axis=0)
+        velocity = t @ (centres - mean) / (t @ t)
+        residual = centres - mean - np.outer(t, velocity)
+        rms = math.sqrt(np.mean(np.einsum("ij,ij->i", residual, residual)))
+        speed = math.hypot(velocity[0], velocity[1])
+        if speed > self.params.obstacle_speed:
+            velocity = velocity * (self.params.obstacle_speed / speed)
+        error = 2.0 * (self.params.static_tolerance + rms) / (times[-1] - times[0])
+        return (float(velocity[0]), float(velocity[1])), error
 
     def _in_free_space(self, reference: _Outline, query: np.ndarray) -> np.ndarray:
         """Whether ``reference``'s beams toward each point (that beam and its two neighbours) saw free space

@@ -116,25 +116,34 @@ class World:
         return bool(geometry.collides(np.ascontiguousarray(outline, dtype=float), poses, self.segments, centers, radii))
 
 
+#: The thickness of a random world's inner walls (m). A wall of none, seen end-on, falls between the beams of
+#: any scan (docs/design.md, "Scan conventions": the guarantee covers objects wider than the beam spacing).
+WALL_THICKNESS = 0.1
+
+
 def random_world(rng: np.random.Generator, kind: str | None = None) -> World:
     """A random world in a 6 m x 4 m room: clutter (boxes), a corridor, a doorway, or a moving disc,
-    with a start on the left and a goal on the right."""
+    with a start on the left and a goal on the right. The corridor's and the doorway's walls are
+    boxes ``WALL_THICKNESS`` thick (the corridor's outside its width)."""
     kinds = ("clutter", "corridor", "doorway", "moving")
     kind = kind or kinds[int(rng.integers(len(kinds)))]
     width, height = 6.0, 4.0
     walls = [[0, 0, width, 0], [width, 0, width, height], [width, height, 0, height], [0, height, 0, 0]]
-    boxes, discs = [], []
+    boxes, discs, inner = [], [], []
     start = (0.6, float(rng.uniform(1.0, 3.0)), float(rng.uniform(-0.5, 0.5)))
     goal = (5.4, float(rng.uniform(1.0, 3.0)))
     if kind == "corridor":
         gap = float(rng.uniform(0.9, 1.3))
         centre = float(rng.uniform(1.5, 2.5))
-        walls += [[1.8, centre - gap / 2, 4.2, centre - gap / 2], [1.8, centre + gap / 2, 4.2, centre + gap / 2]]
+        for side in (-1.0, 1.0):
+            inner.append({"center": [3.0, centre + side * (gap + WALL_THICKNESS) / 2], "size": [2.4, WALL_THICKNESS]})
         start, goal = (0.6, centre, 0.0), (5.4, centre)
     elif kind == "doorway":
         gap = float(rng.uniform(0.85, 1.2))
         door = float(rng.uniform(1.0, 3.0))
-        walls += [[3.0, 0.0, 3.0, door - gap / 2], [3.0, door + gap / 2, 3.0, height]]
+        low, high = door - gap / 2, door + gap / 2
+        inner += [{"center": [3.0, low / 2], "size": [WALL_THICKNESS, low]},
+                  {"center": [3.0, (high + height) / 2], "size": [WALL_THICKNESS, height - high]}]
     count = int(rng.integers(3, 9)) if kind in ("clutter", "moving") else int(rng.integers(0, 3))
     for _ in range(count):
         for _attempt in range(20):
@@ -147,6 +156,6 @@ def random_world(rng: np.random.Generator, kind: str | None = None) -> World:
     if kind == "moving":
         y0 = float(rng.uniform(0.8, 3.2))
         discs.append({"center": [3.0, y0], "radius": 0.15, "to": [3.0, 4.0 - y0], "speed": float(rng.uniform(0.1, 0.3))})
-    world = World.from_dict({"walls": walls, "boxes": boxes, "discs": discs, "start": start, "goal": goal})
+    world = World.from_dict({"walls": walls, "boxes": boxes + inner, "discs": discs, "start": start, "goal": goal})
     world.kind = kind
     return world

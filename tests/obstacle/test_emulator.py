@@ -92,3 +92,31 @@ def test_random_worlds_keep_start_and_goal_free():
         world = random_world(np.random.default_rng([5, index]))
         for x, y in (world.start[:2], world.goal):
             assert not world.collides(OUTLINE, np.array([[x, y, 0.0]]))
+
+
+@pytest.mark.parametrize("kind", ["doorway", "corridor"])
+def test_a_random_worlds_inner_walls_are_seen_end_on(kind):
+    """A wall of no thickness, seen along its own line, falls between any scan's beams (the guarantee's limit,
+    docs/design.md "Scan conventions"); the random worlds' inner walls are boxes, so the two beams beside
+    the wall's line, from beyond its end, hit its end face."""
+    half = math.pi / LimoModel().beams  # half the beam spacing
+    for index in range(10):
+        world = random_world(np.random.default_rng([9, index]), kind=kind)
+        if kind == "doorway":  # the walls along x = 3, their ends at the doorway's edges
+            ys = np.linspace(0.2, 3.8, 721)
+            through = [y for y in ys if world.ray_cast((2.9, y), np.array([0.0]))[0] > 0.2]
+            low, high = min(through), max(through)
+            middle = 0.5 * (low + high)
+            up = world.ray_cast((3.0, middle), np.array([math.pi / 2 - half, math.pi / 2 + half]))
+            down = world.ray_cast((3.0, middle), np.array([-math.pi / 2 - half, -math.pi / 2 + half]))
+            assert np.all(up <= high - middle + 0.01) and np.all(down <= middle - low + 0.01), (index, up, down)
+        else:  # the walls along y = centre -+ gap / 2, from x = 1.8 to 4.2; seen from 0.5 m before each end
+            centre = world.start[1]
+            for side in (-1.0, 1.0):
+                # a box in the corridor only shortens a ray: the wall's face is the farthest hit
+                face = centre + side * max(world.ray_cast((x, centre), np.array([side * math.pi / 2]))[0]
+                                           for x in (2.0, 2.5, 3.0, 3.5, 4.0))
+                line = face + side * 0.01  # just inside the wall
+                ahead = world.ray_cast((1.3, line), np.array([-half, half]))
+                behind = world.ray_cast((4.7, line), np.array([math.pi - half, math.pi + half]))
+                assert np.all(ahead <= 0.501) and np.all(behind <= 0.501), (index, side, ahead, behind)

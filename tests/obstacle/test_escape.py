@@ -111,12 +111,13 @@ def test_the_escape_keeps_the_static_points_margins():
     assert abs(escaped.pose[0] - 3.0) > 0.25  # off the disc's track
 
 
-def _clearance(best, command, velocity=(0.0, 0.0), speed=0.2, horizon=1.0, tau=1e-9):
+def _clearance(best, command, velocity=(0.0, 0.0), speed=0.2, horizon=1.0, tau=1e-9, mover=(math.nan, math.nan),
+               error=math.inf):
     derived = PARAMS.derived()
     sectors = 64
     return predicted_clearance(command[0], command[1], velocity[0], velocity[1], best, sectors, sectors // 2,
                                PARAMS.look_ahead, -PARAMS.rear_look_ahead, derived.rho, derived.rho_rear, True,
-                               speed, tau, horizon), PARAMS, derived
+                               speed, tau, horizon, mover[0], mover[1], error), PARAMS, derived
 
 
 def _best(points, moving=True):
@@ -143,3 +144,26 @@ def test_the_predicted_clearance_is_the_distance_less_the_pursuit():
     assert towards < still
     # a static point does not count; no moving point: inf
     assert _clearance(_best([(0.8, 0.0)], moving=False), (0.0, 0.0))[0] == np.inf
+
+
+def test_a_known_velocity_gives_the_clearance_of_the_point_where_it_goes():
+    best = _best([(0.8, 0.0)])
+    still, params, derived = _clearance(best, (0.0, 0.0))
+    front = 0.8 - params.look_ahead - derived.rho  # the front disc's clearance now
+    step = 1.0 / ESCAPE_STEPS
+    # coming straight at the robot, known exactly: what the worst case assumes
+    head_on, _, _ = _clearance(best, (0.0, 0.0), mover=(-0.2, 0.0), error=0.0)
+    assert head_on == pytest.approx(still, abs=1e-12)
+    # going away: the least clearance is the first step's, larger than now
+    away, _, _ = _clearance(best, (0.0, 0.0), mover=(0.2, 0.0), error=0.0)
+    assert away == pytest.approx(front + 0.2 * step, abs=1e-12)
+    # crossing: the front disc's least distance to the point at (0.8, 0.2 t), less the error's growth
+    crossing, _, _ = _clearance(best, (0.0, 0.0), mover=(0.0, 0.2), error=0.05)
+    times = step * np.arange(1, ESCAPE_STEPS + 1)
+    expected = np.min(np.hypot(0.8 - params.look_ahead, 0.2 * times) - derived.rho - 0.05 * times)
+    assert crossing == pytest.approx(expected, abs=1e-12) and crossing > still
+    # an error as large as the speed bound: never below the worst case (the point is within both discs)
+    loose, _, _ = _clearance(best, (0.0, 0.0), mover=(-0.2, 0.0), error=1.0)
+    assert loose == pytest.approx(still, abs=1e-12)
+    # NaN: not known, the worst case
+    assert _clearance(best, (0.0, 0.0), mover=(math.nan, 0.2), error=0.0)[0] == still
