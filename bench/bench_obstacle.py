@@ -14,7 +14,8 @@ Groups (bench/report.py: ratios to the ``baseline`` row of each group):
   the escape (``escape_horizon = 0``, the baseline) and with it (its 15 candidate commands).
 - ``obstacle-coming-51``: the ring 0.1 m farther out, every point moving (~51 rows), every margin
   kept, the nominal heading into the ring: without the escape (the baseline) and with it, which
-  finds that a point would reach the robot within its horizon and tries its 15 commands.
+  finds that a point would reach the robot within its horizon and tries its 15 commands, with the
+  movers' velocity not known and known (each point's clearance then taken two ways).
 
     bench/run.sh -k obstacle
 """
@@ -198,12 +199,15 @@ def test_tick_relieved_compiled(benchmark, escape_horizon):
         baseline=escape_horizon == 0.0)
 
 
-@pytest.mark.parametrize("escape_horizon", [0.0, 1.0])
-def test_tick_coming_compiled(benchmark, escape_horizon):
+@pytest.mark.parametrize("escape_horizon, mover", [(0.0, None), (1.0, None), (1.0, (-0.1, 0.0, 0.05))])
+def test_tick_coming_compiled(benchmark, escape_horizon, mover):
     args = _tick_args(dataclasses.replace(PARAMS, obstacle_speed=0.1, escape_horizon=escape_horizon), 1e-3, 0.1)
+    if mover is not None:  # the movers' velocity known (coming straight on): each point's clearance two ways
+        layout.set_mover_velocity(args[5], *mover)
     assert _tick_loop(1, *args) == 0 and args[-2][layout.INFO_ROWS] >= 45  # OPTIMAL: every margin kept
     assert args[-2][layout.INFO_MOVERS] == (3 if escape_horizon else 0)  # with the escape, it chose the command
     benchmark.extra_info["per_call_compiled_s"] = _per_call(_tick_loop, 2000, *args)
+    known = "" if mover is None else ", the movers' velocity known"
     run(benchmark, lambda: _tick_loop(100, *args), group="obstacle-coming-51", rounds=30, iterations=1, warmup=1,
-        what=f"tick with every point moving, margins kept, escape_horizon {escape_horizon} x100 in a compiled loop",
+        what=f"tick with every point moving, margins kept, escape_horizon {escape_horizon}{known} x100 in a compiled loop",
         baseline=escape_horizon == 0.0)

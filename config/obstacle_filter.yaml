@@ -27,7 +27,8 @@ obstacle_filter:
                              #     1 window ago are static, the others get the moving margin (0: all do)
     static_tolerance: 0.06   # [m] range noise + odometry drift over the window
     moving_extent: 0.4       # [m] points this near a point seen moving are moving too
-    escape_horizon: 1.0      # [s] moving points taken as coming at the robot at obstacle_speed: when the command,
+    escape_horizon: 1.0      # [s] moving points predicted at their velocity seen over the scans, else as coming at
+                             #     the robot at obstacle_speed: when the command,
                              #     held this long, lets one reach the robot, the nearest command that does not (every
                              #     margin kept); when no command keeps every moving margin, the one (of those that keep
                              #     the static margins) that keeps the most clearance over this long (0: off)

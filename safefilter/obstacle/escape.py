@@ -5,7 +5,8 @@ stops in a mover's track is hit, and against a disc beside it the rows (front an
 only the stop, since driving on increases the distance only at second order, which no half-plane
 row sees. So the tick scores commands by the clearance their motion, held over ``escape_horizon``,
 keeps from the moving points, every point taken as coming straight at the robot at
-``obstacle_speed`` (``predicted_clearance``), and tries a grid of the box, each projected onto the
+``obstacle_speed`` or, where the classifier estimated the movers' velocity, the larger of that
+clearance and the one from where the estimate takes it (``predicted_clearance``), and tries a grid of the box, each projected onto the
 rows (``escape``):
 
 - on a tick whose rows all hold, when the command's clearance is below 0: the trial nearest the
