@@ -172,10 +172,8 @@ class ObstacleFilter:
         frame now (the scan's yaw plus the motion's), into the tick's configuration; not known without a
         classified scan."""
         (vx, vy), error = self.moving_points.velocity, self.moving_points.velocity_error
-        if self._classified_stamp is None or not (vx == vx and vy == vy):
-            _layout.set_mover_velocity(self.config, np.nan, np.nan, np.inf)
-            return
-        yaw = float(scan_pose[2]) + float(motion[2])
+        known = self._classified_stamp is not None and vx == vx and vy == vy
+        yaw = float(scan_pose[2]) + float(motion[2]) if known else np.nan
         if not np.isfinite(yaw):
             _layout.set_mover_velocity(self.config, np.nan, np.nan, np.inf)
             return
