@@ -42,6 +42,16 @@ ESCAPE_TURNS = 3
 ESCAPE_HYSTERESIS = 0.005
 
 
+@_kernel_inline
+def _disc_clearance(dx, dy, rho, travelled, known, drift_x, drift_y, spread):
+    """One disc's clearance from a point at ``(dx, dy)`` from its centre (see :func:`predicted_clearance`)."""
+    d = math.hypot(dx, dy) - rho
+    d -= travelled
+    if known:
+        d = max(d, math.hypot(dx + drift_x, dy + drift_y) - rho - spread)
+    return d
+
+
 @_kernel
 def predicted_clearance(v_command, omega_command, v, omega, best, sectors, per_disc, look_ahead, rear, rho,
                         rho_rear, two_discs, speed, tau, horizon, mover_vx, mover_vy, mover_error):
@@ -77,20 +87,11 @@ def predicted_clearance(v_command, omega_command, v, omega, best, sectors, per_d
                 continue
             qx = best[k, 1] + (look_ahead if k < per_disc else rear)
             qy = best[k, 2]
-            dx = qx - x - c * look_ahead
-            dy = qy - y - s * look_ahead
-            d = math.hypot(dx, dy) - rho
-            if known:
-                d = max(d - travelled, math.hypot(dx + drift_x, dy + drift_y) - rho - spread)
+            d = _disc_clearance(qx - x - c * look_ahead, qy - y - s * look_ahead, rho, travelled, known, drift_x,
+                                drift_y, spread)
             if two_discs:
-                dx = qx - x - c * rear
-                dy = qy - y - s * rear
-                d_rear = math.hypot(dx, dy) - rho_rear
-                if known:
-                    d_rear = max(d_rear - travelled, math.hypot(dx + drift_x, dy + drift_y) - rho_rear - spread)
-                d = min(d, d_rear)
-            if not known:
-                d -= travelled
+                d = min(d, _disc_clearance(qx - x - c * rear, qy - y - s * rear, rho_rear, travelled, known, drift_x,
+                                           drift_y, spread))
             if d < worst:
                 worst = d
     return worst
