@@ -141,6 +141,18 @@ def sources_digest(package_root: Path) -> str:
     return digest.hexdigest()
 
 
+def _files_in_cache_dir(package_root: Path, cache_dir: Path) -> list[Path]:
+    """The package's cached kernels in a user's cache folder. numba keeps a source folder's
+    kernels in ``<folder name>_<sha1 of its absolute path>`` there (``_CacheLocator.
+    get_suitable_cache_subpath``); a path that names the package is taken too."""
+    from numba.core.caching import _CacheLocator
+
+    folders = {path.parent for path in package_root.rglob("*.py")}
+    subpaths = {_CacheLocator.get_suitable_cache_subpath(str(folder / "x.py")) for folder in folders}
+    return [path for path in cache_dir.rglob("*.nb[ic]")
+            if path.parent.name in subpaths or package_root.name in str(path.parent.relative_to(cache_dir))]
+
+
 def drop_stale_cache(package_root: Path, cache_dir: str | None) -> bool:
     """Empty the package's numba cache when a compiled source changed since it was written.
 
@@ -151,7 +163,7 @@ def drop_stale_cache(package_root: Path, cache_dir: str | None) -> bool:
         digest = sources_digest(package_root)
         if cache_dir:
             stamp = Path(cache_dir) / _STAMP
-            files = [p for p in Path(cache_dir).rglob("*.nb[ic]") if package_root.name in str(p.parent)]
+            files = _files_in_cache_dir(package_root, Path(cache_dir))
         else:
             stamp = package_root / "__pycache__" / _STAMP
             files = list(package_root.rglob("__pycache__/*.nb[ic]"))

@@ -1,6 +1,9 @@
 """The numba cache is emptied when a compiled source changed (numba itself checks only each
 function's own file, and the cruise tick inlines kernels of other files)."""
 
+import os
+import subprocess
+import sys
 from pathlib import Path
 
 from safefilter._numba import cache as _numba_cache
@@ -52,6 +55,28 @@ def test_a_separate_cache_folder_is_checked_the_same_way(tmp_path):
     assert not _numba_cache.drop_stale_cache(root, str(cache)) and mine.exists()
 
 
+
+def test_kernels_cached_by_numba_in_a_cache_folder_are_dropped_when_a_source_they_import_changed(tmp_path):
+    """numba names a source folder's cache ``<folder>_<sha1 of its path>`` under NUMBA_CACHE_DIR,
+    which does not name the package: a real kernel compiled there, then its constant's module
+    edited, must not be loaded from the cache again (it once was, with a work array's old size)."""
+    root = tmp_path / "safefilter"
+    (root / "cruise").mkdir(parents=True)
+    (root / "cruise" / "sizes.py").write_text("SIZE = 3\n")
+    (root / "cruise" / "tick.py").write_text(
+        "from numba import njit\nfrom safefilter.cruise.sizes import SIZE\n\n"
+        "@njit(cache=True)\ndef size():\n    return SIZE\n")
+    cache = tmp_path / "cache"
+    run = [sys.executable, "-c", "from safefilter.cruise.tick import size; print(size())"]
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(cache), PYTHONPATH=str(tmp_path))
+    _numba_cache.drop_stale_cache(root, str(cache))  # the stamp of these sources
+    assert subprocess.run(run, env=env, cwd=tmp_path, capture_output=True, text=True, check=True).stdout.strip() == "3"
+    assert list(cache.rglob("*.nbi"))
+    assert not _numba_cache.drop_stale_cache(root, str(cache)) and list(cache.rglob("*.nbi"))  # unchanged: kept
+    (root / "cruise" / "sizes.py").write_text("from numba import njit\nSIZE = 4\n")
+    assert _numba_cache.drop_stale_cache(root, str(cache))
+    assert not list(cache.rglob("*.nb[ic]"))
+    assert subprocess.run(run, env=env, cwd=tmp_path, capture_output=True, text=True, check=True).stdout.strip() == "4"
 
 
 def test_a_module_compiled_through_the_package_decorators_counts(tmp_path):
