@@ -13,46 +13,42 @@ docs/design.md, section 2.1.
 
 import math
 
-import numpy as np
 
 from safefilter._numba import kernel
-from safefilter.core.kernels import INVALID_INPUT, OPTIMAL, project_feasible_into
+from safefilter.core.kernels import INVALID_INPUT, OPTIMAL, RELAXED
+from safefilter.cruise.prediction import daqp_call
 from safefilter.cruise.prediction.horizon import build
 from safefilter.cruise.prediction.work import (
     RELAXED_COUNT,
     ROWS_MAX,
     STATUS,
     WARM_HITS,
-    WORK_SIZE,
     _N_ACTIVE,
     _OFF_ACT_END,
     _OFF_ACT_ROW,
     _OFF_ACT_TYPE,
+    _OFF_DAQP,
     _OFF_DUAL,
     _OFF_ENDS,
     _OFF_F,
-    _OFF_FWORK,
     _OFF_G,
     _OFF_GRAM,
     _OFF_GRAM_L,
     _OFF_GW,
     _OFF_H,
     _OFF_HV,
-    _OFF_IWORK,
     _OFF_L,
     _OFF_LAMBDA,
-    _OFF_LB,
     _OFF_LEN,
     _OFF_LINV,
-    _OFF_SLACK,
     _OFF_U,
-    _OFF_UB,
     _OFF_W,
     _OFF_WNOM,
     _TICK_NOW,
     _U_MAX,
     _U_MIN,
     _WARM,
+    WORK_SIZE,
 )
 
 
@@ -211,6 +207,30 @@ def _warm_solve(pw, n, m, Gw, hv, w_nom, w, dual):
 
 
 @kernel
+def _cold_solve(pw, n, m, Gw, hv, w_nom, w, dual):
+    """The projection of ``w_nom`` onto the rows by daqp (:func:`daqp_call.project`): ``OPTIMAL``
+    with the rows' multipliers in ``dual``, ``RELAXED`` when daqp finds no point, ``INVALID_INPUT``
+    for non-finite data (NaN or inf in ``w_nom`` or ``Gw``, NaN or ``-inf`` in ``hv``)."""
+    for i in range(m + n):
+        dual[i] = 0.0
+    for i in range(n):
+        if not math.isfinite(w_nom[i]):
+            return INVALID_INPUT
+    for row in range(m):
+        if math.isnan(hv[row]) or hv[row] == -math.inf:
+            return INVALID_INPUT
+        for i in range(n):
+            if not math.isfinite(Gw[row, i]):
+                return INVALID_INPUT
+    buffer = pw[_OFF_DAQP:WORK_SIZE]
+    if not daqp_call.project(w_nom, Gw, hv, w, dual, buffer):
+        for i in range(m + n):
+            dual[i] = 0.0
+        return RELAXED
+    return OPTIMAL
+
+
+@kernel
 def solve(pw, tau, k, s, p, v, p_f, v_f, a_f, tau_rows=0.0, k_spread=0.0):
     """Build and solve this tick's horizon QP. Returns ``(u_0, status)``.
 
@@ -238,8 +258,6 @@ def solve(pw, tau, k, s, p, v, p_f, v_f, a_f, tau_rows=0.0, k_spread=0.0):
     w_nom = pw[_OFF_WNOM:_OFF_WNOM + n]
     w = pw[_OFF_W:_OFF_W + n]
     u = pw[_OFF_U:_OFF_U + n]
-    lb = pw[_OFF_LB:_OFF_LB + n]
-    ub = pw[_OFF_UB:_OFF_UB + n]
     if not _cholesky(H, L, n):
         pw[_N_ACTIVE] = -1.0
         pw[STATUS] = INVALID_INPUT
@@ -251,8 +269,6 @@ def solve(pw, tau, k, s, p, v, p_f, v_f, a_f, tau_rows=0.0, k_spread=0.0):
         for a in range(i + 1):
             x -= Linv[i, a] * f[a]
         w_nom[i] = x
-        lb[i] = -np.inf
-        ub[i] = np.inf
     # row g.u = g.L^{-T} w = (L^{-1} g).w
     for row in range(m):
         for i in range(n):
@@ -265,8 +281,7 @@ def solve(pw, tau, k, s, p, v, p_f, v_f, a_f, tau_rows=0.0, k_spread=0.0):
         status = OPTIMAL
         pw[WARM_HITS] += 1.0
     else:
-        status = project_feasible_into(w_nom, lb, ub, Gw, hv, w, pw[_OFF_SLACK:_OFF_SLACK + m], dual,
-                                       pw[_OFF_FWORK:_OFF_IWORK], pw[_OFF_IWORK:WORK_SIZE].view(np.int64))
+        status = _cold_solve(pw, n, m, Gw, hv, w_nom, w, dual)
     pw[STATUS] = status
     if status != OPTIMAL:
         pw[_N_ACTIVE] = -1.0

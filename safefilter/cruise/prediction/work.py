@@ -13,7 +13,7 @@ import math
 
 import numpy as np
 
-from safefilter.core.kernels import FWORK_SIZE, IWORK_SIZE
+from safefilter.cruise.prediction.daqp_call import buffer_size
 
 #: Largest number of decision variables (the projection core's ``N_MAX``).
 INPUTS_MAX = 16
@@ -93,9 +93,8 @@ _OFF_GRAM = _OFF_ACT_ROW + ROWS_MAX  # Gram matrix of the active rows, its facto
 _OFF_GRAM_L = _OFF_GRAM + INPUTS_MAX * INPUTS_MAX
 _OFF_LAMBDA = _OFF_GRAM_L + INPUTS_MAX * INPUTS_MAX
 _OFF_ENDS = _OFF_LAMBDA + INPUTS_MAX  # absolute end tick of each block
-_OFF_FWORK = _OFF_ENDS + INPUTS_MAX
-_OFF_IWORK = _OFF_FWORK + FWORK_SIZE
-WORK_SIZE = _OFF_IWORK + IWORK_SIZE
+_OFF_DAQP = _OFF_ENDS + INPUTS_MAX  # daqp's structs and arrays (daqp_call.project)
+WORK_SIZE = _OFF_DAQP + buffer_size(ROWS_MAX)
 
 
 def graded_levels(horizon, block, graded):
