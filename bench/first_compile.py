@@ -28,16 +28,20 @@ CONFIGS = [
     ("adaptive", "sampling='exact'"),
     ("hocbf", "nominal='predictive'"),
     ("adaptive", LEARNED),
+    ("preset", "learned"),
+    ("preset", "real"),
 ]
 SCRIPT = """
 import time
 t0 = time.perf_counter()
-from safefilter import CruiseFilter, PAPER
-P = PAPER.params.replace(tau_lo=0.1, tau_hi=0.3, k_lo=1.2, k_hi=1.4, {kw})
-f = CruiseFilter(P, mode={mode!r})
+from safefilter import CruiseFilter, PAPER, preset
+{build}
 r = f.step(1.0, 0.0, 0.5, 4.0, 0.1, 0.0)
 print(f"{{time.perf_counter() - t0:.1f}} s from the import to the first step")
 """
+BUILD = ("P = PAPER.params.replace(tau_lo=0.1, tau_hi=0.3, k_lo=1.2, k_hi=1.4, {kw})\n"
+         "f = CruiseFilter(P, mode={mode!r})")
+BUILD_PRESET = "f = CruiseFilter(*preset({kw!r}))"  # a preset as the README gives it
 
 
 def main(indices):
@@ -46,7 +50,7 @@ def main(indices):
         for label in ("empty", "warm"):
             before = resource.getrusage(resource.RUSAGE_CHILDREN)
             start = time.perf_counter()
-            done = subprocess.run([sys.executable, "-c", SCRIPT.format(mode=mode, kw=kw)], capture_output=True,
+            done = subprocess.run([sys.executable, "-c", SCRIPT.format(build=(BUILD_PRESET if mode == "preset" else BUILD).format(mode=mode, kw=kw))], capture_output=True,
                                   text=True, env=dict(os.environ, NUMBA_CACHE_DIR=cache))
             wall = time.perf_counter() - start
             after = resource.getrusage(resource.RUSAGE_CHILDREN)

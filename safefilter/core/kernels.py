@@ -296,9 +296,9 @@ def project_feasible_into(u_nom, lb, ub, G, h, u, slack, dual, fwork, iwork):
     rounding, which :func:`project_into` reaches by other arithmetic). ``RELAXED``: no point
     was found (the set is empty, or thinner than rounding); then ``u`` is ``u_nom`` clipped to
     the box, **not** the least-violating point, ``slack = (G u - h)_+`` and ``dual`` zero.
-    ``INVALID_INPUT`` as in :func:`_project`. For the horizon QP of the predictive plan, which
-    falls back to a closed-form law whenever it is not ``OPTIMAL``: it compiles about half of
-    what :func:`project_into` does."""
+    ``INVALID_INPUT`` as in :func:`_project`. For a caller that falls back on its own whenever
+    it is not ``OPTIMAL`` (:func:`project_feasible_planar_into`): it compiles about half of what
+    :func:`project_into` does."""
     n = u_nom.shape[0]
     m = G.shape[0]
     if not _sizes_consistent(u_nom, lb, ub, G, h, u, slack, dual, fwork, iwork):

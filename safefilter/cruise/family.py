@@ -54,7 +54,7 @@ PREPARE_SIGNATURE = types.Tuple((types.boolean, types.float64, types.float64, ty
 SECONDS_ENTRY = 3
 SECONDS_ADAPTIVE = 3
 SECONDS_BRAKING = 3
-SECONDS_HORIZON = 30
+SECONDS_HORIZON = 10
 
 
 def _build(mode, exact_lag, continuous, braking_invariant, nominal, real_rows):

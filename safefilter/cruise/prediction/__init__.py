@@ -87,7 +87,7 @@ class HorizonPlanner:
 
     @property
     def warm_hits(self) -> int:
-        """Problems solved from the previous tick's active set, without calling the core."""
+        """Problems solved from the previous tick's active set, without calling daqp."""
         return int(self.work[_work.WARM_HITS])
 
     @property

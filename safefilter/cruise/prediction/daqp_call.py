@@ -3,8 +3,8 @@ compiled code.
 
 daqp's wheel exports its C API. Loaded into LLVM's symbol table, a numba intrinsic calls
 ``daqp_quadprog`` by name, so the kernels that call it cache like any other (a ctypes function
-pointer would not). The horizon QP then compiles none of the projection core: its first
-compilation is a few seconds instead of ~25 (docs/cruise.md, the predictive plan). The structs
+pointer would not). The horizon QP then compiles none of the projection core, and a predictive
+family's first compilation takes less than half as long (bench/README.md, "First compilation"). The structs
 are laid out as in daqp 0.11's ``csrc/include/types.h`` and ``api.h`` on a 64-bit machine; the
 version is pinned in pyproject.toml, and tests/cruise/test_daqp_call.py checks the answers
 against daqp's own Python interface.

@@ -4,9 +4,9 @@
 ZOH on the controller's model), the PMP value function as terminal cost, optional caution on the
 first hold, ``U`` and the ``horizon_rows`` constraint at every block end (``gap``, ``lead`` or
 ``rate``), on blocks aligned in time (uniform or graded). The QP is dense (``n <= 16``,
-``m <= 49``) and goes to the projection core after ``w = L'u``, ``H = L L'``
+``m <= 49``) and is solved after ``w = L'u``, ``H = L L'``
 (:mod:`safefilter.cruise.prediction.solver`); everything lives in the work array ``pw``
-(:mod:`safefilter.cruise.prediction.work`), so a tick allocates nothing.
+(:mod:`safefilter.cruise.prediction.work`), so a tick allocates nothing of its own.
 
 The QP written out, the rows, the block schedules: docs/cruise.md ("Implementation notes"); the
 math and the proofs: docs/design.md, section 2.1.

@@ -1,14 +1,13 @@
-"""Solving the horizon QP built in ``pw`` (:func:`safefilter.cruise.prediction.horizon.build`) with the projection core.
+"""Solving the horizon QP built in ``pw`` (:func:`safefilter.cruise.prediction.horizon.build`).
 
 ``min 1/2 u'Hu + f'u  s.t.  G u <= h`` becomes, with ``H = L L'`` (Cholesky)
 and ``w = L'u``, the projection ``min 1/2 ||w - w_nom||^2``, ``w_nom = -L^{-1} f``,
-onto the rows ``(L^{-1} g_i)' w <= h_i``
-(:func:`safefilter.core.kernels.project_feasible_into`: the core without its stages for
-an empty set, which gives the PMP law). Warm start: the previous
+onto the rows ``(L^{-1} g_i)' w <= h_i``. Warm start: the previous
 tick's active rows, kept by what they are (a block end, the terminal row, a
 bound) and not by index, are tried first as equalities; accepted only when
-that is the answer (KKT), otherwise the core solves it cold. The math is in
-docs/design.md, section 2.1.
+that is the answer (KKT), otherwise daqp solves it cold
+(:mod:`safefilter.cruise.prediction.daqp_call`; where it finds no point the tick uses the PMP
+law). The math is in docs/design.md, section 2.1.
 """
 
 import math
@@ -125,7 +124,7 @@ def _remember(pw, n, m, dual):
 def _warm_solve(pw, n, m, Gw, hv, w_nom, w, dual):
     """Try the previous tick's active set: the projection of ``w_nom`` onto its rows held
     as equalities. Accepted only when it is the answer (KKT): every multiplier positive and
-    every row met within the core's contract; otherwise False and the core solves it cold."""
+    every row met within 1e-12 relative; otherwise False and daqp solves it cold."""
     count = int(pw[_N_ACTIVE])
     if count < 0:
         return False
@@ -236,11 +235,11 @@ def solve(pw, tau, k, s, p, v, p_f, v_f, a_f, tau_rows=0.0, k_spread=0.0):
 
     Warm start: the rows active at the previous tick (kept by block, so the shift of the
     blocks does not lose them) are tried first as equalities; when that point satisfies the
-    KKT conditions (positive multipliers, every row within the core's contract of 1e-12
-    relative) it is the answer and the core is not called; else the core solves it cold.
+    KKT conditions (positive multipliers, every row within 1e-12 relative) it is the answer
+    and daqp is not called; else daqp solves it cold.
 
-    ``status`` is the core's: ``OPTIMAL`` (``u_0`` is the plan's first input, the
-    whole plan at ``plan(pw)``), ``RELAXED`` (the core found no point of the horizon problem)
+    ``status``: ``OPTIMAL`` (``u_0`` is the plan's first input, the
+    whole plan at ``plan(pw)``), ``RELAXED`` (daqp found no point of the horizon problem)
     or ``INVALID_INPUT`` (non-finite data or a Hessian that is not positive
     definite); on the last two the caller falls back to the PMP law.
     """

@@ -4,8 +4,9 @@ One float64 array holds everything a tick of the horizon QP needs
 (:mod:`safefilter.cruise.prediction.horizon` builds the QP in it,
 :mod:`safefilter.cruise.prediction.solver` solves it): the configuration in its
 first slots (written once by :func:`make_work`), the outputs of the last
-plan, the problem arrays at fixed maximal sizes, then the projection core's
-work arrays, so a tick allocates nothing. The offsets below are constants
+plan, the problem arrays at fixed maximal sizes, then daqp's structs and
+bounds (:mod:`safefilter.cruise.prediction.daqp_call`), so a tick allocates nothing of its own
+(daqp allocates its workspace inside a cold solve and frees it). The offsets below are constants
 the compiled code reads.
 """
 
@@ -37,11 +38,11 @@ _U_MAX = 11
 _OMEGA = 12
 # outputs of the last plan
 N_USED = 13  # decision variables of the last problem
-STATUS = 14  # core status of the last problem (OPTIMAL, RELAXED, INVALID_INPUT)
+STATUS = 14  # status of the last problem (OPTIMAL, RELAXED, INVALID_INPUT)
 RELAXED_COUNT = 15  # horizon problems that fell back to the PMP law since make_work / reset_count
 ROWS_USED = 16
 _TICK_NOW = 17  # tick index of the last problem
-WARM_HITS = 18  # problems solved from the previous tick's active set (no call to the core)
+WARM_HITS = 18  # problems solved from the previous tick's active set (no call to daqp)
 _N_ACTIVE = 19  # rows of the remembered active set (-1: none)
 _WARM = 20  # 1.0: try the previous active set first
 _GRADED = 21  # blocks per finer level of the graded schedule (0: uniform blocks of _BLOCK)
@@ -125,7 +126,7 @@ def make_work(horizon, block, dt, T, v_ref, q, r, h, delta, xi, u_min, u_max, wa
     where a front braking at ``front_decel`` would stop, which is what that row keeps, and the rest
     point takes ``k*u*lead_time`` more for the block's command ``u`` (that row's commands in flight:
     :func:`work_for` gives ``input_delay_hi + odom_latency_max + dt``).
-    ``warm_start``: try the previous tick's active set before the core (:func:`solve`)."""
+    ``warm_start``: try the previous tick's active set before daqp (:func:`solve`)."""
     if not 1 <= horizon <= INPUTS_MAX:
         raise ValueError(f"horizon must be in 1..{INPUTS_MAX}, got {horizon!r}")
     if not 1 <= block <= BLOCK_MAX:
