@@ -12,7 +12,6 @@ law). The math is in docs/design.md, section 2.1.
 
 import math
 
-
 from safefilter._numba import kernel
 from safefilter.core.kernels import INVALID_INPUT, OPTIMAL, RELAXED
 from safefilter.cruise.prediction import daqp_call
@@ -22,6 +21,7 @@ from safefilter.cruise.prediction.work import (
     ROWS_MAX,
     STATUS,
     WARM_HITS,
+    WORK_SIZE,
     _N_ACTIVE,
     _OFF_ACT_END,
     _OFF_ACT_ROW,
@@ -47,7 +47,6 @@ from safefilter.cruise.prediction.work import (
     _U_MAX,
     _U_MIN,
     _WARM,
-    WORK_SIZE,
 )
 
 
