@@ -643,8 +643,9 @@ def test_read_only_install_still_imports_and_runs(world_readable_dir):
     script = textwrap.dedent(
         """
         import numpy as np, numba, safefilter.core as core
-        u, status, slack = core.project(np.array([2.0, 0.0]), [-1, -1], [1, 1], np.array([[1.0, 1.0]]), np.array([0.5]))
-        assert status == core.OPTIMAL and abs(u.sum() - 0.5) < 1e-12, (u, status)
+        # the one-input projection: a cached kernel that compiles in seconds, not the general one's minute
+        u, status = core.project_interval(2.0, -1.0, 1.0, np.array([1.0]), np.array([0.5]), np.zeros(1))
+        assert status == core.OPTIMAL and u == 0.5, (u, status)
         print("CACHE", numba.config.CACHE_DIR)
         """
     )
