@@ -157,18 +157,17 @@ def drop_stale_cache(package_root: Path, cache_dir: str | None) -> bool:
     """Empty the package's numba cache when a compiled source changed since it was written.
 
     The cache is ``__pycache__/*.nbi|*.nbc`` under ``package_root`` or, with
-    ``cache_dir``, the files under it whose path names the package. Returns
+    ``cache_dir``, the package's files under it (:func:`_files_in_cache_dir`). Returns
     whether anything was dropped; never raises (a read-only install is left as it is)."""
     try:
         digest = sources_digest(package_root)
+        stamp = Path(cache_dir) / _STAMP if cache_dir else package_root / "__pycache__" / _STAMP
+        if stamp.is_file() and stamp.read_text().strip() == digest:
+            return False  # every import comes here: the cache is not walked unless it is stale
         if cache_dir:
-            stamp = Path(cache_dir) / _STAMP
             files = _files_in_cache_dir(package_root, Path(cache_dir))
         else:
-            stamp = package_root / "__pycache__" / _STAMP
             files = list(package_root.rglob("__pycache__/*.nb[ic]"))
-        if stamp.is_file() and stamp.read_text().strip() == digest:
-            return False
         for path in files:
             path.unlink(missing_ok=True)
         stamp.parent.mkdir(parents=True, exist_ok=True)
