@@ -47,10 +47,11 @@ BUILD_PRESET = "f = CruiseFilter(*preset({kw!r}))"  # a preset as the README giv
 def main(indices):
     for mode, kw in [CONFIGS[i] for i in indices] if indices else CONFIGS:
         cache = tempfile.mkdtemp(prefix="safefilter-first-")
+        build = (BUILD_PRESET if mode == "preset" else BUILD).format(mode=mode, kw=kw)
         for label in ("empty", "warm"):
             before = resource.getrusage(resource.RUSAGE_CHILDREN)
             start = time.perf_counter()
-            done = subprocess.run([sys.executable, "-c", SCRIPT.format(build=(BUILD_PRESET if mode == "preset" else BUILD).format(mode=mode, kw=kw))], capture_output=True,
+            done = subprocess.run([sys.executable, "-c", SCRIPT.format(build=build)], capture_output=True,
                                   text=True, env=dict(os.environ, NUMBA_CACHE_DIR=cache))
             wall = time.perf_counter() - start
             after = resource.getrusage(resource.RUSAGE_CHILDREN)
