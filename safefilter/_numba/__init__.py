@@ -30,6 +30,9 @@ from numba import njit  # noqa: E402
 #: Options of every kernel (pass a signature first for an eagerly compiled one).
 OPTIONS = {"cache": True, "nogil": True, "error_model": "numpy", "_nrt": False}
 
+#: The same for a C function (numba ``cfunc``; the caching is switched on by its caller).
+CFUNC_OPTIONS = {"nopython": True, "error_model": "numpy", "_nrt": False}
+
 kernel = njit(**OPTIONS)
 #: Inlined into its callers at numba IR level (small helpers of a hot loop).
 kernel_inline = njit(inline="always", **OPTIONS)

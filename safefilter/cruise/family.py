@@ -6,8 +6,9 @@ entry points are closures over those codes (ints and bools only, so that numba's
 cache key, which includes the closure's cell contents, is the same in every
 process); numba prunes the branches on them before it inlines the stages of
 :mod:`safefilter.cruise.tick`, so a family compiles only the stages it runs (``paper``
-never compiles the estimator or the horizon QP). The heavy pieces (the horizon QP,
-the estimator's update, the braking bound) stay separate kernels every family links.
+never compiles the estimator or the horizon QP). The heavy pieces (the estimator's
+update, the braking bound) stay separate kernels every family links; the horizon QP is a C
+function the predictive ticks call through a pointer (:mod:`safefilter.cruise.prediction.entry`).
 Before a first compilation one line goes to stderr. docs/architecture.md.
 """
 
@@ -38,7 +39,7 @@ from safefilter.cruise.memory import (
     SAMPLING_EXACT,
     SAMPLINGS,
 )
-from safefilter.cruise.prediction import solver as _horizon_solver
+from safefilter.cruise.prediction import entry as _horizon_entry
 from safefilter.cruise.tick import prepare, tick_core
 
 # Explicit signatures: the Python wrapper may pass ints or numpy scalars without
@@ -165,19 +166,29 @@ class Family:
             seconds += SECONDS_ADAPTIVE
         if self.braking_invariant and not _cached(_braking.screen):
             seconds += SECONDS_BRAKING
-        if self.nominal == NOMINAL_PREDICTIVE and not _cached(_horizon_solver.solve):
+        if self.nominal == NOMINAL_PREDICTIVE and not _horizon_entry.cached():
             seconds += SECONDS_HORIZON
         return seconds
+
+    def _horizon_cached(self) -> bool:
+        return self.nominal != NOMINAL_PREDICTIVE or _horizon_entry.cached()
+
+    def _link_horizon(self):
+        """A predictive tick calls the horizon QP through a pointer (prediction.entry): compiled or
+        loaded before the tick is."""
+        if self.nominal == NOMINAL_PREDICTIVE:
+            _horizon_entry.link()
 
     def _announce(self, what, dispatcher):
         _say(f"compiling the {self.name} {what} once (~{self._seconds()} s); cached in {_cache_dir(dispatcher)}")
 
     def _compile(self, what, dispatchers, signature):
         """Compile ``dispatchers`` for ``signature`` (one line on stderr first when not cached)."""
-        cached = all(_cached(d, signature) for d in dispatchers)
+        cached = all(_cached(d, signature) for d in dispatchers) and self._horizon_cached()
         if not cached:
             self._announce(what, dispatchers[0])
         with contextlib.nullcontext() if cached else _Heartbeat():
+            self._link_horizon()
             for dispatcher in dispatchers:
                 dispatcher.compile(signature)
                 dispatcher.disable_compile()  # as an explicit signature: numbers convert, nothing recompiles
@@ -213,10 +224,12 @@ class Family:
         args = (mem, work, s, p, v, p_f, v_f, a_f, out_u, out_status)
         if not self._run_ticks.signatures:
             signature = tuple(self._run_ticks.typeof_pyval(a) for a in args)
-            if not _cached(self._run_ticks, signature):
+            cached = _cached(self._run_ticks, signature) and self._horizon_cached()
+            if not cached:
                 self._announce("tick loop", self._run_ticks)
-                with _Heartbeat():
-                    self._run_ticks.compile(signature)
+            with contextlib.nullcontext() if cached else _Heartbeat():
+                self._link_horizon()
+                self._run_ticks.compile(signature)
         return self._run_ticks(*args)
 
 

@@ -35,7 +35,7 @@ from safefilter.cruise.memory import (
     W0,
 )
 from safefilter.cruise.pmp import _OMEGA_LINEAR, pmp_a0, pmp_wa_planned, pmp_wa_terms
-from safefilter.cruise.prediction import solver as _horizon_solver
+from safefilter.cruise.prediction import entry as _horizon_entry
 
 # Recurrence steps before an exact evaluation: each step adds ~1 ulp to the two
 # exponentials, so the law stays within ~1e-14 relative of the exact one.
@@ -138,7 +138,7 @@ def predictive_command(mem, work, mode, s, p, v, p_f, v_f, a_f, tau, k_model, ta
             tau_rows = max(tau_rows, mem[VERTEX_TAU + j])
     if lag_rows > 0.0:  # the braking row: the plan's rows on its chord lag (docs/design.md 4.7)
         tau_rows = lag_rows
-    u_star, _status = _horizon_solver.solve(mem[MEM_SIZE:], tau, k_model, s, p, v, p_f, v_f, a_f, tau_rows, k_spread)
+    u_star, _status = _horizon_entry.solve(mem[MEM_SIZE:], tau, k_model, s, p, v, p_f, v_f, a_f, tau_rows, k_spread)
     return u_star
 
 

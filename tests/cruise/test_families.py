@@ -15,12 +15,12 @@ import sys
 from safefilter import PAPER, CruiseFilter
 import safefilter.cruise.tick  # importing the tick compiles nothing
 from safefilter.cruise.estimation import set_membership
-from safefilter.cruise.prediction import solver
+from safefilter.cruise.prediction import entry
 f = CruiseFilter(PAPER.params, mode="paper")
 r = f.step(1.0, 0.0, 0.5, 4.0, 0.1, 0.0)
 assert r.status == 0, r
 # a paper tick never compiles the horizon QP or the estimator
-print("horizon", len(solver.solve.signatures), "estimator", len(set_membership.update.signatures))
+print("horizon", int(entry.linked()), "estimator", len(set_membership.update.signatures))
 """
 
 

@@ -21,7 +21,7 @@ import numpy as np
 from safefilter.cruise.params import CruiseParams
 from safefilter.core.kernels import INVALID_INPUT, OPTIMAL, RELAXED
 from safefilter.cruise.prediction import horizon as _hz
-from safefilter.cruise.prediction import solver as _solver
+from safefilter.cruise.prediction import entry as _entry
 from safefilter.cruise.prediction import work as _work
 from safefilter.cruise.prediction.work import BLOCK_MAX, INPUTS_MAX
 
@@ -63,8 +63,7 @@ class HorizonPlanner:
         ``k_spread``: the width of the gain interval the first hold's cost is averaged over
         (``horizon_caution``; the filter passes the adaptive set's, 0 in the fixed modes)."""
         tau, k, tau_rows = self._model(tau, k, tau_rows)
-        u0, status = _solver.solve(self.work, tau, k, float(s), float(p), float(v), float(p_f), float(v_f), float(a_f),
-                               tau_rows, float(k_spread))
+        u0, status = _entry.solve_from_python(self.work, tau, k, s, p, v, p_f, v_f, a_f, tau_rows, k_spread)
         return float(u0), int(status)
 
     def build(self, s, p, v, p_f, v_f, a_f, tau=None, k=None, tau_rows=None, k_spread=0.0):

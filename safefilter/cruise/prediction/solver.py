@@ -12,7 +12,7 @@ law). The math is in docs/design.md, section 2.1.
 
 import math
 
-from safefilter._numba import kernel
+from safefilter._numba import kernel, kernel_inline
 from safefilter.core.kernels import INVALID_INPUT, OPTIMAL, RELAXED
 from safefilter.cruise.prediction import daqp_call
 from safefilter.cruise.prediction.horizon import build
@@ -228,7 +228,7 @@ def _cold_solve(pw, n, m, Gw, hv, w_nom, w, dual):
     return OPTIMAL
 
 
-@kernel
+@kernel_inline
 def solve(pw, tau, k, s, p, v, p_f, v_f, a_f, tau_rows=0.0, k_spread=0.0):
     """Build and solve this tick's horizon QP. Returns ``(u_0, status)``.
 

@@ -1,0 +1,143 @@
+"""The horizon QP compiled once, as a C function that the predictive ticks call through a pointer.
+
+A kernel that calls another links the callee's code into its own, and LLVM optimises and
+generates all of it again, once per level of calls. Here :func:`solver.solve` is compiled on its
+own, as a numba ``cfunc``, and its address goes into an 8-byte slot that the process's LLVM symbol
+table names (registered at import; nothing compiles then). A tick loads the slot and calls through
+it, so it caches as before and loading it from the cache needs only the symbol. :func:`link`
+compiles the function (or loads it from numba's cache) and fills the slot;
+:mod:`safefilter.cruise.family` calls it before a predictive tick is compiled or loaded. While the
+slot is empty :func:`solve` reports ``INVALID_INPUT`` and the tick uses the PMP law.
+docs/architecture.md, "Compiled code and its cache".
+"""
+
+import ctypes
+import math
+import threading
+
+import llvmlite.binding as llvm
+import numpy as np
+from llvmlite import ir
+from numba import types
+from numba.core import cgutils
+from numba.core.ccallback import CFunc
+from numba.extending import intrinsic
+
+from safefilter._numba import CFUNC_OPTIONS, kernel_inline
+from safefilter.core.kernels import INVALID_INPUT
+from safefilter.cruise.prediction import solver
+from safefilter.cruise.prediction.work import RELAXED_COUNT, STATUS, WORK_SIZE
+
+_SYMBOL = "safefilter_horizon_solve"
+_slot = ctypes.c_void_p(0)
+llvm.add_symbol(_SYMBOL, ctypes.addressof(_slot))
+
+_DOUBLE = ir.DoubleType()
+#: ``double solve(intptr_t pw, double tau, k, s, p, v, p_f, v_f, a_f, tau_rows, k_spread)``
+_SIGNATURE = types.float64(types.intp, *([types.float64] * 10))
+_FUNCTION = ir.FunctionType(_DOUBLE, [cgutils.intp_t] + [_DOUBLE] * 10)
+
+
+@intrinsic
+def _work_at(typingctx, address):
+    """The work array at ``address`` (``WORK_SIZE`` doubles the caller owns; no reference count)."""
+    array_type = types.Array(types.float64, 1, "C")
+
+    def codegen(context, builder, signature, args):
+        array = context.make_array(array_type)(context, builder)
+        itemsize = context.get_constant(types.intp, 8)
+        context.populate_array(array, data=builder.inttoptr(args[0], _DOUBLE.as_pointer()),
+                               shape=cgutils.pack_array(builder, [context.get_constant(types.intp, WORK_SIZE)]),
+                               strides=cgutils.pack_array(builder, [itemsize]), itemsize=itemsize, meminfo=None)
+        return array._getvalue()
+
+    return array_type(types.intp), codegen
+
+
+def _solve_c(pw_address, tau, k, s, p, v, p_f, v_f, a_f, tau_rows, k_spread):
+    # the status is in pw[STATUS]: a C function returns one value
+    u0, _status = solver.solve(_work_at(pw_address), tau, k, s, p, v, p_f, v_f, a_f, tau_rows, k_spread)
+    return u0
+
+
+_lock = threading.Lock()
+_linked = None
+
+
+def _function() -> CFunc:
+    function = CFunc(_solve_c, (_SIGNATURE.args, _SIGNATURE.return_type), {}, dict(CFUNC_OPTIONS))
+    function.enable_caching()
+    return function
+
+
+def cached() -> bool:
+    """Whether the compiled horizon QP is linked already or in numba's cache (:func:`link` loads it)."""
+    if _linked is not None:
+        return True
+    try:
+        function = _function()
+        index = function._cache._cache_file._load_index()
+        return function._cache._index_key(function._sig, function._targetdescr.target_context.codegen()) in index
+    except (AttributeError, OSError, EOFError, ValueError):
+        return False
+
+
+def linked() -> bool:
+    """Whether :func:`link` has filled the slot in this process."""
+    return _linked is not None
+
+
+def link():
+    """Compile the horizon QP (or load it from numba's cache) and put its address in the slot."""
+    global _linked
+    with _lock:
+        if _linked is None:
+            function = _function()
+            function.compile()
+            _slot.value = function.address
+            _linked = function  # keeps its code alive
+
+
+@intrinsic
+def _slot_value(typingctx):
+    def codegen(context, builder, signature, args):
+        slot = builder.module.globals.get(_SYMBOL)
+        if slot is None:
+            slot = ir.GlobalVariable(builder.module, cgutils.intp_t, _SYMBOL)
+        return builder.load(slot)
+
+    return types.intp(), codegen
+
+
+@intrinsic
+def _call(typingctx, address, pw_address, tau, k, s, p, v, p_f, v_f, a_f, tau_rows, k_spread):
+    def codegen(context, builder, signature, args):
+        return builder.call(builder.inttoptr(args[0], _FUNCTION.as_pointer()), list(args[1:]))
+
+    return types.float64(types.intp, types.intp, *([types.float64] * 10)), codegen
+
+
+@kernel_inline
+def solve(pw, tau, k, s, p, v, p_f, v_f, a_f, tau_rows, k_spread):
+    """:func:`solver.solve` through the slot: ``(u_0, status)`` as it returns them. ``INVALID_INPUT``
+    (and counted as unsolved) when the slot is empty, :func:`link` not called in this process;
+    ``pw`` must hold the work array (:func:`safefilter.cruise.prediction.work.work_for`)."""
+    if pw.shape[0] < WORK_SIZE:
+        return math.nan, INVALID_INPUT
+    address = _slot_value()
+    if address == 0:
+        pw[STATUS] = INVALID_INPUT
+        pw[RELAXED_COUNT] += 1.0
+        return math.nan, INVALID_INPUT
+    u0 = _call(address, pw.ctypes.data, tau, k, s, p, v, p_f, v_f, a_f, tau_rows, k_spread)
+    return u0, int(pw[STATUS])
+
+
+def solve_from_python(pw: np.ndarray, tau, k, s, p, v, p_f, v_f, a_f, tau_rows, k_spread) -> tuple[float, int]:
+    """:func:`solve` from Python (linked on first use), for :class:`~safefilter.cruise.prediction.HorizonPlanner`."""
+    if not (isinstance(pw, np.ndarray) and pw.dtype == np.float64 and pw.ndim == 1 and pw.shape[0] >= WORK_SIZE
+            and pw.flags.c_contiguous and pw.flags.writeable):
+        raise ValueError(f"pw must be a writable contiguous float64 work array of {WORK_SIZE} values")
+    link()
+    u0 = _linked.ctypes(pw.ctypes.data, *(float(x) for x in (tau, k, s, p, v, p_f, v_f, a_f, tau_rows, k_spread)))
+    return u0, int(pw[STATUS])
