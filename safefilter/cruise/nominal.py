@@ -126,8 +126,8 @@ def receding_command(mem, s, v, tau, inv_k):
 def predictive_command(mem, work, mode, s, p, v, p_f, v_f, a_f, tau, k_model, tau_hi, k_lo, k_hi, lag_rows):
     """The plan's first input on the model (adaptive: the estimate); NaN when the horizon
     problem was not solved (``RELAXED`` or ``INVALID_INPUT``, counted in the work array).
-    Inlined: as a kernel of its own it re-optimised the whole horizon QP it links once more
-    (measured ~5 s of the first compilation of a predictive family)."""
+    The horizon QP is called through a pointer (:mod:`safefilter.cruise.prediction.entry`), so
+    no tick compiles its code again."""
     # the rows' largest lag (their binding corner while the ego closes in) and, while
     # learning, the width of the gain interval (prediction.horizon: the rows, caution)
     if mode == MODE_ADAPTIVE:

@@ -175,7 +175,7 @@ def _lead(tc, v, v_f, decel):
     return tc * (v - v_f)
 
 
-@kernel
+@kernel_inline
 def build(pw, tau, k, s, p, v, p_f, v_f, a_f, tau_rows=0.0, k_spread=0.0):
     """Write the horizon QP of this tick into ``pw``; return ``(n, m)``.
 

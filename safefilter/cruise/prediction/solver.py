@@ -12,7 +12,7 @@ law). The math is in docs/design.md, section 2.1.
 
 import math
 
-from safefilter._numba import kernel, kernel_inline
+from safefilter._numba import kernel_inline
 from safefilter.core.kernels import INVALID_INPUT, OPTIMAL, RELAXED
 from safefilter.cruise.prediction import daqp_call
 from safefilter.cruise.prediction.horizon import build
@@ -50,7 +50,7 @@ from safefilter.cruise.prediction.work import (
 )
 
 
-@kernel
+@kernel_inline
 def _cholesky(H, L, n):
     """``H = L L'`` (lower); False if ``H`` is not numerically positive definite."""
     for j in range(n):
@@ -71,7 +71,7 @@ def _cholesky(H, L, n):
     return True
 
 
-@kernel
+@kernel_inline
 def _lower_inverse(L, Linv, n):
     """``Linv = L^{-1}`` by forward substitution, column by column."""
     for col in range(n):
@@ -85,7 +85,7 @@ def _lower_inverse(L, Linv, n):
             Linv[i, col] = x / L[i, i]
 
 
-@kernel
+@kernel_inline
 def _block_ends(pw, n):
     """Writes the absolute end tick of every block at ``pw[_OFF_ENDS:]`` (no view returned:
     the tick's kernels run without reference counting, which cannot return a new view)."""
@@ -95,7 +95,7 @@ def _block_ends(pw, n):
         pw[_OFF_ENDS + j] = total
 
 
-@kernel
+@kernel_inline
 def _remember(pw, n, m, dual):
     """Keep the active rows (positive multipliers) by what they are, not by index: a block
     keeps its absolute end tick from one tick to the next while indices shift."""
@@ -119,7 +119,7 @@ def _remember(pw, n, m, dual):
     pw[_N_ACTIVE] = count
 
 
-@kernel
+@kernel_inline
 def _warm_solve(pw, n, m, Gw, hv, w_nom, w, dual):
     """Try the previous tick's active set: the projection of ``w_nom`` onto its rows held
     as equalities. Accepted only when it is the answer (KKT): every multiplier positive and
@@ -204,7 +204,7 @@ def _warm_solve(pw, n, m, Gw, hv, w_nom, w, dual):
     return True
 
 
-@kernel
+@kernel_inline
 def _cold_solve(pw, n, m, Gw, hv, w_nom, w, dual):
     """The projection of ``w_nom`` onto the rows by daqp (:func:`daqp_call.project`): ``OPTIMAL``
     with the rows' multipliers in ``dual``, ``RELAXED`` when daqp finds no point, ``INVALID_INPUT``
@@ -230,7 +230,8 @@ def _cold_solve(pw, n, m, Gw, hv, w_nom, w, dual):
 
 @kernel_inline
 def solve(pw, tau, k, s, p, v, p_f, v_f, a_f, tau_rows=0.0, k_spread=0.0):
-    """Build and solve this tick's horizon QP. Returns ``(u_0, status)``.
+    """Build and solve this tick's horizon QP. Returns ``(u_0, status)``. Inlined: the ticks
+    call it compiled once, through :mod:`safefilter.cruise.prediction.entry`.
 
     Warm start: the rows active at the previous tick (kept by block, so the shift of the
     blocks does not lose them) are tried first as equalities; when that point satisfies the
