@@ -12,7 +12,7 @@ import math
 
 import numpy as np
 
-from safefilter._numba import kernel
+from safefilter._numba import kernel, kernel_inline
 from safefilter.cruise.estimation.layout import (
     BOX,
     CAPACITY,
@@ -126,7 +126,7 @@ def reset(state):
     refresh(state)
 
 
-@kernel
+@kernel_inline
 def _needed(state, n, v, u_lo, u_hi, v_next, w):
     """The least bound with which some plant of the first ``n`` vertices explains ``(v, u, v_next)``
     for some ``u`` in ``[u_lo, u_hi]`` (the commands possibly in force over the hold).
@@ -252,37 +252,37 @@ def update_many(state, v, u, v_next, w):
     return state[N_VERT] > 0.0
 
 
-@kernel
+@kernel_inline
 def is_empty(state):
     """True once no plant of the prior box explains the data: the model is falsified."""
     return state[N_VERT] == 0.0
 
 
-@kernel
+@kernel_inline
 def last_rejected(state):
     """True when the last :func:`update` dropped its sample as inconsistent (not yet falsified)."""
     return state[LAST_REJECTED] != 0.0
 
 
-@kernel
+@kernel_inline
 def parameter_box(state):
     """``(tau_lo, tau_hi, k_lo, k_hi)`` bounding the set (NaN when empty)."""
     return state[BOX], state[BOX + 1], state[BOX + 2], state[BOX + 3]
 
 
-@kernel
+@kernel_inline
 def prior_box(state):
     """``(tau_lo, tau_hi, k_lo, k_hi)`` of the prior: the box the set starts from and restarts at."""
     return state[PRIOR], state[PRIOR + 1], state[PRIOR + 2], state[PRIOR + 3]
 
 
-@kernel
+@kernel_inline
 def estimate(state):
     """The point estimate ``(tau, k)``: least squares projected into the set (NaN when empty)."""
     return state[EST_TAU_K], state[EST_TAU_K + 1]
 
 
-@kernel
+@kernel_inline
 def estimate_ab(state):
     """The point estimate as ``(a, b)``."""
     return state[EST_AB], state[EST_AB + 1]

@@ -73,6 +73,31 @@ def _default_settings(typingctx, settings):
     return types.void(types.intp), codegen
 
 
+@intrinsic
+def _store(typingctx, address, index, value):
+    """``((T *) address)[index] = value``, ``T`` the integer type of ``value``: a field of daqp's
+    structs (in place of ``buffer.view(np.int32)``, whose overload took ~0.5 s to compile)."""
+    if not isinstance(value, types.Integer):
+        return None
+
+    def codegen(context, builder, signature, args):
+        pointer = builder.inttoptr(args[0], context.get_value_type(signature.args[2]).as_pointer())
+        builder.store(args[2], builder.gep(pointer, [args[1]]))
+        return context.get_dummy_value()
+
+    return types.void(types.intp, types.intp, value), codegen
+
+
+@intrinsic
+def _load_int32(typingctx, address, index):
+    """``((int32_t *) address)[index]``."""
+    def codegen(context, builder, signature, args):
+        pointer = builder.inttoptr(args[0], ir.IntType(32).as_pointer())
+        return builder.load(builder.gep(pointer, [args[1]]))
+
+    return types.int32(types.intp, types.intp), codegen
+
+
 @kernel_inline
 def project(w_nom, G, h, w, lam, buffer):
     """``w = argmin 1/2 ||w - w_nom||^2  s.t.  G w <= h``, with the rows' multipliers in ``lam[:m]``.
@@ -92,34 +117,30 @@ def project(w_nom, G, h, w, lam, buffer):
             x -= G[row, i] * w_nom[i]
         upper[row] = x
         lower[row] = -np.inf
-    problem = buffer[0:PROBLEM_WORDS]
-    problem_int = problem.view(np.int32)
-    problem_address = problem.view(np.int64)
-    problem_int[0] = n
-    problem_int[1] = m
-    problem_int[2] = 0  # simple bounds: none, U is among the rows
-    problem_int[3] = 0
-    problem_address[2] = 0  # H: the identity of a least-distance problem
-    problem_address[3] = 0  # f
-    problem_address[4] = G.ctypes.data  # row-major m x n, as daqp reads A
-    problem_address[5] = upper.ctypes.data
-    problem_address[6] = lower.ctypes.data
-    problem_address[7] = 0  # sense: every row an ordinary inequality
-    problem_address[8] = 0  # break_points: not hierarchical
-    problem_int[18] = 0  # nh
-    problem_int[19] = 0  # problem_type: a QP
-    settings = buffer[_OFF_SETTINGS:_OFF_RESULT]
-    _default_settings(settings.ctypes.data)
-    settings_int = settings.view(np.int32)
-    settings_int[_SETTINGS_EQ_REDUCTION] = _EQ_REDUCTION_OFF  # no equality rows to eliminate
-    settings_int[_SETTINGS_PRESOLVE] = 0  # presolve is for binary rows
-    result = buffer[_OFF_RESULT:_OFF_ARRAYS]
-    result_address = result.view(np.int64)
-    result_address[0] = w.ctypes.data
-    result_address[1] = lam.ctypes.data
-    result.view(np.int32)[8] = 0
-    _quadprog(result.ctypes.data, problem.ctypes.data, settings.ctypes.data)
-    exitflag = result.view(np.int32)[8]
+    problem = buffer[0:PROBLEM_WORDS].ctypes.data
+    _store(problem, 0, np.int32(n))
+    _store(problem, 1, np.int32(m))
+    _store(problem, 2, np.int32(0))  # ms, simple bounds: none, U is among the rows
+    _store(problem, 3, np.int32(0))
+    _store(problem, 2, np.int64(0))  # H: the identity of a least-distance problem (words from here)
+    _store(problem, 3, np.int64(0))  # f
+    _store(problem, 4, np.int64(G.ctypes.data))  # row-major m x n, as daqp reads A
+    _store(problem, 5, np.int64(upper.ctypes.data))
+    _store(problem, 6, np.int64(lower.ctypes.data))
+    _store(problem, 7, np.int64(0))  # sense: every row an ordinary inequality
+    _store(problem, 8, np.int64(0))  # break_points: not hierarchical
+    _store(problem, 18, np.int32(0))  # nh
+    _store(problem, 19, np.int32(0))  # problem_type: a QP
+    settings = buffer[_OFF_SETTINGS:_OFF_RESULT].ctypes.data
+    _default_settings(settings)
+    _store(settings, _SETTINGS_EQ_REDUCTION, np.int32(_EQ_REDUCTION_OFF))  # no equality rows to eliminate
+    _store(settings, _SETTINGS_PRESOLVE, np.int32(0))  # presolve is for binary rows
+    result = buffer[_OFF_RESULT:_OFF_ARRAYS].ctypes.data
+    _store(result, 0, np.int64(w.ctypes.data))
+    _store(result, 1, np.int64(lam.ctypes.data))
+    _store(result, 8, np.int32(0))  # exitflag
+    _quadprog(result, problem, settings)
+    exitflag = _load_int32(result, 8)
     for i in range(n):
         w[i] += w_nom[i]
     return exitflag == _EXIT_OPTIMAL or exitflag == _EXIT_SOFT_OPTIMAL
