@@ -154,8 +154,10 @@ def nearest_point(state, a, b):
 
 
 @kernel
-def refresh(state, polygon_changed=True):
-    """Recompute the (tau, k) box (when the polygon changed) and the point estimate."""
+def refresh(state, polygon_changed):
+    """Recompute the (tau, k) box (when ``polygon_changed`` is not 0) and the point estimate.
+    (A float: numba compiles a kernel once per argument type, and a literal ``True`` is a type of
+    its own.)"""
     n = int(state[N_VERT])
     if n == 0:
         for j in range(BOX, EST_TAU_K + 2):  # box and estimate
@@ -165,7 +167,7 @@ def refresh(state, polygon_changed=True):
     dt = state[DT]
     A = HEADER
     B = HEADER + cap
-    if polygon_changed:
+    if polygon_changed != 0.0:
         a_min = math.inf
         a_max = -math.inf
         k_min = math.inf

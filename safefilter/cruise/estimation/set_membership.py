@@ -123,7 +123,7 @@ def reset(state):
     state[CONSISTENT_RUN] = 0.0
     state[NEED_RUN] = 0.0
     state[LAST_RECOVERED] = 0.0
-    refresh(state)
+    refresh(state, 1.0)
 
 
 @kernel_inline
@@ -228,7 +228,7 @@ def update_hull(state, v, u, u_lo, u_hi, v_next, w):
             return True
         if _recover(state):  # the prior box again, a larger bound: this sample is dropped
             return True
-        refresh(state)  # falsified: box and estimate NaN
+        refresh(state, 1.0)  # falsified: box and estimate NaN
         return False
     state[CONSISTENT_RUN] += 1.0
     if state[CONSISTENT_RUN] >= OUTLIER_MEMORY:
@@ -239,7 +239,7 @@ def update_hull(state, v, u, u_lo, u_hi, v_next, w):
     state[S_VY] += v * v_next
     state[S_UY] += u * v_next
     state[N_SAMPLES] += 1.0
-    refresh(state, changed)
+    refresh(state, 1.0 if changed else 0.0)
     return state[N_VERT] > 0.0
 
 
