@@ -225,3 +225,16 @@ def lock_index_writes() -> bool:
     IndexDataCacheFile.save, IndexDataCacheFile.load = locked_save, locked_load
     IndexDataCacheFile._safefilter_locked = True
     return True
+
+
+def holds(cache, signature, codegen) -> bool:
+    """Whether numba's function cache ``cache`` (a dispatcher's or a ``cfunc``'s ``_cache``)
+    holds an overload for ``signature`` (any overload: None), compiled by ``codegen``. False
+    where it cannot tell (no cache, an unreadable index, a numba without these internals)."""
+    try:
+        index = cache._cache_file._load_index()
+        if signature is None:
+            return bool(index)
+        return cache._index_key(signature, codegen) in index
+    except (AttributeError, OSError, EOFError, ValueError):
+        return False

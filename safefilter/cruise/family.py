@@ -22,6 +22,7 @@ import time
 from numba import njit, types
 
 from safefilter import _numba as _jit
+from safefilter._numba import cache as _numba_cache
 from safefilter.cruise import braking as _braking
 from safefilter.cruise import memory as _memory
 from safefilter.cruise.estimation import set_membership as _sm
@@ -90,14 +91,7 @@ def _build(mode, exact_lag, continuous, braking_invariant, nominal, real_rows):
 
 def _cached(dispatcher, signature=None) -> bool:
     """Whether numba's cache holds ``dispatcher`` for ``signature`` (any signature: None)."""
-    cache = getattr(dispatcher, "_cache", None)
-    try:
-        index = cache._cache_file._load_index()
-        if signature is None:
-            return bool(index)
-        return cache._index_key(signature, dispatcher.targetctx.codegen()) in index
-    except (AttributeError, OSError, EOFError, ValueError):
-        return False
+    return _numba_cache.holds(getattr(dispatcher, "_cache", None), signature, dispatcher.targetctx.codegen())
 
 
 def _cache_dir(dispatcher) -> str:

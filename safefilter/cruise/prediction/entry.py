@@ -23,7 +23,7 @@ from numba.core import cgutils
 from numba.core.ccallback import CFunc
 from numba.extending import intrinsic
 
-from safefilter._numba import CFUNC_OPTIONS, kernel_inline
+from safefilter._numba import CFUNC_OPTIONS, cache, kernel_inline
 from safefilter.core.kernels import INVALID_INPUT
 from safefilter.cruise.prediction import solver
 from safefilter.cruise.prediction.work import RELAXED_COUNT, STATUS, WORK_SIZE
@@ -74,12 +74,8 @@ def cached() -> bool:
     """Whether the compiled horizon QP is linked already or in numba's cache (:func:`link` loads it)."""
     if _linked is not None:
         return True
-    try:
-        function = _function()
-        index = function._cache._cache_file._load_index()
-        return function._cache._index_key(function._sig, function._targetdescr.target_context.codegen()) in index
-    except (AttributeError, OSError, EOFError, ValueError):
-        return False
+    function = _function()
+    return cache.holds(function._cache, function._sig, function._targetdescr.target_context.codegen())
 
 
 def linked() -> bool:
