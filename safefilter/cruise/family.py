@@ -176,8 +176,9 @@ class Family:
     def _announce(self, what, dispatcher):
         _say(f"compiling the {self.name} {what} once (~{self._seconds()} s); cached in {_cache_dir(dispatcher)}")
 
-    def _compile(self, what, dispatchers, signature):
-        """Compile ``dispatchers`` for ``signature`` (one line on stderr first when not cached)."""
+    def _compile(self, what, dispatchers, signature, fixed_signature=True):
+        """Compile ``dispatchers`` for ``signature`` (one line on stderr first when not cached);
+        with ``fixed_signature`` no other signature is compiled later (numbers convert to it)."""
         cached = all(_cached(d, signature) for d in dispatchers) and self._horizon_cached()
         if not cached:
             self._announce(what, dispatchers[0])
@@ -185,7 +186,8 @@ class Family:
             self._link_horizon()
             for dispatcher in dispatchers:
                 dispatcher.compile(signature)
-                dispatcher.disable_compile()  # as an explicit signature: numbers convert, nothing recompiles
+                if fixed_signature:
+                    dispatcher.disable_compile()
 
     def ready(self) -> Family:
         """Compile ``tick`` (once; from the cache when it has it)."""
@@ -218,12 +220,7 @@ class Family:
         args = (mem, work, s, p, v, p_f, v_f, a_f, out_u, out_status)
         if not self._run_ticks.signatures:
             signature = tuple(self._run_ticks.typeof_pyval(a) for a in args)
-            cached = _cached(self._run_ticks, signature) and self._horizon_cached()
-            if not cached:
-                self._announce("tick loop", self._run_ticks)
-            with contextlib.nullcontext() if cached else _Heartbeat():
-                self._link_horizon()
-                self._run_ticks.compile(signature)
+            self._compile("tick loop", (self._run_ticks,), signature, fixed_signature=False)
         return self._run_ticks(*args)
 
 
