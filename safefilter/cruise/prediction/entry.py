@@ -12,6 +12,7 @@ docs/architecture.md, "Compiled code and its cache".
 """
 
 import ctypes
+import functools
 import math
 import threading
 
@@ -61,10 +62,13 @@ def _solve_c(pw_address, tau, k, s, p, v, p_f, v_f, a_f, tau_rows, k_spread):
 
 
 _lock = threading.Lock()
-_linked = None
+_linked = None  # the compiled CFunc once link() has filled the slot
+_call_from_python = None  # and its ctypes function
 
 
+@functools.cache
 def _function() -> CFunc:
+    """The (not yet compiled) C function, one per process: :func:`cached` and :func:`link` share it."""
     function = CFunc(_solve_c, (_SIGNATURE.args, _SIGNATURE.return_type), {}, dict(CFUNC_OPTIONS))
     function.enable_caching()
     return function
@@ -85,12 +89,13 @@ def linked() -> bool:
 
 def link():
     """Compile the horizon QP (or load it from numba's cache) and put its address in the slot."""
-    global _linked
+    global _linked, _call_from_python
     with _lock:
         if _linked is None:
             function = _function()
             function.compile()
             _slot.value = function.address
+            _call_from_python = function.ctypes
             _linked = function  # keeps its code alive
 
 
@@ -135,5 +140,5 @@ def solve_from_python(pw: np.ndarray, tau, k, s, p, v, p_f, v_f, a_f, tau_rows, 
             and pw.flags.c_contiguous and pw.flags.writeable):
         raise ValueError(f"pw must be a writable contiguous float64 work array of {WORK_SIZE} values")
     link()
-    u0 = _linked.ctypes(pw.ctypes.data, *(float(x) for x in (tau, k, s, p, v, p_f, v_f, a_f, tau_rows, k_spread)))
+    u0 = _call_from_python(pw.ctypes.data, *(float(x) for x in (tau, k, s, p, v, p_f, v_f, a_f, tau_rows, k_spread)))
     return u0, int(pw[STATUS])
