@@ -3,7 +3,7 @@
     NUMBA_CACHE_DIR=$(mktemp -d) python bench/compile_breakdown.py [mode] [keyword=value ...]
 
 e.g. ``adaptive sampling=exact invariant=braking nominal=predictive graded_blocks=1 block=16
-horizon_rows=rate horizon_margin=0.0 horizon_caution=1.0 alpha1=30.0``. Run it on an empty cache
+horizon_rows=rate horizon_margin=0.0 horizon_caution=1.0 alpha1=30.0``, or ``preset real``. Run it on an empty cache
 (a cached function is loaded, not compiled, and shows no time). Prints the total CPU seconds, then
 per compiled function (over 0.3 s) its CPU seconds with what it compiles first, its own part, and
 the part of that spent holding numba's LLVM lock (optimising and generating machine code: numba
@@ -50,7 +50,7 @@ class _LlvmLock(event.Listener):
 def main(argv):
     mode = argv[0] if argv else "hocbf"
     kw = {}
-    for item in argv[1:]:
+    for item in argv[1:] if mode != "preset" else ():
         key, value = item.split("=", 1)
         try:
             kw[key] = ast.literal_eval(value)
@@ -60,9 +60,12 @@ def main(argv):
     event.register("numba:compile", compiles)
     event.register("numba:llvm_lock", _LlvmLock(compiles))
     start = time.process_time()
-    from safefilter import PAPER, CruiseFilter
+    from safefilter import PAPER, CruiseFilter, preset
 
-    params = PAPER.params.replace(tau_lo=0.1, tau_hi=0.3, k_lo=1.2, k_hi=1.4, **kw)
+    if mode == "preset":
+        params, mode = preset(argv[1])
+    else:
+        params = PAPER.params.replace(**{**dict(tau_lo=0.1, tau_hi=0.3, k_lo=1.2, k_hi=1.4), **kw})
     CruiseFilter(params, mode=mode).step(1.0, 0.0, 0.5, 4.0, 0.1, 0.0)
     print(f"total {time.process_time() - start:.1f} s CPU (imports, compilation, one step)")
     print("   with  own  (LLVM)  function")

@@ -10,7 +10,7 @@ estimate of an idle one's wall time) and whether the one-line notice was printed
 With ``--trees`` each configuration runs on an empty cache only, with ``PYTHONPATH`` on each tree
 in turn (e.g. a ``git worktree`` of the commit before), the order reversed every other round, from
 a scratch working directory (the current one would come first on ``sys.path``); it prints each
-tree's CPU seconds and their median. On a shared machine whose speed drifts within the hour, only
+tree's CPU seconds and their median, and the median wall seconds. On a shared machine whose speed drifts within the hour, only
 such side-by-side runs compare two versions.
 Not a pytest benchmark: a run takes minutes (the predictive families most of it).
 """
@@ -68,23 +68,25 @@ def _script(mode, kw):
 
 def side_by_side(trees, rounds, indices):
     """Empty-cache first steps of each configuration on each tree, alternating."""
-    cpu = {}
+    cpu, walls = {}, {}
     for r in range(rounds):
         for index in indices or range(len(CONFIGS)):
             mode, kw = CONFIGS[index]
             for tree in trees if r % 2 == 0 else trees[::-1]:
                 env = dict(os.environ, NUMBA_CACHE_DIR=tempfile.mkdtemp(prefix="safefilter-first-"),
                            PYTHONPATH=os.path.abspath(tree))
-                done, _wall, seconds = _cpu_of([sys.executable, "-c", _script(mode, kw)], env,
+                done, wall, seconds = _cpu_of([sys.executable, "-c", _script(mode, kw)], env,
                                                cwd=tempfile.mkdtemp(prefix="safefilter-cwd-"))
                 if done.returncode:
                     print(done.stderr[-2000:])
                 cpu.setdefault((index, tree), []).append(seconds)
-                print(f"round {r + 1}: {mode:9s} {kw[:40]:40s} {tree}: cpu {seconds:6.1f} s", flush=True)
+                walls.setdefault((index, tree), []).append(wall)
+                print(f"round {r + 1}: {mode:9s} {kw[:40]:40s} {tree}: wall {wall:6.1f} s, cpu {seconds:6.1f} s",
+                      flush=True)
     for (index, tree), runs in cpu.items():
         mode, kw = CONFIGS[index]
-        print(f"{mode:9s} {kw[:40]:40s} {tree}: {', '.join(f'{x:.1f}' for x in runs)}; "
-              f"median {statistics.median(runs):.1f} s")
+        print(f"{mode:9s} {kw[:40]:40s} {tree}: cpu {', '.join(f'{x:.1f}' for x in runs)}; "
+              f"median {statistics.median(runs):.1f} s; wall median {statistics.median(walls[index, tree]):.1f} s")
 
 
 def main(indices):

@@ -154,14 +154,16 @@ class Family:
             parts.append("real")
         return "/".join(parts)
 
-    def _seconds(self) -> int:
-        seconds = SECONDS_ENTRY
+    def _seconds(self, ticks_cached=False) -> int:
+        seconds = 0 if ticks_cached else SECONDS_ENTRY
         if self.mode == MODE_ADAPTIVE and not _cached(_sm.update):
             seconds += SECONDS_ADAPTIVE
         if self.braking_invariant and not _cached(_braking.screen):
             seconds += SECONDS_BRAKING
         if self.nominal == NOMINAL_PREDICTIVE and not _horizon_entry.cached():
-            seconds += SECONDS_HORIZON
+            # in a second process alongside the ticks (_compile), when there is a second CPU
+            alongside = not ticks_cached and _horizon_entry.cpus() > 1
+            seconds = max(seconds, SECONDS_HORIZON) if alongside else seconds + SECONDS_HORIZON
         return seconds
 
     def _horizon_cached(self) -> bool:
@@ -173,21 +175,33 @@ class Family:
         if self.nominal == NOMINAL_PREDICTIVE:
             _horizon_entry.link()
 
-    def _announce(self, what, dispatcher):
-        _say(f"compiling the {self.name} {what} once (~{self._seconds()} s); cached in {_cache_dir(dispatcher)}")
+    def _announce(self, what, dispatcher, ticks_cached=False):
+        _say(f"compiling the {self.name} {what} once (~{self._seconds(ticks_cached)} s); "
+             f"cached in {_cache_dir(dispatcher)}")
 
     def _compile(self, what, dispatchers, signature, fixed_signature=True):
         """Compile ``dispatchers`` for ``signature`` (one line on stderr first when not cached);
         with ``fixed_signature`` no other signature is compiled later (numbers convert to it)."""
-        cached = all(_cached(d, signature) for d in dispatchers) and self._horizon_cached()
+        ticks_cached = all(_cached(d, signature) for d in dispatchers)
+        cached = ticks_cached and self._horizon_cached()
         if not cached:
-            self._announce(what, dispatchers[0])
+            self._announce(what, dispatchers[0], ticks_cached)
         with contextlib.nullcontext() if cached else _Heartbeat():
-            self._link_horizon()
-            for dispatcher in dispatchers:
-                dispatcher.compile(signature)
-                if fixed_signature:
-                    dispatcher.disable_compile()
+            # the horizon QP compiles in a second process while the ticks compile here (they need
+            # only its slot): on 2 cores the slower of the two, instead of their sum
+            elsewhere = None if ticks_cached or self.nominal != NOMINAL_PREDICTIVE else _horizon_entry.link_elsewhere()
+            try:
+                if elsewhere is None:
+                    self._link_horizon()
+                for dispatcher in dispatchers:
+                    dispatcher.compile(signature)
+                    if fixed_signature:
+                        dispatcher.disable_compile()
+            except BaseException:
+                _horizon_entry.stop_elsewhere(elsewhere)
+                raise
+            if elsewhere is not None:
+                _horizon_entry.link(elsewhere)
 
     def ready(self) -> Family:
         """Compile ``tick`` (once; from the cache when it has it)."""

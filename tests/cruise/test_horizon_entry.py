@@ -3,7 +3,9 @@
 The ticks call it through a slot that :func:`entry.link` fills, so three things can go wrong: the
 call passes the wrong arguments or reads the wrong status (checked against the kernel called
 directly), the slot is empty in a process (the tick must fall back, not crash), and a tick loaded
-from numba's cache runs without the slot filled (checked in fresh processes).
+from numba's cache runs without the slot filled (checked in fresh processes). On a first
+compilation the QP compiles in a second process alongside the tick: that process must be waited
+for, and one that fails or hangs must cost time only.
 """
 
 import os
@@ -13,7 +15,7 @@ import sys
 import numpy as np
 import pytest
 
-from safefilter import PAPER
+from safefilter import PAPER, CruiseFilter
 from safefilter._numba import kernel
 from safefilter.cruise.prediction import OPTIMAL, HorizonPlanner, daqp_call, entry, solver
 from safefilter.cruise.prediction import work as work_layout
@@ -112,3 +114,60 @@ def test_a_predictive_tick_from_the_cache_calls_the_horizon_qp():
     linked, fallbacks, us = runs[1].stdout.split(" ", 2)
     assert linked == "True" and fallbacks == "0"
     assert us == runs[0].stdout.split(" ", 2)[2]
+
+
+_FIRST_PREDICTIVE_TICK = r"""
+from safefilter import PAPER, CruiseFilter
+from safefilter.cruise.prediction import entry
+assert not entry.cached()
+f = CruiseFilter(PAPER.params.replace(nominal="predictive"), mode="paper")
+r = f.step(1.0, 0.0, 0.5, 4.0, 0.1, 0.0)
+print(entry._linked.cache_hits, f.horizon_fallbacks, r.status, repr(r.u))
+"""
+
+
+def test_a_first_predictive_tick_compiles_the_horizon_qp_alongside_in_a_second_process(tmp_path):
+    # on an empty cache: the second process compiles the QP into the cache while this one compiles the
+    # tick, and link() waits for it and loads the QP from there (a cache hit) instead of compiling it again
+    done = subprocess.run([sys.executable, "-c", _FIRST_PREDICTIVE_TICK], capture_output=True, text=True,
+                          timeout=900, env=dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path)))
+    assert done.returncode == 0, done.stderr
+    hits, fallbacks, status, u = done.stdout.split()
+    assert hits == ("1" if entry.cpus() > 1 else "0")
+    assert (fallbacks, status) == ("0", "0")
+    here = CruiseFilter(PAPER.params.replace(nominal="predictive"), mode="paper").step(1.0, 0.0, 0.5, 4.0, 0.1, 0.0)
+    assert u == repr(here.u)
+
+
+def test_a_second_process_that_fails_or_hangs_only_costs_time(monkeypatch):
+    failed = subprocess.Popen([sys.executable, "-c", "raise SystemExit(3)"])
+    entry.link(failed)
+    assert failed.returncode == 3 and entry.linked()
+    monkeypatch.setattr(entry, "ELSEWHERE_TIMEOUT", 0.2)
+    hung = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"])
+    entry.link(hung)
+    assert hung.returncode is not None and entry.linked()  # stopped, not waited for a minute
+
+
+def test_a_failed_tick_compilation_stops_the_second_process(monkeypatch):
+    from safefilter.cruise import family
+    from safefilter.cruise import memory as codes
+
+    started = []
+
+    def link_elsewhere():
+        started.append(subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"]))
+        return started[-1]
+
+    class Failing:
+        def compile(self, signature):
+            raise KeyboardInterrupt  # e.g. the user gave up waiting
+
+    monkeypatch.setattr(family._horizon_entry, "link_elsewhere", link_elsewhere)
+    monkeypatch.setattr(family, "_cached", lambda dispatcher, signature=None: False)
+    monkeypatch.setattr(family, "_cache_dir", lambda dispatcher: "memory")
+    predictive = family.Family(codes.MODE_HOCBF, codes.SAMPLING_CONTINUOUS, codes.INVARIANT_LAG,
+                               codes.NOMINAL_PREDICTIVE)
+    with pytest.raises(KeyboardInterrupt):
+        predictive._compile("tick", (Failing(),), family.TICK_SIGNATURE)
+    assert len(started) == 1 and started[0].returncode is not None

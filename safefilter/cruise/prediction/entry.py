@@ -14,6 +14,9 @@ docs/architecture.md, "Compiled code and its cache".
 import ctypes
 import functools
 import math
+import os
+import subprocess
+import sys
 import threading
 
 import llvmlite.binding as llvm
@@ -87,9 +90,53 @@ def linked() -> bool:
     return _linked is not None
 
 
-def link():
-    """Compile the horizon QP (or load it from numba's cache) and put its address in the slot."""
+#: What the second process runs, on this process's ``sys.path`` (so it imports this safefilter): the
+#: compilation, written to numba's cache. Its exit code tells nothing: whatever happens there,
+#: :func:`link` then loads the function or compiles it itself.
+_ELSEWHERE = "import sys; sys.path[:] = {path!r}; from safefilter.cruise.prediction import entry; entry.link()"
+#: Seconds :func:`link` waits for that process before it stops it and compiles here (~10 s on 2 cores).
+ELSEWHERE_TIMEOUT = 300.0
+
+
+def cpus() -> int:
+    """The CPUs this process may run on."""
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+
+
+def link_elsewhere() -> subprocess.Popen | None:
+    """Start compiling the horizon QP into numba's cache in a second process, to overlap it with
+    a tick's compilation here (a tick needs only the slot's symbol, not the QP); pass the handle to
+    :func:`link`, which waits for it and loads the function. ``None`` (nothing started) when the QP
+    is linked or cached already, or this process has one CPU to run on."""
+    if cached() or cpus() < 2:
+        return None
+    import numba
+
+    env = dict(os.environ)
+    if numba.config.CACHE_DIR:  # the folder this process chose (safefilter._numba.cache), not the child's guess
+        env["NUMBA_CACHE_DIR"] = numba.config.CACHE_DIR
+    code = _ELSEWHERE.format(path=[os.path.abspath(entry) for entry in sys.path])
+    return subprocess.Popen([sys.executable, "-c", code], env=env, stdin=subprocess.DEVNULL,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+
+
+def stop_elsewhere(started: subprocess.Popen | None):
+    """Stop a :func:`link_elsewhere` process that is no longer needed (the tick's compilation failed)."""
+    if started is not None and started.poll() is None:
+        started.kill()
+        started.wait()
+
+
+def link(elsewhere: subprocess.Popen | None = None):
+    """Compile the horizon QP (or load it from numba's cache) and put its address in the slot;
+    with ``elsewhere`` (:func:`link_elsewhere`'s handle) first wait for that process to compile it."""
     global _linked, _call_from_python
+    if elsewhere is not None:
+        try:
+            elsewhere.wait(ELSEWHERE_TIMEOUT)
+        except subprocess.TimeoutExpired:
+            pass
+        stop_elsewhere(elsewhere)
     with _lock:
         if _linked is None:
             function = _function()
