@@ -8,7 +8,8 @@ process); numba prunes the branches on them before it inlines the stages of
 :mod:`safefilter.cruise.tick`, so a family compiles only the stages it runs (``paper``
 never compiles the estimator or the horizon QP). The heavy pieces (the estimator's
 update, the braking bound) stay separate kernels every family links; the horizon QP is a C
-function the predictive ticks call through a pointer (:mod:`safefilter.cruise.prediction.entry`).
+function the predictive ticks call through a pointer (:mod:`safefilter.cruise.prediction.entry`),
+on a first compilation compiled in a second process while the tick compiles here.
 Before a first compilation one line goes to stderr. docs/architecture.md.
 """
 

@@ -6,8 +6,10 @@ own, as a numba ``cfunc``, and its address goes into an 8-byte slot that the pro
 table names (registered at import; nothing compiles then). A tick loads the slot and calls through
 it, so it caches as before and loading it from the cache needs only the symbol. :func:`link`
 compiles the function (or loads it from numba's cache) and fills the slot;
-:mod:`safefilter.cruise.family` calls it before a predictive tick is compiled or loaded. While the
-slot is empty :func:`solve` reports ``INVALID_INPUT`` and the tick uses the PMP law.
+:mod:`safefilter.cruise.family` calls it before a predictive tick is loaded, and on a first
+compilation after the tick is compiled, the QP having compiled meanwhile in a second process
+(:func:`link_elsewhere`). While the slot is empty :func:`solve` reports ``INVALID_INPUT`` and the
+tick uses the PMP law.
 docs/architecture.md, "Compiled code and its cache".
 """
 
@@ -116,8 +118,11 @@ def link_elsewhere() -> subprocess.Popen | None:
     if numba.config.CACHE_DIR:  # the folder this process chose (safefilter._numba.cache), not the child's guess
         env["NUMBA_CACHE_DIR"] = numba.config.CACHE_DIR
     code = _ELSEWHERE.format(path=[os.path.abspath(entry) for entry in sys.path])
-    return subprocess.Popen([sys.executable, "-c", code], env=env, stdin=subprocess.DEVNULL,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        return subprocess.Popen([sys.executable, "-c", code], env=env, stdin=subprocess.DEVNULL,
+                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    except OSError:  # no interpreter to start (an embedded Python): compiled here instead
+        return None
 
 
 def stop_elsewhere(started: subprocess.Popen | None):
