@@ -11,7 +11,7 @@ from scipy.integrate import quad
 
 from safefilter.cruise import pmp
 from safefilter.cruise.filter import CruiseFilter
-from safefilter.names import OPTIMAL, RELAXED
+from safefilter.names import INVALID_INPUT, OPTIMAL, RELAXED
 from safefilter.cruise.params import CruiseParams, FrontCar
 from safefilter.cruise.plant import front_state, step_cost, zoh_step
 from safefilter.cruise.prediction import HorizonPlanner
@@ -148,6 +148,22 @@ def test_infeasible_horizon_is_reported():
     planner = HorizonPlanner(PARAMS, 16, 8)
     u0, status = planner.solve(0.0, 0.0, 0.5, 0.5, 0.0, 0.0)
     assert status == RELAXED and math.isnan(u0) and planner.relaxed_count == 1
+
+
+def test_bad_planner_inputs_are_invalid_and_counted():
+    # a non-finite measurement or a model without a lag or a gain: no plan (not one from s = 0 or
+    # the clamped numbers), INVALID_INPUT, and counted as not solved like RELAXED
+    planner = HorizonPlanner(PARAMS, 16, 8)
+    good = dict(s=0.0, p=0.0, v=0.5, p_f=4.0, v_f=0.1, a_f=0.0)
+    assert planner.solve(**good)[1] == OPTIMAL
+    bad = [dict(good, **{name: value}) for name in good for value in (math.nan, math.inf)]
+    bad += [dict(good, tau=0.0), dict(good, k=-1.0), dict(good, tau=math.nan), dict(good, tau_rows=math.inf),
+            dict(good, k_spread=math.nan)]
+    for count, kw in enumerate(bad, start=1):
+        u0, status = planner.solve(**kw)
+        assert status == INVALID_INPUT and math.isnan(u0), kw
+        assert planner.relaxed_count == count, kw
+    assert planner.solve(**good)[1] == OPTIMAL and planner.relaxed_count == len(bad)
 
 
 @pytest.mark.parametrize("horizon, block", [(16, 8), (16, 2), (6, 1), (2, 1)])

@@ -240,11 +240,15 @@ def solve(pw, tau, k, s, p, v, p_f, v_f, a_f, tau_rows=0.0, k_spread=0.0):
 
     ``status``: ``OPTIMAL`` (``u_0`` is the plan's first input, the
     whole plan at ``plan(pw)``), ``RELAXED`` (daqp found no point of the horizon problem)
-    or ``INVALID_INPUT`` (non-finite data or a Hessian that is not positive
-    definite); on the last two the caller falls back to the PMP law.
+    or ``INVALID_INPUT`` (a model with ``tau <= 0`` or ``k <= 0``, non-finite data or a
+    Hessian that is not positive definite); on the last two the caller falls back to the PMP
+    law, and ``pw[RELAXED_COUNT]`` counts them.
     """
-    if not (math.isfinite(tau) and math.isfinite(k) and tau > 0.0 and k > 0.0):
+    if not (tau > 0.0 and k > 0.0 and math.isfinite(tau) and math.isfinite(k) and math.isfinite(s)
+            and math.isfinite(p) and math.isfinite(v) and math.isfinite(p_f) and math.isfinite(v_f)
+            and math.isfinite(a_f) and math.isfinite(tau_rows) and math.isfinite(k_spread)):
         pw[STATUS] = INVALID_INPUT
+        pw[RELAXED_COUNT] += 1.0
         return math.nan, INVALID_INPUT
     n, m = build(pw, tau, k, s, p, v, p_f, v_f, a_f, tau_rows, k_spread)
     H = pw[_OFF_H:_OFF_H + n * n].reshape((n, n))
