@@ -14,7 +14,7 @@ under ``_nrt=False``, so this cannot silently leak. The option is private
 to numba (hence the ``numba < 0.70`` pin in pyproject.toml).
 """
 
-from safefilter._numba import cache, flags, inlining
+from safefilter._numba import blas, cache, flags, inlining
 
 # before any kernel below is decorated: numba must find a writable cache (a read-only install)
 cache.ensure_writable_cache(cache.PACKAGE_ROOT)
@@ -24,6 +24,8 @@ cache.lock_index_writes()
 inlining.skip_fresh_copies()
 # and its cache of overload implementations, keyed by the compile flags, without rebuilding their dicts
 flags.faster_flag_keys()
+# and its start-up check for a BLAS without importing scipy.linalg (~0.3 s of a warm start)
+blas.check_by_file()
 
 from numba import njit  # noqa: E402
 
