@@ -32,7 +32,7 @@ from numba.extending import intrinsic
 from safefilter._numba import CFUNC_OPTIONS, cache, kernel_inline
 from safefilter.core.kernels import INVALID_INPUT
 from safefilter.cruise.prediction import solver
-from safefilter.cruise.prediction.work import RELAXED_COUNT, STATUS, WORK_SIZE
+from safefilter.cruise.prediction.work import STATUS, WORK_SIZE
 
 _SYMBOL = "safefilter_horizon_solve"
 _slot = ctypes.c_void_p(0)
@@ -179,9 +179,7 @@ def solve(pw, tau, k, s, p, v, p_f, v_f, a_f, tau_rows, k_spread):
         return math.nan, INVALID_INPUT
     address = _slot_value()
     if address == 0:
-        pw[STATUS] = INVALID_INPUT
-        pw[RELAXED_COUNT] += 1.0
-        return math.nan, INVALID_INPUT
+        return solver.unsolved(pw, INVALID_INPUT)
     u0 = _call(address, pw.ctypes.data, tau, k, s, p, v, p_f, v_f, a_f, tau_rows, k_spread)
     return u0, int(pw[STATUS])
 

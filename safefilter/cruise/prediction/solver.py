@@ -51,6 +51,15 @@ from safefilter.cruise.prediction.work import (
 
 
 @kernel_inline
+def unsolved(pw, status):
+    """``(nan, status)`` for a horizon problem not solved (``RELAXED`` or ``INVALID_INPUT``): the
+    status in ``pw[STATUS]``, and counted in ``pw[RELAXED_COUNT]`` (the caller uses the PMP law)."""
+    pw[STATUS] = status
+    pw[RELAXED_COUNT] += 1.0
+    return math.nan, status
+
+
+@kernel_inline
 def _cholesky(H, L, n):
     """``H = L L'`` (lower); False if ``H`` is not numerically positive definite."""
     for j in range(n):
@@ -247,9 +256,7 @@ def solve(pw, tau, k, s, p, v, p_f, v_f, a_f, tau_rows=0.0, k_spread=0.0):
     if not (tau > 0.0 and k > 0.0 and math.isfinite(tau) and math.isfinite(k) and math.isfinite(s)
             and math.isfinite(p) and math.isfinite(v) and math.isfinite(p_f) and math.isfinite(v_f)
             and math.isfinite(a_f) and math.isfinite(tau_rows) and math.isfinite(k_spread)):
-        pw[STATUS] = INVALID_INPUT
-        pw[RELAXED_COUNT] += 1.0
-        return math.nan, INVALID_INPUT
+        return unsolved(pw, INVALID_INPUT)
     n, m = build(pw, tau, k, s, p, v, p_f, v_f, a_f, tau_rows, k_spread)
     H = pw[_OFF_H:_OFF_H + n * n].reshape((n, n))
     L = pw[_OFF_L:_OFF_L + n * n].reshape((n, n))
@@ -263,9 +270,7 @@ def solve(pw, tau, k, s, p, v, p_f, v_f, a_f, tau_rows=0.0, k_spread=0.0):
     u = pw[_OFF_U:_OFF_U + n]
     if not _cholesky(H, L, n):
         pw[_N_ACTIVE] = -1.0
-        pw[STATUS] = INVALID_INPUT
-        pw[RELAXED_COUNT] += 1.0
-        return math.nan, INVALID_INPUT
+        return unsolved(pw, INVALID_INPUT)
     _lower_inverse(L, Linv, n)
     for i in range(n):
         x = 0.0
@@ -285,11 +290,10 @@ def solve(pw, tau, k, s, p, v, p_f, v_f, a_f, tau_rows=0.0, k_spread=0.0):
         pw[WARM_HITS] += 1.0
     else:
         status = _cold_solve(pw, n, m, Gw, hv, w_nom, w, dual)
-    pw[STATUS] = status
     if status != OPTIMAL:
         pw[_N_ACTIVE] = -1.0
-        pw[RELAXED_COUNT] += 1.0
-        return math.nan, status
+        return unsolved(pw, status)
+    pw[STATUS] = OPTIMAL
     _remember(pw, n, m, dual)
     # u = L^{-T} w: back substitution
     for i in range(n - 1, -1, -1):
