@@ -189,6 +189,7 @@ def solve_from_python(pw: np.ndarray, tau, k, s, p, v, p_f, v_f, a_f, tau_rows, 
     if not (isinstance(pw, np.ndarray) and pw.dtype == np.float64 and pw.ndim == 1 and pw.shape[0] >= WORK_SIZE
             and pw.flags.c_contiguous and pw.flags.writeable):
         raise ValueError(f"pw must be a writable contiguous float64 work array of {WORK_SIZE} values")
-    link()
+    if _call_from_python is None:  # once per process: link() takes a lock
+        link()
     u0 = _call_from_python(pw.ctypes.data, *(float(x) for x in (tau, k, s, p, v, p_f, v_f, a_f, tau_rows, k_spread)))
     return u0, int(pw[STATUS])
