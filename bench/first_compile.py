@@ -10,8 +10,8 @@ estimate of an idle one's wall time) and whether the one-line notice was printed
 With ``--trees`` each configuration runs on an empty cache only, with ``PYTHONPATH`` on each tree
 in turn (e.g. a ``git worktree`` of the commit before), the order reversed every other round, from
 a scratch working directory (the current one would come first on ``sys.path``); it prints each
-tree's CPU seconds and their median, and the median wall seconds. On a shared machine whose speed drifts within the hour, only
-such side-by-side runs compare two versions.
+tree's CPU seconds and their median, and the median wall seconds. On a shared machine whose speed
+drifts within the hour, only such side-by-side runs compare two versions.
 Not a pytest benchmark: a run takes minutes (the predictive families most of it).
 """
 
