@@ -5,10 +5,11 @@
 
 e.g. ``adaptive sampling=exact invariant=braking nominal=predictive graded_blocks=1 block=16
 horizon_rows=rate horizon_margin=0.0 horizon_caution=1.0 alpha1=30.0``, or ``preset real``. Run it
-on an empty cache (a cached function is loaded, not compiled, and shows no time). Prints the total CPU seconds, then
-per compiled function (over 0.3 s) its CPU seconds with what it compiles first, its own part, and
-the part of that spent holding numba's LLVM lock (optimising and generating machine code: numba
-links every callee into its caller's module and runs LLVM over the whole module again).
+on an empty cache (a cached function is loaded, not compiled, and shows no time). Prints the total
+CPU seconds, then per compiled function (over 0.3 s) its CPU seconds with what it compiles first,
+its own part, and the part of that spent holding numba's LLVM lock (optimising and generating
+machine code: numba links every callee into its caller's module and runs LLVM over the whole
+module again).
 Not a pytest benchmark; bench/README.md ("First compilation") has a run.
 """
 
