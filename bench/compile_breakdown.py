@@ -9,7 +9,8 @@ on an empty cache (a cached function is loaded, not compiled, and shows no time)
 CPU seconds, then per compiled function (over 0.3 s) its CPU seconds with what it compiles first,
 its own part, and the part of that spent holding numba's LLVM lock (optimising and generating
 machine code: numba links every callee into its caller's module and runs LLVM over the whole
-module again).
+module again). A predictive family's horizon QP is compiled first, in this process, and shown on a
+line of its own.
 Not a pytest benchmark; bench/README.md ("First compilation") has a run.
 """
 
@@ -68,8 +69,18 @@ def main(argv):
         params, mode = preset(argv[1])
     else:
         params = PAPER.params.replace(**{**dict(tau_lo=0.1, tau_hi=0.3, k_lo=1.2, k_hi=1.4), **kw})
+    horizon = 0.0
+    if params.nominal == "predictive":
+        # here, not in the second process a first tick would start for it (family._compile)
+        from safefilter.cruise.prediction import entry
+
+        before = time.process_time()
+        entry.link()
+        horizon = time.process_time() - before
     CruiseFilter(params, mode=mode).step(1.0, 0.0, 0.5, 4.0, 0.1, 0.0)
     print(f"total {time.process_time() - start:.1f} s CPU (imports, compilation, one step)")
+    if horizon:
+        print(f"{horizon:6.1f}  the horizon QP's C function (entry.link; a cfunc, no compile events)")
     print("   with  own  (LLVM)  function")
     for depth, total, own, llvm, name in compiles.rows:
         if total > 0.3:
