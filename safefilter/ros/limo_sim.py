@@ -55,7 +55,10 @@ DEFAULTS = {
     "duration": 0.0,
     "lockstep": False,
     "lockstep_timeout": 0.5,
-    "settle": 0.0,
+    # wall s between a tick's measurements and its /clock: DDS does not order two topics, and on a
+    # loaded machine the tick at t_i was seen to run on the odometry of t_(i-1) without it
+    # (docs/ros.md, `safefilter.ros.limo_sim`); as obstacle_sim's
+    "settle": 0.01,
     "clock_first": False,
     "real_time_factor": 1.0,
     "arm": True,
